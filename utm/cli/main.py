@@ -1,0 +1,27 @@
+"""Root of the ``utm`` command: mounts the sub-command groups and configures logging."""
+
+from __future__ import annotations
+
+import logging
+from typing import Annotated
+
+import typer
+
+from utm.cli import schemas
+
+app = typer.Typer(
+    help="utm: certified safety radii for UAV pairs, a registry, an API and a live monitor.", no_args_is_help=True
+)
+app.add_typer(schemas.app, name="schemas")
+
+
+@app.callback()
+def _root(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Debug logging.")] = False) -> None:
+    logging.basicConfig(
+        level=logging.DEBUG if verbose else logging.INFO,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
+
+
+def main() -> None:
+    app()

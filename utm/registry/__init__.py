@@ -1,0 +1,1 @@
+"""Vehicle registry: SQLAlchemy models, Alembic migrations, repositories."""
