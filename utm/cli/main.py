@@ -7,12 +7,13 @@ from typing import Annotated
 
 import typer
 
-from utm.cli import schemas
+from utm.cli import paper, schemas
 
 app = typer.Typer(
     help="utm: certified safety radii for UAV pairs, a registry, an API and a live monitor.", no_args_is_help=True
 )
 app.add_typer(schemas.app, name="schemas")
+app.add_typer(paper.app, name="paper")
 
 
 @app.callback()

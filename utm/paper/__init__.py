@@ -1,0 +1,1 @@
+"""Reproduction of the paper's published numbers and simulations (issue 6)."""
