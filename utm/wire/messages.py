@@ -54,28 +54,20 @@ Covers ANSI/CTA-2063-A serial numbers and UUIDs.
 
 _INT64_MAX = 2**63 - 1
 
-Ident = Annotated[str, msgspec.Meta(pattern=ID_PATTERN, description="Identifier, safe as a key-expression chunk.")]
-TimeNs = Annotated[int, msgspec.Meta(ge=0, le=_INT64_MAX, description="Nanoseconds since the Unix epoch (UTC), int64.")]
-Seq = Annotated[int, msgspec.Meta(ge=0, le=_INT64_MAX, description="Per-broadcaster sequence number, +1 per send.")]
-Latitude = Annotated[float, msgspec.Meta(ge=-90.0, le=90.0, description="WGS84 latitude (deg).")]
-Longitude = Annotated[float, msgspec.Meta(ge=-180.0, le=180.0, description="WGS84 longitude (deg).")]
-Altitude = Annotated[
-    float,
-    msgspec.Meta(
-        ge=-500.0, le=100_000.0, description="Altitude above the WGS84 ellipsoid (m); F3411 -1000 (unknown) is refused."
-    ),
-]
-Velocity = Annotated[
-    float,
-    msgspec.Meta(ge=-1000.0, le=1000.0, description="Velocity component (m/s); bound is plausibility, not F3411."),
-]
-Distance = Annotated[float, msgspec.Meta(ge=0.0, le=1e9, description="Distance (m).")]
-Age = Annotated[float, msgspec.Meta(ge=-1e6, le=1e9, description="Data age at evaluation (s); < 0 means clock skew.")]
-Duration = Annotated[float, msgspec.Meta(ge=0.0, le=1e9, description="Duration (s).")]
-SignedDuration = Annotated[
-    float, msgspec.Meta(ge=-1e6, le=1e9, description="Duration (s); may be < 0 when clocks are offset.")
-]
-Fraction = Annotated[float, msgspec.Meta(ge=0.0, le=1.0, description="Fraction in [0, 1].")]
+# Bounds only; each field says what it is.  Finite bounds on every float refuse NaN/inf.
+Ident = Annotated[str, msgspec.Meta(pattern=ID_PATTERN)]
+TimeNs = Annotated[int, msgspec.Meta(ge=0, le=_INT64_MAX)]
+Seq = Annotated[int, msgspec.Meta(ge=0, le=_INT64_MAX)]
+Latitude = Annotated[float, msgspec.Meta(ge=-90.0, le=90.0)]
+Longitude = Annotated[float, msgspec.Meta(ge=-180.0, le=180.0)]
+Altitude = Annotated[float, msgspec.Meta(ge=-500.0, le=100_000.0)]
+Velocity = Annotated[float, msgspec.Meta(ge=-1000.0, le=1000.0)]  # plausibility, wider than F3411's 254 m/s
+Distance = Annotated[float, msgspec.Meta(ge=0.0, le=1e9)]
+Age = Annotated[float, msgspec.Meta(ge=-1e6, le=1e9)]  # < 0 only when clocks are offset
+Duration = Annotated[float, msgspec.Meta(ge=0.0, le=1e9)]
+SignedDuration = Annotated[float, msgspec.Meta(ge=-1e6, le=1e9)]  # receive - send can be < 0 with clock offset
+Fraction = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
+Bounded = Annotated[float, msgspec.Meta(ge=-1e9, le=1e9)]
 Count = Annotated[int, msgspec.Meta(ge=0, le=_INT64_MAX)]
 Text = Annotated[str, msgspec.Meta(max_length=4096)]
 
@@ -100,27 +92,31 @@ VerticalAccuracy = Literal["VAUnknown", "VA150mPlus", "VA150m", "VA45m", "VA25m"
 SpeedAccuracy = Literal["SAUnknown", "SA10mpsPlus", "SA10mps", "SA3mps", "SA1mps", "SA03mps"]
 
 
+def _d(text: str) -> msgspec.Meta:
+    return msgspec.Meta(description=text)
+
+
 class VehicleState(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit_defaults=True, gc=False):
     """One position broadcast of one vehicle (key ``utm/v1/<airspace>/state/<vehicle_id>``).
 
     ``seq`` grows by one per send, so a receiver measures loss from gaps;
     ``send_time_ns`` (UTC) lets it measure delay as receive minus send time,
     which assumes synchronised clocks (docs/wire.md).  Accuracy categories
-    are F3411's 95 % categories; ``None`` means not reported.
+    are F3411's 95 % categories; absent means not reported.
     """
 
-    vehicle_id: Ident
-    seq: Seq
-    send_time_ns: TimeNs
-    lat: Latitude
-    lon: Longitude
-    alt: Altitude
-    v_east: Velocity
-    v_north: Velocity
-    v_up: Velocity
-    accuracy_h: HorizontalAccuracy | None = None
-    accuracy_v: VerticalAccuracy | None = None
-    speed_accuracy: SpeedAccuracy | None = None
+    vehicle_id: Annotated[Ident, _d("Broadcasting vehicle; equals the last chunk of the state key.")]
+    seq: Annotated[Seq, _d("Sequence number, +1 per broadcast of this vehicle (gaps = losses).")]
+    send_time_ns: Annotated[TimeNs, _d("Time the estimate was sent, ns since the Unix epoch (UTC).")]
+    lat: Annotated[Latitude, _d("WGS84 latitude of the estimated position (deg).")]
+    lon: Annotated[Longitude, _d("WGS84 longitude of the estimated position (deg).")]
+    alt: Annotated[Altitude, _d("Altitude above the WGS84 ellipsoid (m); F3411's -1000 'unknown' is refused.")]
+    v_east: Annotated[Velocity, _d("Velocity east in the level frame at the vehicle (m/s).")]
+    v_north: Annotated[Velocity, _d("Velocity north in the level frame at the vehicle (m/s).")]
+    v_up: Annotated[Velocity, _d("Velocity up in the level frame at the vehicle (m/s).")]
+    accuracy_h: Annotated[HorizontalAccuracy | None, _d("F3411 horizontal accuracy category (95 %).")] = None
+    accuracy_v: Annotated[VerticalAccuracy | None, _d("F3411 vertical accuracy category (95 %).")] = None
+    speed_accuracy: Annotated[SpeedAccuracy | None, _d("F3411 speed accuracy category (95 %).")] = None
 
 
 class StateBatch(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
@@ -130,8 +126,8 @@ class StateBatch(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     transport, not a new clock.  Usually one sample per vehicle per tick.
     """
 
-    fleet: Ident
-    states: Annotated[list[VehicleState], msgspec.Meta(max_length=1_000_000)]
+    fleet: Annotated[Ident, _d("Fleet gateway; equals the last chunk of the batch key.")]
+    states: Annotated[list[VehicleState], msgspec.Meta(max_length=1_000_000), _d("The relayed broadcasts.")]
 
 
 AlertKind = Literal["advisory", "violation", "clear", "uncertified", "assumption_violated"]
@@ -157,21 +153,23 @@ class Alert(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     (its key then uses the chunk ``_``, see :mod:`utm.wire.keys`).
     """
 
-    alert_id: Ident
-    kind: AlertKind
-    ownship_id: Ident
-    obstacle_id: Ident | None
-    e_o_norm: Distance | None
-    radius: Distance | None
-    r_s: Distance | None
-    certificate_id: Annotated[str, msgspec.Meta(max_length=128)] | None
-    ownship_data_age_s: Age | None
-    obstacle_data_age_s: Age | None
-    eval_time_ns: TimeNs
-    detail: Text = ""
-    assumption: Assumption | None = None
-    measured: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9)] | None = None
-    certified: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9)] | None = None
+    alert_id: Annotated[Ident, _d("Unique id of this alert (an open conflict keeps its id until cleared).")]
+    kind: Annotated[AlertKind, _d("advisory, violation, clear, uncertified or assumption_violated.")]
+    ownship_id: Annotated[Ident, _d("Ownship i of the directed pair i <- j.")]
+    obstacle_id: Annotated[Ident | None, _d("Obstacle j of the directed pair; null for an ownship-only alert.")]
+    e_o_norm: Annotated[Distance | None, _d("||e_o|| = ||xi_hat_i - xi_hat_j|| with both built with l_i (m).")]
+    radius: Annotated[Distance | None, _d("r_s + r_o judged against (m).")]
+    r_s: Annotated[Distance | None, _d("Certified safety radius r_s(i <- j) (m).")]
+    certificate_id: Annotated[
+        Annotated[str, msgspec.Meta(max_length=128)] | None, _d("Certificate in force; null if none (uncertified).")
+    ]
+    ownship_data_age_s: Annotated[Age | None, _d("Age of the ownship estimate at eval_time_ns (s).")]
+    obstacle_data_age_s: Annotated[Age | None, _d("Age of the obstacle estimate at eval_time_ns (s).")]
+    eval_time_ns: Annotated[TimeNs, _d("Evaluation time, ns since the Unix epoch (UTC).")]
+    detail: Annotated[Text, _d("Human-readable explanation.")] = ""
+    assumption: Annotated[Assumption | None, _d("For assumption_violated: loss, delay or stale.")] = None
+    measured: Annotated[Bounded | None, _d("For assumption_violated: measured value (fraction or s).")] = None
+    certified: Annotated[Bounded | None, _d("For assumption_violated: certified theta_m, tau_dm or limit (s).")] = None
 
 
 class LinkReport(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
@@ -182,17 +180,17 @@ class LinkReport(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     the track has been silent longer than the certified assumptions allow.
     """
 
-    vehicle_id: Ident
-    window_s: Duration
-    samples: Count
-    interval_mean_s: Duration | None
-    loss_rate: Fraction
-    delay_p50_s: SignedDuration | None
-    delay_p99_s: SignedDuration | None
-    delay_max_s: SignedDuration | None
-    stale: bool
-    last_seq: Seq | None
-    measured_at_ns: TimeNs
+    vehicle_id: Annotated[Ident, _d("Broadcaster whose link is measured.")]
+    window_s: Annotated[Duration, _d("Length of the sliding window (s).")]
+    samples: Annotated[Count, _d("Broadcasts received in the window.")]
+    interval_mean_s: Annotated[Duration | None, _d("Mean interval between received broadcasts (s).")]
+    loss_rate: Annotated[Fraction, _d("Fraction of sequence numbers missing in the window.")]
+    delay_p50_s: Annotated[SignedDuration | None, _d("Median receive - send time (s).")]
+    delay_p99_s: Annotated[SignedDuration | None, _d("99th percentile of receive - send time (s).")]
+    delay_max_s: Annotated[SignedDuration | None, _d("Largest receive - send time (s).")]
+    stale: Annotated[bool, _d("Silent longer than the certified assumptions allow.")]
+    last_seq: Annotated[Seq | None, _d("Last sequence number received.")]
+    measured_at_ns: Annotated[TimeNs, _d("Time of measurement, ns since the Unix epoch (UTC).")]
 
 
 class Rejection(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
@@ -202,8 +200,10 @@ class Rejection(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     monitor-level kind (e.g. ``unknown_vehicle``, ``replayed_seq``).
     """
 
-    key: Annotated[str, msgspec.Meta(max_length=1024)]
-    reason_kind: Annotated[str, msgspec.Meta(pattern=r"^[a-z][a-z0-9_]{0,63}$")]
-    detail: Text
-    received_at_ns: TimeNs
-    payload_size: Count
+    key: Annotated[str, msgspec.Meta(max_length=1024), _d("Key expression the payload arrived on.")]
+    reason_kind: Annotated[
+        str, msgspec.Meta(pattern=r"^[a-z][a-z0-9_]{0,63}$"), _d("Why: malformed, schema, non_finite, ...")
+    ]
+    detail: Annotated[Text, _d("The decoder's or the monitor's message.")]
+    received_at_ns: Annotated[TimeNs, _d("Receive time, ns since the Unix epoch (UTC).")]
+    payload_size: Annotated[Count, _d("Payload length (bytes).")]
