@@ -1,0 +1,187 @@
+"""Link statistics of a broadcaster: declared by its operator, measured by the monitor.
+
+The history is append-only.  The *current declaration* of a vehicle is its
+latest declared row (highest id); certification uses it.  Declaring a link
+supersedes every valid certificate whose **obstacle** is this broadcaster
+(those are the certificates that used its link).  Measured rows never
+supersede anything: they are evidence to compare with the declaration.
+Repositories never commit.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from typing import Any
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from utm.errors import DomainError, NotFoundError
+from utm.registry._common import check_number, now_utc, paginate
+from utm.registry.certificates import supersede_for_vehicle
+from utm.registry.models import LINK_ORIGINS, LinkStatistics
+from utm.registry.vehicles import get_vehicle
+
+__all__ = [
+    "MEASURED_FIELDS",
+    "current_declared_link",
+    "declare_link",
+    "get_link",
+    "list_links",
+    "record_measured_link",
+]
+
+MEASURED_FIELDS = ("samples", "loss_rate", "delay_p50", "delay_p99", "delay_max", "interval_mean")
+"""What only a measurement has: sample count, loss rate, delay quantiles (s), mean interval (s)."""
+
+
+def _check_source(source: str) -> str:
+    if not isinstance(source, str) or not source.strip() or len(source) > 200:
+        raise DomainError("source", "must name who or what wrote the statistics (1-200 characters)")
+    return source
+
+
+def _link_values(T_s: Any, tau_dm: Any, theta_m: Any, b_o: Any, v_bo: Any) -> dict[str, float | None]:
+    return {
+        "T_s": None if T_s is None else check_number("T_s", T_s, positive=True),
+        "tau_dm": None if tau_dm is None else check_number("tau_dm", tau_dm),
+        "theta_m": None if theta_m is None else check_number("theta_m", theta_m, below_one=True),
+        "b_o": None if b_o is None else check_number("b_o", b_o),
+        "v_bo": None if v_bo is None else check_number("v_bo", v_bo),
+    }
+
+
+def declare_link(
+    session: Session,
+    *,
+    vehicle_id: str,
+    T_s: float,
+    tau_dm: float,
+    theta_m: float,
+    b_o: float,
+    v_bo: float,
+    source: str,
+    observed_at: dt.datetime | None = None,
+    now: dt.datetime | None = None,
+) -> LinkStatistics:
+    """Append a declaration of ``vehicle_id``'s link and supersede the certificates that used the old one.
+
+    ``T_s`` (s, > 0), ``tau_dm`` (s), ``theta_m`` in ``[0, 1)``, ``b_o``
+    (m), ``v_bo`` (m/s) as in Assumption 2 of the paper; all required.
+    ``observed_at`` defaults to ``now``.
+    """
+    vehicle = get_vehicle(session, vehicle_id=vehicle_id)
+    values = _link_values(T_s, tau_dm, theta_m, b_o, v_bo)
+    for name, value in values.items():
+        if value is None:
+            raise DomainError(name, "is required in a declaration")
+    t = now_utc(now)
+    row = LinkStatistics(
+        vehicle_id=vehicle.id,
+        origin="declared",
+        observed_at=now_utc(observed_at, field="observed_at") if observed_at else t,
+        source=_check_source(source),
+        created_at=t,
+        **values,
+    )
+    session.add(row)
+    session.flush()
+    supersede_for_vehicle(
+        session,
+        vehicle_id=vehicle.id,
+        now=t,
+        reason=f"link of {vehicle.id} declared anew (link statistics {row.id})",
+        as_ownship=False,
+    )
+    return row
+
+
+def record_measured_link(
+    session: Session,
+    *,
+    vehicle_id: str,
+    source: str,
+    observed_at: dt.datetime,
+    T_s: float | None = None,
+    tau_dm: float | None = None,
+    theta_m: float | None = None,
+    b_o: float | None = None,
+    v_bo: float | None = None,
+    samples: int | None = None,
+    loss_rate: float | None = None,
+    delay_p50: float | None = None,
+    delay_p99: float | None = None,
+    delay_max: float | None = None,
+    interval_mean: float | None = None,
+    now: dt.datetime | None = None,
+) -> LinkStatistics:
+    """Append what the monitor measured of ``vehicle_id``'s link; supersedes nothing.
+
+    Fields it cannot measure stay ``None``.  ``samples`` is the number of
+    packets in the window, ``loss_rate`` the fraction lost in ``[0, 1]``,
+    delays and ``interval_mean`` in seconds.
+    """
+    vehicle = get_vehicle(session, vehicle_id=vehicle_id, include_deleted=True)
+    values = _link_values(T_s, tau_dm, theta_m, b_o, v_bo)
+    if samples is not None and (isinstance(samples, bool) or not isinstance(samples, int) or samples < 0):
+        raise DomainError("samples", f"must be an integer >= 0, got {samples!r}")
+    measured: dict[str, Any] = {"samples": samples}
+    for name, value in (
+        ("loss_rate", loss_rate),
+        ("delay_p50", delay_p50),
+        ("delay_p99", delay_p99),
+        ("delay_max", delay_max),
+        ("interval_mean", interval_mean),
+    ):
+        measured[name] = None if value is None else check_number(name, value)
+    if measured["loss_rate"] is not None and measured["loss_rate"] > 1:
+        raise DomainError("loss_rate", f"must be in [0, 1], got {loss_rate!r}")
+    row = LinkStatistics(
+        vehicle_id=vehicle.id,
+        origin="measured",
+        observed_at=now_utc(observed_at, field="observed_at"),
+        source=_check_source(source),
+        created_at=now_utc(now),
+        **values,
+        **measured,
+    )
+    session.add(row)
+    session.flush()
+    return row
+
+
+def current_declared_link(session: Session, *, vehicle_id: str) -> LinkStatistics | None:
+    """The latest declared row of ``vehicle_id``, or ``None`` if it never declared one."""
+    stmt = (
+        select(LinkStatistics)
+        .where(LinkStatistics.vehicle_id == vehicle_id, LinkStatistics.origin == "declared")
+        .order_by(LinkStatistics.id.desc())
+        .limit(1)
+    )
+    return session.scalars(stmt).first()
+
+
+def get_link(session: Session, *, link_id: int) -> LinkStatistics:
+    """One link-statistics row, or :class:`NotFoundError`."""
+    row = session.get(LinkStatistics, link_id)
+    if row is None:
+        raise NotFoundError("link statistics", link_id)
+    return row
+
+
+def list_links(
+    session: Session,
+    *,
+    vehicle_id: str,
+    origin: str | None = None,
+    offset: int = 0,
+    limit: int = 100,
+) -> tuple[list[LinkStatistics], int]:
+    """A page of ``vehicle_id``'s link history, newest first, and the total; :class:`NotFoundError` if unknown."""
+    get_vehicle(session, vehicle_id=vehicle_id, include_deleted=True)
+    stmt = select(LinkStatistics).where(LinkStatistics.vehicle_id == vehicle_id)
+    if origin is not None:
+        if origin not in LINK_ORIGINS:
+            raise DomainError("origin", f"must be one of {', '.join(LINK_ORIGINS)}, got {origin!r}")
+        stmt = stmt.where(LinkStatistics.origin == origin)
+    return paginate(session, stmt.order_by(LinkStatistics.id.desc()), offset=offset, limit=limit)

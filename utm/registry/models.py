@@ -1,0 +1,309 @@
+"""Registry tables: SQLAlchemy 2.x typed declarative models.
+
+One class per table, nothing else: API request/response models and wire
+messages live elsewhere and convert at their boundary.  The same models and
+the same Alembic revisions serve SQLite (embedded default) and PostgreSQL.
+
+Units are SI (m, s, m/s); the columns keep the paper's symbols (``r_m``,
+``l``, ``v_m``, ``b``, ``v_b``, ``r_o``, ``v_o``, ``T_s``, ``tau_dm``,
+``theta_m``, ``b_o``, ``v_bo``).  Times are timezone-aware UTC on the way in
+and on the way out (:class:`UTCDateTime`), on both back ends.
+
+Enumerations are strings checked by named CHECK constraints (portable, and
+Alembic migrations need no native ENUM types); domain ranges (``l > 0``,
+``0 <= theta_m < 1``, bounds ``>= 0``) are CHECK constraints too, as a last
+line behind the repositories' own validation.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from typing import Any, ClassVar
+
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    CheckConstraint,
+    DateTime,
+    Double,
+    ForeignKey,
+    Index,
+    Integer,
+    MetaData,
+    String,
+    Text,
+)
+from sqlalchemy.engine import Dialect
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+from sqlalchemy.types import TypeDecorator
+
+__all__ = [
+    "CERTIFICATE_STATUSES",
+    "LINK_ORIGINS",
+    "PHASES",
+    "ROLES",
+    "VEHICLE_KINDS",
+    "ApiKey",
+    "Base",
+    "Certificate",
+    "LinkStatistics",
+    "Operator",
+    "UTCDateTime",
+    "Vehicle",
+]
+
+ROLES = ("admin", "authority", "operator", "auditor")
+VEHICLE_KINDS = ("uav", "obstacle")
+LINK_ORIGINS = ("declared", "measured")
+PHASES = ("design", "flight")
+CERTIFICATE_STATUSES = ("valid", "superseded", "revoked")
+
+UAV_FIELDS = ("r_m", "l", "v_m", "b", "v_b")
+"""Parameters of a cooperative UAV (ownship model of the paper)."""
+OBSTACLE_FIELDS = ("r_o", "v_o")
+"""Parameters of a non-cooperative obstacle (balloon, aircraft)."""
+LINK_FIELDS = ("T_s", "tau_dm", "theta_m", "b_o", "v_bo")
+"""Link statistics of a broadcaster, as the ownship receives it (Assumption 2)."""
+
+# Stable constraint names: Alembic can diff and drop them on both back ends.
+NAMING_CONVENTION = {
+    "ix": "ix_%(column_0_label)s",
+    "uq": "uq_%(table_name)s_%(column_0_name)s",
+    "ck": "ck_%(table_name)s_%(constraint_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+
+
+class UTCDateTime(TypeDecorator[dt.datetime]):
+    """A timestamp that is timezone-aware UTC in Python on every back end.
+
+    PostgreSQL stores ``timestamptz``.  SQLite has no time type, so the value
+    is stored as naive UTC text (fixed width, so SQL comparisons still order
+    correctly) and given back its UTC zone on the way out.  Naive datetimes
+    are refused on the way in: a time without a zone is ambiguous.
+    """
+
+    impl = DateTime(timezone=True)
+    cache_ok = True
+
+    def process_bind_param(self, value: dt.datetime | None, dialect: Dialect) -> dt.datetime | None:
+        if value is None:
+            return None
+        if value.tzinfo is None or value.utcoffset() is None:
+            raise ValueError(f"naive datetime {value!r}: registry times must be timezone-aware")
+        value = value.astimezone(dt.UTC)
+        if dialect.name == "sqlite":
+            return value.replace(tzinfo=None)
+        return value
+
+    def process_result_value(self, value: dt.datetime | None, dialect: Dialect) -> dt.datetime | None:
+        if value is None:
+            return None
+        if value.tzinfo is None:
+            return value.replace(tzinfo=dt.UTC)
+        return value.astimezone(dt.UTC)
+
+
+def _in(column: str, values: tuple[str, ...]) -> str:
+    return f"{column} IN ({', '.join(repr(v) for v in values)})"
+
+
+def _nonneg(*columns: str) -> list[CheckConstraint]:
+    return [CheckConstraint(f"{c} IS NULL OR {c} >= 0", name=f"{c.lower()}_nonneg") for c in columns]
+
+
+class Base(DeclarativeBase):
+    """Declarative base with a naming convention for every constraint."""
+
+    metadata = MetaData(naming_convention=NAMING_CONVENTION)
+    type_annotation_map: ClassVar[dict[Any, Any]] = {
+        dt.datetime: UTCDateTime(),
+        dict[str, Any]: JSON(),
+        float: Double(),
+    }
+
+
+class Operator(Base):
+    """An organisation that operates vehicles and declares their links."""
+
+    __tablename__ = "operators"
+
+    id: Mapped[str] = mapped_column(String(64), primary_key=True)
+    name: Mapped[str] = mapped_column(String(200))
+    created_at: Mapped[dt.datetime]
+
+
+class ApiKey(Base):
+    """A bearer API key.  Only the SHA-256 of the secret is stored.
+
+    ``operator_id`` is set for (and only for) the ``operator`` role, whose
+    rights are limited to that operator's vehicles.
+    """
+
+    __tablename__ = "api_keys"
+    __table_args__ = (
+        CheckConstraint(_in("role", ROLES), name="role"),
+        CheckConstraint("(role = 'operator') = (operator_id IS NOT NULL)", name="operator_scope"),
+    )
+
+    id: Mapped[str] = mapped_column(String(64), primary_key=True)
+    key_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    role: Mapped[str] = mapped_column(String(16))
+    operator_id: Mapped[str | None] = mapped_column(ForeignKey("operators.id"), index=True)
+    label: Mapped[str] = mapped_column(String(200), default="")
+    created_at: Mapped[dt.datetime]
+    revoked_at: Mapped[dt.datetime | None]
+
+
+class Vehicle(Base):
+    """A broadcaster: a cooperative UAV or a non-cooperative obstacle.
+
+    ``id`` is the id the vehicle broadcasts.  A ``uav`` has ``r_m`` (m),
+    ``l`` (1/s), ``v_m`` (m/s), ``b`` (m), ``v_b`` (m/s); an ``obstacle``
+    has ``r_o`` (m) and ``v_o`` (m/s, bound on its filtered-position rate).
+    Parameters may be missing while a vehicle is being registered; certifying
+    it then fails with a :class:`~utm.errors.DomainError` naming the field.
+    Fields of the other kind are always NULL.
+
+    ``version`` starts at 1 and is bumped by every update (SQLAlchemy's
+    optimistic version counter, so concurrent writers conflict instead of
+    overwriting each other).  Deletion is soft (``deleted_at``): certificates
+    and audits keep pointing at the row, and its id is never reused.
+    """
+
+    __tablename__ = "vehicles"
+    __table_args__ = (
+        CheckConstraint(_in("kind", VEHICLE_KINDS), name="kind"),
+        CheckConstraint(
+            "kind = 'obstacle' OR (r_o IS NULL AND v_o IS NULL)",
+            name="uav_fields",
+        ),
+        CheckConstraint(
+            "kind = 'uav' OR (r_m IS NULL AND l IS NULL AND v_m IS NULL AND b IS NULL AND v_b IS NULL)",
+            name="obstacle_fields",
+        ),
+        CheckConstraint("l IS NULL OR l > 0", name="l_positive"),
+        CheckConstraint("version >= 1", name="version_positive"),
+        *_nonneg("r_m", "v_m", "b", "v_b", "r_o", "v_o"),
+    )
+
+    id: Mapped[str] = mapped_column(String(64), primary_key=True)
+    operator_id: Mapped[str] = mapped_column(ForeignKey("operators.id"), index=True)
+    kind: Mapped[str] = mapped_column(String(16))
+    r_m: Mapped[float | None]
+    l: Mapped[float | None]
+    v_m: Mapped[float | None]
+    b: Mapped[float | None]
+    v_b: Mapped[float | None]
+    r_o: Mapped[float | None]
+    v_o: Mapped[float | None]
+    created_at: Mapped[dt.datetime]
+    updated_at: Mapped[dt.datetime]
+    deleted_at: Mapped[dt.datetime | None]
+    version: Mapped[int] = mapped_column(Integer)
+
+    __mapper_args__ = {"version_id_col": version}  # noqa: RUF012 (SQLAlchemy reads it once)
+
+
+class LinkStatistics(Base):
+    """One row of a broadcaster's link history (append-only, never updated).
+
+    ``declared`` rows come from the operator and have every link field
+    (``T_s`` s, ``tau_dm`` s, ``theta_m``, ``b_o`` m, ``v_bo`` m/s); the
+    current declaration is the latest declared row (highest ``id``).
+    ``measured`` rows come from the conflict monitor; fields it cannot
+    measure are NULL, and it adds ``samples``, ``loss_rate``, delay quantiles
+    (s) and ``interval_mean`` (s).  ``observed_at`` is when the statistics
+    hold (end of the measuring window), ``created_at`` when the row was written.
+    """
+
+    __tablename__ = "link_statistics"
+    __table_args__ = (
+        CheckConstraint(_in("origin", LINK_ORIGINS), name="origin"),
+        CheckConstraint(
+            "origin = 'measured' OR (\"T_s\" IS NOT NULL AND tau_dm IS NOT NULL AND theta_m IS NOT NULL"
+            " AND b_o IS NOT NULL AND v_bo IS NOT NULL)",
+            name="declared_complete",
+        ),
+        CheckConstraint('"T_s" IS NULL OR "T_s" > 0', name="t_s_positive"),
+        CheckConstraint("theta_m IS NULL OR (theta_m >= 0 AND theta_m < 1)", name="theta_m_range"),
+        CheckConstraint("loss_rate IS NULL OR (loss_rate >= 0 AND loss_rate <= 1)", name="loss_rate_range"),
+        CheckConstraint("samples IS NULL OR samples >= 0", name="samples_nonneg"),
+        *_nonneg("tau_dm", "b_o", "v_bo", "delay_p50", "delay_p99", "delay_max", "interval_mean"),
+        Index("ix_link_statistics_vehicle_origin", "vehicle_id", "origin", "id"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    vehicle_id: Mapped[str] = mapped_column(ForeignKey("vehicles.id"))
+    origin: Mapped[str] = mapped_column(String(16))
+    T_s: Mapped[float | None]
+    tau_dm: Mapped[float | None]
+    theta_m: Mapped[float | None]
+    b_o: Mapped[float | None]
+    v_bo: Mapped[float | None]
+    samples: Mapped[int | None]
+    loss_rate: Mapped[float | None]
+    delay_p50: Mapped[float | None]
+    delay_p99: Mapped[float | None]
+    delay_max: Mapped[float | None]
+    interval_mean: Mapped[float | None]
+    observed_at: Mapped[dt.datetime]
+    source: Mapped[str] = mapped_column(String(200))
+    created_at: Mapped[dt.datetime]
+
+
+class Certificate(Base):
+    """The certified radius of one **directed** pair (ownship <- obstacle).
+
+    ``inputs`` snapshots every :class:`utm.core.RadiusInputs` field plus the
+    vehicle versions and the link-statistics row used; ``inputs_hash`` is
+    the SHA-256 of its canonical JSON.  ``r_v``, ``r_e``, ``r_s``,
+    ``r_s_plus_r_o`` (m), ``v_o`` (m/s, the obstacle rate used),
+    ``condition_iii`` and ``speed_margin`` (m/s) are what
+    :func:`utm.core.certify` returned.
+
+    ``status`` is stored: ``valid`` until the certificate is ``superseded``
+    (its inputs changed, or it was reissued) or ``revoked``.  Expiry is not
+    a stored status: a ``valid`` certificate is in force only while
+    ``now < expires_at``.  Rows are never deleted.
+    """
+
+    __tablename__ = "certificates"
+    __table_args__ = (
+        CheckConstraint(_in("phase", PHASES), name="phase"),
+        CheckConstraint(_in("status", CERTIFICATE_STATUSES), name="status"),
+        CheckConstraint("ownship_id <> obstacle_id", name="distinct_pair"),
+        CheckConstraint("expires_at > issued_at", name="expiry_after_issue"),
+        CheckConstraint("status <> 'superseded' OR superseded_at IS NOT NULL", name="superseded_at"),
+        CheckConstraint("status <> 'revoked' OR revoked_at IS NOT NULL", name="revoked_at"),
+        Index("ix_certificates_pair", "ownship_id", "obstacle_id", "issued_at"),
+        Index("ix_certificates_ownship_status", "ownship_id", "status"),
+        Index("ix_certificates_obstacle_status", "obstacle_id", "status"),
+    )
+
+    id: Mapped[str] = mapped_column(String(36), primary_key=True)
+    ownship_id: Mapped[str] = mapped_column(ForeignKey("vehicles.id"))
+    obstacle_id: Mapped[str] = mapped_column(ForeignKey("vehicles.id"))
+    phase: Mapped[str] = mapped_column(String(16))
+    inputs: Mapped[dict[str, Any]]
+    inputs_hash: Mapped[str] = mapped_column(String(64))
+    r_v: Mapped[float]
+    r_e: Mapped[float]
+    r_s: Mapped[float]
+    r_s_plus_r_o: Mapped[float]
+    v_o: Mapped[float]
+    condition_iii: Mapped[bool] = mapped_column(Boolean)
+    speed_margin: Mapped[float]
+    cooperative: Mapped[bool] = mapped_column(Boolean)
+    formula_name: Mapped[str] = mapped_column(String(100))
+    formula_version: Mapped[str] = mapped_column(String(32))
+    issued_at: Mapped[dt.datetime]
+    expires_at: Mapped[dt.datetime]
+    issued_by: Mapped[str] = mapped_column(String(64))
+    status: Mapped[str] = mapped_column(String(16), default="valid")
+    superseded_at: Mapped[dt.datetime | None]
+    superseded_reason: Mapped[str | None] = mapped_column(Text)
+    revoked_at: Mapped[dt.datetime | None]
+    revoked_reason: Mapped[str | None] = mapped_column(Text)
+    revoked_by: Mapped[str | None] = mapped_column(String(64))
