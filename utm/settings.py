@@ -26,13 +26,17 @@ class Settings(BaseSettings):
         description="SQLAlchemy URL of the registry; default: SQLite file <data_dir>/utm.sqlite3.",
     )
     # Zenoh and airspace (utm.transport builds the zenoh.Config from these; lists are JSON in the environment).
-    zenoh_mode: Literal["peer", "client", "router"] = Field("peer", description="Zenoh session mode.")
+    zenoh_mode: Literal["peer", "client", "router"] = Field(default="peer", description="Zenoh session mode.")
     zenoh_listen: list[str] = Field(default_factory=list, description='Endpoints to listen on, ["tcp/127.0.0.1:7447"].')
     zenoh_connect: list[str] = Field(default_factory=list, description="Endpoints to connect to (routers, peers).")
-    airspace: str = Field("default", pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$", description="Airspace key chunk.")
-    airspace_lat0: float = Field(47.3977, ge=-89.9, le=89.9, description="ENU origin WGS84 latitude (deg).")
-    airspace_lon0: float = Field(8.5456, ge=-180.0, le=180.0, description="ENU origin WGS84 longitude (deg).")
-    airspace_alt0: float = Field(488.0, ge=-500.0, le=100_000.0, description="ENU origin height above ellipsoid (m).")
+    airspace: str = Field(
+        default="default", pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$", description="Airspace key chunk."
+    )
+    airspace_lat0: float = Field(default=47.3977, ge=-89.9, le=89.9, description="ENU origin WGS84 latitude (deg).")
+    airspace_lon0: float = Field(default=8.5456, ge=-180.0, le=180.0, description="ENU origin WGS84 longitude (deg).")
+    airspace_alt0: float = Field(
+        default=488.0, ge=-500.0, le=100_000.0, description="ENU origin height above ellipsoid (m)."
+    )
 
     def resolved_database_url(self) -> str:
         """The registry URL: ``database_url`` or the embedded SQLite file."""

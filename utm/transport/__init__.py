@@ -1,0 +1,50 @@
+"""Transport: Zenoh session configuration and publish/subscribe of wire payloads.
+
+::
+
+    from utm.transport import open_session, ZenohBus, Delivery
+    with open_session(settings) as session:
+        bus = ZenohBus(session)
+        pub = bus.publisher(keys.state_key(airspace, "uav-1"), Delivery.MONITORED)
+        pub.put(encode(state))
+"""
+
+from __future__ import annotations
+
+from utm.transport.bus import (
+    DEFAULT_CAPACITY,
+    Bus,
+    Delivery,
+    InMemoryBus,
+    PayloadPublisher,
+    Received,
+    SampleQueue,
+    Subscription,
+    ZenohBus,
+    delivery_for_kind,
+)
+from utm.transport.zenoh_session import (
+    ZenohMode,
+    build_config,
+    config_from_settings,
+    load_config_file,
+    open_session,
+)
+
+__all__ = [
+    "DEFAULT_CAPACITY",
+    "Bus",
+    "Delivery",
+    "InMemoryBus",
+    "PayloadPublisher",
+    "Received",
+    "SampleQueue",
+    "Subscription",
+    "ZenohBus",
+    "ZenohMode",
+    "build_config",
+    "config_from_settings",
+    "delivery_for_kind",
+    "load_config_file",
+    "open_session",
+]

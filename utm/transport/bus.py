@@ -1,0 +1,244 @@
+"""Publish and subscribe wire payloads: a small interface, a Zenoh implementation and an in-memory twin.
+
+Delivery policy (congestion control) is chosen by what a key feeds:
+
+- :attr:`Delivery.MONITORED` -> ``CongestionControl.BLOCK``, reliable.  State,
+  batch, alert and link keys feed the monitor and the audit recorder.  A
+  sample dropped by our own transport would be indistinguishable from link
+  loss: it would be charged to the broadcaster's measured ``theta`` and
+  missing from the flight record.  Blocking the publisher instead keeps the
+  loss the monitor measures equal to the loss of the real link.
+- :attr:`Delivery.DISPLAY` -> ``CongestionControl.DROP``.  Acceptable only
+  where a late sample is worthless and no decision depends on it: live
+  display fan-out and the simulation's truth keys when published for
+  visualisation.  Blocking a simulator for a slow viewer would distort the
+  very timing (``T_s``, ``tau_d``) being tested.  A run whose truth must be
+  audited (minimum true distance) publishes truth as MONITORED instead.
+
+Receiving never blocks Zenoh: the subscriber callback only stamps the
+receive time, copies the payload and offers it to a bounded queue
+(:class:`SampleQueue`).  When the consumer falls behind, the newest samples
+are refused and *counted* (``dropped``), so overload is visible rather than
+silently stalling every subscriber of the session (which is what a full
+``zenoh.handlers.FifoChannel`` would do to Zenoh's thread).
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import queue
+import time
+from collections.abc import Callable
+from types import TracebackType
+from typing import Final, NamedTuple, Protocol, Self
+
+import zenoh
+
+__all__ = [
+    "DEFAULT_CAPACITY",
+    "Bus",
+    "Delivery",
+    "InMemoryBus",
+    "PayloadPublisher",
+    "Received",
+    "SampleQueue",
+    "Subscription",
+    "ZenohBus",
+    "delivery_for_kind",
+]
+
+logger = logging.getLogger(__name__)
+
+DEFAULT_CAPACITY: Final = 65_536
+"""Samples a subscription buffers before it refuses (and counts) new ones."""
+
+
+class Delivery(enum.Enum):
+    """What a publisher's samples feed; decides congestion control (see module docstring)."""
+
+    MONITORED = "monitored"
+    DISPLAY = "display"
+
+
+def delivery_for_kind(kind: str) -> Delivery:
+    """Default delivery per key kind of :mod:`utm.wire.keys`: everything MONITORED except ``truth``."""
+    return Delivery.DISPLAY if kind == "truth" else Delivery.MONITORED
+
+
+class Received(NamedTuple):
+    """One received sample: its key, its payload bytes, and the receive time (ns since the Unix epoch, UTC)."""
+
+    key: str
+    payload: bytes
+    received_at_ns: int
+
+
+class SampleQueue:
+    """A bounded hand-off from a transport thread to one consumer; never blocks the producer."""
+
+    def __init__(self, capacity: int = DEFAULT_CAPACITY) -> None:
+        if capacity < 1:
+            raise ValueError("capacity must be >= 1")
+        self._queue: queue.Queue[Received] = queue.Queue(maxsize=capacity)
+        self.capacity = capacity
+        self.dropped = 0
+        """Samples refused because the queue was full (read by the consumer's metrics)."""
+
+    def offer(self, item: Received) -> bool:
+        """Enqueue ``item`` or count it as dropped; returns whether it was taken."""
+        try:
+            self._queue.put_nowait(item)
+        except queue.Full:
+            self.dropped += 1
+            if self.dropped in (1, 10, 100) or self.dropped % 1000 == 0:
+                logger.warning("subscriber queue full (capacity %d): %d samples dropped", self.capacity, self.dropped)
+            return False
+        return True
+
+    def get(self, timeout: float | None = None) -> Received | None:
+        """The next sample, waiting up to ``timeout`` s (``None``: forever); ``None`` on timeout."""
+        try:
+            return self._queue.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+    def drain(self, max_items: int | None = None) -> list[Received]:
+        """Every sample waiting now (at most ``max_items``), without waiting."""
+        out: list[Received] = []
+        while max_items is None or len(out) < max_items:
+            try:
+                out.append(self._queue.get_nowait())
+            except queue.Empty:
+                break
+        return out
+
+    def __len__(self) -> int:
+        return self._queue.qsize()
+
+
+class PayloadPublisher(Protocol):
+    """Puts encoded payloads on one key."""
+
+    key: str
+
+    def put(self, payload: bytes) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class Subscription:
+    """A live subscription: read it like a :class:`SampleQueue`; close it (or use ``with``) to undeclare."""
+
+    def __init__(self, key_expr: str, samples: SampleQueue, undeclare: Callable[[], None]) -> None:
+        self.key_expr = key_expr
+        self.samples = samples
+        self._undeclare: Callable[[], None] | None = undeclare
+
+    @property
+    def dropped(self) -> int:
+        return self.samples.dropped
+
+    def get(self, timeout: float | None = None) -> Received | None:
+        return self.samples.get(timeout)
+
+    def drain(self, max_items: int | None = None) -> list[Received]:
+        return self.samples.drain(max_items)
+
+    def close(self) -> None:
+        if self._undeclare is not None:
+            undeclare, self._undeclare = self._undeclare, None
+            undeclare()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+
+class Bus(Protocol):
+    """The transport interface the simulator, monitor and recorder use."""
+
+    def publisher(self, key: str, delivery: Delivery = Delivery.MONITORED) -> PayloadPublisher: ...
+
+    def subscribe(self, key_expr: str, *, capacity: int = DEFAULT_CAPACITY) -> Subscription: ...
+
+
+_CONGESTION: Final = {Delivery.MONITORED: zenoh.CongestionControl.BLOCK, Delivery.DISPLAY: zenoh.CongestionControl.DROP}
+
+
+class _ZenohPublisher:
+    def __init__(self, session: zenoh.Session, key: str, delivery: Delivery) -> None:
+        self.key = key
+        self._pub = session.declare_publisher(
+            key,
+            encoding=zenoh.Encoding.APPLICATION_JSON,
+            congestion_control=_CONGESTION[delivery],
+            reliability=zenoh.Reliability.RELIABLE,
+        )
+
+    def put(self, payload: bytes) -> None:
+        self._pub.put(payload)
+
+    def close(self) -> None:
+        self._pub.undeclare()  # type: ignore[no-untyped-call]  # untyped in zenoh stubs
+
+
+class ZenohBus:
+    """:class:`Bus` over an open Zenoh session (which the caller owns and closes)."""
+
+    def __init__(self, session: zenoh.Session) -> None:
+        self.session = session
+
+    def publisher(self, key: str, delivery: Delivery = Delivery.MONITORED) -> PayloadPublisher:
+        return _ZenohPublisher(self.session, key, delivery)
+
+    def subscribe(self, key_expr: str, *, capacity: int = DEFAULT_CAPACITY) -> Subscription:
+        samples = SampleQueue(capacity)
+        put = zenoh.SampleKind.PUT
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            # Runs on a Zenoh-owned thread: stamp, copy, hand over; nothing that can block.
+            if sample.kind == put:
+                samples.offer(Received(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+
+        subscriber = self.session.declare_subscriber(key_expr, on_sample)
+        return Subscription(key_expr, samples, subscriber.undeclare)
+
+
+class _MemoryPublisher:
+    def __init__(self, bus: InMemoryBus, key: str) -> None:
+        self.key = key
+        self._bus = bus
+        self._key_expr = zenoh.KeyExpr(key)
+
+    def put(self, payload: bytes) -> None:
+        self._bus._deliver(self._key_expr, self.key, bytes(payload))
+
+    def close(self) -> None:
+        pass
+
+
+class InMemoryBus:
+    """In-process :class:`Bus` for unit tests: synchronous delivery, Zenoh's own key-expression matching."""
+
+    def __init__(self, clock_ns: Callable[[], int] = time.time_ns) -> None:
+        self._subs: list[tuple[zenoh.KeyExpr, SampleQueue]] = []
+        self._clock_ns = clock_ns
+
+    def publisher(self, key: str, delivery: Delivery = Delivery.MONITORED) -> PayloadPublisher:
+        return _MemoryPublisher(self, key)
+
+    def subscribe(self, key_expr: str, *, capacity: int = DEFAULT_CAPACITY) -> Subscription:
+        entry = (zenoh.KeyExpr(key_expr), SampleQueue(capacity))
+        self._subs.append(entry)
+        return Subscription(key_expr, entry[1], lambda: self._subs.remove(entry))
+
+    def _deliver(self, key_expr: zenoh.KeyExpr, key: str, payload: bytes) -> None:
+        now = self._clock_ns()
+        for pattern, samples in list(self._subs):
+            if pattern.intersects(key_expr):
+                samples.offer(Received(key, payload, now))
