@@ -1,0 +1,214 @@
+"""One MCAP audit file: channels with schemas, metadata, the Foxglove scene, flush and finish.
+
+:class:`LogFile` is single-threaded and knows nothing of queues, threads or
+rotation (that is :mod:`utm.audit.recorder`); it writes to any binary
+stream, so tests use a ``BytesIO``.
+
+Metadata records (MCAP ``Metadata``, string to string):
+
+- ``utm.recording`` at file start: service and version, airspace and its ENU
+  origin, radius formula name/version, the time conventions, the file's
+  index in a rotated series and the previous file's name;
+- ``utm.registry`` at file start: the registry snapshot (``vehicles``,
+  ``links``, ``certificates`` in force), each a JSON document;
+- ``utm.recording_end`` just before the summary: messages written to this
+  file, drops so far, the next file's name.  A file cut by a crash lacks it.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import IO, Any, Final
+
+import msgspec
+from mcap.writer import CompressionType, IndexType, Writer
+
+import utm
+from utm.audit import topics
+from utm.audit.channels import RAW_ENCODING, schema_for_kind
+from utm.audit.foxglove import RadiusBook, SceneBuilder
+from utm.audit.records import CertificateEvent, RecorderStatus
+from utm.core import FORMULA_NAME, FORMULA_VERSION
+from utm.wire.geodesy import EnuFrame
+
+__all__ = ["META_END", "META_RECORDING", "META_REGISTRY", "PROFILE", "FileInfo", "LogFile"]
+
+log = logging.getLogger(__name__)
+
+PROFILE: Final = ""  # no well-known MCAP profile fits JSON-Schema channels; the empty profile is the spec's default
+META_RECORDING: Final = "utm.recording"
+META_REGISTRY: Final = "utm.registry"
+META_END: Final = "utm.recording_end"
+LIBRARY: Final = f"utm {utm.__version__} (python mcap)"
+
+_SCENE_KINDS: Final = frozenset({"state", "batch"})
+
+
+@dataclass(frozen=True, slots=True)
+class FileInfo:
+    """Facts written into ``utm.recording``.  Times are ns since the Unix epoch (UTC)."""
+
+    airspace: str
+    started_at_ns: int
+    frame: EnuFrame | None = None
+    file_index: int = 0
+    previous_file: str = ""
+    flush_interval_s: float = 1.0
+    service_version: str = utm.__version__
+    extra: Mapping[str, str] = field(default_factory=dict)
+
+    def metadata(self) -> dict[str, str]:
+        """The ``utm.recording`` record, all values strings (MCAP metadata is ``map<string, string>``)."""
+        origin = (
+            {"lat0": self.frame.lat0, "lon0": self.frame.lon0, "alt0": self.frame.alt0}
+            if self.frame is not None
+            else None
+        )
+        return {
+            "service": "utm",
+            "service_version": self.service_version,
+            "airspace": self.airspace,
+            "enu_origin": json.dumps(origin),
+            "scene_frame_id": "enu",
+            "formula_name": FORMULA_NAME,
+            "formula_version": FORMULA_VERSION,
+            "started_at_ns": str(self.started_at_ns),
+            "file_index": str(self.file_index),
+            "previous_file": self.previous_file,
+            "flush_interval_s": repr(self.flush_interval_s),
+            "log_time": "receive time at the recorder host, ns since the Unix epoch (UTC)",
+            "publish_time": "sender's time stamp (send_time_ns, eval_time_ns, measured_at_ns ...), ns UTC",
+            "clock_assumption": "delay = log_time - publish_time assumes sender and recorder clocks are synchronised",
+            **dict(self.extra),
+        }
+
+
+class LogFile:
+    """Writes one MCAP file: zstd chunks of ``chunk_size`` bytes (uncompressed), every index, a summary.
+
+    ``frame`` enables the Foxglove scene channel at ``scene_period_ns``
+    (``None`` disables it).  ``radii`` is shared across rotated files so the
+    scene keeps what earlier certificate events said.
+    """
+
+    def __init__(
+        self,
+        stream: IO[bytes],
+        info: FileInfo,
+        *,
+        registry_snapshot: Mapping[str, Any] | None = None,
+        chunk_size: int = 1 << 20,
+        scene_period_ns: int | None = 100_000_000,
+        radii: RadiusBook | None = None,
+    ) -> None:
+        self.info = info
+        self._stream = stream
+        self._writer = Writer(
+            stream,
+            chunk_size=chunk_size,
+            compression=CompressionType.ZSTD,
+            index_types=IndexType.ALL,
+            use_chunking=True,
+        )
+        self._writer.start(profile=PROFILE, library=LIBRARY)
+        self._channels: dict[str, tuple[int, str | None]] = {}
+        self._schemas: dict[str, int] = {}
+        self._sequence: dict[int, int] = {}
+        self.written = 0
+        self.radii = radii if radii is not None else RadiusBook()
+        self._scene: SceneBuilder | None = None
+        self._scene_topic = ""
+        if info.frame is not None and scene_period_ns:
+            self._scene = SceneBuilder(info.frame, self.radii, period_ns=scene_period_ns)
+            self._scene_topic = topics.audit_topic(info.airspace, topics.SCENE)
+        self._writer.add_metadata(META_RECORDING, info.metadata())
+        snap = registry_snapshot if registry_snapshot is not None else {}
+        self._writer.add_metadata(META_REGISTRY, _snapshot_metadata(snap))
+        self._finished = False
+
+    # -- writing -----------------------------------------------------------------
+
+    def write(self, topic: str, payload: bytes, log_time_ns: int, publish_time_ns: int) -> None:
+        """Append one message on ``topic`` (a channel is registered the first time a topic is seen)."""
+        entry = self._channels.get(topic)
+        if entry is None:
+            entry = self._register(topic)
+        channel_id, scene_kind = entry
+        seq = self._sequence[channel_id] = (self._sequence[channel_id] + 1) & 0xFFFFFFFF
+        self._writer.add_message(channel_id, log_time_ns, payload, publish_time_ns, seq)
+        self.written += 1
+        scene = self._scene
+        if scene is not None:
+            if scene_kind is not None:
+                scene.observe(scene_kind, topic, payload)
+            if scene.due(log_time_ns):
+                self.write(self._scene_topic, scene.render(log_time_ns), log_time_ns, log_time_ns)
+
+    def write_certificate(self, event: CertificateEvent, log_time_ns: int) -> None:
+        """Record a certificate event and let the scene know the new radii."""
+        self.radii.certificate(
+            event=event.event,
+            certificate_id=event.certificate_id,
+            ownship_id=event.ownship_id,
+            r_s=event.r_s,
+            r_m=event.r_m,
+        )
+        topic = topics.audit_topic(self.info.airspace, topics.CERTIFICATES)
+        self.write(topic, msgspec.json.encode(event), log_time_ns, event.at_ns)
+
+    def write_status(self, status: RecorderStatus) -> None:
+        """Record the recorder's heartbeat."""
+        topic = topics.audit_topic(self.info.airspace, topics.RECORDER)
+        self.write(topic, msgspec.json.encode(status), status.at_ns, status.at_ns)
+
+    def flush(self) -> None:
+        """Close the chunk in progress and push it to the stream (the caller fsyncs)."""
+        self._writer.flush()  # type: ignore[no-untyped-call]
+
+    def tell(self) -> int:
+        """Bytes written to the stream so far."""
+        return self._stream.tell()
+
+    def finish(self, end_metadata: Mapping[str, str] | None = None) -> None:
+        """Write ``utm.recording_end``, the summary and the footer.  Idempotent; does not close the stream."""
+        if self._finished:
+            return
+        self._finished = True
+        self._writer.flush()  # type: ignore[no-untyped-call]
+        meta = {"written": str(self.written), **dict(end_metadata or {})}
+        self._writer.add_metadata(META_END, meta)
+        self._writer.finish()  # type: ignore[no-untyped-call]
+        self._stream.flush()
+
+    # -- internals ---------------------------------------------------------------
+
+    def _register(self, topic: str) -> tuple[int, str | None]:
+        kind = topics.kind_of(topic)
+        schema = schema_for_kind(kind)
+        if schema is None:
+            log.warning("recording %r outside the key space on a raw channel without schema", topic)
+            channel_id = self._writer.register_channel(topic, RAW_ENCODING, 0)
+        else:
+            schema_id = self._schemas.get(schema.name)
+            if schema_id is None:
+                schema_id = self._writer.register_schema(schema.name, schema.encoding, schema.data)
+                self._schemas[schema.name] = schema_id
+            channel_id = self._writer.register_channel(topic, schema.message_encoding, schema_id)
+        self._sequence[channel_id] = 0
+        entry = (channel_id, kind if kind in _SCENE_KINDS else None)
+        self._channels[topic] = entry
+        return entry
+
+
+def _snapshot_metadata(snapshot: Mapping[str, Any]) -> dict[str, str]:
+    out = {name: json.dumps(snapshot.get(name, []), sort_keys=True, default=str) for name in _SNAPSHOT_PARTS}
+    for name, value in snapshot.items():
+        if name not in out:
+            out[name] = value if isinstance(value, str) else json.dumps(value, sort_keys=True, default=str)
+    return out
+
+
+_SNAPSHOT_PARTS: Final = ("vehicles", "links", "certificates")

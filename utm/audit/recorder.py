@@ -1,0 +1,381 @@
+"""The audit recorder: a bounded queue in front of a writer thread that owns the MCAP files.
+
+Producers (Zenoh callbacks, the monitor's hooks) call :meth:`Recorder.record`,
+which never blocks: it appends to an in-memory queue or, when the queue
+holds ``queue_max`` items (the disk is slower than the traffic), counts a
+drop and returns ``False``.  Drops are reported by :meth:`Recorder.stats`,
+in every heartbeat (``audit/recorder`` channel) and in each file's
+``utm.recording_end`` metadata.
+
+The writer thread drains the queue into the current :class:`LogFile`, and
+every ``flush_interval_s`` closes the chunk in progress, writes it and
+``fsync``\\s the file: a ``kill -9`` loses at most that interval (plus what
+was still queued).  ``utm audit recover`` makes a cut file whole again.
+Files rotate when they pass ``rotate_bytes`` or ``rotate_interval_s``; each
+new file starts with the metadata and a fresh registry snapshot.
+"""
+
+from __future__ import annotations
+
+import collections
+import datetime as dt
+import logging
+import os
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any, Final
+
+import msgspec
+
+from utm.audit import topics
+from utm.audit.foxglove import RadiusBook
+from utm.audit.logfile import FileInfo, LogFile
+from utm.audit.records import CertificateEvent, RecorderStatus
+from utm.errors import DomainError
+from utm.wire import Alert, LinkReport, Rejection, encode, keys
+from utm.wire.geodesy import EnuFrame
+
+__all__ = ["RecordSink", "Recorder", "RecorderConfig", "RecorderStats"]
+
+log = logging.getLogger(__name__)
+
+_DRAIN_BATCH: Final = 4096
+
+
+class RecordSink:
+    """The recorder's input, as the monitor and the Zenoh feed see it.
+
+    ``record(topic, payload_bytes, log_time_ns, publish_time_ns) -> bool``:
+    ``topic`` is the key expression it arrived on, ``payload_bytes`` exactly
+    as received, ``log_time_ns`` the receive time and ``publish_time_ns``
+    the sender's time stamp (ns since the Unix epoch, UTC).  Returns ``False``
+    when the message had to be dropped.  Never blocks.
+    """
+
+    def record(self, topic: str, payload: bytes, log_time_ns: int, publish_time_ns: int) -> bool:
+        raise NotImplementedError
+
+
+@dataclass(frozen=True, slots=True)
+class RecorderConfig:
+    """Where and how to record.  Sizes in bytes, intervals in seconds.
+
+    ``frame`` is the airspace's ENU frame (written in the metadata and used
+    by the Foxglove scene, at ``scene_rate_hz``; 0 disables the scene).
+    """
+
+    out_dir: Path
+    airspace: str
+    frame: EnuFrame | None = None
+    flush_interval_s: float = 1.0
+    chunk_size: int = 1 << 20
+    rotate_bytes: int = 512 << 20
+    rotate_interval_s: float = 3600.0
+    queue_max: int = 1_000_000
+    scene_rate_hz: float = 10.0
+    file_prefix: str = "utm"
+    fsync: bool = True
+
+    def __post_init__(self) -> None:
+        keys.check_chunk("airspace", self.airspace)
+        keys.check_chunk("file_prefix", self.file_prefix)
+        for name, value in (
+            ("flush_interval_s", self.flush_interval_s),
+            ("rotate_interval_s", self.rotate_interval_s),
+        ):
+            if not value > 0:
+                raise DomainError(name, f"must be > 0 s, got {value!r}")
+        for name, ivalue in (("chunk_size", self.chunk_size), ("rotate_bytes", self.rotate_bytes)):
+            if ivalue < 1024:
+                raise DomainError(name, f"must be >= 1024 bytes, got {ivalue!r}")
+        if self.queue_max < 1:
+            raise DomainError("queue_max", f"must be >= 1, got {self.queue_max!r}")
+        if self.scene_rate_hz < 0:
+            raise DomainError("scene_rate_hz", f"must be >= 0, got {self.scene_rate_hz!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class RecorderStats:
+    """Counters since start: messages ``written`` to a chunk, ``dropped`` (queue full or stopped), ``queued``."""
+
+    written: int
+    dropped: int
+    queued: int
+    files: tuple[Path, ...]
+    failed: str | None
+
+
+class Recorder(RecordSink):
+    """Records everything handed to :meth:`record` into rotating MCAP files under ``config.out_dir``.
+
+    ``snapshot`` returns the registry snapshot (``{"vehicles": [...],
+    "links": [...], "certificates": [...]}``) written at each file start; it
+    is called on the writer thread.  Without it, the certificates in force
+    are the ones seen as certificate events so far.  ``clock_ns`` is the
+    recorder's wall clock (ns UTC), used for heartbeats and file names.
+    Use as a context manager, or call :meth:`start` and :meth:`stop`.
+    """
+
+    def __init__(
+        self,
+        config: RecorderConfig,
+        *,
+        snapshot: Callable[[], Mapping[str, Any]] | None = None,
+        clock_ns: Callable[[], int] = time.time_ns,
+        extra_metadata: Mapping[str, str] | None = None,
+    ) -> None:
+        self.config = config
+        self._snapshot = snapshot
+        self._clock_ns = clock_ns
+        self._extra = dict(extra_metadata or {})
+        self._queue: collections.deque[tuple[str, bytes, int, int]] = collections.deque()
+        self._queue_max = config.queue_max
+        self._accepting = False
+        self._drop_lock = threading.Lock()
+        self._dropped = 0
+        self._written = 0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._files: list[Path] = []
+        self._failed: str | None = None
+        self._radii = RadiusBook()
+        self._in_force: dict[str, dict[str, Any]] = {}
+        self._cert_topic = topics.audit_topic(config.airspace, topics.CERTIFICATES)
+        self._rejection_topic = topics.audit_topic(config.airspace, topics.REJECTIONS)
+        self._file: LogFile | None = None
+        self._stream: IO[bytes] | None = None
+        self._thread_cpu_s = 0.0
+
+    # -- producer side (any thread, never blocks) ----------------------------------
+
+    def record(self, topic: str, payload: bytes, log_time_ns: int, publish_time_ns: int) -> bool:
+        """Queue one message; ``False`` (and a counted drop) if the queue is full or the recorder stopped."""
+        if not self._accepting or len(self._queue) >= self._queue_max:
+            with self._drop_lock:
+                self._dropped += 1
+            return False
+        self._queue.append((topic, payload, log_time_ns, publish_time_ns))
+        return True
+
+    def record_alert(self, alert: Alert, log_time_ns: int | None = None) -> bool:
+        """Record an alert on its own key (``.../alerts/<ownship>/<obstacle>``); publish time = ``eval_time_ns``."""
+        topic = keys.alert_key(self.config.airspace, alert.ownship_id, alert.obstacle_id)
+        now = self._clock_ns() if log_time_ns is None else log_time_ns
+        return self.record(topic, encode(alert, validate=False), now, alert.eval_time_ns)
+
+    def record_link_report(self, report: LinkReport, log_time_ns: int | None = None) -> bool:
+        """Record a measured link report on ``.../links/<vehicle_id>``; publish time = ``measured_at_ns``."""
+        topic = keys.link_key(self.config.airspace, report.vehicle_id)
+        now = self._clock_ns() if log_time_ns is None else log_time_ns
+        return self.record(topic, encode(report, validate=False), now, report.measured_at_ns)
+
+    def record_rejection(self, rejection: Rejection, log_time_ns: int | None = None) -> bool:
+        """Record a refused input (what and why) on ``.../audit/rejections``."""
+        now = self._clock_ns() if log_time_ns is None else log_time_ns
+        return self.record(self._rejection_topic, encode(rejection, validate=False), now, rejection.received_at_ns)
+
+    def record_certificate(self, event: CertificateEvent, log_time_ns: int | None = None) -> bool:
+        """Record a certificate issued/superseded/revoked on ``.../audit/certificates``."""
+        now = self._clock_ns() if log_time_ns is None else log_time_ns
+        return self.record(self._cert_topic, msgspec.json.encode(event), now, event.at_ns)
+
+    # -- lifecycle -----------------------------------------------------------------
+
+    def start(self) -> None:
+        """Open the first file and start the writer thread."""
+        if self._thread is not None:
+            raise RuntimeError("recorder already started")
+        self.config.out_dir.mkdir(parents=True, exist_ok=True)
+        self._open(previous="")
+        self._accepting = True
+        self._thread = threading.Thread(target=self._run, name="utm-audit-writer", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout_s: float = 30.0) -> RecorderStats:
+        """Stop accepting, write what is queued, finish the file (summary, footer) and join the thread."""
+        self._accepting = False
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+            if self._thread.is_alive():
+                log.error("audit writer did not stop within %.1f s", timeout_s)
+        return self.stats()
+
+    def __enter__(self) -> Recorder:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def stats(self) -> RecorderStats:
+        """Current counters (safe from any thread)."""
+        return RecorderStats(
+            written=self._written,
+            dropped=self._dropped,
+            queued=len(self._queue),
+            files=tuple(self._files),
+            failed=self._failed,
+        )
+
+    @property
+    def writer_cpu_s(self) -> float:
+        """CPU time (s) the writer thread has used so far, updated at each flush and at stop."""
+        return self._thread_cpu_s
+
+    # -- writer thread ---------------------------------------------------------------
+
+    def _run(self) -> None:
+        cfg = self.config
+        next_flush = time.monotonic() + cfg.flush_interval_s
+        opened = time.monotonic()
+        try:
+            while True:
+                n = self._drain()
+                now = time.monotonic()
+                if now >= next_flush:
+                    self._flush()
+                    next_flush = now + cfg.flush_interval_s
+                    assert self._file is not None
+                    if self._file.tell() >= cfg.rotate_bytes or now - opened >= cfg.rotate_interval_s:
+                        self._rotate()
+                        opened = time.monotonic()
+                if self._stop.is_set() and not self._queue:
+                    break
+                if n == 0:
+                    self._stop.wait(min(0.01, max(0.0, next_flush - now)))
+            self._close(next_file="")
+        except Exception as exc:  # the monitor must keep running; the failure is reported, not raised
+            self._accepting = False
+            self._failed = f"{type(exc).__name__}: {exc}"
+            log.exception("audit recorder failed; recording stopped")
+            self._abandon()
+        finally:
+            self._thread_cpu_s = time.thread_time()
+
+    def _drain(self) -> int:
+        q = self._queue
+        assert self._file is not None
+        f = self._file
+        write = f.write
+        n = 0
+        try:
+            while n < _DRAIN_BATCH:
+                topic, payload, log_ns, pub_ns = q.popleft()
+                if topic == self._cert_topic:
+                    self._apply_certificate(payload)
+                write(topic, payload, log_ns, pub_ns)
+                n += 1
+        except IndexError:
+            pass
+        self._written += n
+        if n and f.tell() >= self.config.rotate_bytes:
+            self._flush()
+            self._rotate()
+        return n
+
+    def _apply_certificate(self, payload: bytes) -> None:
+        try:
+            event = msgspec.json.decode(payload, type=CertificateEvent)
+        except msgspec.ValidationError:
+            log.warning("certificate event that does not match its schema recorded as is")
+            return
+        self._radii.certificate(
+            event=event.event,
+            certificate_id=event.certificate_id,
+            ownship_id=event.ownship_id,
+            r_s=event.r_s,
+            r_m=event.r_m,
+        )
+        if event.event == "issued":
+            self._in_force[event.certificate_id] = msgspec.to_builtins(event)
+        else:
+            self._in_force.pop(event.certificate_id, None)
+
+    def _flush(self) -> None:
+        assert self._file is not None and self._stream is not None
+        self._file.write_status(self._status())
+        self._file.flush()
+        self._stream.flush()
+        if self.config.fsync:
+            os.fsync(self._stream.fileno())
+        self._thread_cpu_s = time.thread_time()
+
+    def _status(self) -> RecorderStatus:
+        return RecorderStatus(
+            at_ns=self._clock_ns(),
+            file_index=len(self._files) - 1,
+            written=self._written,
+            dropped=self._dropped,
+            queued=len(self._queue),
+            flush_interval_s=self.config.flush_interval_s,
+        )
+
+    def _file_name(self, index: int) -> Path:
+        stamp = dt.datetime.fromtimestamp(self._clock_ns() / 1e9, tz=dt.UTC).strftime("%Y%m%dT%H%M%S.%fZ")
+        return self.config.out_dir / f"{self.config.file_prefix}-{self.config.airspace}-{stamp}-{index:04d}.mcap"
+
+    def _open(self, previous: str, path: Path | None = None) -> None:
+        cfg = self.config
+        index = len(self._files)
+        path = path if path is not None else self._file_name(index)
+        snapshot = self._take_snapshot()
+        stream = open(path, "xb")  # noqa: SIM115 - closed in _close/_abandon, across calls
+        info = FileInfo(
+            airspace=cfg.airspace,
+            started_at_ns=self._clock_ns(),
+            frame=cfg.frame,
+            file_index=index,
+            previous_file=previous,
+            flush_interval_s=cfg.flush_interval_s,
+            extra=self._extra,
+        )
+        scene_period = int(1e9 / cfg.scene_rate_hz) if cfg.scene_rate_hz > 0 else None
+        self._file = LogFile(
+            stream,
+            info,
+            registry_snapshot=snapshot,
+            chunk_size=cfg.chunk_size,
+            scene_period_ns=scene_period,
+            radii=self._radii,
+        )
+        self._stream = stream
+        self._files.append(path)
+        log.info("recording to %s", path)
+
+    def _take_snapshot(self) -> Mapping[str, Any]:
+        if self._snapshot is None:
+            return {"certificates": list(self._in_force.values()), "source": "certificate events seen by the recorder"}
+        try:
+            return self._snapshot()
+        except Exception as exc:  # a registry outage must not stop recording; say so in the file
+            log.exception("registry snapshot failed")
+            return {"error": f"{type(exc).__name__}: {exc}"}
+
+    def _rotate(self) -> None:
+        old = self._files[-1]
+        nxt = self._file_name(len(self._files))
+        self._close(next_file=nxt.name)
+        self._open(previous=old.name, path=nxt)
+
+    def _close(self, next_file: str) -> None:
+        assert self._file is not None and self._stream is not None
+        self._file.write_status(self._status())
+        self._file.finish({"dropped_total": str(self._dropped), "next_file": next_file})
+        if self.config.fsync:
+            os.fsync(self._stream.fileno())
+        self._stream.close()
+        self._file = None
+        self._stream = None
+
+    def _abandon(self) -> None:
+        if self._stream is not None:
+            try:
+                self._stream.close()
+            except OSError:
+                log.exception("closing the failed audit file")
+            self._stream = None
+            self._file = None
