@@ -1,0 +1,98 @@
+"""The app factory: :func:`create_app` builds the FastAPI application; nothing runs at import.
+
+The lifespan opens the registry (engine, session factory), migrates the
+embedded SQLite default to head, then enters every :class:`Component` in
+order (the monitor, the recorder, ...) and leaves them in reverse order
+before disposing of the engine.  Components can add routers and health
+checks, so the whole embedded service shares one lifespan and one port.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator, Callable, Sequence
+from contextlib import AbstractAsyncContextManager, AsyncExitStack, asynccontextmanager
+from dataclasses import dataclass, field
+
+from fastapi import APIRouter, FastAPI
+
+import utm
+from utm.api.auth import PRINCIPAL_CACHE_TTL_S, PrincipalCache
+from utm.api.problems import install_problem_handlers
+from utm.api.routes import ROUTERS
+from utm.api.state import Services
+from utm.registry.db import create_engine_for, session_factory, upgrade_to_head
+from utm.settings import Settings
+
+__all__ = ["Component", "create_app"]
+
+logger = logging.getLogger(__name__)
+
+ComponentLifespan = Callable[[FastAPI], AbstractAsyncContextManager[None]]
+
+
+@dataclass(frozen=True)
+class Component:
+    """A part of the service that joins the API's lifespan.
+
+    ``lifespan(app)`` is entered after the registry is open (``app.state.services``
+    is set, so the component can read the registry and register a health check in
+    ``app.state.services.health_checks``) and left before it closes.  ``routers``
+    are included when the app is built, so they appear in the OpenAPI document.
+    """
+
+    name: str
+    lifespan: ComponentLifespan | None = None
+    routers: Sequence[APIRouter] = field(default_factory=tuple)
+
+
+def create_app(
+    settings: Settings,
+    *,
+    components: Sequence[Component] = (),
+    principal_cache_ttl: float = PRINCIPAL_CACHE_TTL_S,
+) -> FastAPI:
+    """Build the API for ``settings``.  The registry opens when the app starts, not here.
+
+    Parameters
+    ----------
+    settings : the one settings object (``UTM_*`` environment variables).
+    components : more parts of the service that share the lifespan, in start order.
+    principal_cache_ttl : how long an authenticated key is remembered (s); 0 disables the cache.
+    """
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        url = settings.resolved_database_url()
+        engine = create_engine_for(url)
+        try:
+            if settings.database_url is None:
+                # The embedded default owns its SQLite file: bring it to the newest schema.
+                upgrade_to_head(engine)
+            app.state.services = Services(
+                engine=engine,
+                sessions=session_factory(engine),
+                principals=PrincipalCache(ttl=principal_cache_ttl),
+            )
+            async with AsyncExitStack() as stack:
+                for component in components:
+                    if component.lifespan is not None:
+                        logger.info("starting %s", component.name)
+                        await stack.enter_async_context(component.lifespan(app))
+                yield
+        finally:
+            engine.dispose()
+
+    app = FastAPI(
+        title="utm safety-radius service",
+        version=utm.__version__,
+        summary="Certified safety radii for UAV pairs under delayed, lossy, noisy links (Quan, Fu, Cai 2022).",
+        lifespan=lifespan,
+    )
+    install_problem_handlers(app)
+    for router in ROUTERS:
+        app.include_router(router)
+    for component in components:
+        for router in component.routers:
+            app.include_router(router)
+    return app

@@ -1,0 +1,180 @@
+"""The one place that turns errors into RFC 9457 problem responses (``application/problem+json``).
+
+===========================  ======  ==========================================
+error                        status  body
+===========================  ======  ==========================================
+``DomainError``              422     ``field`` names the offending input
+``RequestValidationError``   422     ``field`` (dotted ``loc``) and ``errors``
+``NotFoundError``            404     ``kind`` and ``id`` of what is missing
+``ConflictError``            409
+``AuthenticationError``      401     plus ``WWW-Authenticate: Bearer``
+``PermissionDeniedError``    403
+Starlette ``HTTPException``  as is   (unknown path 404, wrong method 405, ...)
+anything else                500     a generic body; the traceback goes to the log
+===========================  ======  ==========================================
+
+Routes and repositories raise domain errors from :mod:`utm.errors`;
+nothing below the API raises HTTP errors.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping, Sequence
+from http import HTTPStatus
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel, Field
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from utm.errors import (
+    AuthenticationError,
+    ConflictError,
+    DomainError,
+    NotFoundError,
+    PermissionDeniedError,
+)
+
+__all__ = ["PROBLEM_JSON", "PROBLEM_RESPONSES", "FieldError", "Problem", "install_problem_handlers", "problem_response"]
+
+logger = logging.getLogger(__name__)
+
+PROBLEM_JSON = "application/problem+json"
+_TYPE_PREFIX = "urn:utm:problem:"
+
+
+class FieldError(BaseModel):
+    """One invalid input: where it is (``loc``, dotted in ``field``) and what is wrong with it."""
+
+    field: str = Field(description="Dotted path of the offending input, e.g. `link.theta_m`.")
+    loc: list[str | int] = Field(description="The same path as a list, as FastAPI reports it.")
+    message: str
+    type: str = Field(description="Machine-readable error kind.")
+
+
+class Problem(BaseModel):
+    """An RFC 9457 problem detail.  Extension members appear only where they apply."""
+
+    type: str = Field(description="A URN naming the kind of problem, e.g. `urn:utm:problem:not-found`.")
+    title: str
+    status: int
+    detail: str
+    instance: str | None = Field(None, description="The request path.")
+    field: str | None = Field(None, description="The input at fault (422).")
+    errors: list[FieldError] | None = Field(None, description="Every invalid input (422).")
+    kind: str | None = Field(None, description="Kind of object that was not found (404).")
+    id: str | None = Field(None, description="Id that was not found (404).")
+
+
+def _problem_content() -> dict[str, Any]:
+    return {PROBLEM_JSON: {"schema": {"$ref": "#/components/schemas/Problem"}}}
+
+
+PROBLEM_RESPONSES: dict[int | str, dict[str, Any]] = {
+    status: {"model": Problem, "description": HTTPStatus(status).phrase, "content": _problem_content()}
+    for status in (401, 403, 404, 409, 422)
+}
+"""``responses=`` for routers, so the OpenAPI document states the problem bodies."""
+
+
+def problem_response(
+    request: Request,
+    status: int,
+    slug: str,
+    detail: str,
+    *,
+    headers: Mapping[str, str] | None = None,
+    **extensions: Any,
+) -> JSONResponse:
+    """One problem+json response of type ``urn:utm:problem:<slug>``; ``extensions`` set to ``None`` are left out."""
+    body: dict[str, Any] = {
+        "type": _TYPE_PREFIX + slug,
+        "title": HTTPStatus(status).phrase,
+        "status": status,
+        "detail": detail,
+        "instance": request.url.path,
+    }
+    body.update({k: v for k, v in extensions.items() if v is not None})
+    return JSONResponse(body, status_code=status, headers=dict(headers or {}), media_type=PROBLEM_JSON)
+
+
+def _dotted(loc: Sequence[str | int]) -> str:
+    # FastAPI prefixes the source ("body", "query", "path"); the field path is what a client wrote.
+    parts = list(loc[1:]) if len(loc) > 1 and loc[0] in ("body", "query", "path", "header") else list(loc)
+    return ".".join(str(p) for p in parts) or str(loc[0] if loc else "body")
+
+
+def _field_errors(exc: RequestValidationError) -> list[dict[str, Any]]:
+    out = []
+    for err in exc.errors():
+        loc = [p if isinstance(p, int) else str(p) for p in err.get("loc", ())]
+        out.append({"field": _dotted(loc), "loc": loc, "message": str(err.get("msg", "")), "type": err.get("type", "")})
+    return out
+
+
+async def _on_validation_error(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, RequestValidationError)
+    errors = _field_errors(exc)
+    first = errors[0] if errors else {"field": "body", "message": "invalid request"}
+    return problem_response(
+        request,
+        422,
+        "validation-error",
+        f"{first['field']}: {first['message']}",
+        field=first["field"],
+        errors=errors,
+    )
+
+
+async def _on_domain_error(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, DomainError)
+    loc: list[str | int] = list(exc.field.split("."))
+    error = {"field": exc.field, "loc": loc, "message": exc.message, "type": "domain_error"}
+    return problem_response(request, 422, "domain-error", str(exc), field=exc.field, errors=[error])
+
+
+async def _on_not_found(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, NotFoundError)
+    return problem_response(request, 404, "not-found", str(exc), kind=exc.kind, id=str(exc.ident))
+
+
+async def _on_conflict(request: Request, exc: Exception) -> JSONResponse:
+    return problem_response(request, 409, "conflict", str(exc))
+
+
+async def _on_authentication(request: Request, exc: Exception) -> JSONResponse:
+    detail = str(exc) or "a bearer API key is required"
+    return problem_response(request, 401, "unauthenticated", detail, headers={"WWW-Authenticate": "Bearer"})
+
+
+async def _on_permission_denied(request: Request, exc: Exception) -> JSONResponse:
+    return problem_response(request, 403, "forbidden", str(exc) or "not allowed for this key")
+
+
+async def _on_http_exception(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, StarletteHTTPException)
+    slug = {404: "not-found", 405: "method-not-allowed"}.get(exc.status_code, "http-error")
+    detail = exc.detail if isinstance(exc.detail, str) else HTTPStatus(exc.status_code).phrase
+    return problem_response(request, exc.status_code, slug, detail, headers=exc.headers)
+
+
+async def _on_unexpected(request: Request, exc: Exception) -> JSONResponse:
+    # Last resort: the client gets a problem body, the log gets the traceback.  Tests
+    # assert that no request reaches this handler (see tests/api/test_problems.py).
+    logger.error("unhandled error on %s %s", request.method, request.url.path, exc_info=exc)
+    return problem_response(request, 500, "internal-error", "internal error; the request was not applied")
+
+
+def install_problem_handlers(app: FastAPI) -> None:
+    """Register every mapping above on ``app``."""
+    app.add_exception_handler(RequestValidationError, _on_validation_error)
+    app.add_exception_handler(DomainError, _on_domain_error)
+    app.add_exception_handler(NotFoundError, _on_not_found)
+    app.add_exception_handler(ConflictError, _on_conflict)
+    app.add_exception_handler(AuthenticationError, _on_authentication)
+    app.add_exception_handler(PermissionDeniedError, _on_permission_denied)
+    app.add_exception_handler(StarletteHTTPException, _on_http_exception)
+    app.add_exception_handler(Exception, _on_unexpected)

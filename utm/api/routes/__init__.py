@@ -1,0 +1,14 @@
+"""One APIRouter per resource; :data:`ROUTERS` is the order the app includes them in."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from utm.api.routes import health, radius
+
+__all__ = ["ROUTERS"]
+
+ROUTERS: tuple[APIRouter, ...] = (
+    health.router,
+    radius.router,
+)

@@ -1,0 +1,41 @@
+"""What the API holds while it runs: the registry engine, its sessions, the key cache.
+
+Built by the app's lifespan (:mod:`utm.api.app`) and stored on ``app.state.services``;
+nothing here is created at import.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from sqlalchemy import Engine
+from sqlalchemy.orm import Session, sessionmaker
+
+from utm.api.auth import Principal, PrincipalCache
+from utm.errors import AuthenticationError
+from utm.registry import keys
+from utm.registry.db import unit_of_work
+
+__all__ = ["HealthCheck", "Services"]
+
+HealthCheck = Callable[[], bool]
+"""A component's liveness probe for ``/healthz``: true when healthy; must not block for long."""
+
+
+@dataclass
+class Services:
+    """Registry access and caches shared by every request of one app."""
+
+    engine: Engine
+    sessions: sessionmaker[Session]
+    principals: PrincipalCache
+    health_checks: dict[str, HealthCheck] = field(default_factory=dict)
+
+    def authenticate(self, secret: str) -> Principal:
+        """Look ``secret`` up in the registry (blocking; call from a worker thread)."""
+        with unit_of_work(self.sessions) as session:
+            found = keys.authenticate(session, secret=secret)
+        if found is None:
+            raise AuthenticationError("unknown or revoked API key")
+        return Principal(key_id=found.key_id, role=found.role, operator_id=found.operator_id)

@@ -1,0 +1,48 @@
+"""``utm serve``: the embedded all-in-one service in one process, on one port.
+
+Settings come from ``UTM_*`` environment variables (:class:`utm.settings.Settings`);
+by default the registry is the SQLite file ``var/utm.sqlite3``, migrated on start.
+What runs is :func:`utm.api.service.build_service_app`: the REST API and every
+component that joins its lifespan (the monitor, the recorder).
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Annotated
+
+import typer
+
+from utm.settings import Settings
+
+__all__ = ["app", "serve"]
+
+logger = logging.getLogger(__name__)
+
+app = typer.Typer(help="Run the embedded service (REST API and the parts that join it).")
+
+
+@app.callback(invoke_without_command=True)
+def serve(
+    host: Annotated[str, typer.Option(help="Interface to listen on.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(min=0, max=65535, help="TCP port.")] = 8000,
+    access_log: Annotated[bool, typer.Option(help="Log every request (costs throughput).")] = False,
+) -> None:
+    """Serve the API on HOST:PORT with one uvicorn worker until interrupted."""
+    # The web stack is imported when serving, not for every `utm` command.
+    import uvicorn
+
+    from utm.api.service import build_service_app
+
+    settings = Settings()
+    logger.info("registry: %s", settings.resolved_database_url())
+    config = uvicorn.Config(
+        build_service_app(settings),
+        host=host,
+        port=port,
+        workers=1,
+        access_log=access_log,
+        log_config=None,  # keep the logging the root command configured
+        server_header=False,
+    )
+    uvicorn.Server(config).run()
