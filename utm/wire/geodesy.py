@@ -49,6 +49,14 @@ def _vectors(name: str, values: npt.ArrayLike) -> FloatArray:
     return arr
 
 
+def _same_length(*columns: FloatArray) -> tuple[FloatArray, ...]:
+    # Scalars broadcast against arrays; arrays of different lengths are an error.
+    try:
+        return tuple(np.broadcast_arrays(*columns))
+    except ValueError:
+        raise DomainError("lat", f"lat, lon, alt lengths differ: {[len(c) for c in columns]}") from None
+
+
 @dataclass(frozen=True, slots=True)
 class EnuFrame:
     """Local east/north/up frame with origin at WGS84 ``(lat0, lon0, alt0)``.
@@ -75,7 +83,7 @@ class EnuFrame:
 
     def to_enu(self, lat: npt.ArrayLike, lon: npt.ArrayLike, alt: npt.ArrayLike) -> FloatArray:
         """Geodetic (deg, deg, m) of ``n`` points -> ENU positions (m), shape ``(n, 3)``."""
-        lat_, lon_, alt_ = _column("lat", lat), _column("lon", lon), _column("alt", alt)
+        lat_, lon_, alt_ = _same_length(_column("lat", lat), _column("lon", lon), _column("alt", alt))
         e, n, u = pymap3d.geodetic2enu(lat_, lon_, alt_, self.lat0, self.lon0, self.alt0)
         return np.column_stack((e, n, u))
 
