@@ -1,0 +1,303 @@
+"""The monitor's pure engine: tracks in, alerts out, with time injected by the caller.
+
+:class:`MonitorEngine` performs no I/O and reads no clock: every receive
+time comes with the observations and every evaluation time is an argument.
+Given the same inputs in the same order with the same times, it emits the
+same alerts with the same ids — which is what makes a recorded run
+replayable through a fresh engine (the audit's ``utm audit replay``).
+
+Cycle (:meth:`MonitorEngine.evaluate`):
+
+1. active tracks (received within ``track_expiry_s``);
+2. candidate pairs from a k-d tree over filtered positions
+   (:mod:`utm.monitor.candidates`), plus every pair still open;
+3. both directions judged (:mod:`utm.monitor.evaluate`);
+4. hysteretic state machine (:mod:`utm.monitor.alerts`), one alert per transition.
+
+Link assumptions are checked by :meth:`MonitorEngine.check_links`
+(:mod:`utm.monitor.linkcheck`), typically once a second.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter, deque
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from utm.monitor.alerts import (
+    CLEAR,
+    KIND_NAMES,
+    UNCERTIFIED,
+    AlertEvent,
+    ConflictStates,
+    alert_id,
+    proximity_exit,
+    thresholds,
+)
+from utm.monitor.candidates import candidate_pairs, inverse_l, query_radius, tree_points
+from utm.monitor.config import MonitorConfig
+from utm.monitor.evaluate import (
+    PairEvaluation,
+    directed_pairs,
+    evaluate_pairs,
+    max_recomputed_radius,
+    possible_ownship,
+)
+from utm.monitor.ingest import AcceptResult, Observations, Rejection, validate_and_apply
+from utm.monitor.linkcheck import LinkCheck, LinkChecker
+from utm.monitor.linkhealth import LinkHealth
+from utm.monitor.snapshot import CertIndex, ParamTable, RegistrySnapshot
+from utm.monitor.tracks import TrackTable
+
+__all__ = ["CycleResult", "MonitorEngine"]
+
+logger = logging.getLogger(__name__)
+
+_LOW = np.int64((1 << 32) - 1)
+
+
+@dataclass(frozen=True)
+class CycleResult:
+    """Alerts of one evaluation cycle and its sizes."""
+
+    alerts: list[AlertEvent]
+    eval_time_ns: int
+    tracks: int
+    active: int
+    candidates: int
+    directed_pairs: int
+    query_radius_m: float
+
+
+class MonitorEngine:
+    """Track table, registry view, conflict states and link health of one airspace."""
+
+    def __init__(self, config: MonitorConfig | None = None, snapshot: RegistrySnapshot | None = None) -> None:
+        self.config = config or MonitorConfig()
+        self.tracks = TrackTable()
+        self.links = LinkHealth(self.config.link_window)
+        self.params = ParamTable()
+        self.tracks.on_grow(self.links)
+        self.tracks.on_grow(self.params)
+        self.certs = CertIndex()
+        self.states = ConflictStates()
+        self.counters: Counter[str] = Counter()
+        self.rejections: deque[Rejection] = deque(maxlen=self.config.max_rejections_kept)
+        self.snapshot = RegistrySnapshot()
+        self._certs_dirty = True
+        self._last_eval = PairEvaluation.empty()
+        self._last_eval_ns = 0
+        self.linkcheck = LinkChecker(self)
+        if snapshot is not None:
+            self.load_snapshot(snapshot)
+
+    # -- inputs -----------------------------------------------------------------------------
+
+    def load_snapshot(self, snapshot: RegistrySnapshot) -> None:
+        """Use ``snapshot`` (vehicles and certificates) from now on."""
+        self.snapshot = snapshot
+        self.params.load(snapshot, self.tracks)
+        self._certs_dirty = True
+
+    def count_rejection(
+        self, kind: str, vehicle_id: str = "", seq: int = -1, recv_ns: int = 0, detail: str = ""
+    ) -> None:
+        """Count a packet rejected before it became an observation (the wire decoder's reasons)."""
+        self.counters[kind] += 1
+        self.rejections.append(Rejection(kind, vehicle_id, seq, recv_ns, detail))
+
+    def ingest(self, obs: Observations) -> AcceptResult:
+        """Validate ``obs`` and apply the accepted states to the tracks and link statistics."""
+        cfg = self.config
+        res = validate_and_apply(
+            self.tracks,
+            obs,
+            airspace=cfg.airspace,
+            clock_tolerance_s=cfg.clock_tolerance_s,
+            replay_window=cfg.replay_window,
+        )
+        if res.created_rows:
+            self.params.fill(res.created_rows, self.tracks)
+            self._certs_dirty = True
+        if res.reset_rows.size:
+            self.links.reset(res.reset_rows)
+        li = res.link_index
+        self.links.record(res.link_rows, obs.seq[li], obs.send_ns[li], obs.recv_ns[li])
+        self.counters.update(res.counts)
+        self.rejections.extend(res.rejections)
+        if res.accepted.size:
+            rows = res.link_rows
+            unknown = int((~self.params.registered[rows]).sum())
+            if unknown:
+                self.counters["unknown_vehicle"] += unknown
+        self.counters["accepted"] += int(res.accepted.size)
+        return res
+
+    def drain_rejections(self) -> list[Rejection]:
+        """Rejections kept since the last drain (bounded by ``max_rejections_kept``)."""
+        out = list(self.rejections)
+        self.rejections.clear()
+        return out
+
+    # -- evaluation -------------------------------------------------------------------------
+
+    def _refresh_certs(self) -> None:
+        if self._certs_dirty:
+            self.certs.build(self.snapshot.certificates, self.tracks)
+            self._certs_dirty = False
+
+    def _max_threshold(self, active: npt.NDArray[np.intp], now_ns: int) -> float:
+        cfg = self.config
+        if cfg.policy == "certificate":
+            idx = self.certs.in_force(now_ns)
+            r_max = float((self.certs.r_s[idx] + self.certs.r_o[idx]).max()) if idx.size else 0.0
+        else:
+            r_max = max_recomputed_radius(self.params, active)
+        a_exit = float(thresholds(np.asarray([r_max]), cfg)[3][0])
+        return max(a_exit, proximity_exit(cfg))
+
+    def evaluate(self, now_ns: int) -> CycleResult:
+        """One evaluation cycle at ``now_ns``: alerts for every state transition."""
+        cfg = self.config
+        self._refresh_certs()
+        tracks, params = self.tracks, self.params
+        n = len(tracks)
+        active = tracks.active(now_ns, cfg.track_expiry_s)
+        pos, vel = tracks.pos[:n], tracks.vel[:n]
+        has_l = params.is_uav[active] & params.complete[active]
+        inv_l = inverse_l(params.values["l"][active], has_l)
+        points = tree_points(pos[active], vel[active], inv_l)
+        speed = np.linalg.norm(vel[active], axis=1)
+        radius = query_radius(self._max_threshold(active, now_ns), speed, inv_l, possible_ownship(params, active))
+        local = candidate_pairs(points, radius)
+        own, obs = directed_pairs(active[local], params)
+        # every open pair whose tracks are still active is evaluated too, so it can clear
+        is_active = np.zeros(n, dtype=bool)
+        is_active[active] = True
+        o_own = (self.states.key >> 32).astype(np.intp)
+        o_obs = (self.states.key & _LOW).astype(np.intp)
+        alive = is_active[o_own] & is_active[o_obs] if o_own.size else np.zeros(0, dtype=bool)
+        own = np.r_[own, o_own[alive]].astype(np.intp)
+        obs = np.r_[obs, o_obs[alive]].astype(np.intp)
+        keys = own.astype(np.int64) * (1 << 32) + obs
+        _, first = np.unique(keys, return_index=True)
+        own, obs = own[first], obs[first]
+        ev = evaluate_pairs(
+            own, obs, pos=pos, vel=vel, params=params, certs=self.certs, policy=cfg.policy, now_ns=now_ns, n_rows=n
+        )
+        tr = self.states.step(ev, now_ns, cfg)
+        alerts = [
+            self._transition_alert(ev, int(k), int(o), int(s), now_ns)
+            for k, o, s in zip(tr.index, tr.old, tr.new, strict=True)
+        ]
+        for key, old in zip(tr.expired_key.tolist(), tr.expired_state.tolist(), strict=True):
+            alerts.append(self._expired_alert(int(key), int(old), now_ns))
+        self._last_eval, self._last_eval_ns = ev, now_ns
+        self.counters["cycles"] += 1
+        self.counters["alerts"] += len(alerts)
+        return CycleResult(
+            alerts=alerts,
+            eval_time_ns=now_ns,
+            tracks=n,
+            active=int(active.size),
+            candidates=int(local.shape[0]),
+            directed_pairs=len(ev),
+            query_radius_m=radius,
+        )
+
+    # -- alert construction -----------------------------------------------------------------
+
+    def age_s(self, row: int, now_ns: int) -> float | None:
+        if not self.tracks.has_state[row]:
+            return None
+        return (now_ns - int(self.tracks.send_ns[row])) * 1e-9
+
+    def _why_unjudged(self, own: int, obs: int) -> str:
+        p = self.params
+        ids = self.tracks.ids
+        for row, role in ((own, "ownship"), (obs, "obstacle")):
+            if not p.registered[row]:
+                return f"{role} {ids[row]} is not registered"
+        for row, role in ((own, "ownship"), (obs, "obstacle")):
+            if not p.complete[row]:
+                return f"{role} {ids[row]} has incomplete parameters"
+        return "no certificate in force for this pair (none issued, expired or revoked)"
+
+    def pair_alert(
+        self, ev: PairEvaluation, k: int, kind: str, now_ns: int, detail: str, extra: str = ""
+    ) -> AlertEvent:
+        """Alert of kind ``kind`` for evaluated pair ``k`` with its current values."""
+        own, obs = int(ev.own[k]), int(ev.obs[k])
+        ids = self.tracks.ids
+        cert = int(ev.cert[k])
+        radius = float(ev.radius[k])
+        r_s = float(ev.r_s[k])
+        return AlertEvent(
+            alert_id=alert_id(kind, ids[own], ids[obs], now_ns, extra),
+            kind=kind,
+            ownship_id=ids[own],
+            obstacle_id=ids[obs],
+            e_o_norm=float(ev.e_norm[k]),
+            radius=radius if np.isfinite(radius) else None,
+            r_s=r_s if np.isfinite(r_s) else None,
+            certificate_id=self.certs.records[cert].certificate_id if cert >= 0 else None,
+            ownship_data_age_s=self.age_s(own, now_ns),
+            obstacle_data_age_s=self.age_s(obs, now_ns),
+            eval_time_ns=now_ns,
+            detail=detail,
+        )
+
+    def _transition_alert(self, ev: PairEvaluation, k: int, old: int, new: int, now_ns: int) -> AlertEvent:
+        if new == UNCERTIFIED:
+            detail = self._why_unjudged(int(ev.own[k]), int(ev.obs[k]))
+            detail += f"; distance below {self.config.uncertified_proximity_m:g} m"
+        elif new == CLEAR:
+            detail = f"{KIND_NAMES[old]} ended"
+        else:
+            detail = f"was {KIND_NAMES[old]}"
+            if self.config.policy == "recompute":
+                detail += "; radius recomputed from current registry inputs"
+        return self.pair_alert(ev, k, KIND_NAMES[new], now_ns, detail)
+
+    def _expired_alert(self, key: int, old: int, now_ns: int) -> AlertEvent:
+        own, obs = key >> 32, key & int(_LOW)
+        ids = self.tracks.ids
+        return AlertEvent(
+            alert_id=alert_id("clear", ids[own], ids[obs], now_ns),
+            kind="clear",
+            ownship_id=ids[own],
+            obstacle_id=ids[obs],
+            e_o_norm=None,
+            radius=None,
+            r_s=None,
+            certificate_id=None,
+            ownship_data_age_s=self.age_s(own, now_ns),
+            obstacle_data_age_s=self.age_s(obs, now_ns),
+            eval_time_ns=now_ns,
+            detail=f"{KIND_NAMES[old]} ended: a track expired (silent > {self.config.track_expiry_s:g} s)",
+        )
+
+    def open_conflicts(self) -> list[AlertEvent]:
+        """Every non-clear directed pair with its values at the last evaluation (sorted by pair)."""
+        ev, now = self._last_eval, self._last_eval_ns
+        out: list[AlertEvent] = []
+        if len(ev) == 0:
+            return out
+        keys = self.states.key
+        pos = np.minimum(np.searchsorted(ev.key, keys), len(ev) - 1)
+        for i, p in enumerate(pos.tolist()):
+            if ev.key[p] != keys[i]:
+                continue
+            state, since = int(self.states.state[i]), int(self.states.since_ns[i])
+            out.append(self.pair_alert(ev, p, KIND_NAMES[state], now, f"open since {since} ns", extra=str(since)))
+        return out
+
+    # -- links ------------------------------------------------------------------------------
+
+    def check_links(self, now_ns: int) -> LinkCheck:
+        """Link statistics of every broadcaster and assumption alerts for the certificates relying on them."""
+        self._refresh_certs()
+        return self.linkcheck.check(now_ns)

@@ -1,0 +1,274 @@
+"""Validation and acceptance of received vehicle states, vectorised per batch.
+
+Input is an :class:`Observations` batch already decoded and converted to
+the airspace's ENU frame (the wire decoder rejects what it cannot parse and
+reports its own reason kinds, which the engine counts with the rest).
+Validation never corrupts state: each packet is checked against the track
+as it was before the batch and against the other packets of the batch, the
+rejected ones are counted by kind, and the rest are applied.
+
+Rejection kinds (:data:`REJECTION_KINDS`):
+
+- ``non_finite``: NaN or infinity in a position, velocity or time;
+- ``out_of_airspace``: position outside the configured ENU box / range;
+- ``future``: send time later than the receive time by more than the clock tolerance;
+- ``duplicate``: the same sequence number with the same send time as a packet already accepted;
+- ``replayed``: a sequence number already seen (or older than the replay window) without a
+  newer send time, or a sequence number that moves forward while its send time moves back;
+- ``reordered``: an older sequence number never seen before (a late packet): it counts as
+  received for loss statistics but does not regress the track.
+
+``unknown_vehicle`` is counted for states of vehicles absent from the
+registry; those states are still accepted so that ``uncertified``
+proximity can be raised.  A sequence number that falls back by more than
+the replay window **with a newer send time** is a broadcaster restart: it
+is accepted, its link history reset, and counted as ``seq_reset`` (not a
+rejection).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from utm.monitor.config import Airspace
+from utm.monitor.tracks import TrackTable
+
+__all__ = [
+    "DECODER_KINDS",
+    "REJECTION_KINDS",
+    "AcceptResult",
+    "Observations",
+    "Rejection",
+    "validate_and_apply",
+]
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+DECODER_KINDS = ("malformed", "wrong_schema", "non_finite")
+REJECTION_KINDS = (
+    "malformed",
+    "wrong_schema",
+    "non_finite",
+    "out_of_airspace",
+    "future",
+    "duplicate",
+    "replayed",
+    "reordered",
+)
+
+_OK = 0
+_CODES = {kind: code for code, kind in enumerate(REJECTION_KINDS, start=1)}
+
+
+@dataclass(frozen=True)
+class Observations:
+    """A batch of received states in ENU, arrays of length ``n`` (positions ``(n, 3)`` m, velocities m/s)."""
+
+    vehicle_id: list[str]
+    seq: IntArray
+    send_ns: IntArray
+    recv_ns: IntArray
+    pos: FloatArray
+    vel: FloatArray
+
+    def __post_init__(self) -> None:
+        n = len(self.vehicle_id)
+        for name in ("seq", "send_ns", "recv_ns"):
+            if np.shape(getattr(self, name)) != (n,):
+                raise ValueError(f"{name} must have shape ({n},)")
+        for name in ("pos", "vel"):
+            if np.shape(getattr(self, name)) != (n, 3):
+                raise ValueError(f"{name} must have shape ({n}, 3)")
+
+    def __len__(self) -> int:
+        return len(self.vehicle_id)
+
+    @classmethod
+    def empty(cls) -> Observations:
+        z = np.zeros(0, dtype=np.int64)
+        return cls([], z, z.copy(), z.copy(), np.zeros((0, 3)), np.zeros((0, 3)))
+
+
+@dataclass(frozen=True)
+class Rejection:
+    """One rejected (or counted) packet: what and why, for logs and the audit recorder."""
+
+    kind: str
+    vehicle_id: str
+    seq: int
+    recv_ns: int
+    detail: str = ""
+
+
+@dataclass
+class AcceptResult:
+    """Outcome of one batch: accepted packet positions in the batch and rejections by kind."""
+
+    accepted: npt.NDArray[np.intp]
+    counts: dict[str, int] = field(default_factory=dict)
+    rejections: list[Rejection] = field(default_factory=list)
+    created_rows: list[int] = field(default_factory=list)
+    reset_rows: npt.NDArray[np.intp] = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
+    link_rows: npt.NDArray[np.intp] = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
+    link_index: npt.NDArray[np.intp] = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
+
+
+def _inside(pos: FloatArray, airspace: Airspace) -> npt.NDArray[np.bool_]:
+    e, n, u = pos[:, 0], pos[:, 1], pos[:, 2]
+    ok = (
+        (e >= airspace.east_m[0])
+        & (e <= airspace.east_m[1])
+        & (n >= airspace.north_m[0])
+        & (n <= airspace.north_m[1])
+        & (u >= airspace.up_m[0])
+        & (u <= airspace.up_m[1])
+    )
+    if airspace.max_range_m is not None:
+        ok &= np.hypot(e, n) <= airspace.max_range_m
+    return ok
+
+
+def validate_and_apply(
+    tracks: TrackTable,
+    obs: Observations,
+    *,
+    airspace: Airspace,
+    clock_tolerance_s: float,
+    replay_window: int,
+) -> AcceptResult:
+    """Check ``obs`` against ``tracks`` and update the tracks with the accepted packets.
+
+    The track of a vehicle moves to the accepted packet with the highest
+    sequence number; ``seen_mask`` records every accepted sequence number
+    within ``replay_window``.  ``link_rows`` / ``link_index`` are the rows and
+    batch positions of every packet that counts as received for link
+    statistics (accepted and reordered ones).
+    """
+    n = len(obs)
+    if n == 0:
+        return AcceptResult(accepted=np.zeros(0, dtype=np.intp))
+    code = np.zeros(n, dtype=np.int8)
+    finite = np.isfinite(obs.pos).all(axis=1) & np.isfinite(obs.vel).all(axis=1) & (obs.send_ns > 0) & (obs.seq >= 0)
+    code[~finite] = _CODES["non_finite"]
+    pos = np.where(finite[:, None], obs.pos, 0.0)
+    code[(code == _OK) & ~_inside(pos, airspace)] = _CODES["out_of_airspace"]
+    tol_ns = int(clock_tolerance_s * 1e9)
+    code[(code == _OK) & (obs.send_ns > obs.recv_ns + tol_ns)] = _CODES["future"]
+
+    # rows only for packets that passed the stateless checks, so garbage never creates tracks
+    live_idx = np.flatnonzero(code == _OK)
+    rows = np.zeros(n, dtype=np.intp)
+    ids = obs.vehicle_id
+    live_rows, created = tracks.indices([ids[i] for i in live_idx.tolist()])
+    rows[live_idx] = live_rows
+    seq, send = obs.seq, obs.send_ns
+    last_seq = tracks.seq[rows]
+    last_send = tracks.send_ns[rows]
+    mask = tracks.seen_mask[rows]
+    known = tracks.has_state[rows]
+    back = last_seq - seq  # > 0: older than the track
+    live = code == _OK
+
+    same = live & known & (back == 0)
+    code[same & (send == last_send)] = _CODES["duplicate"]
+    code[same & (send != last_send)] = _CODES["replayed"]
+    older = live & known & (back > 0)
+    in_window = older & (back < replay_window)
+    bit = np.zeros(n, dtype=np.uint64)
+    bit[in_window] = np.left_shift(np.uint64(1), back[in_window].astype(np.uint64))
+    seen = in_window & ((mask & bit) != 0)
+    code[seen] = _CODES["replayed"]
+    reordered = in_window & ~seen & (send < last_send)
+    code[reordered] = _CODES["reordered"]
+    code[in_window & ~seen & (send >= last_send)] = _CODES["replayed"]
+    far = older & ~in_window
+    restart = far & (send > last_send)
+    code[far & ~restart] = _CODES["replayed"]
+    newer = live & (~known | (back < 0))
+    code[newer & known & (send <= last_send)] = _CODES["replayed"]
+
+    # within the batch: the same (row, seq) twice is a duplicate of the first
+    cand = np.flatnonzero((code == _OK) | (code == _CODES["reordered"]))
+    if cand.size > 1:
+        key = rows[cand].astype(np.int64) * (1 << 40) + seq[cand]
+        _, first = np.unique(key, return_index=True)
+        dup = np.ones(cand.size, dtype=bool)
+        dup[first] = False
+        code[cand[dup]] = _CODES["duplicate"]
+
+    accepted = np.flatnonzero(code == _OK)
+    reordered_idx = np.flatnonzero(code == _CODES["reordered"])
+    reset_rows = np.unique(rows[accepted[restart[accepted]]])
+    if reset_rows.size:
+        # a restarted broadcaster starts a fresh window
+        tracks.seq[reset_rows] = -1
+        tracks.seen_mask[reset_rows] = 0
+        tracks.has_state[reset_rows] = False
+
+    _mark_reordered(tracks, rows[reordered_idx], back[reordered_idx])
+    _apply_newest(tracks, rows, accepted, obs, replay_window)
+
+    counts: dict[str, int] = {}
+    rejections: list[Rejection] = []
+    for kind, c in _CODES.items():
+        idx = np.flatnonzero(code == c)
+        if idx.size:
+            counts[kind] = int(idx.size)
+            rejections.extend(
+                Rejection(kind, obs.vehicle_id[i], int(seq[i]), int(obs.recv_ns[i])) for i in idx.tolist()
+            )
+    if reset_rows.size:
+        counts["seq_reset"] = int(reset_rows.size)
+    link_index = np.sort(np.r_[accepted, reordered_idx]).astype(np.intp)
+    return AcceptResult(
+        accepted=accepted,
+        counts=counts,
+        rejections=rejections,
+        created_rows=created,
+        reset_rows=reset_rows,
+        link_rows=rows[link_index],
+        link_index=link_index,
+    )
+
+
+def _mark_reordered(tracks: TrackTable, rows: npt.NDArray[np.intp], back: IntArray) -> None:
+    if rows.size == 0:
+        return
+    bits = np.left_shift(np.uint64(1), back.astype(np.uint64))
+    np.bitwise_or.at(tracks.seen_mask, rows, bits)
+
+
+def _apply_newest(
+    tracks: TrackTable, rows: npt.NDArray[np.intp], accepted: npt.NDArray[np.intp], obs: Observations, window: int
+) -> None:
+    """Move each track to its newest accepted packet and update the replay window."""
+    if accepted.size == 0:
+        return
+    r = rows[accepted]
+    s = obs.seq[accepted]
+    order = np.lexsort((s, r))
+    r_sorted = r[order]
+    last_of_row = np.r_[r_sorted[1:] != r_sorted[:-1], True]
+    newest = accepted[order[last_of_row]]
+    nr = rows[newest]
+    old_seq = np.where(tracks.has_state[nr], tracks.seq[nr], obs.seq[newest])
+    shift = (obs.seq[newest] - old_seq).astype(np.uint64)
+    big = shift >= np.uint64(64)
+    mask = np.where(big, np.uint64(0), tracks.seen_mask[nr] << np.where(big, np.uint64(0), shift))
+    mask = np.where(tracks.has_state[nr], mask, np.uint64(0))
+    tracks.seen_mask[nr] = mask
+    tracks.seq[nr] = obs.seq[newest]
+    tracks.send_ns[nr] = obs.send_ns[newest]
+    tracks.recv_ns[nr] = obs.recv_ns[newest]
+    tracks.pos[nr] = obs.pos[newest]
+    tracks.vel[nr] = obs.vel[newest]
+    tracks.has_state[nr] = True
+    # every accepted seq within the window of the new latest, including the newest itself
+    back = tracks.seq[r] - s
+    within = back < window
+    bits = np.left_shift(np.uint64(1), back[within].astype(np.uint64))
+    np.bitwise_or.at(tracks.seen_mask, r[within], bits)

@@ -1,0 +1,190 @@
+"""Link reports per broadcaster and ``assumption_violated`` alerts per certificate relying on a link.
+
+A certificate of ``i <- j`` relies on ``j``'s broadcast link as written in
+its inputs (``T_s``, ``tau_dm``, ``theta_m``).  The monitor receives the same
+broadcasts the ownships do, so it uses its own reception of ``j`` as the
+measurement of that link (an approximation: an ownship's radio may fare
+worse than the monitor's network path, and it may fare better).
+
+A certificate enters ``assumption_violated`` when the loss (late packets
+counted as lost) is above ``theta_m`` with confidence (Wilson bound, see
+:mod:`utm.monitor.linkhealth`), or when the track has been silent longer
+than :func:`utm.monitor.config.stale_after_s` allows.  It leaves once the
+point estimate of the loss is back at or below ``theta_m`` and the track is
+not stale — the gap between the two criteria is the hysteresis.  An alert
+is emitted on entry, again when a new reason appears, and a ``clear`` on
+leaving (or when the certificate stops being in force).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from utm.monitor.alerts import AlertEvent, alert_id
+from utm.monitor.config import stale_after_array
+
+if TYPE_CHECKING:
+    from utm.monitor.engine import MonitorEngine
+
+__all__ = ["LinkCheck", "LinkChecker", "LinkReportRecord"]
+
+
+@dataclass(frozen=True)
+class LinkReportRecord:
+    """Measured link of one broadcaster (mirrors the wire ``LinkReport``; times in s, ns since the epoch)."""
+
+    vehicle_id: str
+    window_s: float
+    samples: int
+    interval_mean_s: float | None
+    loss_rate: float | None
+    delay_p50_s: float | None
+    delay_p99_s: float | None
+    delay_max_s: float | None
+    stale: bool
+    last_seq: int
+    measured_at_ns: int
+
+
+@dataclass(frozen=True)
+class LinkCheck:
+    alerts: list[AlertEvent]
+    reports: list[LinkReportRecord]
+
+
+def _opt(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
+
+
+class LinkChecker:
+    """Keeps which certificates are in ``assumption_violated`` and why."""
+
+    def __init__(self, engine: MonitorEngine) -> None:
+        self.engine = engine
+        self.state: dict[str, frozenset[str]] = {}
+
+    def check(self, now_ns: int) -> LinkCheck:
+        eng = self.engine
+        cfg, tracks, params, links = eng.config, eng.tracks, eng.params, eng.links
+        n = len(tracks)
+        rows = np.flatnonzero(tracks.has_state[:n] & (links.count[:n] > 0))
+        stats = links.stats(rows)
+        declared = params.complete[rows]
+        v = params.values
+        stale_after = np.where(
+            declared,
+            stale_after_array(
+                v["T_s"][rows], v["theta_m"][rows], v["tau_dm"][rows], cfg.stale_alpha, cfg.stale_tolerance_s
+            ),
+            cfg.default_stale_s,
+        )
+        silent = (now_ns - tracks.recv_ns[rows]) * 1e-9
+        stale = silent > stale_after
+        reports = [
+            LinkReportRecord(
+                vehicle_id=tracks.ids[int(r)],
+                window_s=float(np.nan_to_num(stats.window_s[k])),
+                samples=int(stats.samples[k]),
+                interval_mean_s=_opt(stats.interval_mean_s[k]),
+                loss_rate=_opt(stats.loss_rate[k]),
+                delay_p50_s=_opt(stats.delay_p50_s[k]),
+                delay_p99_s=_opt(stats.delay_p99_s[k]),
+                delay_max_s=_opt(stats.delay_max_s[k]),
+                stale=bool(stale[k]),
+                last_seq=int(stats.last_seq[k]),
+                measured_at_ns=now_ns,
+            )
+            for k, r in enumerate(rows.tolist())
+        ]
+        return LinkCheck(alerts=self._certificate_alerts(now_ns), reports=reports)
+
+    def _certificate_alerts(self, now_ns: int) -> list[AlertEvent]:
+        eng = self.engine
+        cfg, certs, tracks = eng.config, eng.certs, eng.tracks
+        idx = certs.in_force(now_ns)
+        idx = idx[tracks.has_state[certs.obs_row[idx]]] if idx.size else idx
+        alerts: list[AlertEvent] = []
+        current: dict[str, tuple[int, frozenset[str], str]] = {}
+        if idx.size:
+            combo = np.column_stack([certs.obs_row[idx], certs.T_s[idx], certs.tau_dm[idx], certs.theta_m[idx]])
+            uniq, inverse = np.unique(combo, axis=0, return_inverse=True)
+            inverse = inverse.reshape(-1)
+            rows = uniq[:, 0].astype(np.intp)
+            T_s, tau, theta = uniq[:, 1], uniq[:, 2], uniq[:, 3]
+            a = eng.links.assess(
+                rows,
+                tracks.recv_ns[rows],
+                now_ns,
+                tau,
+                theta,
+                stale_after_array(T_s, theta, tau, cfg.stale_alpha, cfg.stale_tolerance_s),
+                cfg.link_z,
+                cfg.link_min_span,
+            )
+            for c, u in zip(idx.tolist(), inverse.tolist(), strict=True):
+                cert_id = certs.records[c].certificate_id
+                reasons: set[str] = set()
+                if a.loss_violated[u]:
+                    reasons.add("loss")
+                if a.delay_violated[u]:
+                    reasons.add("delay")
+                if a.stale[u]:
+                    reasons.add("stale")
+                held = self.state.get(cert_id)
+                if held is not None and not reasons and (held & {"loss", "delay"}) and a.loss_rate[u] > theta[u]:
+                    # hysteresis: entered on the confidence bound, left only on the point estimate
+                    reasons = set(held) - {"stale"}
+                detail = (
+                    f"loss {a.loss_rate[u]:.3f} (late {a.late_rate[u]:.3f}) vs theta_m {theta[u]:g}; "
+                    f"silent {a.silent_s[u]:.2f} s; tau_dm {tau[u]:g} s, T_s {T_s[u]:g} s"
+                )
+                current[cert_id] = (c, frozenset(reasons), detail)
+        for cert_id, (c, now_reasons, detail) in sorted(current.items()):
+            held = self.state.get(cert_id)
+            if now_reasons and (held is None or not now_reasons <= held):
+                alerts.append(
+                    self._alert(c, "assumption_violated", now_ns, f"{'+'.join(sorted(now_reasons))}: {detail}")
+                )
+                self.state[cert_id] = now_reasons | (held or frozenset())
+            elif now_reasons and held is not None:
+                self.state[cert_id] = now_reasons
+            elif not now_reasons and held is not None:
+                alerts.append(self._alert(c, "clear", now_ns, f"link assumptions hold again: {detail}"))
+                del self.state[cert_id]
+        for cert_id in sorted(set(self.state) - set(current)):
+            del self.state[cert_id]
+            c = next((k for k, rec in enumerate(certs.records) if rec.certificate_id == cert_id), None)
+            if c is not None:
+                alerts.append(
+                    self._alert(c, "clear", now_ns, "assumption alert closed: certificate no longer in force")
+                )
+        return alerts
+
+    def _alert(self, c: int, kind: str, now_ns: int, detail: str) -> AlertEvent:
+        eng = self.engine
+        rec = eng.certs.records[c]
+        own, obs = int(eng.certs.own_row[c]), int(eng.certs.obs_row[c])
+        e_norm = None
+        ev = eng._last_eval
+        if len(ev):
+            key = np.int64(own) * (1 << 32) + obs
+            p = int(np.searchsorted(ev.key, key))
+            if p < len(ev) and ev.key[p] == key:
+                e_norm = float(ev.e_norm[p])
+        return AlertEvent(
+            alert_id=alert_id(kind, rec.ownship_id, rec.obstacle_id, now_ns, "link:" + rec.certificate_id),
+            kind=kind,
+            ownship_id=rec.ownship_id,
+            obstacle_id=rec.obstacle_id,
+            e_o_norm=e_norm,
+            radius=rec.r_s + rec.r_o,
+            r_s=rec.r_s,
+            certificate_id=rec.certificate_id,
+            ownship_data_age_s=eng.age_s(own, now_ns),
+            obstacle_data_age_s=eng.age_s(obs, now_ns),
+            eval_time_ns=now_ns,
+            detail=detail,
+        )

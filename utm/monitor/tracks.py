@@ -1,0 +1,123 @@
+"""Track table: the latest accepted estimate of every vehicle, in numpy arrays.
+
+Hold-last-value, as the paper's receiver (eq. (packetloss)): a track keeps
+its last accepted position and velocity until a newer packet arrives.
+Rows are indexed by a dense integer assigned on first sight of a vehicle id
+and never reused, so indices can key pair state.  Capacity doubles on
+demand; 100,000 vehicles take about 10 MB.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import Protocol, TypeVar
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ["TrackTable"]
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+
+class TrackTable:
+    """Latest estimate per vehicle.
+
+    Arrays (row ``k`` = vehicle ``ids[k]``):
+
+    - ``pos`` ``(cap, 3)``: ENU position (m); ``vel`` ``(cap, 3)``: ENU velocity (m/s);
+    - ``send_ns`` / ``recv_ns``: send and receive time of that estimate (ns since the Unix epoch);
+    - ``seq``: its sequence number; ``seen_mask``: bit ``d`` set when ``seq - d`` was received
+      (the replay window); ``has_state``: whether any packet was accepted yet.
+    """
+
+    def __init__(self, capacity: int = 1024) -> None:
+        cap = max(16, int(capacity))
+        self._index: dict[str, int] = {}
+        self.ids: list[str] = []
+        self.pos: FloatArray = np.zeros((cap, 3))
+        self.vel: FloatArray = np.zeros((cap, 3))
+        self.send_ns: IntArray = np.zeros(cap, dtype=np.int64)
+        self.recv_ns: IntArray = np.zeros(cap, dtype=np.int64)
+        self.seq: IntArray = np.full(cap, -1, dtype=np.int64)
+        self.seen_mask: npt.NDArray[np.uint64] = np.zeros(cap, dtype=np.uint64)
+        self.has_state: npt.NDArray[np.bool_] = np.zeros(cap, dtype=bool)
+        self._listeners: list[_GrowListener] = []
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    @property
+    def capacity(self) -> int:
+        return int(self.seq.shape[0])
+
+    def index_of(self, vehicle_id: str) -> int | None:
+        """Row of ``vehicle_id``, or ``None`` if never seen."""
+        return self._index.get(vehicle_id)
+
+    def on_grow(self, listener: _GrowListener) -> None:
+        """Call ``listener.grow(new_capacity)`` whenever the table grows (keeps side arrays aligned)."""
+        self._listeners.append(listener)
+        listener.grow(self.capacity)
+
+    def indices(self, vehicle_ids: Sequence[str]) -> tuple[npt.NDArray[np.intp], list[int]]:
+        """Rows of ``vehicle_ids``, creating rows for new ids.
+
+        Returns the rows and the list of rows created by this call.
+        """
+        index = self._index
+        out = np.empty(len(vehicle_ids), dtype=np.intp)
+        created: list[int] = []
+        for k, vid in enumerate(vehicle_ids):
+            row = index.get(vid)
+            if row is None:
+                row = len(self.ids)
+                index[vid] = row
+                self.ids.append(vid)
+                created.append(row)
+            out[k] = row
+        if len(self.ids) > self.capacity:
+            self._grow(len(self.ids))
+        return out, created
+
+    def _grow(self, needed: int) -> None:
+        cap = self.capacity
+        while cap < needed:
+            cap *= 2
+        self.pos = _resize(self.pos, cap)
+        self.vel = _resize(self.vel, cap)
+        self.send_ns = _resize(self.send_ns, cap)
+        self.recv_ns = _resize(self.recv_ns, cap)
+        self.seq = _resize(self.seq, cap, fill=-1)
+        self.seen_mask = _resize(self.seen_mask, cap)
+        self.has_state = _resize(self.has_state, cap)
+        for listener in self._listeners:
+            listener.grow(cap)
+
+    def active(self, now_ns: int, expiry_s: float) -> npt.NDArray[np.intp]:
+        """Rows with a state received within ``expiry_s`` of ``now_ns``."""
+        n = len(self.ids)
+        limit = now_ns - int(expiry_s * 1e9)
+        ok = self.has_state[:n] & (self.recv_ns[:n] >= limit)
+        return np.flatnonzero(ok)
+
+    def ids_of(self, rows: Iterable[int]) -> list[str]:
+        ids = self.ids
+        return [ids[int(r)] for r in rows]
+
+
+class _GrowListener(Protocol):
+    """Anything keeping arrays parallel to the track table."""
+
+    def grow(self, capacity: int) -> None: ...
+
+
+_T = TypeVar("_T", bound=np.generic)
+
+
+def _resize(arr: npt.NDArray[_T], cap: int, fill: int | float = 0) -> npt.NDArray[_T]:
+    shape = (cap, *arr.shape[1:])
+    out = np.full(shape, fill, dtype=arr.dtype)
+    out[: arr.shape[0]] = arr
+    return out
