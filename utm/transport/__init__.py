@@ -21,7 +21,9 @@ from utm.transport.bus import (
     SampleQueue,
     Subscription,
     ZenohBus,
+    ZenohPublisher,
     delivery_for_kind,
+    wait_for_subscribers,
 )
 from utm.transport.zenoh_session import (
     ZenohMode,
@@ -42,9 +44,11 @@ __all__ = [
     "Subscription",
     "ZenohBus",
     "ZenohMode",
+    "ZenohPublisher",
     "build_config",
     "config_from_settings",
     "delivery_for_kind",
     "load_config_file",
     "open_session",
+    "wait_for_subscribers",
 ]

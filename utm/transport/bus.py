@@ -45,7 +45,9 @@ __all__ = [
     "SampleQueue",
     "Subscription",
     "ZenohBus",
+    "ZenohPublisher",
     "delivery_for_kind",
+    "wait_for_subscribers",
 ]
 
 logger = logging.getLogger(__name__)
@@ -124,7 +126,24 @@ class PayloadPublisher(Protocol):
 
     def put(self, payload: bytes) -> None: ...
 
+    def has_subscribers(self) -> bool: ...
+
     def close(self) -> None: ...
+
+
+def wait_for_subscribers(publisher: PayloadPublisher, timeout: float) -> bool:
+    """Wait up to ``timeout`` s until some subscriber matches ``publisher``; returns whether one did.
+
+    Samples put before a subscriber is known are not delivered to it, so a
+    run that must be seen from its first sample (tests, recorded scenarios)
+    waits here first.
+    """
+    deadline = time.monotonic() + timeout
+    while not publisher.has_subscribers():
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.01)
+    return True
 
 
 class Subscription:
@@ -170,9 +189,12 @@ class Bus(Protocol):
 _CONGESTION: Final = {Delivery.MONITORED: zenoh.CongestionControl.BLOCK, Delivery.DISPLAY: zenoh.CongestionControl.DROP}
 
 
-class _ZenohPublisher:
+class ZenohPublisher:
+    """:class:`PayloadPublisher` on a declared Zenoh publisher (JSON encoding, congestion control per delivery)."""
+
     def __init__(self, session: zenoh.Session, key: str, delivery: Delivery) -> None:
         self.key = key
+        self.delivery = delivery
         self._pub = session.declare_publisher(
             key,
             encoding=zenoh.Encoding.APPLICATION_JSON,
@@ -180,8 +202,15 @@ class _ZenohPublisher:
             reliability=zenoh.Reliability.RELIABLE,
         )
 
+    @property
+    def congestion_control(self) -> zenoh.CongestionControl:
+        return self._pub.congestion_control
+
     def put(self, payload: bytes) -> None:
         self._pub.put(payload)
+
+    def has_subscribers(self) -> bool:
+        return bool(self._pub.matching_status.matching)
 
     def close(self) -> None:
         self._pub.undeclare()  # type: ignore[no-untyped-call]  # untyped in zenoh stubs
@@ -194,7 +223,7 @@ class ZenohBus:
         self.session = session
 
     def publisher(self, key: str, delivery: Delivery = Delivery.MONITORED) -> PayloadPublisher:
-        return _ZenohPublisher(self.session, key, delivery)
+        return ZenohPublisher(self.session, key, delivery)
 
     def subscribe(self, key_expr: str, *, capacity: int = DEFAULT_CAPACITY) -> Subscription:
         samples = SampleQueue(capacity)
@@ -218,6 +247,9 @@ class _MemoryPublisher:
     def put(self, payload: bytes) -> None:
         self._bus._deliver(self._key_expr, self.key, bytes(payload))
 
+    def has_subscribers(self) -> bool:
+        return self._bus._matches(self._key_expr)
+
     def close(self) -> None:
         pass
 
@@ -236,6 +268,9 @@ class InMemoryBus:
         entry = (zenoh.KeyExpr(key_expr), SampleQueue(capacity))
         self._subs.append(entry)
         return Subscription(key_expr, entry[1], lambda: self._subs.remove(entry))
+
+    def _matches(self, key_expr: zenoh.KeyExpr) -> bool:
+        return any(pattern.intersects(key_expr) for pattern, _ in self._subs)
 
     def _deliver(self, key_expr: zenoh.KeyExpr, key: str, payload: bytes) -> None:
         now = self._clock_ns()
