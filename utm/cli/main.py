@@ -7,12 +7,14 @@ from typing import Annotated
 
 import typer
 
-from utm.cli import paper, schemas
+from utm.cli import db, keys, paper, schemas
 
 app = typer.Typer(
     help="utm: certified safety radii for UAV pairs, a registry, an API and a live monitor.", no_args_is_help=True
 )
 app.add_typer(schemas.app, name="schemas")
+app.add_typer(db.app, name="db")
+app.add_typer(keys.app, name="keys")
 app.add_typer(paper.app, name="paper")
 
 

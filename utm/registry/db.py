@@ -20,7 +20,7 @@ from alembic import command
 from alembic.config import Config
 from sqlalchemy import Engine, create_engine, event, make_url
 from sqlalchemy.engine import URL
-from sqlalchemy.exc import IntegrityError
+from sqlalchemy.exc import IntegrityError, OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 from sqlalchemy.orm.exc import StaleDataError
 
@@ -126,9 +126,10 @@ def upgrade_to_head(engine_or_url: Engine | str | URL) -> None:
 def unit_of_work(factory: sessionmaker[Session]) -> Iterator[Session]:
     """A session that commits when the block succeeds and rolls back when it raises.
 
-    Database integrity violations (duplicate id, dangling reference) and
-    optimistic-version clashes surface as :class:`~utm.errors.ConflictError`;
-    either way nothing of the block is written.
+    Database integrity violations (duplicate id, dangling reference),
+    optimistic-version clashes and SQLite's "busy" (a concurrent writer won
+    the race) surface as :class:`~utm.errors.ConflictError`; either way
+    nothing of the block is written.
     """
     session = factory()
     try:
@@ -138,11 +139,23 @@ def unit_of_work(factory: sessionmaker[Session]) -> Iterator[Session]:
         except (IntegrityError, StaleDataError) as exc:
             session.rollback()
             raise ConflictError(conflict_message(exc)) from exc
+        except OperationalError as exc:
+            session.rollback()
+            if _sqlite_busy(exc):
+                raise ConflictError("the database is busy with another writer; retry") from exc
+            raise
         except BaseException:
             session.rollback()
             raise
     finally:
         session.close()
+
+
+def _sqlite_busy(exc: OperationalError) -> bool:
+    # SQLITE_BUSY (5) and its extended codes, e.g. SQLITE_BUSY_SNAPSHOT when a
+    # read-then-write transaction lost the race to another writer under WAL.
+    code = getattr(exc.orig, "sqlite_errorcode", None)
+    return isinstance(code, int) and code & 0xFF == 5
 
 
 def conflict_message(exc: IntegrityError | StaleDataError) -> str:
