@@ -33,6 +33,12 @@ def _exporters() -> list[Exporter]:
         pass
     else:
         found.append(export_wire_schemas)
+    try:
+        from utm.audit.records import export_audit_schemas
+    except ImportError:
+        pass
+    else:
+        found.append(export_audit_schemas)
     return found
 
 

@@ -1,0 +1,171 @@
+"""The threaded recorder on real files: nothing lost at rest, drops counted, rotation, stop."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from tests.audit.conftest import AIRSPACE, FRAME, T0, state
+from utm.audit import Recorder, RecorderConfig
+from utm.audit.records import CertificateEvent
+from utm.errors import DomainError
+from utm.wire import Rejection, encode, keys
+
+
+def _messages(path: Path, topic_part: str = "/state/") -> list[tuple[str, bytes, int, int]]:
+    with open(path, "rb") as f:
+        return [
+            (c.topic, m.data, m.log_time, m.publish_time)
+            for _, c, m in make_reader(f).iter_messages(log_time_order=False)
+            if topic_part in c.topic
+        ]
+
+
+def _meta(path: Path) -> dict[str, dict[str, str]]:
+    with open(path, "rb") as f:
+        return {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+
+
+def _feed(rec: Recorder, n: int, vehicles: int = 5) -> list[tuple[str, bytes, int, int]]:
+    sent = []
+    for i in range(n):
+        vid = f"v{i % vehicles}"
+        s = state(vid, i // vehicles, T0 + i * 1_000_000)
+        item = (keys.state_key(AIRSPACE, vid), encode(s), T0 + i * 1_000_000 + 2_000_000, s.send_time_ns)
+        assert rec.record(*item)
+        sent.append(item)
+    return sent
+
+
+def test_everything_recorded_in_order_with_no_drops(tmp_path: Path) -> None:
+    rec = Recorder(RecorderConfig(out_dir=tmp_path, airspace=AIRSPACE, frame=FRAME, flush_interval_s=0.05))
+    with rec:
+        sent = _feed(rec, 1500)
+    stats = rec.stats()
+    assert (stats.written, stats.dropped, stats.queued, stats.failed) == (1500, 0, 0, None)
+    [path] = stats.files
+    assert sorted(_messages(path), key=lambda m: m[2]) == sent
+    assert _meta(path)["utm.recording_end"]["dropped_total"] == "0"
+
+
+def test_full_queue_drops_and_counts_without_blocking(tmp_path: Path) -> None:
+    # Hold the writer thread inside its heartbeat (it reads the clock there) while producers push.
+    hold, inside = threading.Event(), threading.Event()
+    blocking = threading.Event()
+
+    def clock() -> int:
+        if blocking.is_set() and threading.current_thread().name == "utm-audit-writer":
+            inside.set()
+            hold.wait(10)
+        return time.time_ns()
+
+    cfg = RecorderConfig(out_dir=tmp_path, airspace=AIRSPACE, flush_interval_s=0.01, queue_max=10, scene_rate_hz=0)
+    rec = Recorder(cfg, clock_ns=clock)
+    rec.start()
+    blocking.set()
+    assert inside.wait(5)
+    t = time.perf_counter()
+    accepted = [rec.record(keys.state_key(AIRSPACE, "a"), b"{}", T0 + i, T0 + i) for i in range(100)]
+    assert time.perf_counter() - t < 0.5  # never waited for the writer
+    assert accepted == [True] * 10 + [False] * 90
+    blocking.clear()
+    hold.set()
+    stats = rec.stop()
+    assert (stats.written, stats.dropped) == (10, 90)
+    [path] = stats.files
+    assert len(_messages(path)) == 10
+    assert _meta(path)["utm.recording_end"]["dropped_total"] == "90"
+    heartbeats = [json.loads(m[1]) for m in _messages(path, "/audit/recorder")]
+    assert heartbeats[-1]["dropped"] == 90
+
+
+def test_record_after_stop_is_a_counted_drop(tmp_path: Path) -> None:
+    rec = Recorder(RecorderConfig(out_dir=tmp_path, airspace=AIRSPACE))
+    rec.start()
+    rec.stop()
+    assert rec.record(keys.state_key(AIRSPACE, "a"), b"{}", T0, T0) is False
+    assert rec.stats().dropped == 1
+
+
+def test_rotation_by_size_chains_files_and_loses_nothing(tmp_path: Path) -> None:
+    cfg = RecorderConfig(
+        out_dir=tmp_path,
+        airspace=AIRSPACE,
+        flush_interval_s=0.02,
+        chunk_size=4096,
+        rotate_bytes=10_000,
+        scene_rate_hz=0,
+    )
+    snapshots = []
+    with Recorder(cfg, snapshot=lambda: snapshots.append(1) or {"vehicles": [{"id": "v0"}]}) as rec:
+        sent = []
+        for _ in range(10):
+            sent += _feed(rec, 150)
+            time.sleep(0.03)
+    files = rec.stats().files
+    assert len(files) >= 3 and len(snapshots) == len(files)
+    got = [m for f in files for m in _messages(f)]
+    assert sorted(got, key=lambda m: m[2]) == sorted(sent, key=lambda m: m[2])
+    metas = [_meta(f) for f in files]
+    for i, meta in enumerate(metas):
+        assert meta["utm.recording"]["file_index"] == str(i)
+        assert json.loads(meta["utm.registry"]["vehicles"]) == [{"id": "v0"}]
+        assert meta["utm.recording"]["previous_file"] == ("" if i == 0 else files[i - 1].name)
+        assert meta["utm.recording_end"]["next_file"] == ("" if i == len(files) - 1 else files[i + 1].name)
+
+
+def test_rotation_by_time(tmp_path: Path) -> None:
+    cfg = RecorderConfig(out_dir=tmp_path, airspace=AIRSPACE, flush_interval_s=0.02, rotate_interval_s=0.1)
+    with Recorder(cfg) as rec:
+        for _ in range(5):
+            _feed(rec, 10)
+            time.sleep(0.06)
+    assert len(rec.stats().files) >= 2
+
+
+def test_certificates_in_force_carry_into_the_next_file_without_a_registry(tmp_path: Path) -> None:
+    cfg = RecorderConfig(out_dir=tmp_path, airspace=AIRSPACE, flush_interval_s=0.02, rotate_interval_s=0.05)
+    with Recorder(cfg) as rec:
+        rec.record_certificate(CertificateEvent("issued", "c1", "a", "b", 3.0, 4.0, T0))
+        rec.record_certificate(CertificateEvent("issued", "c2", "b", "a", 3.0, 4.0, T0))
+        rec.record_certificate(CertificateEvent("revoked", "c2", "b", "a", 3.0, 4.0, T0 + 1))
+        time.sleep(0.2)
+    last = rec.stats().files[-1]
+    certs = json.loads(_meta(last)["utm.registry"]["certificates"])
+    assert [c["certificate_id"] for c in certs] == ["c1"]
+
+
+def test_rejections_are_recorded_with_what_and_why(tmp_path: Path) -> None:
+    with Recorder(RecorderConfig(out_dir=tmp_path, airspace=AIRSPACE)) as rec:
+        rej = Rejection(
+            key=keys.state_key(AIRSPACE, "a"),
+            reason_kind="malformed",
+            detail="truncated",
+            received_at_ns=T0,
+            payload_size=7,
+        )
+        rec.record_rejection(rej, T0 + 1)
+    [(topic, data, log_ns, pub_ns)] = _messages(rec.stats().files[0], "/audit/rejections")
+    assert json.loads(data)["reason_kind"] == "malformed" and (log_ns, pub_ns) == (T0 + 1, T0)
+
+
+@pytest.mark.parametrize(
+    ("field", "kwargs"),
+    [
+        ("airspace", {"airspace": "a/b"}),
+        ("flush_interval_s", {"flush_interval_s": 0.0}),
+        ("rotate_bytes", {"rotate_bytes": 10}),
+        ("queue_max", {"queue_max": 0}),
+    ],
+)
+def test_bad_configuration_is_refused_by_name(tmp_path: Path, field: str, kwargs: dict[str, object]) -> None:
+    args: dict[str, object] = {"out_dir": tmp_path, "airspace": AIRSPACE, **kwargs}
+    with pytest.raises(DomainError) as err:
+        RecorderConfig(**args)  # type: ignore[arg-type]
+    assert err.value.field == field
+    assert list(tmp_path.iterdir()) == []
