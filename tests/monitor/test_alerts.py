@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from tests.monitor.helpers import S, T0, certify, obs, obstacle, uav
+from tests.monitor.helpers import T0, S, certify, obs, obstacle, uav
 from utm.monitor import AlertEvent, MonitorConfig, MonitorEngine, RegistrySnapshot
 
 VS = (uav("u"), obstacle("o"))
@@ -35,7 +35,7 @@ def test_levels_and_one_alert_per_transition() -> None:
 def test_hovering_at_the_edge_does_not_flood() -> None:
     eng = MonitorEngine(MonitorConfig(min_dwell_s=0.0, hysteresis_m=0.5), RegistrySnapshot(VS, (CERT,)))
     wobble = [R - 0.1 if k % 2 else R + 0.1 for k in range(40)]
-    alerts = run(eng, [R * 1.2] + wobble)
+    alerts = run(eng, [R * 1.2, *wobble])
     assert [a.kind for a in alerts] == ["advisory", "violation"]  # entered once, never left
 
 

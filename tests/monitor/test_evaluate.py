@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tests.monitor.helpers import S, T0, certify, fleet_of, obs, obstacle, uav
+from tests.monitor.helpers import T0, S, certify, fleet_of, obs, obstacle, uav
 from utm.core import certify_pairs
 from utm.monitor import MonitorConfig, MonitorEngine, Observations, RegistrySnapshot
 from utm.monitor.candidates import candidate_pairs, inverse_l, query_radius, tree_points

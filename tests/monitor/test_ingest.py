@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tests.monitor.helpers import S, T0, obs, uav
+from tests.monitor.helpers import T0, S, obs, uav
 from utm.monitor import Airspace, MonitorConfig, MonitorEngine, Observations, RegistrySnapshot
 
 P = (0.0, 0.0, 100.0)
@@ -128,5 +128,5 @@ def test_track_table_grows_past_its_capacity() -> None:
 def test_decoder_rejections_are_counted() -> None:
     eng = engine()
     eng.count_rejection("malformed", detail="not JSON")
-    eng.count_rejection("wrong_schema")
-    assert eng.counters["malformed"] == 1 and eng.counters["wrong_schema"] == 1
+    eng.count_rejection("schema")
+    assert eng.counters["malformed"] == 1 and eng.counters["schema"] == 1

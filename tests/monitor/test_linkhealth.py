@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from tests.monitor.helpers import S, T0, certify, obs, obstacle, uav
+from tests.monitor.helpers import T0, S, certify, obs, obstacle, uav
 from utm.monitor import MonitorConfig, MonitorEngine, RegistrySnapshot, stale_after_s
 from utm.monitor.linkhealth import wilson_lower
 

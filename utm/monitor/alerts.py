@@ -37,7 +37,9 @@ class AlertEvent:
     """One alert as the engine emits it (converted to :class:`utm.wire` ``Alert`` at the boundary).
 
     ``radius`` is ``r_s + r_o`` (m) judged against, ``None`` if no radius
-    applies; ages are ``eval_time - send_time`` of each estimate (s).
+    applies; ages are ``eval_time - send_time`` of each estimate (s).  For
+    ``assumption_violated``: which ``assumption`` (loss, delay, stale), the
+    ``measured`` value and the ``certified`` bound (fraction, or s).
     """
 
     alert_id: str
@@ -52,6 +54,9 @@ class AlertEvent:
     obstacle_data_age_s: float | None
     eval_time_ns: int
     detail: str = ""
+    assumption: str | None = None
+    measured: float | None = None
+    certified: float | None = None
 
 
 def alert_id(kind: str, ownship_id: str, obstacle_id: str, eval_time_ns: int, extra: str = "") -> str:

@@ -7,7 +7,9 @@ Validation never corrupts state: each packet is checked against the track
 as it was before the batch and against the other packets of the batch, the
 rejected ones are counted by kind, and the rest are applied.
 
-Rejection kinds (:data:`REJECTION_KINDS`):
+Rejection kinds (:data:`REJECTION_KINDS`): the wire decoder's ``malformed``,
+``schema``, ``non_finite``, ``too_large``; ``key_mismatch`` (a state whose
+vehicle id is not its key's); and, here:
 
 - ``non_finite``: NaN or infinity in a position, velocity or time;
 - ``out_of_airspace``: position outside the configured ENU box / range;
@@ -48,11 +50,14 @@ __all__ = [
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
-DECODER_KINDS = ("malformed", "wrong_schema", "non_finite")
+DECODER_KINDS = ("malformed", "schema", "non_finite", "too_large")
+"""Reason kinds of :mod:`utm.wire.codec` (counted by the service before observations exist)."""
 REJECTION_KINDS = (
     "malformed",
-    "wrong_schema",
+    "schema",
     "non_finite",
+    "too_large",
+    "key_mismatch",
     "out_of_airspace",
     "future",
     "duplicate",

@@ -107,23 +107,16 @@ class LinkChecker:
         idx = certs.in_force(now_ns)
         idx = idx[tracks.has_state[certs.obs_row[idx]]] if idx.size else idx
         alerts: list[AlertEvent] = []
-        current: dict[str, tuple[int, frozenset[str], str]] = {}
+        current: dict[str, tuple[int, frozenset[str], str, dict[str, tuple[float, float]]]] = {}
         if idx.size:
             combo = np.column_stack([certs.obs_row[idx], certs.T_s[idx], certs.tau_dm[idx], certs.theta_m[idx]])
             uniq, inverse = np.unique(combo, axis=0, return_inverse=True)
             inverse = inverse.reshape(-1)
             rows = uniq[:, 0].astype(np.intp)
             T_s, tau, theta = uniq[:, 1], uniq[:, 2], uniq[:, 3]
-            a = eng.links.assess(
-                rows,
-                tracks.recv_ns[rows],
-                now_ns,
-                tau,
-                theta,
-                stale_after_array(T_s, theta, tau, cfg.stale_alpha, cfg.stale_tolerance_s),
-                cfg.link_z,
-                cfg.link_min_span,
-            )
+            limit = stale_after_array(T_s, theta, tau, cfg.stale_alpha, cfg.stale_tolerance_s)
+            a = eng.links.assess(rows, tracks.recv_ns[rows], now_ns, tau, theta, limit, cfg.link_z, cfg.link_min_span)
+            p99 = eng.links.stats(rows).delay_p99_s
             for c, u in zip(idx.tolist(), inverse.tolist(), strict=True):
                 cert_id = certs.records[c].certificate_id
                 reasons: set[str] = set()
@@ -141,17 +134,22 @@ class LinkChecker:
                     f"loss {a.loss_rate[u]:.3f} (late {a.late_rate[u]:.3f}) vs theta_m {theta[u]:g}; "
                     f"silent {a.silent_s[u]:.2f} s; tau_dm {tau[u]:g} s, T_s {T_s[u]:g} s"
                 )
-                current[cert_id] = (c, frozenset(reasons), detail)
-        for cert_id, (c, now_reasons, detail) in sorted(current.items()):
+                values = {
+                    "loss": (float(a.loss_rate[u]), float(theta[u])),
+                    "delay": (float(np.nan_to_num(p99[u])), float(tau[u])),
+                    "stale": (float(a.silent_s[u]), float(limit[u])),
+                }
+                current[cert_id] = (c, frozenset(reasons), detail, values)
+        for cert_id, (c, now_reasons, detail, values) in sorted(current.items()):
             held = self.state.get(cert_id)
-            if now_reasons and (held is None or not now_reasons <= held):
+            for reason in sorted(now_reasons - (held or frozenset())):
+                measured, certified = values[reason]
                 alerts.append(
-                    self._alert(c, "assumption_violated", now_ns, f"{'+'.join(sorted(now_reasons))}: {detail}")
+                    self._alert(c, "assumption_violated", now_ns, f"{reason}: {detail}", reason, measured, certified)
                 )
-                self.state[cert_id] = now_reasons | (held or frozenset())
-            elif now_reasons and held is not None:
+            if now_reasons:
                 self.state[cert_id] = now_reasons
-            elif not now_reasons and held is not None:
+            elif held is not None:
                 alerts.append(self._alert(c, "clear", now_ns, f"link assumptions hold again: {detail}"))
                 del self.state[cert_id]
         for cert_id in sorted(set(self.state) - set(current)):
@@ -163,7 +161,16 @@ class LinkChecker:
                 )
         return alerts
 
-    def _alert(self, c: int, kind: str, now_ns: int, detail: str) -> AlertEvent:
+    def _alert(
+        self,
+        c: int,
+        kind: str,
+        now_ns: int,
+        detail: str,
+        assumption: str | None = None,
+        measured: float | None = None,
+        certified: float | None = None,
+    ) -> AlertEvent:
         eng = self.engine
         rec = eng.certs.records[c]
         own, obs = int(eng.certs.own_row[c]), int(eng.certs.obs_row[c])
@@ -175,7 +182,7 @@ class LinkChecker:
             if p < len(ev) and ev.key[p] == key:
                 e_norm = float(ev.e_norm[p])
         return AlertEvent(
-            alert_id=alert_id(kind, rec.ownship_id, rec.obstacle_id, now_ns, "link:" + rec.certificate_id),
+            alert_id=alert_id(kind, rec.ownship_id, rec.obstacle_id, now_ns, f"link:{rec.certificate_id}:{assumption}"),
             kind=kind,
             ownship_id=rec.ownship_id,
             obstacle_id=rec.obstacle_id,
@@ -187,4 +194,7 @@ class LinkChecker:
             obstacle_data_age_s=eng.age_s(obs, now_ns),
             eval_time_ns=now_ns,
             detail=detail,
+            assumption=assumption,
+            measured=measured,
+            certified=certified,
         )
