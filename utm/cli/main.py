@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from utm.cli import db, keys, paper, schemas
+from utm.cli import db, keys, paper, router, schemas, serve
 
 app = typer.Typer(
     help="utm: certified safety radii for UAV pairs, a registry, an API and a live monitor.", no_args_is_help=True
@@ -16,6 +16,8 @@ app.add_typer(schemas.app, name="schemas")
 app.add_typer(db.app, name="db")
 app.add_typer(keys.app, name="keys")
 app.add_typer(paper.app, name="paper")
+app.add_typer(serve.app, name="serve")
+app.add_typer(router.app, name="router")
 
 
 @app.callback()
