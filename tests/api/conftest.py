@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import shutil
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,17 +20,6 @@ from utm.api import create_app
 from utm.registry import keys, operators
 from utm.registry.db import create_engine_for, session_factory, unit_of_work, upgrade_to_head
 from utm.settings import Settings
-
-
-@pytest.fixture(scope="session")
-def migrated_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    path = tmp_path_factory.mktemp("template") / "utm.sqlite3"
-    engine = create_engine_for(f"sqlite:///{path}")
-    try:
-        upgrade_to_head(engine)
-    finally:
-        engine.dispose()
-    return path
 
 
 @dataclass
@@ -52,6 +42,7 @@ class Api:
 def _seed(settings: Settings) -> dict[str, str]:
     engine = create_engine_for(settings.resolved_database_url())
     try:
+        upgrade_to_head(engine)
         with unit_of_work(session_factory(engine)) as s:
             operators.create_operator(s, id="op-a", name="Operator A")
             operators.create_operator(s, id="op-b", name="Operator B")
@@ -64,11 +55,85 @@ def _seed(settings: Settings) -> dict[str, str]:
         engine.dispose()
 
 
-@pytest.fixture
-def api(tmp_path: Path, migrated_db: Path) -> Iterator[Api]:
-    shutil.copy(migrated_db, tmp_path / "utm.sqlite3")
+@dataclass(frozen=True)
+class Template:
+    """A database file made once per session, copied for each test that starts from it."""
+
+    path: Path
+    secrets: dict[str, str]
+    ids: dict[str, str]
+
+
+@contextmanager
+def _started(template: Template, tmp_path: Path) -> Iterator[Api]:
+    shutil.copy(template.path, tmp_path / "utm.sqlite3")
     settings = Settings(data_dir=tmp_path, database_url=None)
-    secrets = _seed(settings)
     # Unexpected exceptions propagate out of the client, so a bug cannot hide behind the 500 handler.
     with TestClient(create_app(settings), raise_server_exceptions=True) as client:
-        yield Api(client=client, settings=settings, secrets=secrets)
+        yield Api(client=client, settings=settings, secrets=template.secrets)
+
+
+@pytest.fixture(scope="session")
+def seeded(tmp_path_factory: pytest.TempPathFactory) -> Template:
+    """Two operators (op-a, op-b) and one key per role; ``operator`` is op-a's, ``operator_b`` op-b's."""
+    folder = tmp_path_factory.mktemp("seeded")
+    secrets = _seed(Settings(data_dir=folder, database_url=None))
+    return Template(path=folder / "utm.sqlite3", secrets=secrets, ids={})
+
+
+@pytest.fixture
+def api(tmp_path: Path, seeded: Template) -> Iterator[Api]:
+    with _started(seeded, tmp_path) as api:
+        yield api
+
+
+UAV_A = {"r_m": 5.0, "l": 5.0, "v_m": 10.0, "b": 3.0, "v_b": 3.0}
+LINK_B = {"T_s": 0.01, "tau_dm": 1.0, "theta_m": 0.1, "b_o": 1.0, "v_bo": 1.0}
+
+
+@dataclass
+class World:
+    """Stored data every authorisation test needs: vehicles of two operators, links, certificates."""
+
+    api: Api
+    ids: dict[str, str]
+
+
+def _build_world(api: Api) -> dict[str, str]:
+    c = api.client
+    for vid, who, kind, params in (
+        ("a1", "operator", "uav", UAV_A),
+        ("a2", "operator", "uav", UAV_A),
+        ("b1", "operator_b", "uav", UAV_A),
+        ("balloon", "operator_b", "obstacle", {"r_o": 10.0, "v_o": 5.0}),
+    ):
+        r = c.post("/v1/vehicles", json={"id": vid, "kind": kind, **params}, headers=api.auth(who))
+        assert r.status_code == 201, r.text
+        r = c.post(f"/v1/vehicles/{vid}/links", json=LINK_B, headers=api.auth(who))
+        assert r.status_code == 201, r.text
+    ids = {}
+    r = c.post("/v1/certifications", json={"ownship_id": "a1", "obstacle_id": "b1"}, headers=api.auth("authority"))
+    assert r.status_code == 201, r.text
+    ids["cert_a1_b1"] = r.json()["certificates"][0]["id"]
+    r = c.post("/v1/certifications", json={"ownship_id": "b1", "obstacle_id": "balloon"}, headers=api.auth("authority"))
+    assert r.status_code == 201, r.text
+    ids["cert_b"] = r.json()["certificates"][0]["id"]
+    r = c.get("/v1/keys", headers=api.auth("admin"))
+    ids["key_operator_b"] = next(k["id"] for k in r.json()["items"] if k["label"] == "test operator b")
+    return ids
+
+
+@pytest.fixture(scope="session")
+def world_template(seeded: Template, tmp_path_factory: pytest.TempPathFactory) -> Template:
+    """op-a flies uav a1 and a2; op-b flies uav b1 and the balloon; every link declared;
+    certificates a1 <- b1 and b1 <- balloon.  Built once through the API itself."""
+    folder = tmp_path_factory.mktemp("world")
+    with _started(seeded, folder) as api:
+        ids = _build_world(api)
+    return Template(path=folder / "utm.sqlite3", secrets=seeded.secrets, ids=ids)
+
+
+@pytest.fixture
+def world(tmp_path: Path, world_template: Template) -> Iterator[World]:
+    with _started(world_template, tmp_path) as api:
+        yield World(api=api, ids=dict(world_template.ids))

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Annotated
 
-from fastapi import Depends, Request
+from fastapi import Depends, Path, Query, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
@@ -15,7 +15,17 @@ from utm.api.state import Services
 from utm.errors import AuthenticationError
 from utm.registry.db import unit_of_work
 
-__all__ = ["PrincipalDep", "ServicesDep", "SessionDep", "get_principal", "get_services", "get_session"]
+__all__ = [
+    "IdPath",
+    "LimitQuery",
+    "OffsetQuery",
+    "PrincipalDep",
+    "ServicesDep",
+    "SessionDep",
+    "get_principal",
+    "get_services",
+    "get_session",
+]
 
 _bearer = HTTPBearer(
     auto_error=False,
@@ -60,3 +70,7 @@ async def get_principal(
 
 
 PrincipalDep = Annotated[Principal, Depends(get_principal)]
+
+OffsetQuery = Annotated[int, Query(ge=0, description="Rows to skip.")]
+LimitQuery = Annotated[int, Query(ge=1, le=1000, description="Page size (at most 1000).")]
+IdPath = Annotated[str, Path(min_length=1, max_length=64)]

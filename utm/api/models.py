@@ -10,9 +10,9 @@ Bounds are validated here so that a 422 names the exact field (``link.theta_m``)
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated, Generic, Literal, Self, TypeVar
+from typing import Annotated, Any, Generic, Literal, Self, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import AwareDatetime, BaseModel, ConfigDict, Field, model_validator
 
 from utm.core import FORMULA_NAME, FORMULA_VERSION, INVERSE_PARAMETERS
 
@@ -174,10 +174,19 @@ class Stored(BaseModel):
     model_config = ConfigDict(from_attributes=True)
 
 
+Ident = Annotated[
+    str,
+    Field(
+        pattern=r"^[A-Za-z0-9][A-Za-z0-9._:-]{0,63}$",
+        description="1-64 characters of A-Z a-z 0-9 . _ : - starting alphanumeric.",
+    ),
+]
+
+
 class OperatorCreate(ApiModel):
     """A new operator (an organisation that flies vehicles)."""
 
-    id: str = Field(description="1-64 characters of A-Z a-z 0-9 . _ : - starting alphanumeric.", max_length=64)
+    id: Ident
     name: str = Field(min_length=1, max_length=200)
 
 
@@ -187,3 +196,203 @@ class OperatorOut(Stored):
     id: str
     name: str
     created_at: datetime
+
+
+RoleName = Literal["admin", "authority", "operator", "auditor"]
+
+
+class KeyCreate(ApiModel):
+    """A new API key; ``operator_id`` is required for, and only for, the ``operator`` role."""
+
+    role: RoleName
+    operator_id: Ident | None = None
+    label: str = Field(default="", max_length=200)
+
+
+class KeyOut(Stored):
+    """An API key as stored: never its secret."""
+
+    id: str
+    role: RoleName
+    operator_id: str | None
+    label: str
+    created_at: datetime
+    revoked_at: datetime | None
+
+
+class KeyCreated(KeyOut):
+    """A new key with its secret, shown this once only: store it, it cannot be recovered."""
+
+    secret: str = Field(description="The bearer secret (`Authorization: Bearer <secret>`).")
+
+
+class VehicleParameters(ApiModel):
+    """Parameters of a vehicle (SI).  A ``uav`` has ``r_m, l, v_m, b, v_b``; an ``obstacle`` ``r_o, v_o``."""
+
+    r_m: Bound | None = Field(default=None, description="UAV physical radius (m).")
+    l: Positive | None = Field(default=None, description="UAV maneuver constant (1/s).")
+    v_m: Bound | None = Field(default=None, description="UAV speed bound (m/s).")
+    b: Bound | None = Field(default=None, description="UAV estimate-noise bound (m).")
+    v_b: Bound | None = Field(default=None, description="UAV estimate-noise rate bound (m/s).")
+    r_o: Bound | None = Field(default=None, description="Obstacle radius (m).")
+    v_o: Bound | None = Field(default=None, description="Obstacle bound on its filtered-position rate (m/s).")
+
+
+class VehicleCreate(VehicleParameters):
+    """A new vehicle; ``id`` is the id it broadcasts.  Missing parameters can be set later."""
+
+    id: Ident
+    kind: Literal["uav", "obstacle"]
+    operator_id: Ident | None = Field(default=None, description="Owner; an operator key may leave it out (its own).")
+
+
+class VehicleUpdate(VehicleParameters):
+    """Changes to some parameters (a field given as ``null`` is cleared); every certificate using it is superseded."""
+
+    expected_version: int | None = Field(
+        default=None, ge=1, description="Refuse (409) unless the stored version is this (optimistic concurrency)."
+    )
+
+
+class VehicleOut(Stored):
+    """A registered vehicle."""
+
+    id: str
+    operator_id: str
+    kind: Literal["uav", "obstacle"]
+    r_m: float | None
+    l: float | None
+    v_m: float | None
+    b: float | None
+    v_b: float | None
+    r_o: float | None
+    v_o: float | None
+    version: int
+    created_at: datetime
+    updated_at: datetime
+
+
+class LinkDeclare(ApiModel):
+    """An operator's declaration of a broadcaster's link, as the receivers get it (Assumption 2)."""
+
+    T_s: Positive = Field(description="Interval between packets (s).")
+    tau_dm: Bound = Field(description="Bound on the broadcast delay (s).")
+    theta_m: Probability = Field(description="Bound on the packet-loss probability, 0 <= theta_m < 1.")
+    b_o: Bound = Field(description="Bound on the broadcast estimate's noise (m).")
+    v_bo: Bound = Field(description="Bound on its rate (m/s).")
+    observed_at: AwareDatetime | None = Field(default=None, description="When the statistics hold; default: now.")
+    source: str | None = Field(default=None, min_length=1, max_length=200, description="Default: the calling key.")
+
+
+class LinkOut(Stored):
+    """One row of a broadcaster's link history; ``measured`` rows come from the monitor."""
+
+    id: int
+    vehicle_id: str
+    origin: Literal["declared", "measured"]
+    T_s: float | None
+    tau_dm: float | None
+    theta_m: float | None
+    b_o: float | None
+    v_bo: float | None
+    samples: int | None
+    loss_rate: float | None
+    delay_p50: float | None
+    delay_p99: float | None
+    delay_max: float | None
+    interval_mean: float | None
+    observed_at: datetime
+    source: str
+    created_at: datetime
+
+
+class LinkCurrent(BaseModel):
+    """The declaration certification uses now, and the latest measurement to compare it with."""
+
+    declared: LinkOut | None
+    measured: LinkOut | None
+
+
+Phase = Literal["design", "flight"]
+ValiditySeconds = Annotated[
+    float, Field(gt=0, le=366 * 86400, allow_inf_nan=False, description="How long the certificate is valid (s).")
+]
+
+
+class CertificationRequest(ApiModel):
+    """Certify ``ownship_id <- obstacle_id`` (and the reverse pair with ``both_directions``)."""
+
+    ownship_id: Ident
+    obstacle_id: Ident
+    both_directions: bool = Field(default=False, description="Also certify obstacle <- ownship (both must be UAVs).")
+    validity_s: ValiditySeconds = 86400.0
+    phase: Phase = "design"
+
+
+class FleetCertificationRequest(ApiModel):
+    """Certify every directed pair among ``vehicle_ids`` (each UAV as ownship against every other vehicle)."""
+
+    vehicle_ids: list[Ident] = Field(min_length=2, max_length=5000)
+    validity_s: ValiditySeconds = 86400.0
+    phase: Phase = "design"
+
+
+class RevokeRequest(ApiModel):
+    """Why the certificate is revoked (kept with it)."""
+
+    reason: str = Field(min_length=1, max_length=2000)
+
+
+class CertificateOut(BaseModel):
+    """A certificate of one directed pair; ``status`` is ``expired`` for a valid one past ``expires_at``."""
+
+    id: str
+    ownship_id: str
+    obstacle_id: str
+    phase: Phase
+    status: Literal["valid", "expired", "superseded", "revoked"]
+    r_v: float
+    r_e: float
+    r_s: float
+    r_s_plus_r_o: float
+    v_o: float
+    condition_iii: ConditionIII
+    cooperative: bool
+    formula: Formula
+    inputs: dict[str, Any] = Field(description="Snapshot of every input, vehicle versions and the link row used.")
+    inputs_hash: str = Field(description="SHA-256 of the canonical JSON of inputs.")
+    issued_at: datetime
+    expires_at: datetime
+    issued_by: str
+    superseded_at: datetime | None
+    superseded_reason: str | None
+    revoked_at: datetime | None
+    revoked_reason: str | None
+    revoked_by: str | None
+
+
+class CertificationIssued(BaseModel):
+    """The certificates just issued (one, or two with ``both_directions``)."""
+
+    certificates: list[CertificateOut]
+
+
+class FleetCertificationOut(BaseModel):
+    """Summary of a fleet certification; list the certificates per vehicle (paginated) for details."""
+
+    vehicles: int
+    issued: int = Field(description="Directed pairs certified (n_uav * (n - 1)).")
+    superseded: int = Field(description="Previous certificates of those pairs superseded.")
+    issued_at: datetime
+    expires_at: datetime
+    phase: Phase
+    details: str = Field(description="Where to read the certificates, e.g. `/v1/certifications?vehicle_id=<id>`.")
+
+
+class InForce(BaseModel):
+    """The certificate of a directed pair in force at ``at`` (``null`` when none was)."""
+
+    ownship_id: str
+    obstacle_id: str
+    at: datetime
+    certificate: CertificateOut | None

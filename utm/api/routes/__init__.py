@@ -4,11 +4,16 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from utm.api.routes import health, radius
+from utm.api.routes import certifications, health, keys, links, operators, radius, vehicles
 
 __all__ = ["ROUTERS"]
 
 ROUTERS: tuple[APIRouter, ...] = (
     health.router,
     radius.router,
+    operators.router,
+    keys.router,
+    vehicles.router,
+    links.router,
+    certifications.router,
 )

@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Annotated
-
-from fastapi import APIRouter, Path, Query
+from fastapi import APIRouter
 
 from utm.api.auth import require_role
-from utm.api.deps import PrincipalDep, SessionDep
+from utm.api.deps import IdPath, LimitQuery, OffsetQuery, PrincipalDep, SessionDep
 from utm.api.models import OperatorCreate, OperatorOut, Page
 from utm.api.problems import PROBLEM_RESPONSES
 from utm.errors import PermissionDeniedError
@@ -16,9 +14,6 @@ from utm.registry import operators
 __all__ = ["router"]
 
 router = APIRouter(prefix="/v1/operators", tags=["operators"], responses=PROBLEM_RESPONSES)
-
-OffsetQuery = Annotated[int, Query(ge=0, description="Rows to skip.")]
-LimitQuery = Annotated[int, Query(ge=1, le=1000, description="Page size.")]
 
 
 @router.post("", status_code=201, summary="Register an operator (admin)")
@@ -40,9 +35,7 @@ def list_operators(
 
 
 @router.get("/{operator_id}", summary="One operator (an operator key reads only its own)")
-def get_operator(
-    operator_id: Annotated[str, Path(max_length=64)], principal: PrincipalDep, session: SessionDep
-) -> OperatorOut:
+def get_operator(operator_id: IdPath, principal: PrincipalDep, session: SessionDep) -> OperatorOut:
     """Operator ``operator_id``; 404 if unknown."""
     if not principal.can_read_operator(operator_id):
         raise PermissionDeniedError("an operator key reads only its own operator")
