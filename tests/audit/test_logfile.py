@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import itertools
 import json
 from pathlib import Path
 
@@ -126,7 +127,7 @@ def test_scene_has_a_safety_sphere_per_certified_vehicle_at_bounded_rate(
         for _, c, m in make_reader(_finish(buf, log)).iter_messages(topics=[f"utm/v1/{AIRSPACE}/audit/scene"])
     ]
     assert 9 <= len(scenes) <= 11  # 10 Hz, not 50 Hz
-    assert all(b - a >= 100_000_000 for (a, _), (b, _) in zip(scenes, scenes[1:], strict=False))
+    assert all(b - a >= 100_000_000 for (a, _), (b, _) in itertools.pairwise(scenes))
     entities = {e["id"]: e for e in scenes[-1][1]["entities"]}
     assert set(entities) == {"a", "b"}
     a_sizes = sorted(s["size"]["x"] for s in entities["a"]["spheres"])

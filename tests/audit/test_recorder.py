@@ -150,7 +150,7 @@ def test_rejections_are_recorded_with_what_and_why(tmp_path: Path) -> None:
             payload_size=7,
         )
         rec.record_rejection(rej, T0 + 1)
-    [(topic, data, log_ns, pub_ns)] = _messages(rec.stats().files[0], "/audit/rejections")
+    [(_topic, data, log_ns, pub_ns)] = _messages(rec.stats().files[0], "/audit/rejections")
     assert json.loads(data)["reason_kind"] == "malformed" and (log_ns, pub_ns) == (T0 + 1, T0)
 
 

@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+from mcap.exceptions import McapError
 from mcap.reader import SeekingReader, make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
@@ -65,7 +66,7 @@ def test_cut_file_recovers_every_completed_chunk(tmp_path: Path, fraction: float
     cut_at = int(ends[-1][0] * fraction)  # inside the data section (the summary repeats the schemas: it is large)
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[:cut_at])
-    with pytest.raises(Exception), open(cut, "rb") as f:  # a plain seeking reader cannot open it
+    with pytest.raises((McapError, ValueError)), open(cut, "rb") as f:  # a plain seeking reader cannot open it
         SeekingReader(f).get_summary()
     result = recover(cut, tmp_path / "fixed.mcap")
     whole = [n for end, n in ends if end <= cut_at]
