@@ -5,6 +5,7 @@ The table is checked against the app's routes, so a new route without a row fail
 
 from __future__ import annotations
 
+import re
 from typing import Any
 
 import pytest
@@ -19,25 +20,26 @@ RADIUS = {
     "link": {"T_s": 0.01, "tau_dm": 1, "theta_m": 0.1},
 }
 
-# (method, path template, body, roles refused).  "operator" is op-a's key; the targets belong to op-b.
+# (method, path with {placeholders} filled from World.ids, body, roles refused).
+# "operator" is op-a's key; every target belongs to op-b.
 ROUTES: list[tuple[str, str, dict[str, Any] | None, tuple[str, ...]]] = [
     ("POST", "/v1/radius", RADIUS, ()),
     ("POST", "/v1/radius/inverse", RADIUS | {"budget": 20.0}, ()),
     ("POST", "/v1/operators", {"id": "op-c", "name": "C"}, ("authority", "auditor", "operator")),
     ("GET", "/v1/operators", None, ("operator",)),
-    ("GET", "/v1/operators/op-b", None, ("operator",)),
+    ("GET", "/v1/operators/{op_b}", None, ("operator",)),
     ("POST", "/v1/keys", {"role": "auditor"}, ("authority", "auditor", "operator")),
     ("GET", "/v1/keys", None, ("authority", "auditor", "operator")),
     ("GET", "/v1/keys/{key_operator_b}", None, ("authority", "auditor", "operator")),
     ("POST", "/v1/keys/{key_operator_b}/revoke", None, ("authority", "auditor", "operator")),
     ("POST", "/v1/vehicles", {"id": "b9", "kind": "uav", "operator_id": "op-b"}, ("authority", "auditor", "operator")),
     ("GET", "/v1/vehicles?operator_id=op-b", None, ("operator",)),
-    ("GET", "/v1/vehicles/b1", None, ("operator",)),
-    ("PATCH", "/v1/vehicles/b1", {"v_m": 12.0}, ("authority", "auditor", "operator")),
-    ("DELETE", "/v1/vehicles/b1", None, ("authority", "auditor", "operator")),
-    ("POST", "/v1/vehicles/b1/links", LINK_B, ("authority", "auditor", "operator")),
-    ("GET", "/v1/vehicles/b1/links", None, ("operator",)),
-    ("GET", "/v1/vehicles/b1/links/current", None, ("operator",)),
+    ("GET", "/v1/vehicles/{b1}", None, ("operator",)),
+    ("PATCH", "/v1/vehicles/{b1}", {"v_m": 12.0}, ("authority", "auditor", "operator")),
+    ("DELETE", "/v1/vehicles/{b1}", None, ("authority", "auditor", "operator")),
+    ("POST", "/v1/vehicles/{b1}/links", LINK_B, ("authority", "auditor", "operator")),
+    ("GET", "/v1/vehicles/{b1}/links", None, ("operator",)),
+    ("GET", "/v1/vehicles/{b1}/links/current", None, ("operator",)),
     ("POST", "/v1/certifications", {"ownship_id": "b1", "obstacle_id": "balloon"}, ("auditor", "operator")),
     ("POST", "/v1/certifications/fleet", {"vehicle_ids": ["b1", "balloon"]}, ("auditor", "operator")),
     ("GET", "/v1/certifications?vehicle_id=b1", None, ("operator",)),
@@ -48,35 +50,26 @@ ROUTES: list[tuple[str, str, dict[str, Any] | None, tuple[str, ...]]] = [
 OPEN_WITHOUT_KEY = {("GET", "/healthz")}
 
 
-def _template(path: str) -> str:
-    return path.split("?")[0]
+_PARAMS = re.compile(r"\{[^}]+\}")
+
+
+def _shape(path: str) -> str:
+    """``/v1/vehicles/{vehicle_id}`` and ``/v1/vehicles/{}`` both become ``/v1/vehicles/{}``."""
+    return _PARAMS.sub("{}", path.split("?")[0])
 
 
 def test_table_covers_every_route(api: Api) -> None:
     paths = api.client.app.openapi()["paths"]  # type: ignore[attr-defined]
-    served = {(m.upper(), p) for p, ops in paths.items() for m in ops}
-    # Path parameters are named in the app and filled in the table: compare shapes.
-    def shape(path: str) -> str:
-        return "/".join("{}" if part.startswith("{") else part for part in _template(path).split("/"))
-
-    table = {(m, shape(p)) for m, p, _, _ in ROUTES} | {(m, shape(p)) for m, p in OPEN_WITHOUT_KEY}
-    served_shapes = {(m, shape(p)) for m, p in served}
-    # Concrete ids in the table ("/v1/vehicles/b1") stand for the app's templates.
-    def matches(route: tuple[str, str]) -> bool:
-        m, s = route
-        parts = s.split("/")
-        return any(
-            m == tm and len(parts) == len(tp := ts.split("/")) and all(a == b or a == "{}" for a, b in zip(parts, tp))
-            for tm, ts in table
-        )
-
-    missing = sorted(r for r in served_shapes if not matches(r))
-    assert not missing, f"routes without a row in the auth table: {missing}"
+    served = {(m.upper(), _shape(p)) for p, ops in paths.items() for m in ops}
+    table = {(m, _shape(p)) for m, p, _, _ in ROUTES} | OPEN_WITHOUT_KEY
+    assert served - table == set(), "routes without a row in the auth table"
+    assert table - served == set(), "rows for routes the app does not serve"
 
 
 def _snapshot(api: Api) -> tuple[Any, ...]:
     with api.session() as s:
-        counts = tuple(s.scalar(select(func.count()).select_from(t)) for t in (Operator, ApiKey, Vehicle, LinkStatistics))
+        tables = (Operator, ApiKey, Vehicle, LinkStatistics)
+        counts = tuple(s.scalar(select(func.count()).select_from(t)) for t in tables)
         versions = tuple(s.execute(select(Vehicle.id, Vehicle.version, Vehicle.deleted_at).order_by(Vehicle.id)))
         certs = tuple(s.execute(select(Certificate.id, Certificate.status).order_by(Certificate.id)))
         keys = tuple(s.execute(select(ApiKey.id, ApiKey.revoked_at).order_by(ApiKey.id)))
@@ -84,7 +77,9 @@ def _snapshot(api: Api) -> tuple[Any, ...]:
 
 
 @pytest.mark.parametrize(("method", "path", "body", "refused"), ROUTES, ids=[f"{m} {p}" for m, p, _, _ in ROUTES])
-def test_no_key_is_401(world: World, method: str, path: str, body: dict[str, Any] | None, refused: tuple[str, ...]) -> None:
+def test_no_key_is_401(
+    world: World, method: str, path: str, body: dict[str, Any] | None, refused: tuple[str, ...]
+) -> None:
     api = world.api
     before = _snapshot(api)
     url = path.format(**world.ids)
@@ -115,7 +110,9 @@ def test_wrong_role_or_operator_is_403_and_changes_nothing(
 
 
 @pytest.mark.parametrize(("method", "path", "body", "refused"), ROUTES, ids=[f"{m} {p}" for m, p, _, _ in ROUTES])
-def test_allowed_roles_succeed(world: World, method: str, path: str, body: dict[str, Any] | None, refused: tuple[str, ...]) -> None:
+def test_allowed_roles_succeed(
+    world: World, method: str, path: str, body: dict[str, Any] | None, refused: tuple[str, ...]
+) -> None:
     """The same request with a role not in ``refused`` is accepted (so the 403s above are about the role)."""
     api = world.api
     allowed = next(r for r in ("admin", "authority", "operator_b", "auditor", "operator") if r not in refused)
