@@ -22,20 +22,21 @@ import json
 import uuid
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
-from sqlalchemy import func, insert, select
+from sqlalchemy import Table, insert
 from sqlalchemy.orm import Session
 
-from utm.core import FORMULA_NAME, FORMULA_VERSION, Fleet, PairRadii, RadiusInputs, certify, certify_pairs
+from utm.core import FORMULA_NAME, FORMULA_VERSION, PairRadii, RadiusInputs, certify, certify_pairs
 from utm.core import certify_fleet as core_certify_fleet
 from utm.core.radius import pair_inputs
-from utm.errors import DomainError, NotFoundError
+from utm.errors import DomainError
 from utm.registry._common import now_utc
 from utm.registry.certificates import supersede_pairs
-from utm.registry.models import LINK_FIELDS, PHASES, UAV_FIELDS, Certificate, LinkStatistics, Vehicle
+from utm.registry.models import PHASES, Certificate
+from utm.registry.snapshot import FleetSnapshot, fleet_from_registry, load_fleet
 
 __all__ = [
     "RADIUS_INPUT_FIELDS",
@@ -57,11 +58,6 @@ __all__ = [
 RADIUS_INPUT_FIELDS = ("r_m", "l", "v_m", "b", "v_b", "r_o", "v_o", "b_o", "v_bo", "T_s", "tau_dm", "theta_m")
 """Every field of :class:`utm.core.RadiusInputs`, in its order."""
 
-# Stand-ins for parameters a pair does not use (e.g. the ownship's own link).
-# They only fill the per-vehicle arrays; the core never reads them for the pair.
-_UNUSED = {"radius": 0.0, "l": 1.0, "v_m": 0.0, "b": 0.0, "v_b": 0.0, "v_o": 0.0}
-_UNUSED_LINK = {"T_s": 1.0, "tau_dm": 0.0, "theta_m": 0.0, "b_o": 0.0, "v_bo": 0.0}
-
 
 def canonical_json(doc: Mapping[str, Any]) -> str:
     """Sorted keys, no spaces, no NaN: the text whose SHA-256 is a certificate's ``inputs_hash``."""
@@ -71,122 +67,6 @@ def canonical_json(doc: Mapping[str, Any]) -> str:
 def inputs_hash(inputs: Mapping[str, Any]) -> str:
     """SHA-256 hex of :func:`canonical_json` of ``inputs``."""
     return hashlib.sha256(canonical_json(inputs).encode("utf-8")).hexdigest()
-
-
-@dataclass(frozen=True)
-class FleetSnapshot:
-    """Registry data of a set of vehicles as core arrays, plus what a certificate must record.
-
-    ``fleet`` is indexed like ``ids``; ``versions[k]`` and ``link_ids[k]``
-    (``None`` if vehicle ``k`` has no declared link) say which rows were read.
-    """
-
-    ids: list[str]
-    fleet: Fleet
-    kinds: list[str]
-    versions: list[int]
-    link_ids: list[int | None]
-    index: dict[str, int]
-
-
-def _role_needs(kind: str, as_ownship: bool, as_obstacle: bool) -> list[tuple[str, str]]:
-    """(field, role) pairs a vehicle must have to be certified in these roles."""
-    needs: list[tuple[str, str]] = []
-    if as_ownship:
-        needs += [(f, "ownship") for f in UAV_FIELDS]
-    if as_obstacle:
-        fields = ("r_m", "l", "v_m") if kind == "uav" else ("r_o", "v_o")
-        needs += [(f, "obstacle") for f in fields if not (as_ownship and f in UAV_FIELDS)]
-    return needs
-
-
-def load_fleet(
-    session: Session,
-    vehicle_ids: Sequence[str] | None = None,
-    *,
-    ownships: set[str] | None = None,
-    obstacles: set[str] | None = None,
-) -> FleetSnapshot:
-    """Read vehicles and their current declared links into a :class:`FleetSnapshot`.
-
-    ``vehicle_ids=None`` takes every live vehicle, ordered by id.  Every
-    UAV is checked for what it needs as ownship and every vehicle for what
-    it needs as obstacle, unless ``ownships`` / ``obstacles`` narrow the
-    roles (:func:`certify_pair` needs only one of each).  Raises
-    :class:`NotFoundError` for an unknown or deleted id and
-    :class:`DomainError` naming a missing parameter or link.
-    """
-    if vehicle_ids is None:
-        rows = list(session.scalars(select(Vehicle).where(Vehicle.deleted_at.is_(None)).order_by(Vehicle.id)))
-    else:
-        ids = list(vehicle_ids)
-        if len(set(ids)) != len(ids):
-            raise DomainError("vehicle_ids", "an id appears more than once")
-        found = (
-            {v.id: v for v in session.scalars(select(Vehicle).where(Vehicle.id.in_(ids), Vehicle.deleted_at.is_(None)))}
-            if ids
-            else {}
-        )
-        for vid in ids:
-            if vid not in found:
-                raise NotFoundError("vehicle", vid)
-        rows = [found[vid] for vid in ids]
-    links = _current_links(session, [v.id for v in rows] if vehicle_ids is not None else None)
-    cols: dict[str, list[float]] = {k: [] for k in (*_UNUSED, *_UNUSED_LINK)}
-    is_uav: list[bool] = []
-    for v in rows:
-        uav = v.kind == "uav"
-        as_own = uav and (ownships is None or v.id in ownships)
-        as_obs = obstacles is None or v.id in obstacles
-        for field, role in _role_needs(v.kind, as_own, as_obs):
-            if getattr(v, field) is None:
-                raise DomainError(field, f"vehicle {v.id!r} has no {field}; it is needed to certify it as {role}")
-        link = links.get(v.id)
-        if as_obs and link is None:
-            raise DomainError(
-                "link", f"vehicle {v.id!r} has no declared link statistics; they are needed to certify it as obstacle"
-            )
-        is_uav.append(uav)
-        vals = {
-            "radius": v.r_m if uav else v.r_o,
-            "l": v.l if uav else None,
-            "v_m": v.v_m if uav else None,
-            "b": v.b if uav else None,
-            "v_b": v.v_b if uav else None,
-            "v_o": None if uav else v.v_o,
-        }
-        for k, x in vals.items():
-            cols[k].append(_UNUSED[k] if x is None else x)
-        for k in LINK_FIELDS:
-            x = getattr(link, k) if link is not None else None
-            cols[k].append(_UNUSED_LINK[k] if x is None else x)
-    arr = {k: np.asarray(v, dtype=np.float64) for k, v in cols.items()}
-    fleet = Fleet(is_uav=np.asarray(is_uav, dtype=bool), **arr)
-    return FleetSnapshot(
-        ids=[v.id for v in rows],
-        fleet=fleet,
-        kinds=[v.kind for v in rows],
-        versions=[v.version for v in rows],
-        link_ids=[links[v.id].id if v.id in links else None for v in rows],
-        index={v.id: k for k, v in enumerate(rows)},
-    )
-
-
-def _current_links(session: Session, vehicle_ids: list[str] | None) -> dict[str, LinkStatistics]:
-    latest = select(func.max(LinkStatistics.id)).where(LinkStatistics.origin == "declared")
-    if vehicle_ids is not None:
-        if not vehicle_ids:
-            return {}
-        latest = latest.where(LinkStatistics.vehicle_id.in_(vehicle_ids))
-    latest = latest.group_by(LinkStatistics.vehicle_id)
-    rows = session.scalars(select(LinkStatistics).where(LinkStatistics.id.in_(latest.scalar_subquery())))
-    return {r.vehicle_id: r for r in rows}
-
-
-def fleet_from_registry(session: Session, vehicle_ids: Sequence[str] | None = None) -> tuple[Fleet, list[str]]:
-    """A :class:`utm.core.Fleet` of current registry data and the ids its rows stand for."""
-    snap = load_fleet(session, vehicle_ids)
-    return snap.fleet, snap.ids
 
 
 @dataclass(frozen=True)
@@ -210,49 +90,55 @@ class PairRadius:
     inputs_hash: str
 
 
+_SLICE = 50_000
+"""Pairs converted to Python objects at a time (bounds memory for large fleets)."""
+
+
 def _pair_records(snap: FleetSnapshot, radii: PairRadii) -> Iterator[PairRadius]:
-    """One :class:`PairRadius` per pair, converting the arrays to Python floats once."""
+    """One :class:`PairRadius` per pair, converting the arrays to Python floats a slice at a time."""
     inputs = pair_inputs(snap.fleet, radii.ownship, radii.obstacle)
-    n = radii.ownship.shape[0]
-    cols = {
-        f: np.broadcast_to(np.asarray(getattr(inputs, f), dtype=np.float64), (n,)).tolist() for f in RADIUS_INPUT_FIELDS
-    }
+    n = int(radii.ownship.shape[0])
+    full = {f: np.broadcast_to(np.asarray(getattr(inputs, f), dtype=np.float64), (n,)) for f in RADIUS_INPUT_FIELDS}
     res = radii.result
-    out = {
-        k: np.broadcast_to(np.asarray(getattr(res, k)), (n,)).tolist()
+    full_out = {
+        k: np.broadcast_to(np.asarray(getattr(res, k)), (n,))
         for k in ("r_v", "r_e", "r_s", "r_s_plus_r_o", "condition_iii", "speed_margin")
     }
     l_all = snap.fleet.l.tolist()
     v_m_all = snap.fleet.v_m.tolist()
-    own = radii.ownship.tolist()
-    obs = radii.obstacle.tolist()
-    coop = radii.cooperative.tolist()
-    for k in range(n):
-        i, j = own[k], obs[k]
-        uav_obstacle = snap.kinds[j] == "uav"
-        doc: dict[str, Any] = {f: cols[f][k] for f in RADIUS_INPUT_FIELDS}
-        doc.update(
-            ownship_version=snap.versions[i],
-            obstacle_version=snap.versions[j],
-            obstacle_kind=snap.kinds[j],
-            obstacle_l=l_all[j] if uav_obstacle else None,
-            obstacle_v_m=v_m_all[j] if uav_obstacle else None,
-            link_id=snap.link_ids[j],
-        )
-        yield PairRadius(
-            ownship_id=snap.ids[i],
-            obstacle_id=snap.ids[j],
-            r_v=out["r_v"][k],
-            r_e=out["r_e"][k],
-            r_s=out["r_s"][k],
-            r_s_plus_r_o=out["r_s_plus_r_o"][k],
-            v_o=doc["v_o"],
-            condition_iii=bool(out["condition_iii"][k]),
-            speed_margin=out["speed_margin"][k],
-            cooperative=bool(coop[k]),
-            inputs=doc,
-            inputs_hash=inputs_hash(doc),
-        )
+    for start in range(0, n, _SLICE):
+        sl = slice(start, start + _SLICE)
+        cols = {f: a[sl].tolist() for f, a in full.items()}
+        out = {k: a[sl].tolist() for k, a in full_out.items()}
+        own = radii.ownship[sl].tolist()
+        obs = radii.obstacle[sl].tolist()
+        coop = radii.cooperative[sl].tolist()
+        for k in range(len(own)):
+            i, j = own[k], obs[k]
+            uav_obstacle = snap.kinds[j] == "uav"
+            doc: dict[str, Any] = {f: cols[f][k] for f in RADIUS_INPUT_FIELDS}
+            doc.update(
+                ownship_version=snap.versions[i],
+                obstacle_version=snap.versions[j],
+                obstacle_kind=snap.kinds[j],
+                obstacle_l=l_all[j] if uav_obstacle else None,
+                obstacle_v_m=v_m_all[j] if uav_obstacle else None,
+                link_id=snap.link_ids[j],
+            )
+            yield PairRadius(
+                ownship_id=snap.ids[i],
+                obstacle_id=snap.ids[j],
+                r_v=out["r_v"][k],
+                r_e=out["r_e"][k],
+                r_s=out["r_s"][k],
+                r_s_plus_r_o=out["r_s_plus_r_o"][k],
+                v_o=doc["v_o"],
+                condition_iii=bool(out["condition_iii"][k]),
+                speed_margin=out["speed_margin"][k],
+                cooperative=bool(coop[k]),
+                inputs=doc,
+                inputs_hash=inputs_hash(doc),
+            )
 
 
 def recompute(session: Session, *, pairs: Sequence[tuple[str, str]]) -> list[PairRadius]:
@@ -408,14 +294,17 @@ def certify_fleet_bulk(
     snap, records, n = _fleet_records(session, vehicle_ids)
     uavs = [vid for vid, kind in zip(snap.ids, snap.kinds, strict=True) if kind == "uav"]
     superseded = supersede_pairs(session, ownship_ids=uavs, obstacle_ids=snap.ids, now=t, reason="reissued")
+    # Core insert on the session's connection: same transaction, no ORM bookkeeping per row.
+    conn = session.connection()
+    stmt = insert(cast(Table, Certificate.__table__))
     chunk: list[dict[str, Any]] = []
     for rec in records:
         chunk.append(_row(rec, phase=phase, issued_by=issued_by, issued_at=t, expires_at=expires))
         if len(chunk) >= chunk_size:
-            session.execute(insert(Certificate), chunk)
+            conn.execute(stmt, chunk)
             chunk = []
     if chunk:
-        session.execute(insert(Certificate), chunk)
+        conn.execute(stmt, chunk)
     return FleetCertification(issued=n, superseded=superseded, issued_at=t, expires_at=expires)
 
 

@@ -1,0 +1,142 @@
+"""Registry data as core arrays: the vehicles and current declared links a radius depends on.
+
+:func:`load_fleet` is the one place that turns rows into a
+:class:`utm.core.Fleet`; certification and the monitor's recomputation both
+start here, so they see the same numbers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from utm.core import Fleet
+from utm.errors import DomainError, NotFoundError
+from utm.registry.models import LINK_FIELDS, UAV_FIELDS, LinkStatistics, Vehicle
+
+__all__ = ["FleetSnapshot", "fleet_from_registry", "load_fleet"]
+
+# Stand-ins for parameters a pair does not use (e.g. the ownship's own link).
+# They only fill the per-vehicle arrays; the core never reads them for the pair.
+_UNUSED = {"radius": 0.0, "l": 1.0, "v_m": 0.0, "b": 0.0, "v_b": 0.0, "v_o": 0.0}
+_UNUSED_LINK = {"T_s": 1.0, "tau_dm": 0.0, "theta_m": 0.0, "b_o": 0.0, "v_bo": 0.0}
+
+
+@dataclass(frozen=True)
+class FleetSnapshot:
+    """Registry data of a set of vehicles as core arrays, plus what a certificate must record.
+
+    ``fleet`` is indexed like ``ids``; ``versions[k]`` and ``link_ids[k]``
+    (``None`` if vehicle ``k`` has no declared link) say which rows were read.
+    """
+
+    ids: list[str]
+    fleet: Fleet
+    kinds: list[str]
+    versions: list[int]
+    link_ids: list[int | None]
+    index: dict[str, int]
+
+
+def _role_needs(kind: str, as_ownship: bool, as_obstacle: bool) -> list[tuple[str, str]]:
+    """(field, role) pairs a vehicle must have to be certified in these roles."""
+    needs: list[tuple[str, str]] = []
+    if as_ownship:
+        needs += [(f, "ownship") for f in UAV_FIELDS]
+    if as_obstacle:
+        fields = ("r_m", "l", "v_m") if kind == "uav" else ("r_o", "v_o")
+        needs += [(f, "obstacle") for f in fields if not (as_ownship and f in UAV_FIELDS)]
+    return needs
+
+
+def load_fleet(
+    session: Session,
+    vehicle_ids: Sequence[str] | None = None,
+    *,
+    ownships: set[str] | None = None,
+    obstacles: set[str] | None = None,
+) -> FleetSnapshot:
+    """Read vehicles and their current declared links into a :class:`FleetSnapshot`.
+
+    ``vehicle_ids=None`` takes every live vehicle, ordered by id.  Every
+    UAV is checked for what it needs as ownship and every vehicle for what
+    it needs as obstacle, unless ``ownships`` / ``obstacles`` narrow the
+    roles (:func:`certify_pair` needs only one of each).  Raises
+    :class:`NotFoundError` for an unknown or deleted id and
+    :class:`DomainError` naming a missing parameter or link.
+    """
+    if vehicle_ids is None:
+        rows = list(session.scalars(select(Vehicle).where(Vehicle.deleted_at.is_(None)).order_by(Vehicle.id)))
+    else:
+        ids = list(vehicle_ids)
+        if len(set(ids)) != len(ids):
+            raise DomainError("vehicle_ids", "an id appears more than once")
+        found = (
+            {v.id: v for v in session.scalars(select(Vehicle).where(Vehicle.id.in_(ids), Vehicle.deleted_at.is_(None)))}
+            if ids
+            else {}
+        )
+        for vid in ids:
+            if vid not in found:
+                raise NotFoundError("vehicle", vid)
+        rows = [found[vid] for vid in ids]
+    links = _current_links(session, [v.id for v in rows] if vehicle_ids is not None else None)
+    cols: dict[str, list[float]] = {k: [] for k in (*_UNUSED, *_UNUSED_LINK)}
+    is_uav: list[bool] = []
+    for v in rows:
+        uav = v.kind == "uav"
+        as_own = uav and (ownships is None or v.id in ownships)
+        as_obs = obstacles is None or v.id in obstacles
+        for field, role in _role_needs(v.kind, as_own, as_obs):
+            if getattr(v, field) is None:
+                raise DomainError(field, f"vehicle {v.id!r} has no {field}; it is needed to certify it as {role}")
+        link = links.get(v.id)
+        if as_obs and link is None:
+            raise DomainError(
+                "link", f"vehicle {v.id!r} has no declared link statistics; they are needed to certify it as obstacle"
+            )
+        is_uav.append(uav)
+        vals = {
+            "radius": v.r_m if uav else v.r_o,
+            "l": v.l if uav else None,
+            "v_m": v.v_m if uav else None,
+            "b": v.b if uav else None,
+            "v_b": v.v_b if uav else None,
+            "v_o": None if uav else v.v_o,
+        }
+        for k, x in vals.items():
+            cols[k].append(_UNUSED[k] if x is None else x)
+        for k in LINK_FIELDS:
+            x = getattr(link, k) if link is not None else None
+            cols[k].append(_UNUSED_LINK[k] if x is None else x)
+    arr = {k: np.asarray(v, dtype=np.float64) for k, v in cols.items()}
+    fleet = Fleet(is_uav=np.asarray(is_uav, dtype=bool), **arr)
+    return FleetSnapshot(
+        ids=[v.id for v in rows],
+        fleet=fleet,
+        kinds=[v.kind for v in rows],
+        versions=[v.version for v in rows],
+        link_ids=[links[v.id].id if v.id in links else None for v in rows],
+        index={v.id: k for k, v in enumerate(rows)},
+    )
+
+
+def _current_links(session: Session, vehicle_ids: list[str] | None) -> dict[str, LinkStatistics]:
+    latest = select(func.max(LinkStatistics.id)).where(LinkStatistics.origin == "declared")
+    if vehicle_ids is not None:
+        if not vehicle_ids:
+            return {}
+        latest = latest.where(LinkStatistics.vehicle_id.in_(vehicle_ids))
+    latest = latest.group_by(LinkStatistics.vehicle_id)
+    rows = session.scalars(select(LinkStatistics).where(LinkStatistics.id.in_(latest.scalar_subquery())))
+    return {r.vehicle_id: r for r in rows}
+
+
+def fleet_from_registry(session: Session, vehicle_ids: Sequence[str] | None = None) -> tuple[Fleet, list[str]]:
+    """A :class:`utm.core.Fleet` of current registry data and the ids its rows stand for."""
+    snap = load_fleet(session, vehicle_ids)
+    return snap.fleet, snap.ids
