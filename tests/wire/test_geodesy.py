@@ -112,3 +112,10 @@ def test_lengths_must_agree_but_scalars_broadcast() -> None:
     assert frame.to_enu([47.4, 47.5], [8.5, 8.6], 500.0).shape == (2, 3)
     with pytest.raises(DomainError, match="lengths"):
         frame.to_enu([47.4, 47.5], [8.5, 8.6, 8.7], 500.0)
+
+
+def test_velocity_rows_must_match_positions() -> None:
+    frame = ORIGINS[0]
+    assert frame.velocity_to_enu(47.4, 8.5, np.zeros((3, 3))).shape == (3, 3)
+    with pytest.raises(DomainError, match="velocities"):
+        frame.velocity_to_enu([47.4, 47.5], [8.5, 8.6], np.zeros((3, 3)))

@@ -57,6 +57,13 @@ def _same_length(*columns: FloatArray) -> tuple[FloatArray, ...]:
         raise DomainError("lat", f"lat, lon, alt lengths differ: {[len(c) for c in columns]}") from None
 
 
+def _rows(n: int, lat: FloatArray, lon: FloatArray) -> tuple[FloatArray, FloatArray]:
+    # One (lat, lon) per velocity row, or a single one for all of them.
+    if len(lat) not in (1, n) or len(lon) not in (1, n):
+        raise DomainError("lat", f"{len(lat)} latitudes / {len(lon)} longitudes for {n} velocities")
+    return np.broadcast_to(lat, (n,)), np.broadcast_to(lon, (n,))
+
+
 @dataclass(frozen=True, slots=True)
 class EnuFrame:
     """Local east/north/up frame with origin at WGS84 ``(lat0, lon0, alt0)``.
@@ -99,6 +106,7 @@ class EnuFrame:
         ``v_local`` has shape ``(n, 3)`` with columns ``(v_east, v_north, v_up)``.
         """
         lat_, lon_, v = _column("lat", lat), _column("lon", lon), _vectors("v_local", v_local)
+        lat_, lon_ = _rows(len(v), lat_, lon_)
         x, y, z = pymap3d.enu2uvw(v[:, 0], v[:, 1], v[:, 2], lat_, lon_)
         e, n, u = pymap3d.uvw2enu(x, y, z, self.lat0, self.lon0)
         return np.column_stack((e, n, u))
@@ -106,6 +114,7 @@ class EnuFrame:
     def velocity_from_enu(self, lat: npt.ArrayLike, lon: npt.ArrayLike, v_enu: npt.ArrayLike) -> FloatArray:
         """Inverse of :meth:`velocity_to_enu`: this frame -> level frame at each vehicle, shape ``(n, 3)``."""
         lat_, lon_, v = _column("lat", lat), _column("lon", lon), _vectors("v_enu", v_enu)
+        lat_, lon_ = _rows(len(v), lat_, lon_)
         x, y, z = pymap3d.enu2uvw(v[:, 0], v[:, 1], v[:, 2], self.lat0, self.lon0)
         e, n, u = pymap3d.uvw2enu(x, y, z, lat_, lon_)
         return np.column_stack((e, n, u))
