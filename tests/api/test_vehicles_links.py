@@ -1,0 +1,95 @@
+"""Vehicles and link statistics through the API: CRUD, pagination, history, supersession."""
+
+from __future__ import annotations
+
+from tests.api.conftest import LINK_B, UAV_A, Api, World
+
+
+def test_vehicle_crud_round_trip(api: Api) -> None:
+    c, h = api.client, api.auth("operator")
+    r = c.post("/v1/vehicles", json={"id": "uav-1", "kind": "uav", **UAV_A}, headers=h)
+    assert r.status_code == 201, r.text
+    created = r.json()
+    assert created["operator_id"] == "op-a"  # an operator key registers for its own operator
+    assert created["version"] == 1
+    assert {k: created[k] for k in UAV_A} == UAV_A
+    assert c.get("/v1/vehicles/uav-1", headers=h).json() == created
+
+    r = c.patch("/v1/vehicles/uav-1", json={"v_m": 12.0, "expected_version": 1}, headers=h)
+    assert r.status_code == 200, r.text
+    assert (r.json()["v_m"], r.json()["version"]) == (12.0, 2)
+    r = c.patch("/v1/vehicles/uav-1", json={"b": None}, headers=h)  # null clears
+    assert r.json()["b"] is None
+    assert r.json()["r_m"] == 5.0  # fields not given are untouched
+
+    assert c.delete("/v1/vehicles/uav-1", headers=h).status_code == 204
+    assert c.get("/v1/vehicles/uav-1", headers=h).status_code == 404
+    # ids are never reused
+    assert c.post("/v1/vehicles", json={"id": "uav-1", "kind": "uav"}, headers=h).status_code == 409
+
+
+def test_admin_must_name_the_operator(api: Api) -> None:
+    r = api.client.post("/v1/vehicles", json={"id": "x1", "kind": "uav"}, headers=api.auth("admin"))
+    assert r.status_code == 422
+    assert r.json()["field"] == "operator_id"
+    r = api.client.post(
+        "/v1/vehicles", json={"id": "x1", "kind": "uav", "operator_id": "op-b"}, headers=api.auth("admin")
+    )
+    assert r.status_code == 201
+    assert r.json()["operator_id"] == "op-b"
+
+
+def test_list_is_paginated_with_total_and_filtered_by_operator(world: World) -> None:
+    api = world.api
+    c = api.client
+    page = c.get("/v1/vehicles?limit=3", headers=api.auth("auditor")).json()
+    assert (page["total"], page["offset"], page["limit"]) == (4, 0, 3)
+    assert [v["id"] for v in page["items"]] == ["a1", "a2", "b1"]
+    rest = c.get("/v1/vehicles?offset=3&limit=3", headers=api.auth("auditor")).json()
+    assert [v["id"] for v in rest["items"]] == ["balloon"]
+    only_b = c.get("/v1/vehicles?operator_id=op-b", headers=api.auth("auditor")).json()
+    assert [v["id"] for v in only_b["items"]] == ["b1", "balloon"]
+    obstacles = c.get("/v1/vehicles?kind=obstacle", headers=api.auth("auditor")).json()
+    assert [v["id"] for v in obstacles["items"]] == ["balloon"]
+    # an operator key sees its own fleet only, without asking
+    mine = c.get("/v1/vehicles", headers=api.auth("operator")).json()
+    assert (mine["total"], [v["id"] for v in mine["items"]]) == (2, ["a1", "a2"])
+    assert c.get("/v1/vehicles?limit=0", headers=api.auth("auditor")).json()["field"] == "limit"
+    assert c.get("/v1/vehicles?limit=1001", headers=api.auth("auditor")).status_code == 422
+
+
+def test_link_history_current_and_supersession(world: World) -> None:
+    api = world.api
+    c, h = api.client, api.auth("operator_b")
+    current = c.get("/v1/vehicles/b1/links/current", headers=h).json()
+    assert current["declared"]["origin"] == "declared"
+    assert current["measured"] is None
+    assert {k: current["declared"][k] for k in LINK_B} == LINK_B
+
+    # a1 <- b1 used b1's link; declaring it anew supersedes that certificate
+    cert = c.get(f"/v1/certifications/{world.ids['cert_a1_b1']}", headers=h).json()
+    assert cert["status"] == "valid"
+    worse = LINK_B | {"theta_m": 0.2, "source": "field test 3"}
+    r = c.post("/v1/vehicles/b1/links", json=worse, headers=h)
+    assert r.status_code == 201, r.text
+    assert r.json()["source"] == "field test 3"
+    cert = c.get(f"/v1/certifications/{world.ids['cert_a1_b1']}", headers=h).json()
+    assert cert["status"] == "superseded"
+
+    history = c.get("/v1/vehicles/b1/links", headers=h).json()
+    assert history["total"] == 2
+    assert [row["theta_m"] for row in history["items"]] == [0.2, 0.1]  # newest first
+    assert c.get("/v1/vehicles/b1/links/current", headers=h).json()["declared"]["theta_m"] == 0.2
+    assert c.get("/v1/vehicles/b1/links?origin=measured", headers=h).json()["total"] == 0
+
+
+def test_declared_link_is_validated(world: World) -> None:
+    api = world.api
+    r = api.client.post("/v1/vehicles/a1/links", json=LINK_B | {"theta_m": 1.0}, headers=api.auth("operator"))
+    assert r.status_code == 422
+    assert r.json()["field"] == "theta_m"
+    r = api.client.post(
+        "/v1/vehicles/a1/links", json=LINK_B | {"observed_at": "2026-01-01T00:00:00"}, headers=api.auth("operator")
+    )
+    assert r.status_code == 422
+    assert r.json()["field"] == "observed_at"  # a time without a zone is ambiguous
