@@ -1,0 +1,120 @@
+"""From received Zenoh samples to :class:`~utm.monitor.ingest.Observations`: decode, check the key, go to ENU.
+
+Decoding is :mod:`utm.wire.codec`'s (its reason kinds are counted as they
+are).  A :class:`~utm.wire.StateBatch` that fails as a whole is salvaged
+state by state, so one bad state in a gateway's batch does not discard the
+valid ones around it.  Positions and velocities are converted to the
+airspace's ENU frame with :class:`utm.wire.geodesy.EnuFrame`, vectorised
+over every state of a cycle.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import msgspec
+import numpy as np
+
+from utm.monitor.ingest import Observations, Rejection
+from utm.transport import Received
+from utm.wire import VehicleState, WireDecodeError, decode_batch, decode_state, keys
+from utm.wire.codec import NON_FINITE, SCHEMA
+from utm.wire.geodesy import EnuFrame
+from utm.wire.keys import InvalidKeyError
+
+__all__ = ["DecodedBatch", "decode_samples"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class DecodedBatch:
+    """Observations decoded from a list of samples, and what was refused before becoming one."""
+
+    observations: Observations
+    rejections: list[Rejection] = field(default_factory=list)
+
+
+def _salvage_batch(payload: bytes) -> tuple[list[VehicleState], list[str]]:
+    """States of a batch that failed as a whole, one by one; and the reason kinds of the bad ones."""
+    try:
+        doc: Any = msgspec.json.decode(payload)
+    except msgspec.DecodeError:
+        return [], []
+    if not isinstance(doc, dict) or not isinstance(doc.get("states"), list):
+        return [], []
+    good: list[VehicleState] = []
+    bad: list[str] = []
+    for item in doc["states"]:
+        try:
+            good.append(decode_state(msgspec.json.encode(item)))
+        except WireDecodeError as exc:
+            bad.append(exc.reason_kind)
+        except (TypeError, OverflowError):
+            bad.append(NON_FINITE)
+    return good, bad
+
+
+def decode_samples(samples: Iterable[Received], frame: EnuFrame, *, max_bytes: int | None = None) -> DecodedBatch:
+    """Decode state and batch samples; everything refused is returned as a :class:`Rejection`."""
+    states: list[VehicleState] = []
+    recv: list[int] = []
+    rejections: list[Rejection] = []
+    for s in samples:
+        try:
+            parsed = keys.parse_key(s.key)
+        except InvalidKeyError as exc:
+            rejections.append(Rejection(SCHEMA, "", -1, s.received_at_ns, f"{s.key}: {exc}"))
+            continue
+        try:
+            if parsed.kind == "state":
+                state = decode_state(s.payload, max_bytes=max_bytes)
+                if state.vehicle_id != parsed.ids[0]:
+                    rejections.append(
+                        Rejection("key_mismatch", state.vehicle_id, state.seq, s.received_at_ns, f"on key {s.key}")
+                    )
+                    continue
+                states.append(state)
+                recv.append(s.received_at_ns)
+            elif parsed.kind == "batch":
+                try:
+                    batch = decode_batch(s.payload, max_bytes=max_bytes).states
+                except WireDecodeError as exc:
+                    if exc.reason_kind not in (SCHEMA, NON_FINITE):
+                        raise
+                    batch, bad = _salvage_batch(s.payload)
+                    if not batch and not bad:
+                        raise
+                    for kind in bad:
+                        rejections.append(Rejection(kind, "", -1, s.received_at_ns, f"state in batch {s.key}"))
+                states.extend(batch)
+                recv.extend([s.received_at_ns] * len(batch))
+        except WireDecodeError as exc:
+            rejections.append(Rejection(exc.reason_kind, "", -1, s.received_at_ns, f"{s.key}: {exc}"[:300]))
+    return DecodedBatch(_to_observations(states, recv, frame), rejections)
+
+
+def _to_observations(states: list[VehicleState], recv: list[int], frame: EnuFrame) -> Observations:
+    if not states:
+        return Observations.empty()
+    n = len(states)
+    cols = np.empty((n, 6))
+    seq = np.empty(n, dtype=np.int64)
+    send = np.empty(n, dtype=np.int64)
+    for k, st in enumerate(states):
+        cols[k] = (st.lat, st.lon, st.alt, st.v_east, st.v_north, st.v_up)
+        seq[k] = st.seq
+        send[k] = st.send_time_ns
+    pos = frame.to_enu(cols[:, 0], cols[:, 1], cols[:, 2])
+    vel = frame.velocity_to_enu(cols[:, 0], cols[:, 1], cols[:, 3:6])
+    return Observations(
+        vehicle_id=[st.vehicle_id for st in states],
+        seq=seq,
+        send_ns=send,
+        recv_ns=np.asarray(recv, dtype=np.int64),
+        pos=pos,
+        vel=vel,
+    )

@@ -1,0 +1,158 @@
+"""The monitor's view of the registry: read vehicles, links and certificates; write measured links.
+
+:class:`SqlRegistry` reads through the registry's SQLAlchemy models (one
+read-only unit of work per load) and writes measured link statistics with
+:func:`utm.registry.links.record_measured_link`.  Unlike certification, the
+monitor must tolerate incomplete vehicles (they are tracked and flagged
+``uncertified``), so it reads rows directly instead of
+:func:`utm.registry.certification.load_fleet`, which refuses them.
+:class:`StaticRegistry` is the in-memory twin for tests and replay.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import logging
+from collections.abc import Sequence
+from typing import Protocol
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session, sessionmaker
+
+from utm.errors import NotFoundError, UtmError
+from utm.monitor.linkcheck import LinkReportRecord
+from utm.monitor.snapshot import CertificateRecord, RegistrySnapshot, VehicleParams
+from utm.registry.db import unit_of_work
+from utm.registry.links import record_measured_link
+from utm.registry.models import Certificate, LinkStatistics, Vehicle
+
+__all__ = ["RegistryPort", "SqlRegistry", "StaticRegistry", "ns_of"]
+
+logger = logging.getLogger(__name__)
+
+
+def ns_of(t: dt.datetime) -> int:
+    """Aware datetime -> ns since the Unix epoch."""
+    delta = t - dt.datetime(1970, 1, 1, tzinfo=dt.UTC)
+    return (delta.days * 86_400 + delta.seconds) * 1_000_000_000 + delta.microseconds * 1000
+
+
+class RegistryPort(Protocol):
+    """What the monitor needs from a registry."""
+
+    def load(self, now_ns: int) -> RegistrySnapshot: ...
+
+    def record_links(self, reports: Sequence[LinkReportRecord], source: str) -> int: ...
+
+
+class StaticRegistry:
+    """A fixed snapshot; measured links are kept in memory (tests, replay)."""
+
+    def __init__(self, snapshot: RegistrySnapshot) -> None:
+        self.snapshot = snapshot
+        self.recorded: list[LinkReportRecord] = []
+
+    def load(self, now_ns: int) -> RegistrySnapshot:
+        return self.snapshot
+
+    def record_links(self, reports: Sequence[LinkReportRecord], source: str) -> int:
+        known = {v.vehicle_id for v in self.snapshot.vehicles}
+        kept = [r for r in reports if r.vehicle_id in known]
+        self.recorded.extend(kept)
+        return len(kept)
+
+
+class SqlRegistry:
+    """:class:`RegistryPort` over the registry database."""
+
+    def __init__(self, sessions: sessionmaker[Session]) -> None:
+        self.sessions = sessions
+
+    def load(self, now_ns: int) -> RegistrySnapshot:
+        """Live vehicles with their latest declared links, and every valid, unexpired certificate."""
+        now = dt.datetime.fromtimestamp(now_ns / 1e9, tz=dt.UTC)
+        with unit_of_work(self.sessions) as session:
+            vehicles = list(session.scalars(select(Vehicle).where(Vehicle.deleted_at.is_(None))))
+            latest = (
+                select(func.max(LinkStatistics.id))
+                .where(LinkStatistics.origin == "declared")
+                .group_by(LinkStatistics.vehicle_id)
+                .scalar_subquery()
+            )
+            links = {
+                r.vehicle_id: r for r in session.scalars(select(LinkStatistics).where(LinkStatistics.id.in_(latest)))
+            }
+            certs = list(
+                session.scalars(select(Certificate).where(Certificate.status == "valid", Certificate.expires_at > now))
+            )
+            params = tuple(_vehicle(v, links.get(v.id)) for v in vehicles)
+            records = tuple(_certificate(c) for c in certs)
+        version = f"{len(params)}:{len(records)}:{max((r.valid_from_ns for r in records), default=0)}"
+        return RegistrySnapshot(vehicles=params, certificates=records, version=version)
+
+    def record_links(self, reports: Sequence[LinkReportRecord], source: str) -> int:
+        """Append one measured row per registered broadcaster; returns how many were written."""
+        written = 0
+        with unit_of_work(self.sessions) as session:
+            registered = set(session.scalars(select(Vehicle.id).where(Vehicle.deleted_at.is_(None))))
+            for r in reports:
+                if r.vehicle_id not in registered:
+                    continue
+                try:
+                    record_measured_link(
+                        session,
+                        vehicle_id=r.vehicle_id,
+                        source=source,
+                        observed_at=dt.datetime.fromtimestamp(r.measured_at_ns / 1e9, tz=dt.UTC),
+                        samples=r.samples,
+                        loss_rate=None if r.loss_rate is None else min(1.0, max(0.0, r.loss_rate)),
+                        # the registry stores delays >= 0; a negative one only says the clocks disagree
+                        delay_p50=_nonneg(r.delay_p50_s),
+                        delay_p99=_nonneg(r.delay_p99_s),
+                        delay_max=_nonneg(r.delay_max_s),
+                        interval_mean=_nonneg(r.interval_mean_s),
+                    )
+                    written += 1
+                except (NotFoundError, UtmError) as exc:
+                    logger.warning("measured link of %s not recorded: %s", r.vehicle_id, exc)
+        return written
+
+
+def _nonneg(x: float | None) -> float | None:
+    return None if x is None else max(0.0, x)
+
+
+def _vehicle(v: Vehicle, link: LinkStatistics | None) -> VehicleParams:
+    uav = v.kind == "uav"
+    return VehicleParams(
+        vehicle_id=v.id,
+        is_uav=uav,
+        radius=v.r_m if uav else v.r_o,
+        l=v.l if uav else None,
+        v_m=v.v_m if uav else None,
+        b=v.b if uav else None,
+        v_b=v.v_b if uav else None,
+        v_o=None if uav else v.v_o,
+        T_s=link.T_s if link else None,
+        tau_dm=link.tau_dm if link else None,
+        theta_m=link.theta_m if link else None,
+        b_o=link.b_o if link else None,
+        v_bo=link.v_bo if link else None,
+    )
+
+
+def _certificate(c: Certificate) -> CertificateRecord:
+    inputs = c.inputs
+    return CertificateRecord(
+        certificate_id=c.id,
+        ownship_id=c.ownship_id,
+        obstacle_id=c.obstacle_id,
+        r_s=float(c.r_s),
+        r_o=float(inputs.get("r_o", c.r_s_plus_r_o - c.r_s)),
+        T_s=float(inputs["T_s"]),
+        tau_dm=float(inputs["tau_dm"]),
+        theta_m=float(inputs["theta_m"]),
+        valid_from_ns=ns_of(c.issued_at),
+        valid_until_ns=ns_of(c.expires_at),
+        revoked=False,
+    )

@@ -1,0 +1,371 @@
+"""The monitor as a service: Zenoh in, engine, alerts and link reports out, registry in and out.
+
+One worker thread runs :meth:`Monitor.step` every ``period_s``: drain the
+state and batch subscriptions (their Zenoh callbacks only enqueue, see
+:mod:`utm.transport.bus`), decode, ingest, evaluate at the injected clock's
+time, publish alerts on ``utm/v1/<airspace>/alerts/<ownship>/<obstacle>``
+and, every ``link_publish_s``, link reports on ``.../links/<vehicle>``
+(both MONITORED, i.e. BLOCK congestion control).  Certificates and
+vehicles are reloaded every ``reload_s``; measured link statistics are
+written to the registry every ``link_record_s``.
+
+Restart (policy "persist and reconcile"): the set of open conflicts is
+written to ``state_file`` whenever it changes.  A restarted monitor reloads
+certificates, rebuilds its tracks from the next broadcasts and announces
+every conflict it finds again as a fresh transition; each pair that was
+open before the restart and is not re-detected within ``restart_grace_s``
+gets an explicit ``clear`` saying so.  No open conflict disappears silently.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import threading
+import time
+from collections import Counter, deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from utm.monitor.alerts import alert_id
+from utm.monitor.convert import to_wire_alert, to_wire_link_report
+from utm.monitor.decode import decode_samples
+from utm.monitor.engine import MonitorEngine
+from utm.monitor.hooks import FanOut
+from utm.monitor.ingest import REJECTION_KINDS
+from utm.monitor.metrics import Histogram, render
+from utm.monitor.registry_source import RegistryPort
+from utm.transport import Bus, Delivery, PayloadPublisher, Received, Subscription
+from utm.wire import Alert, LinkReport, Rejection, encode, keys
+from utm.wire.geodesy import EnuFrame
+
+__all__ = ["Monitor", "ServiceConfig"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    """Timing and wiring of one monitor process (periods in s)."""
+
+    airspace: str
+    frame: EnuFrame
+    period_s: float = 0.1
+    reload_s: float = 5.0
+    link_check_s: float = 1.0
+    link_publish_s: float = 5.0
+    link_record_s: float = 30.0
+    history: int = 100_000
+    max_payload_bytes: int = 64 * 1024 * 1024
+    subscription_capacity: int = 65_536
+    source: str = "monitor"
+    state_file: Path | None = None
+    restart_grace_s: float = 10.0
+
+
+class Monitor:
+    """Runs a :class:`MonitorEngine` against a bus and a registry."""
+
+    def __init__(
+        self,
+        engine: MonitorEngine,
+        bus: Bus,
+        registry: RegistryPort,
+        config: ServiceConfig,
+        clock_ns: Callable[[], int] = time.time_ns,
+    ) -> None:
+        self.engine = engine
+        self.bus = bus
+        self.registry = registry
+        self.config = config
+        self.clock_ns = clock_ns
+        self.alerts: FanOut[Alert] = FanOut("alerts")
+        self.samples: FanOut[Received] = FanOut("samples")
+        self.rejections: FanOut[Rejection] = FanOut("rejections")
+        self.link_reports: FanOut[LinkReport] = FanOut("link_reports")
+        self.history: deque[tuple[int, Alert]] = deque(maxlen=config.history)
+        self._next_index = 0
+        self._history_lock = threading.Lock()
+        self._subs: list[Subscription] = []
+        self._publishers: dict[str, PayloadPublisher] = {}
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._due = {"reload": 0, "check": 0, "publish": 0, "record": 0}
+        self.counters: Counter[str] = Counter()
+        self.cycle_seconds = Histogram()
+        self.last_cycle: dict[str, float] = {}
+        self._restart_pending: dict[tuple[str, str], dict[str, str]] = {}
+        self._restart_deadline = 0
+        self._open_saved: set[tuple[str, str, str]] = set()
+
+    # -- lifecycle --------------------------------------------------------------------------
+
+    def start(self, *, thread: bool = True) -> None:
+        """Subscribe, load the registry, restore restart state, and (by default) start the worker thread."""
+        air = self.config.airspace
+        cap = self.config.subscription_capacity
+        self._subs = [
+            self.bus.subscribe(keys.states_all(air), capacity=cap),
+            self.bus.subscribe(keys.batches_all(air), capacity=cap),
+        ]
+        now = self.clock_ns()
+        self._reload(now)
+        self._restore(now)
+        if thread:
+            self._thread = threading.Thread(target=self._run, name="utm-monitor", daemon=True)
+            self._thread.start()
+
+    def stop(self) -> None:
+        """Stop the worker, undeclare subscriptions and publishers."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=10)
+            self._thread = None
+        for sub in self._subs:
+            sub.close()
+        self._subs = []
+        for pub in self._publishers.values():
+            pub.close()
+        self._publishers.clear()
+
+    def __enter__(self) -> Monitor:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def _run(self) -> None:
+        period = self.config.period_s
+        while not self._stop.is_set():
+            t0 = time.monotonic()
+            try:
+                self.step()
+            except Exception:  # the monitor must keep deciding; the failure is logged and counted
+                self.counters["cycle_errors"] += 1
+                logger.exception("monitor cycle failed")
+            self._stop.wait(max(0.0, period - (time.monotonic() - t0)))
+
+    # -- one cycle ----------------------------------------------------------------------------
+
+    def step(self) -> list[Alert]:
+        """Drain, ingest, evaluate, publish: one cycle.  Returns the alerts it published."""
+        t0 = time.perf_counter()
+        cfg, eng = self.config, self.engine
+        received: list[Received] = []
+        for sub in self._subs:
+            received.extend(sub.drain())
+        if received:
+            self.samples.publish(received)
+        decoded = decode_samples(received, cfg.frame, max_bytes=cfg.max_payload_bytes)
+        for r in decoded.rejections:
+            eng.count_rejection(r.kind, r.vehicle_id, r.seq, r.recv_ns, r.detail)
+        eng.ingest(decoded.observations)
+        now = self.clock_ns()
+        if now >= self._due["reload"]:
+            self._reload(now)
+        result = eng.evaluate(now)
+        events = list(result.alerts)
+        if now >= self._due["check"]:
+            self._due["check"] = now + int(cfg.link_check_s * 1e9)
+            check = eng.check_links(now)
+            events += check.alerts
+            if now >= self._due["publish"]:
+                self._due["publish"] = now + int(cfg.link_publish_s * 1e9)
+                self._publish_links([to_wire_link_report(r) for r in check.reports])
+            if now >= self._due["record"]:
+                self._due["record"] = now + int(cfg.link_record_s * 1e9)
+                try:
+                    self.counters["links_recorded"] += self.registry.record_links(check.reports, cfg.source)
+                except Exception:
+                    self.counters["registry_errors"] += 1
+                    logger.exception("writing measured links to the registry failed")
+        alerts = [to_wire_alert(a) for a in events]
+        alerts += self._reconcile_restart(now)
+        self._publish_alerts(alerts)
+        self._forward_rejections()
+        if alerts:
+            self._save_open()
+        dt_s = time.perf_counter() - t0
+        self.cycle_seconds.observe(dt_s)
+        self.last_cycle = {
+            "tracks": result.tracks,
+            "active": result.active,
+            "candidates": result.candidates,
+            "directed_pairs": result.directed_pairs,
+            "received": len(received),
+            "seconds": dt_s,
+        }
+        return alerts
+
+    def _reload(self, now: int) -> None:
+        self._due["reload"] = now + int(self.config.reload_s * 1e9)
+        try:
+            snap = self.registry.load(now)
+        except Exception:
+            self.counters["registry_errors"] += 1
+            logger.exception("reloading the registry failed; keeping the previous snapshot")
+            return
+        self.engine.load_snapshot(snap)
+        self.counters["registry_loads"] += 1
+
+    def _publisher(self, key: str) -> PayloadPublisher:
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self.bus.publisher(key, Delivery.MONITORED)
+            self._publishers[key] = pub
+        return pub
+
+    def _publish_alerts(self, alerts: list[Alert]) -> None:
+        if not alerts:
+            return
+        air = self.config.airspace
+        with self._history_lock:
+            for a in alerts:
+                self.history.append((self._next_index, a))
+                self._next_index += 1
+        for a in alerts:
+            self._publisher(keys.alert_key(air, a.ownship_id, a.obstacle_id)).put(encode(a, validate=False))
+            self.counters[f"alert:{a.kind}"] += 1
+        self.alerts.publish(alerts)
+
+    def _publish_links(self, reports: list[LinkReport]) -> None:
+        air = self.config.airspace
+        for r in reports:
+            self._publisher(keys.link_key(air, r.vehicle_id)).put(encode(r, validate=False))
+        self.link_reports.publish(reports)
+
+    def _forward_rejections(self) -> None:
+        rej = self.engine.drain_rejections()
+        if not rej or not self.rejections.feeds:
+            return
+        air = self.config.airspace
+        wire = [
+            Rejection(
+                key=keys.state_key(air, r.vehicle_id) if r.vehicle_id else "",
+                reason_kind=r.kind,
+                detail=(r.detail or f"seq {r.seq}")[:4096],
+                received_at_ns=max(0, r.recv_ns),
+                payload_size=0,
+            )
+            for r in rej
+        ]
+        self.rejections.publish(wire)
+
+    # -- history and open conflicts --------------------------------------------------------
+
+    def alert_page(self, *, after: int = -1, limit: int = 100) -> tuple[list[tuple[int, Alert]], int]:
+        """History entries with index > ``after`` (oldest first, at most ``limit``) and the next index."""
+        with self._history_lock:
+            items = [(i, a) for i, a in self.history if i > after][:limit]
+            return items, self._next_index
+
+    def open_conflicts(self) -> list[Alert]:
+        return [to_wire_alert(a) for a in self.engine.open_conflicts()]
+
+    # -- restart ------------------------------------------------------------------------------
+
+    def _save_open(self) -> None:
+        path = self.config.state_file
+        if path is None:
+            return
+        current = {(a.ownship_id, a.obstacle_id, a.kind) for a in self.engine.open_conflicts()}
+        if current == self._open_saved:
+            return
+        doc = {"open": [{"ownship_id": o, "obstacle_id": b, "kind": k} for o, b, k in sorted(current)]}
+        tmp = path.with_suffix(path.suffix + ".tmp")
+        tmp.write_text(json.dumps(doc, indent=1))
+        os.replace(tmp, path)
+        self._open_saved = current
+
+    def _restore(self, now: int) -> None:
+        path = self.config.state_file
+        if path is None or not path.exists():
+            return
+        try:
+            doc = json.loads(path.read_text())
+            items = {(d["ownship_id"], d["obstacle_id"]): d for d in doc.get("open", [])}
+        except (OSError, ValueError, KeyError, TypeError):
+            logger.exception("could not read the monitor state file %s; starting without it", path)
+            return
+        self._restart_pending = items
+        self._restart_deadline = now + int(self.config.restart_grace_s * 1e9)
+        logger.info("restart: %d conflicts were open; re-announcing those found again", len(items))
+
+    def _reconcile_restart(self, now: int) -> list[Alert]:
+        if not self._restart_pending:
+            return []
+        for a in self.engine.open_conflicts():
+            self._restart_pending.pop((a.ownship_id, a.obstacle_id), None)
+        if now < self._restart_deadline:
+            return []
+        out = []
+        for (own, obs), d in sorted(self._restart_pending.items()):
+            out.append(
+                Alert(
+                    alert_id=alert_id("clear", own, obs, now, "restart"),
+                    kind="clear",
+                    ownship_id=own,
+                    obstacle_id=obs,
+                    e_o_norm=None,
+                    radius=None,
+                    r_s=None,
+                    certificate_id=None,
+                    ownship_data_age_s=None,
+                    obstacle_data_age_s=None,
+                    eval_time_ns=now,
+                    detail=f"{d.get('kind', 'conflict')} open before a monitor restart was not found again "
+                    f"within {self.config.restart_grace_s:g} s",
+                )
+            )
+        self._restart_pending = {}
+        return out
+
+    # -- metrics ------------------------------------------------------------------------------
+
+    def metrics_text(self) -> str:
+        """Prometheus text of rejections by kind, alerts by kind, cycle time, tracks, candidates, drops."""
+        ec = self.engine.counters
+        rejections = {k: float(ec.get(k, 0)) for k in (*REJECTION_KINDS, "unknown_vehicle", "seq_reset")}
+        alerts = {k.split(":", 1)[1]: float(v) for k, v in self.counters.items() if k.startswith("alert:")}
+        open_by_kind = Counter(a.kind for a in self.engine.open_conflicts())
+        feeds = {
+            f"{fan.kind}:{f.name}": float(f.dropped)
+            for fan in (self.alerts, self.samples, self.rejections, self.link_reports)
+            for f in fan.feeds
+        }
+        lc = self.last_cycle
+        return render(
+            counters={
+                "utm_monitor_rejections_total": ("Inputs refused (or counted) by kind.", rejections),
+                "utm_monitor_alerts_total": ("Alerts published by kind.", alerts),
+                "utm_monitor_accepted_total": ("States accepted into tracks.", float(ec.get("accepted", 0))),
+                "utm_monitor_cycles_total": ("Evaluation cycles run.", float(ec.get("cycles", 0))),
+                "utm_monitor_cycle_errors_total": ("Cycles that raised.", float(self.counters["cycle_errors"])),
+                "utm_monitor_registry_errors_total": (
+                    "Registry reads/writes that failed.",
+                    float(self.counters["registry_errors"]),
+                ),
+                "utm_monitor_subscriber_dropped_total": (
+                    "Samples dropped by full subscriber queues.",
+                    float(sum(s.dropped for s in self._subs)),
+                ),
+                "utm_monitor_feed_dropped_total": ("Items dropped by slow consumers' feeds.", feeds),
+            },
+            gauges={
+                "utm_monitor_tracks": ("Vehicles ever tracked.", float(lc.get("tracks", 0))),
+                "utm_monitor_active_tracks": ("Tracks evaluated in the last cycle.", float(lc.get("active", 0))),
+                "utm_monitor_candidates": ("Candidate pairs in the last cycle.", float(lc.get("candidates", 0))),
+                "utm_monitor_directed_pairs": (
+                    "Directed pairs evaluated in the last cycle.",
+                    float(lc.get("directed_pairs", 0)),
+                ),
+                "utm_monitor_open_conflicts": (
+                    "Open pair states by kind.",
+                    {k: float(v) for k, v in open_by_kind.items()},
+                ),
+            },
+            histograms={"utm_monitor_cycle_seconds": ("Wall time of one evaluation cycle.", self.cycle_seconds)},
+        )
