@@ -38,7 +38,16 @@ from utm.errors import (
     PermissionDeniedError,
 )
 
-__all__ = ["PROBLEM_JSON", "PROBLEM_RESPONSES", "FieldError", "Problem", "install_problem_handlers", "problem_response"]
+__all__ = [
+    "PROBLEM_JSON",
+    "PROBLEM_RESPONSES",
+    "FieldError",
+    "Problem",
+    "install_problem_handlers",
+    "problem_response",
+    "problem_responses",
+    "problems_only_in_openapi",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -73,11 +82,16 @@ def _problem_content() -> dict[str, Any]:
     return {PROBLEM_JSON: {"schema": {"$ref": "#/components/schemas/Problem"}}}
 
 
-PROBLEM_RESPONSES: dict[int | str, dict[str, Any]] = {
-    status: {"model": Problem, "description": HTTPStatus(status).phrase, "content": _problem_content()}
-    for status in (401, 403, 404, 409, 422)
-}
-"""``responses=`` for routers, so the OpenAPI document states the problem bodies."""
+def problem_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
+    """``responses=`` for a router or route, so the OpenAPI document states its problem bodies."""
+    return {
+        status: {"model": Problem, "description": HTTPStatus(status).phrase, "content": _problem_content()}
+        for status in statuses
+    }
+
+
+PROBLEM_RESPONSES = problem_responses(401, 403, 404, 409, 422)
+"""The problems a registry route can answer with."""
 
 
 def problem_response(
@@ -168,8 +182,30 @@ async def _on_unexpected(request: Request, exc: Exception) -> JSONResponse:
     return problem_response(request, 500, "internal-error", "internal error; the request was not applied")
 
 
+def problems_only_in_openapi(doc: dict[str, Any]) -> dict[str, Any]:
+    """Drop the ``application/json`` twin FastAPI adds beside each documented problem body.
+
+    Error responses are ``application/problem+json`` only; the document should not say otherwise.
+    """
+    for ops in doc.get("paths", {}).values():
+        for op in ops.values():
+            for response in op.get("responses", {}).values():
+                content = response.get("content", {})
+                if PROBLEM_JSON in content:
+                    content.pop("application/json", None)
+    return doc
+
+
 def install_problem_handlers(app: FastAPI) -> None:
-    """Register every mapping above on ``app``."""
+    """Register every mapping above on ``app``, and document problem bodies as problem+json only."""
+    build_openapi = app.openapi
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is None:
+            app.openapi_schema = problems_only_in_openapi(build_openapi())
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
     app.add_exception_handler(RequestValidationError, _on_validation_error)
     app.add_exception_handler(DomainError, _on_domain_error)
     app.add_exception_handler(NotFoundError, _on_not_found)

@@ -22,13 +22,13 @@ from utm.api.models import (
     RadiusRequest,
     RadiusResponse,
 )
-from utm.api.problems import PROBLEM_RESPONSES
+from utm.api.problems import problem_responses
 from utm.core import RadiusInputs, certify, filtered_rate_bound, max_tolerable
 from utm.errors import DomainError
 
 __all__ = ["router", "to_inputs"]
 
-router = APIRouter(prefix="/v1/radius", tags=["radius"], responses=PROBLEM_RESPONSES)
+router = APIRouter(prefix="/v1/radius", tags=["radius"], responses=problem_responses(401, 422))
 
 
 def to_inputs(body: RadiusRequest) -> tuple[RadiusInputs, bool]:
