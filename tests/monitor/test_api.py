@@ -1,0 +1,107 @@
+"""The monitor's REST endpoints inside the real app (registry on SQLite, monitor over the bus twin)."""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as dt
+import json
+import time
+from collections.abc import AsyncIterator, Iterator
+from pathlib import Path
+
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
+
+from tests.monitor.test_service import AIR, FRAME, Clock, state
+from utm.api import Component, create_app
+from utm.monitor import MonitorConfig, MonitorEngine
+from utm.monitor.api import build_router
+from utm.monitor.registry_source import SqlRegistry
+from utm.monitor.service import Monitor, ServiceConfig
+from utm.registry import certification, keys, links, operators, vehicles
+from utm.registry.db import unit_of_work
+from utm.settings import Settings
+from utm.transport import InMemoryBus
+from utm.wire import encode
+from utm.wire import keys as wkeys
+
+S = 1_000_000_000
+
+
+@contextlib.contextmanager
+def started(tmp_path: Path) -> Iterator[tuple[TestClient, dict[str, str], Monitor, InMemoryBus, Clock]]:
+    clock = Clock()
+    bus = InMemoryBus(clock_ns=clock)
+    holder: dict[str, Monitor] = {}
+    secrets: dict[str, str] = {}
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        services = app.state.services
+        with unit_of_work(services.sessions) as s:
+            for op in ("op-a", "op-b"):
+                operators.create_operator(s, id=op, name=op)
+            _, secrets["authority"] = keys.create_api_key(s, role="authority")
+            _, secrets["op-b"] = keys.create_api_key(s, role="operator", operator_id="op-b")
+            vehicles.create_vehicle(s, id="uav-1", operator_id="op-a", kind="uav", r_m=5, l=5, v_m=10, b=3, v_b=3)
+            vehicles.create_vehicle(s, id="balloon-1", operator_id="op-a", kind="obstacle", r_o=10, v_o=5)
+            for vid in ("uav-1", "balloon-1"):
+                links.declare_link(s, vehicle_id=vid, source="t", T_s=0.1, tau_dm=1, theta_m=0.1, b_o=1, v_bo=1)
+            certification.certify_pair(
+                s,
+                ownship_id="uav-1",
+                obstacle_id="balloon-1",
+                issued_by="t",
+                validity=dt.timedelta(days=1),
+            )
+        cfg = ServiceConfig(AIR, FRAME, state_file=tmp_path / "open.json")
+        mon = Monitor(
+            MonitorEngine(MonitorConfig(min_dwell_s=0)), bus, SqlRegistry(services.sessions), cfg, clock_ns=clock
+        )
+        clock.now = time.time_ns()
+        mon.start(thread=False)
+        app.state.monitor = holder["m"] = mon
+        yield
+        mon.stop()
+
+    settings = Settings(data_dir=tmp_path, database_url=None)
+    app = create_app(settings, components=[Component("monitor", lifespan, (build_router(),))])
+    with TestClient(app) as client:
+        yield client, secrets, holder["m"], bus, clock
+
+
+def test_conflicts_history_and_metrics(tmp_path: Path) -> None:
+    with started(tmp_path) as (client, secrets, mon, bus, clock):
+        auth = {"Authorization": f"Bearer {secrets['authority']}"}
+        assert client.get("/v1/conflicts").status_code == 401
+        for vid, east in (("uav-1", 0.0), ("balloon-1", 12.0)):
+            bus.publisher(wkeys.state_key(AIR, vid)).put(encode(state(vid, 0, clock.now, east)))
+        clock.now += S // 100
+        mon.step()
+        conflicts = client.get("/v1/conflicts", headers=auth).json()
+        assert [(c["kind"], c["ownship_id"], c["obstacle_id"]) for c in conflicts] == [
+            ("violation", "uav-1", "balloon-1")
+        ]
+        page = client.get("/v1/alerts?after=-1&limit=10", headers=auth).json()
+        assert [a["kind"] for a in page["items"]] == ["violation"] and page["next_after"] == 0
+        assert client.get("/v1/alerts?after=0", headers=auth).json()["items"] == []
+        # operator b owns neither vehicle: sees nothing
+        other = {"Authorization": f"Bearer {secrets['op-b']}"}
+        assert client.get("/v1/conflicts", headers=other).json() == []
+        text = client.get("/metrics").text
+        assert "utm_monitor_cycles_total 1" in text and "# TYPE utm_monitor_cycle_seconds histogram" in text
+
+
+def test_alert_stream_delivers_new_alerts(tmp_path: Path) -> None:
+    with started(tmp_path) as (client, secrets, mon, bus, clock):
+        auth = {"Authorization": f"Bearer {secrets['authority']}"}
+        with client.stream("GET", "/v1/alerts/stream", headers=auth) as resp:
+            lines = resp.iter_lines()
+            assert next(lines).startswith(": utm alert stream")
+            for vid, east in (("uav-1", 0.0), ("balloon-1", 12.0)):
+                bus.publisher(wkeys.state_key(AIR, vid)).put(encode(state(vid, 0, clock.now, east)))
+            clock.now += S // 100
+            mon.step()
+            got = [line for line in (next(lines) for _ in range(4)) if line]
+        assert got[0] == "event: alert"
+        assert json.loads(got[2].removeprefix("data: "))["kind"] == "violation"

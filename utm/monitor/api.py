@@ -1,0 +1,186 @@
+"""REST and streaming endpoints of the monitor, and the :class:`utm.api.Component` that runs it in `utm serve`.
+
+- ``GET /v1/conflicts``: open pair states now (advisory, violation, uncertified);
+- ``GET /v1/alerts?after=<index>&limit=``: alert history, oldest first, paged by index;
+- ``GET /v1/alerts/stream``: server-sent events, one ``alert`` event per alert as it is published;
+- ``GET /metrics``: Prometheus text (no key, like ``/healthz``: scrapers carry none).
+
+Operators see the alerts of pairs with one of their vehicles; read-all
+roles (admin, authority, auditor) see every alert.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+from collections.abc import AsyncIterator, Iterator
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, FastAPI, Query, Request
+from fastapi.responses import PlainTextResponse, StreamingResponse
+from pydantic import BaseModel, Field
+from sqlalchemy import select
+from starlette.concurrency import run_in_threadpool
+
+from utm.api.app import Component
+from utm.api.auth import READ_ALL_ROLES, Principal
+from utm.api.deps import PrincipalDep, ServicesDep
+from utm.api.state import Services
+from utm.errors import UtmError
+from utm.monitor.engine import MonitorEngine
+from utm.monitor.metrics import CONTENT_TYPE
+from utm.monitor.registry_source import SqlRegistry
+from utm.monitor.service import Monitor
+from utm.monitor.settings import MonitorSettings
+from utm.registry.db import unit_of_work
+from utm.registry.models import Vehicle
+from utm.settings import Settings
+from utm.transport import ZenohBus, open_session
+from utm.wire import Alert
+from utm.wire.messages import AlertKind
+
+__all__ = ["build_router", "monitor_component"]
+
+logger = logging.getLogger(__name__)
+
+
+class MonitorUnavailableError(UtmError):
+    """The monitor is not running in this process."""
+
+
+class AlertOut(BaseModel):
+    """One alert (the wire ``Alert``; see ``schemas/alert.schema.json``), with its history index."""
+
+    index: int | None = Field(None, description="Position in the alert history (for paging with `after`).")
+    alert_id: str
+    kind: AlertKind
+    ownship_id: str
+    obstacle_id: str | None
+    e_o_norm: float | None = Field(description="||e_o|| (m).")
+    radius: float | None = Field(description="r_s + r_o judged against (m).")
+    r_s: float | None
+    certificate_id: str | None
+    ownship_data_age_s: float | None
+    obstacle_data_age_s: float | None
+    eval_time_ns: int
+    detail: str = ""
+    assumption: str | None = None
+    measured: float | None = None
+    certified: float | None = None
+
+
+class AlertPage(BaseModel):
+    items: list[AlertOut]
+    next_after: int = Field(description="Pass as `after` to get the alerts that follow.")
+
+
+def _out(a: Alert, index: int | None = None) -> AlertOut:
+    return AlertOut(index=index, **{f: getattr(a, f) for f in Alert.__struct_fields__})
+
+
+def get_monitor(request: Request) -> Monitor:
+    monitor: Monitor | None = getattr(request.app.state, "monitor", None)
+    if monitor is None:
+        raise MonitorUnavailableError("the conflict monitor is not running in this service")
+    return monitor
+
+
+MonitorDep = Annotated[Monitor, Depends(get_monitor)]
+
+
+def _operator_vehicles(services: Services, principal: Principal) -> set[str] | None:
+    """Vehicle ids the principal may see alerts of; ``None`` = all."""
+    if principal.role in READ_ALL_ROLES:
+        return None
+    with unit_of_work(services.sessions) as s:
+        return set(s.scalars(select(Vehicle.id).where(Vehicle.operator_id == principal.operator_id)))
+
+
+def _visible(a: Alert, mine: set[str] | None) -> bool:
+    return mine is None or a.ownship_id in mine or (a.obstacle_id is not None and a.obstacle_id in mine)
+
+
+def build_router() -> APIRouter:
+    """The monitor's routes (they need ``app.state.monitor``, set by :func:`monitor_component`)."""
+    router = APIRouter(tags=["monitor"])
+
+    @router.get("/v1/conflicts", summary="Open conflicts now")
+    async def conflicts(monitor: MonitorDep, services: ServicesDep, principal: PrincipalDep) -> list[AlertOut]:
+        mine = await run_in_threadpool(_operator_vehicles, services, principal)
+        return [_out(a) for a in monitor.open_conflicts() if _visible(a, mine)]
+
+    @router.get("/v1/alerts", summary="Alert history, oldest first")
+    async def alerts(
+        monitor: MonitorDep,
+        services: ServicesDep,
+        principal: PrincipalDep,
+        after: Annotated[int, Query(ge=-1, description="Only alerts with a larger index.")] = -1,
+        limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+    ) -> AlertPage:
+        mine = await run_in_threadpool(_operator_vehicles, services, principal)
+        page, nxt = monitor.alert_page(after=after, limit=limit if mine is None else 1_000_000)
+        items = [_out(a, i) for i, a in page if _visible(a, mine)][:limit]
+        return AlertPage(items=items, next_after=items[-1].index if items and items[-1].index is not None else nxt - 1)
+
+    @router.get("/v1/alerts/stream", summary="Live alerts as server-sent events", response_class=StreamingResponse)
+    async def stream(
+        monitor: MonitorDep, services: ServicesDep, principal: PrincipalDep, request: Request
+    ) -> StreamingResponse:
+        mine = await run_in_threadpool(_operator_vehicles, services, principal)
+        feed = monitor.alerts.attach(f"sse:{principal.key_id}", capacity=10_000)
+
+        async def events() -> AsyncIterator[bytes]:
+            try:
+                yield b": utm alert stream\n\n"
+                while not await request.is_disconnected():
+                    items = await run_in_threadpool(feed.drain, 1000, 0.5)
+                    for a in items:
+                        if _visible(a, mine):
+                            yield f"event: alert\nid: {a.alert_id}\ndata: {_out(a).model_dump_json()}\n\n".encode()
+            finally:
+                monitor.alerts.detach(feed)
+
+        return StreamingResponse(events(), media_type="text/event-stream")
+
+    @router.get("/metrics", summary="Prometheus metrics (no key needed)", response_class=PlainTextResponse)
+    async def metrics(monitor: MonitorDep) -> PlainTextResponse:
+        return PlainTextResponse(monitor.metrics_text(), media_type=CONTENT_TYPE)
+
+    return router
+
+
+@contextlib.contextmanager
+def _running_monitor(settings: Settings, msettings: MonitorSettings, services: Services) -> Iterator[Monitor]:
+    with open_session(settings) as session:
+        monitor = Monitor(
+            MonitorEngine(msettings.engine_config()),
+            ZenohBus(session),
+            SqlRegistry(services.sessions),
+            msettings.service_config(settings),
+        )
+        monitor.start()
+        try:
+            yield monitor
+        finally:
+            monitor.stop()
+
+
+def monitor_component(settings: Settings, msettings: MonitorSettings | None = None) -> Component:
+    """The monitor as a part of the embedded service: its own Zenoh session, the registry of the app."""
+    ms = msettings or MonitorSettings()
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        services: Services = app.state.services
+        stack = contextlib.ExitStack()
+        monitor = await run_in_threadpool(stack.enter_context, _running_monitor(settings, ms, services))
+        app.state.monitor = monitor
+        services.health_checks["monitor"] = lambda: monitor._thread is not None and monitor._thread.is_alive()
+        try:
+            yield
+        finally:
+            app.state.monitor = None
+            services.health_checks.pop("monitor", None)
+            await run_in_threadpool(stack.close)
+
+    return Component(name="monitor", lifespan=lifespan, routers=(build_router(),))
