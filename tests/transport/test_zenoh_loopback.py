@@ -36,7 +36,8 @@ def test_states_and_batches_cross_two_peer_sessions() -> None:
         pub = tx.publisher(keys.state_key("lo", "uav-1"))
         bpub = tx.publisher(keys.batch_key("lo", "fleet"))
         s = [VehicleState("uav-1", i, time.time_ns(), 47.0, 8.0, 500.0, 1.0, 0.0, 0.0) for i in range(200)]
-        assert wait_for_subscribers(pub, timeout=10)
+        # Each subscription's interest reaches the publisher's session on its own: wait for both.
+        assert wait_for_subscribers(pub, timeout=10) and wait_for_subscribers(bpub, timeout=10)
         before = time.time_ns()
         for msg in s:
             pub.put(encode(msg))

@@ -210,7 +210,9 @@ class ZenohPublisher:
         self._pub.put(payload)
 
     def has_subscribers(self) -> bool:
-        return bool(self._pub.matching_status.matching)
+        # The 1.x stubs say ``bool``; at run time it is a MatchingStatus whose ``.matching`` is the bool.
+        status: object = self._pub.matching_status
+        return bool(getattr(status, "matching", status))
 
     def close(self) -> None:
         self._pub.undeclare()  # type: ignore[no-untyped-call]  # untyped in zenoh stubs
