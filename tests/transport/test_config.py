@@ -31,6 +31,17 @@ def test_client_connects_to_routers() -> None:
     assert get(conf, "connect/endpoints") == ["tcp/10.0.0.1:7447", "tcp/10.0.0.2:7447"]
 
 
+def test_nothing_listens_unless_asked() -> None:
+    conf = build_config(connect=["tcp/127.0.0.1:7447"])
+    assert get(conf, "listen/endpoints") == []
+
+
+def test_router_without_listen_is_refused() -> None:
+    with pytest.raises(DomainError) as info:
+        build_config(mode="router")
+    assert info.value.field == "zenoh_listen"
+
+
 def test_client_without_router_is_refused() -> None:
     with pytest.raises(DomainError) as info:
         build_config(mode="client")

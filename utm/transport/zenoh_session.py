@@ -58,8 +58,10 @@ def build_config(
 ) -> zenoh.Config:
     """A ``zenoh.Config`` for ``mode`` with explicit endpoints and multicast scouting off by default.
 
-    ``listen``/``connect`` are Zenoh endpoints (``tcp/127.0.0.1:7447``).  A
-    client needs at least one ``connect`` endpoint (its routers).  Raises
+    ``listen``/``connect`` are Zenoh endpoints (``tcp/127.0.0.1:7447``); an
+    empty ``listen`` means listening nowhere (not Zenoh's default of every
+    interface).  A client needs at least one ``connect`` endpoint (its
+    routers), a router at least one ``listen`` endpoint.  Raises
     :class:`utm.errors.DomainError` naming the bad field.
     """
     if mode not in _MODES:
@@ -68,13 +70,14 @@ def build_config(
     connect_ = _check_endpoints("zenoh_connect", connect)
     if mode == "client" and not connect_:
         raise DomainError("zenoh_connect", "client mode needs at least one router endpoint to connect to")
+    if mode == "router" and not listen_:
+        raise DomainError("zenoh_listen", "a router needs at least one endpoint to listen on")
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(multicast_scouting))
-    if listen_:
-        conf.insert_json5("listen/endpoints", json.dumps(listen_))
-    if connect_:
-        conf.insert_json5("connect/endpoints", json.dumps(connect_))
+    # Always explicit: Zenoh's own default would listen on every interface (tcp/[::]:0 for a peer).
+    conf.insert_json5("listen/endpoints", json.dumps(listen_))
+    conf.insert_json5("connect/endpoints", json.dumps(connect_))
     return conf
 
 
