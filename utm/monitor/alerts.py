@@ -111,6 +111,8 @@ class ConflictStates:
     def step(self, ev: PairEvaluation, now_ns: int, cfg: MonitorConfig) -> Transition:
         """Apply one cycle's evaluation of **every** pair that is a candidate or was open.
 
+        ``ev.key`` must be sorted and unique.
+
         Stored pairs absent from ``ev`` become clear (the caller includes every
         open pair it can still evaluate, so absence means its tracks expired).
         """
@@ -136,14 +138,17 @@ class ConflictStates:
 
         changed = np.flatnonzero(new != prev)
         # pairs stored but not evaluated: their tracks expired, so they clear
-        gone = ~np.isin(self.key, ev.key)
+        if ev.key.size:  # ev.key is sorted (the engine evaluates pairs in key order)
+            at = np.minimum(np.searchsorted(ev.key, self.key), ev.key.size - 1)
+            gone = ev.key[at] != self.key
+        else:
+            gone = np.ones(self.key.size, dtype=bool)
         expired_key, expired_state = self.key[gone], self.state[gone]
         keep = new != CLEAR
         new_since = np.where(new != prev, now_ns, since)
-        order = np.argsort(ev.key[keep], kind="stable")
-        self.key = ev.key[keep][order]
-        self.state = new[keep][order]
-        self.since_ns = new_since[keep][order]
+        self.key = ev.key[keep]
+        self.state = new[keep]
+        self.since_ns = new_since[keep]
         return Transition(
             index=changed.astype(np.intp),
             old=prev[changed],

@@ -49,7 +49,7 @@ from utm.monitor.evaluate import (
 from utm.monitor.ingest import AcceptResult, Observations, Rejection, validate_and_apply
 from utm.monitor.linkcheck import LinkCheck, LinkChecker
 from utm.monitor.linkhealth import LinkHealth
-from utm.monitor.snapshot import CertIndex, ParamTable, RegistrySnapshot
+from utm.monitor.snapshot import CertIndex, ParamTable, RegistrySnapshot, pair_key
 from utm.monitor.tracks import TrackTable
 
 __all__ = ["CycleResult", "MonitorEngine"]
@@ -180,11 +180,19 @@ class MonitorEngine:
         o_own = (self.states.key >> 32).astype(np.intp)
         o_obs = (self.states.key & _LOW).astype(np.intp)
         alive = is_active[o_own] & is_active[o_obs] if o_own.size else np.zeros(0, dtype=bool)
-        own = np.r_[own, o_own[alive]].astype(np.intp)
-        obs = np.r_[obs, o_obs[alive]].astype(np.intp)
-        keys = own.astype(np.int64) * (1 << 32) + obs
-        _, first = np.unique(keys, return_index=True)
-        own, obs = own[first], obs[first]
+        # candidate directed pairs are unique by construction; add the open ones they miss, sort by key
+        keys = pair_key(own, obs)
+        order = np.argsort(keys, kind="stable")
+        keys, own, obs = keys[order], own[order], obs[order]
+        o_keys = self.states.key[alive]
+        if o_keys.size:
+            pos_ = np.minimum(np.searchsorted(keys, o_keys), max(keys.size - 1, 0))
+            missing = (keys[pos_] != o_keys) if keys.size else np.ones(o_keys.size, dtype=bool)
+            if missing.any():
+                own = np.r_[own, o_own[alive][missing]].astype(np.intp)
+                obs = np.r_[obs, o_obs[alive][missing]].astype(np.intp)
+                order = np.argsort(pair_key(own, obs), kind="stable")
+                own, obs = own[order], obs[order]
         ev = evaluate_pairs(
             own, obs, pos=pos, vel=vel, params=params, certs=self.certs, policy=cfg.policy, now_ns=now_ns, n_rows=n
         )

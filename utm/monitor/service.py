@@ -36,6 +36,7 @@ from utm.monitor.engine import MonitorEngine
 from utm.monitor.hooks import FanOut
 from utm.monitor.ingest import REJECTION_KINDS
 from utm.monitor.metrics import Histogram, render
+from utm.monitor.picture import PictureTap
 from utm.monitor.registry_source import RegistryPort
 from utm.transport import Bus, Delivery, PayloadPublisher, Received, Subscription
 from utm.wire import Alert, LinkReport, Rejection, encode, keys
@@ -85,6 +86,7 @@ class Monitor:
         self.samples: FanOut[Received] = FanOut("samples")
         self.rejections: FanOut[Rejection] = FanOut("rejections")
         self.link_reports: FanOut[LinkReport] = FanOut("link_reports")
+        self.picture = PictureTap(min_interval_s=config.period_s)  # read-only traffic picture for displays
         self.history: deque[tuple[int, Alert]] = deque(maxlen=config.history)
         self._next_index = 0
         self._history_lock = threading.Lock()
@@ -188,6 +190,7 @@ class Monitor:
         self._forward_rejections()
         if alerts:
             self._save_open()
+        self.picture.offer(eng, now)
         dt_s = time.perf_counter() - t0
         self.cycle_seconds.observe(dt_s)
         self.last_cycle = {
