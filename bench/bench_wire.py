@@ -8,6 +8,9 @@
 - JSON codec (utm.wire.codec, msgspec): encode with and without validation,
   decode, per VehicleState and as StateBatch of 1,000; baseline: the
   standard library's json (no validation at all).
+- Transport (utm.transport over real Zenoh peers on 127.0.0.1, both sessions
+  in this one process): pre-encoded states put one per sample on a state key
+  vs. 1,000 per StateBatch sample, until the subscriber queue has them all.
 
     .venv/bin/python bench/bench_wire.py [--n 100000] [--repeat 3]
 
@@ -19,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import socket
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -27,7 +31,8 @@ from typing import Any
 import numpy as np
 import pymap3d
 
-from utm.wire import StateBatch, VehicleState, decode_batch, decode_state, encode
+from utm.transport import ZenohBus, build_config, open_session, wait_for_subscribers
+from utm.wire import StateBatch, VehicleState, decode_batch, decode_state, encode, keys
 from utm.wire.geodesy import EnuFrame
 
 RESULTS = Path(__file__).parent / "results" / "wire.json"
@@ -40,6 +45,44 @@ def best(fn: Callable[[], Any], repeat: int) -> float:
         fn()
         times.append(time.perf_counter() - t0)
     return min(times)
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def transport(state_payload: bytes, batch_payload: bytes, n_single: int, n_batches: int) -> dict[str, float]:
+    """States/s through two Zenoh peer sessions on loopback: per-vehicle samples vs 1,000-state batches."""
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    out: dict[str, float] = {}
+    with open_session(build_config(listen=[endpoint])) as a, open_session(build_config(connect=[endpoint])) as b:
+        sub = ZenohBus(b).subscribe(keys.airspace_all("bench"), capacity=2 * n_single)
+        single = ZenohBus(a).publisher(keys.state_key("bench", "uav-1"))
+        batch = ZenohBus(a).publisher(keys.batch_key("bench", "fleet"))
+        if not (wait_for_subscribers(single, 10) and wait_for_subscribers(batch, 10)):
+            raise SystemExit("no subscriber matched")
+        for name, pub, payload, count, per_sample in (
+            ("per_vehicle", single, state_payload, n_single, 1),
+            ("batch1000", batch, batch_payload, n_batches, 1000),
+        ):
+            t0 = time.perf_counter()
+            for _ in range(count):
+                pub.put(payload)
+            got = 0
+            while got < count and time.perf_counter() - t0 < 60:
+                chunk = sub.drain()
+                got += len(chunk)
+                if not chunk:
+                    time.sleep(0.0005)
+            out[f"{name}_states_per_s"] = count * per_sample / (time.perf_counter() - t0)
+            out[f"{name}_received"] = got
+        out["subscriber_dropped"] = sub.dropped
+        sub.close()
+        single.close()
+        batch.close()
+    return out
 
 
 def main() -> None:
@@ -100,11 +143,13 @@ def main() -> None:
         "baseline_stdlib_json_loads_s": best(lambda: [json.loads(p) for p in payloads], args.repeat),
         "bytes_per_state": len(payloads[0]),
     }
+    wire = transport(payloads[0], batch_payloads[0], n_single=min(n, 50_000), n_batches=max(1, n // 1000))
     result = {
         "n_states": n,
         "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()},
         "geodesy": geo,
         "codec": codec,
+        "transport_loopback": wire,
         "states_per_s": {
             "to_enu": n / geo["to_enu_s"],
             "decode_state": n / codec["decode_state_s"],
