@@ -17,6 +17,7 @@ from utm.registry import certificates, links, vehicles
 from utm.registry.certification import (
     certify_fleet,
     certify_fleet_bulk,
+    certify_many,
     certify_pair,
     fleet_from_registry,
     inputs_hash,
@@ -289,3 +290,22 @@ def test_fleet_with_incomplete_vehicle_changes_nothing(factory: sessionmaker[Ses
     with factory() as s:
         assert s.scalar(select(func.count()).select_from(Certificate)) == 1
         assert certificates.get_certificate(s, certificate_id=before).status == "valid"
+
+
+def test_both_directions_at_once_and_held_objects_see_the_supersede(factory: sessionmaker[Session]) -> None:
+    with unit_of_work(factory) as s:
+        seed_operator(s)
+        seed_uav(s, "a")
+        seed_uav(s, "b", l=2.0)
+        first = _issue(s, "a", "b")
+        both = certify_many(s, pairs=[("a", "b"), ("b", "a")], issued_by="k", validity=DAY, now=T0 + HOUR)
+        # the row this session already held is updated in memory too, not left stale
+        assert (first.status, first.superseded_at) == ("superseded", T0 + HOUR)
+    assert [(c.ownship_id, c.obstacle_id, c.status) for c in both] == [("a", "b", "valid"), ("b", "a", "valid")]
+    assert both[0].r_s != both[1].r_s  # directed: different l on each side
+    with factory() as s:
+        assert certificates.get_certificate(s, certificate_id=first.id).status == "superseded"
+    with pytest.raises(DomainError, match="more than once"), unit_of_work(factory) as s:
+        certify_many(s, pairs=[("a", "b"), ("a", "b")], issued_by="k", validity=DAY)
+    with factory() as s:
+        assert s.scalar(select(func.count()).select_from(Certificate)) == 3

@@ -14,11 +14,13 @@ force at any t.  Repositories never commit.
 from __future__ import annotations
 
 import datetime as dt
-from collections.abc import Collection
-from typing import Literal
+import functools
+from collections.abc import Callable, Collection
+from typing import Any, Literal, cast
 
-from sqlalchemy import and_, or_, select, update
+from sqlalchemy import ColumnElement, Table, Update, and_, bindparam, inspect, or_, select, tuple_, update
 from sqlalchemy.orm import Session
+from sqlalchemy.orm.attributes import set_committed_value
 
 from utm.errors import ConflictError, DomainError, NotFoundError
 from utm.registry._common import check_id, now_utc, paginate
@@ -33,6 +35,7 @@ __all__ = [
     "list_for_vehicle",
     "revoke",
     "revoke_certificate",
+    "supersede_exact_pairs",
     "supersede_for_vehicle",
     "supersede_pairs",
 ]
@@ -135,14 +138,42 @@ revoke = revoke_certificate
 """Alias of :func:`revoke_certificate`."""
 
 
-def _supersede(session: Session, where: object, *, now: dt.datetime, reason: str) -> int:
+def _table() -> Table:
+    return cast(Table, Certificate.__table__)
+
+
+def _supersede_stmt(where: ColumnElement[bool]) -> Update:
+    c = _table().c
     # issued_at <= now keeps the interval well-formed if a caller passes an old `now`.
-    stmt = (
-        update(Certificate)
-        .where(Certificate.status == "valid", Certificate.issued_at <= now, where)  # type: ignore[arg-type]
-        .values(status="superseded", superseded_at=now, superseded_reason=reason)
+    return (
+        update(_table())
+        .where(c.status == "valid", c.issued_at <= bindparam("now"), where)
+        .values(status="superseded", superseded_at=bindparam("now"), superseded_reason=bindparam("reason"))
     )
-    return int(session.execute(stmt).rowcount or 0)  # type: ignore[attr-defined]
+
+
+@functools.cache
+def _supersede_one_pair() -> Update:
+    # Built once: for a single certification, building the statement cost more than running it.
+    c = _table().c
+    return _supersede_stmt(and_(c.ownship_id == bindparam("own"), c.obstacle_id == bindparam("obs")))
+
+
+def _run_supersede(session: Session, stmt: Update, params: dict[str, Any], match: Callable[[Certificate], bool]) -> int:
+    """Execute a Core UPDATE (no per-row ORM bookkeeping) and mirror it on the certificates the session holds."""
+    result = session.execute(stmt, params)
+    now = params["now"]
+    for obj in list(session.identity_map.values()):
+        if not isinstance(obj, Certificate):
+            continue
+        state = inspect(obj)
+        if state.unloaded & {"status", "issued_at", "ownship_id", "obstacle_id"}:
+            session.expire(obj)
+        elif obj.status == "valid" and obj.issued_at <= now and match(obj):
+            set_committed_value(obj, "status", "superseded")
+            set_committed_value(obj, "superseded_at", now)
+            set_committed_value(obj, "superseded_reason", params["reason"])
+    return int(getattr(result, "rowcount", 0) or 0)
 
 
 def supersede_for_vehicle(
@@ -155,14 +186,38 @@ def supersede_for_vehicle(
     as_obstacle: bool = True,
 ) -> int:
     """Mark every valid certificate that used ``vehicle_id`` as superseded; returns how many."""
+    c = _table().c
     conds = []
     if as_ownship:
-        conds.append(Certificate.ownship_id == vehicle_id)
+        conds.append(c.ownship_id == vehicle_id)
     if as_obstacle:
-        conds.append(Certificate.obstacle_id == vehicle_id)
+        conds.append(c.obstacle_id == vehicle_id)
     if not conds:
         return 0
-    return _supersede(session, or_(*conds), now=now_utc(now), reason=reason)
+    params = {"now": now_utc(now), "reason": reason}
+
+    def match(cert: Certificate) -> bool:
+        return (as_ownship and cert.ownship_id == vehicle_id) or (as_obstacle and cert.obstacle_id == vehicle_id)
+
+    return _run_supersede(session, _supersede_stmt(or_(*conds)), params, match)
+
+
+def supersede_exact_pairs(
+    session: Session, *, pairs: Collection[tuple[str, str]], now: dt.datetime, reason: str
+) -> int:
+    """Supersede the valid certificates of exactly these directed ``(ownship, obstacle)`` pairs."""
+    if not pairs:
+        return 0
+    params: dict[str, Any] = {"now": now_utc(now), "reason": reason}
+    if len(pairs) == 1:
+        ((own, obs),) = pairs
+        stmt = _supersede_one_pair()
+        params.update(own=own, obs=obs)
+    else:
+        c = _table().c
+        stmt = _supersede_stmt(tuple_(c.ownship_id, c.obstacle_id).in_(list(pairs)))
+    wanted = set(pairs)
+    return _run_supersede(session, stmt, params, lambda cert: (cert.ownship_id, cert.obstacle_id) in wanted)
 
 
 def supersede_pairs(
@@ -171,5 +226,12 @@ def supersede_pairs(
     """Supersede the valid certificates of every pair ownship in ``ownship_ids``, obstacle in ``obstacle_ids``."""
     if not ownship_ids or not obstacle_ids:
         return 0
-    cond = and_(Certificate.ownship_id.in_(list(ownship_ids)), Certificate.obstacle_id.in_(list(obstacle_ids)))
-    return _supersede(session, cond, now=now_utc(now), reason=reason)
+    c = _table().c
+    stmt = _supersede_stmt(and_(c.ownship_id.in_(list(ownship_ids)), c.obstacle_id.in_(list(obstacle_ids))))
+    owns, obss = set(ownship_ids), set(obstacle_ids)
+    return _run_supersede(
+        session,
+        stmt,
+        {"now": now_utc(now), "reason": reason},
+        lambda cert: cert.ownship_id in owns and cert.obstacle_id in obss,
+    )

@@ -34,7 +34,7 @@ from utm.core import certify_fleet as core_certify_fleet
 from utm.core.radius import pair_inputs
 from utm.errors import DomainError
 from utm.registry._common import now_utc
-from utm.registry.certificates import supersede_pairs
+from utm.registry.certificates import supersede_exact_pairs, supersede_pairs
 from utm.registry.models import PHASES, Certificate
 from utm.registry.snapshot import FleetSnapshot, fleet_from_registry, load_fleet
 
@@ -46,6 +46,7 @@ __all__ = [
     "canonical_json",
     "certify_fleet",
     "certify_fleet_bulk",
+    "certify_many",
     "certify_pair",
     "fleet_from_registry",
     "inputs_hash",
@@ -214,16 +215,45 @@ def certify_pair(
     The pair's previous valid certificate is superseded at ``now``
     (reason ``reissued``), so one certificate per directed pair is in force.
     """
-    _check_issue(issued_by, validity, phase)
-    if ownship_id == obstacle_id:
-        raise DomainError("obstacle_id", "a vehicle is not its own obstacle")
-    t = now_utc(now)
-    (rec,) = recompute(session, pairs=[(ownship_id, obstacle_id)])
-    supersede_pairs(session, ownship_ids=[ownship_id], obstacle_ids=[obstacle_id], now=t, reason="reissued")
-    cert = Certificate(**_row(rec, phase=phase, issued_by=issued_by, issued_at=t, expires_at=t + validity))
-    session.add(cert)
-    session.flush()
+    (cert,) = certify_many(
+        session, pairs=[(ownship_id, obstacle_id)], issued_by=issued_by, validity=validity, now=now, phase=phase
+    )
     return cert
+
+
+def certify_many(
+    session: Session,
+    *,
+    pairs: Sequence[tuple[str, str]],
+    issued_by: str,
+    validity: dt.timedelta,
+    now: dt.datetime | None = None,
+    phase: str = "design",
+) -> list[Certificate]:
+    """Issue certificates for several directed pairs in one go (e.g. both directions of a pair).
+
+    One registry read, one core call, one supersede statement and one
+    insert for all of them, in ``pairs`` order; a batching writer can also
+    use it to group many requests into one transaction.
+    """
+    _check_issue(issued_by, validity, phase)
+    pair_list = [(str(own), str(obs)) for own, obs in pairs]
+    if not pair_list:
+        return []
+    if len(set(pair_list)) != len(pair_list):
+        raise DomainError("pairs", "a directed pair appears more than once")
+    for own, obs in pair_list:
+        if own == obs:
+            raise DomainError("obstacle_id", f"vehicle {own!r} is not its own obstacle")
+    t = now_utc(now)
+    records = recompute(session, pairs=pair_list)
+    supersede_exact_pairs(session, pairs=pair_list, now=t, reason="reissued")
+    certs = [
+        Certificate(**_row(r, phase=phase, issued_by=issued_by, issued_at=t, expires_at=t + validity)) for r in records
+    ]
+    session.add_all(certs)
+    session.flush()
+    return certs
 
 
 def _fleet_records(session: Session, vehicle_ids: Sequence[str]) -> tuple[FleetSnapshot, Iterator[PairRadius], int]:

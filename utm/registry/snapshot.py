@@ -7,12 +7,13 @@ start here, so they see the same numbers.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from sqlalchemy import func, select
-from sqlalchemy.orm import Session
+from sqlalchemy import Select, bindparam, func, select
+from sqlalchemy.orm import Session, aliased
 
 from utm.core import Fleet
 from utm.errors import DomainError, NotFoundError
@@ -70,21 +71,20 @@ def load_fleet(
     :class:`DomainError` naming a missing parameter or link.
     """
     if vehicle_ids is None:
-        rows = list(session.scalars(select(Vehicle).where(Vehicle.deleted_at.is_(None)).order_by(Vehicle.id)))
+        pairs: list[tuple[Vehicle, LinkStatistics | None]] = [
+            (v, link) for v, link in session.execute(_live_vehicles_with_links().order_by(Vehicle.id))
+        ]
     else:
         ids = list(vehicle_ids)
         if len(set(ids)) != len(ids):
             raise DomainError("vehicle_ids", "an id appears more than once")
-        found = (
-            {v.id: v for v in session.scalars(select(Vehicle).where(Vehicle.id.in_(ids), Vehicle.deleted_at.is_(None)))}
-            if ids
-            else {}
-        )
+        found = {v.id: (v, link) for v, link in session.execute(_by_ids(), {"ids": ids})} if ids else {}
         for vid in ids:
             if vid not in found:
                 raise NotFoundError("vehicle", vid)
-        rows = [found[vid] for vid in ids]
-    links = _current_links(session, [v.id for v in rows] if vehicle_ids is not None else None)
+        pairs = [found[vid] for vid in ids]
+    rows = [v for v, _ in pairs]
+    links = {v.id: link for v, link in pairs if link is not None}
     cols: dict[str, list[float]] = {k: [] for k in (*_UNUSED, *_UNUSED_LINK)}
     is_uav: list[bool] = []
     for v in rows:
@@ -125,15 +125,26 @@ def load_fleet(
     )
 
 
-def _current_links(session: Session, vehicle_ids: list[str] | None) -> dict[str, LinkStatistics]:
-    latest = select(func.max(LinkStatistics.id)).where(LinkStatistics.origin == "declared")
-    if vehicle_ids is not None:
-        if not vehicle_ids:
-            return {}
-        latest = latest.where(LinkStatistics.vehicle_id.in_(vehicle_ids))
-    latest = latest.group_by(LinkStatistics.vehicle_id)
-    rows = session.scalars(select(LinkStatistics).where(LinkStatistics.id.in_(latest.scalar_subquery())))
-    return {r.vehicle_id: r for r in rows}
+def _live_vehicles_with_links() -> Select[Vehicle, LinkStatistics]:
+    """Live vehicles, each with its latest declared link row (or NULL), in one query."""
+    newer = aliased(LinkStatistics)
+    latest = (
+        select(func.max(newer.id))
+        .where(newer.vehicle_id == Vehicle.id, newer.origin == "declared")
+        .correlate(Vehicle)
+        .scalar_subquery()
+    )
+    return (
+        select(Vehicle, LinkStatistics)
+        .outerjoin(LinkStatistics, LinkStatistics.id == latest)
+        .where(Vehicle.deleted_at.is_(None))
+    )
+
+
+@functools.cache
+def _by_ids() -> Select[Vehicle, LinkStatistics]:
+    # Built once: constructing the statement costs more than running it for a pair.
+    return _live_vehicles_with_links().where(Vehicle.id.in_(bindparam("ids", expanding=True)))
 
 
 def fleet_from_registry(session: Session, vehicle_ids: Sequence[str] | None = None) -> tuple[Fleet, list[str]]:
