@@ -9,6 +9,8 @@ from typing import Any
 import jsonschema
 import msgspec
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from utm.cli.schemas import render
 from utm.wire import WireDecodeError, decode
@@ -136,3 +138,48 @@ def test_known_difference_integral_floats_for_integers() -> None:
     assert jsonschema.Draft202012Validator(load("vehicle_state.schema.json")).is_valid(sample)
     with pytest.raises(WireDecodeError):
         decode(json.dumps(sample).encode(), SCHEMA_FILES["vehicle_state.schema.json"])  # type: ignore[type-var]
+
+
+def test_pattern_means_the_same_in_python_and_ecma_regex() -> None:
+    # Python's `$` also matches before a final newline; ECMA-262's does not.
+    sample = {**STATE, "vehicle_id": "uav-1\n"}
+    assert not jsonschema.Draft202012Validator(load("vehicle_state.schema.json")).is_valid(sample)
+    with pytest.raises(WireDecodeError):
+        decode(json.dumps(sample).encode(), SCHEMA_FILES["vehicle_state.schema.json"])  # type: ignore[type-var]
+
+
+_STATE_VALIDATOR = jsonschema.Draft202012Validator(load("vehicle_state.schema.json"))
+_INT_FIELDS = {"seq", "send_time_ns"}
+_values = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-(2**64), 2**64),
+    st.floats(allow_nan=False, allow_infinity=False),
+    st.text(max_size=80),
+    st.sampled_from(["HA3m", "VA10m", "SA1mps", "HAUnknown", "uav-2", "a/b", "x\n"]),
+    st.lists(st.integers(), max_size=2),
+    st.dictionaries(st.text(max_size=3), st.integers(), max_size=2),
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    field=st.sampled_from([*STATE, "accuracy_v", "speed_accuracy", "unknown_field"]),
+    value=_values,
+    delete=st.booleans(),
+)
+def test_schema_and_msgspec_agree_on_random_mutations(field: str, value: object, delete: bool) -> None:
+    doc = dict(STATE)
+    if delete:
+        doc.pop(field, None)
+    else:
+        doc[field] = value
+    if field in _INT_FIELDS and isinstance(value, float) and value.is_integer():
+        return  # the documented difference (test_known_difference_integral_floats_for_integers)
+    by_schema = _STATE_VALIDATOR.is_valid(doc)
+    try:
+        decode(json.dumps(doc).encode(), SCHEMA_FILES["vehicle_state.schema.json"])  # type: ignore[type-var]
+        by_decoder = True
+    except WireDecodeError:
+        by_decoder = False
+    assert by_schema == by_decoder, doc

@@ -44,12 +44,15 @@ __all__ = [
     "VerticalAccuracy",
 ]
 
-ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$"
+ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}(?!\n)$"
 """Identifiers (vehicle, fleet, alert): 1-64 characters, safe as one key-expression chunk.
 
 Starts with a letter or digit (so never ``@``-verbatim, ``*`` or ``$*``), then
 letters, digits, ``.``, ``_``, ``-``; no ``/``, ``*``, ``$``, ``?``, ``#``.
-Covers ANSI/CTA-2063-A serial numbers and UUIDs.
+Covers ANSI/CTA-2063-A serial numbers and UUIDs.  The ``(?!\n)`` is there
+because Python's ``$`` (used by msgspec and by the ``jsonschema`` package)
+also matches before a final newline; ECMA-262's does not, so the pattern
+means the same in both.
 """
 
 _INT64_MAX = 2**63 - 1
@@ -202,7 +205,7 @@ class Rejection(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 
     key: Annotated[str, msgspec.Meta(max_length=1024), _d("Key expression the payload arrived on.")]
     reason_kind: Annotated[
-        str, msgspec.Meta(pattern=r"^[a-z][a-z0-9_]{0,63}$"), _d("Why: malformed, schema, non_finite, ...")
+        str, msgspec.Meta(pattern=r"^[a-z][a-z0-9_]{0,63}(?!\n)$"), _d("Why: malformed, schema, non_finite, ...")
     ]
     detail: Annotated[Text, _d("The decoder's or the monitor's message.")]
     received_at_ns: Annotated[TimeNs, _d("Receive time, ns since the Unix epoch (UTC).")]
