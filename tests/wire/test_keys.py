@@ -99,7 +99,7 @@ def test_parse_refuses_keys_outside_the_space(key: str) -> None:
         parse_key(key)
 
 
-@pytest.mark.parametrize("chunk", ["", "a/b", "*", "**", "a*", "$*", "a?b", "a#b", "@x", "_", "-a", "a b", "é"])
+@pytest.mark.parametrize("chunk", ["", "a/b", "*", "**", "a*", "$*", "a?b", "a#b", "@x", "_", "-a", "a b", "é", "a\n"])
 def test_builders_refuse_unsafe_chunks(chunk: str) -> None:
     with pytest.raises(InvalidKeyError) as info:
         keys.state_key("zrh", chunk)
