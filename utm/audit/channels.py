@@ -31,6 +31,8 @@ SCHEMA_FILE_OF_KIND: Final[dict[str, str]] = {
     "audit/certificates": "certificate_event.schema.json",
     "audit/recorder": "recorder_status.schema.json",
     "audit/scene": SCENE_SCHEMA_FILE,
+    "audit/clock": "clock_read.schema.json",
+    "audit/registry": "registry_load.schema.json",
 }
 """Topic kind (:func:`utm.audit.topics.kind_of`) -> file in ``schemas/``."""
 
@@ -42,6 +44,8 @@ _TYPE_NAMES: Final[dict[str, str]] = {
     "rejection.schema.json": "utm.v1.Rejection",
     "certificate_event.schema.json": "utm.v1.CertificateEvent",
     "recorder_status.schema.json": "utm.v1.RecorderStatus",
+    "clock_read.schema.json": "utm.v1.ClockRead",
+    "registry_load.schema.json": "utm.v1.RegistryLoad",
     SCENE_SCHEMA_FILE: SCENE_SCHEMA_NAME,
 }
 

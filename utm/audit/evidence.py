@@ -19,7 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 from utm.audit.reading import RecordingInfo, iter_recording, read_info
-from utm.audit.records import CertificateEvent, RecorderStatus
+from utm.audit.records import CertificateEvent, RecorderStatus, RegistryLoad
 from utm.errors import DomainError
 from utm.wire import Alert, LinkReport, Rejection, VehicleState, WireDecodeError, decode, decode_batch, decode_state
 
@@ -181,6 +181,8 @@ def collect(files: Sequence[Path]) -> Evidence:
                 heartbeats.append(msgspec.json.decode(rec.data, type=RecorderStatus))
             elif kind == "audit/certificates":
                 _apply_event(certs, msgspec.json.decode(rec.data, type=CertificateEvent))
+            elif kind == "audit/registry":
+                _apply_load(certs, vehicles, msgspec.json.decode(rec.data, type=RegistryLoad))
         except (WireDecodeError, msgspec.ValidationError, msgspec.DecodeError):
             undecodable[kind or "raw"] += 1  # recorded as it arrived; the monitor rejected it too
     return Evidence(
@@ -219,3 +221,23 @@ def _apply_event(certs: dict[str, Certificate], ev: CertificateEvent) -> None:
         certs[ev.certificate_id] = cert
     cert.in_force_until_ns = ev.at_ns
     cert.ended_by = ev.event
+
+
+def _apply_load(certs: dict[str, Certificate], vehicles: dict[str, dict[str, Any]], load: RegistryLoad) -> None:
+    """A registry snapshot the monitor loaded: new certificates start, vanished ones end, at ``load.now_ns``."""
+    for row in load.snapshot.get("vehicles", []):
+        if isinstance(row, Mapping) and isinstance(row.get("vehicle_id"), str):
+            vehicles[row["vehicle_id"]] = dict(row)
+    seen = set()
+    for row in load.snapshot.get("certificates", []):
+        cert = _certificate_from(row, load.now_ns) if isinstance(row, Mapping) else None
+        if cert is None:
+            continue
+        seen.add(cert.certificate_id)
+        old = certs.get(cert.certificate_id)
+        if old is None or old.in_force_until_ns is not None:
+            certs[cert.certificate_id] = cert
+    for cert in certs.values():
+        if cert.certificate_id not in seen and cert.in_force_until_ns is None and cert.ended_by == "":
+            cert.in_force_until_ns = load.now_ns
+            cert.ended_by = "no longer in force in the registry"

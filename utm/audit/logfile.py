@@ -103,6 +103,7 @@ class LogFile:
         chunk_size: int = 1 << 20,
         scene_period_ns: int | None = 100_000_000,
         radii: RadiusBook | None = None,
+        metadata: Mapping[str, Mapping[str, str]] | None = None,
     ) -> None:
         self.info = info
         self._stream = stream
@@ -127,6 +128,8 @@ class LogFile:
         self._writer.add_metadata(META_RECORDING, info.metadata())
         snap = registry_snapshot if registry_snapshot is not None else {}
         self._writer.add_metadata(META_REGISTRY, _snapshot_metadata(snap))
+        for name, values in (metadata or {}).items():
+            self._writer.add_metadata(name, dict(values))
         self._finished = False
 
     # -- writing -----------------------------------------------------------------

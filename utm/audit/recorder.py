@@ -44,6 +44,9 @@ log = logging.getLogger(__name__)
 
 _DRAIN_BATCH: Final = 4096
 
+Source = Callable[[], list[tuple[str, bytes, int, int]]]
+"""A poll function the writer thread drains (see :meth:`Recorder.add_source`)."""
+
 
 class RecordSink:
     """The recorder's input, as the monitor and the Zenoh feed see it.
@@ -116,7 +119,9 @@ class Recorder(RecordSink):
     is called on the writer thread.  Without it, the certificates in force
     are the ones seen as certificate events so far.  ``clock_ns`` is the
     recorder's wall clock (ns UTC), used for heartbeats and file names.
-    Use as a context manager, or call :meth:`start` and :meth:`stop`.
+    ``metadata`` adds named metadata records to every file (e.g. the
+    monitor's configuration).  Use as a context manager, or call
+    :meth:`start` and :meth:`stop`.
     """
 
     def __init__(
@@ -126,11 +131,14 @@ class Recorder(RecordSink):
         snapshot: Callable[[], Mapping[str, Any]] | None = None,
         clock_ns: Callable[[], int] = time.time_ns,
         extra_metadata: Mapping[str, str] | None = None,
+        metadata: Mapping[str, Mapping[str, str]] | None = None,
     ) -> None:
         self.config = config
         self._snapshot = snapshot
         self._clock_ns = clock_ns
         self._extra = dict(extra_metadata or {})
+        self._metadata = {name: dict(values) for name, values in (metadata or {}).items()}
+        self._sources: list[Source] = []
         self._queue: collections.deque[tuple[str, bytes, int, int]] = collections.deque()
         self._queue_max = config.queue_max
         self._accepting = False
@@ -181,6 +189,17 @@ class Recorder(RecordSink):
         """Record a certificate issued/superseded/revoked on ``.../audit/certificates``."""
         now = self._clock_ns() if log_time_ns is None else log_time_ns
         return self.record(self._cert_topic, msgspec.json.encode(event), now, event.at_ns)
+
+    def add_source(self, poll: Source) -> None:
+        """Have the writer thread call ``poll()`` on every loop and write what it returns (before :meth:`start`).
+
+        ``poll`` returns ``(topic, payload, log_time_ns, publish_time_ns)``
+        tuples; it is how already-bounded queues (the monitor's feeds) are
+        drained without another thread.
+        """
+        if self._thread is not None:
+            raise RuntimeError("add sources before start()")
+        self._sources.append(poll)
 
     # -- lifecycle -----------------------------------------------------------------
 
@@ -258,6 +277,8 @@ class Recorder(RecordSink):
 
     def _drain(self) -> int:
         q = self._queue
+        for poll in self._sources:
+            q.extend(poll())
         assert self._file is not None
         f = self._file
         write = f.write
@@ -341,6 +362,7 @@ class Recorder(RecordSink):
             chunk_size=cfg.chunk_size,
             scene_period_ns=scene_period,
             radii=self._radii,
+            metadata=self._metadata,
         )
         self._stream = stream
         self._files.append(path)

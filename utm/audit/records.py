@@ -19,7 +19,9 @@ __all__ = [
     "SCENE_SCHEMA_FILE",
     "CertificateEvent",
     "CertificateEventKind",
+    "ClockRead",
     "RecorderStatus",
+    "RegistryLoad",
     "export_audit_schemas",
 ]
 
@@ -79,9 +81,45 @@ class RecorderStatus(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     flush_interval_s: Annotated[float, msgspec.Meta(gt=0.0, le=3600.0)]
 
 
+class ClockRead(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """The in-process monitor read its clock (topic ``utm/v1/<airspace>/audit/clock``): one per cycle, one at start.
+
+    ``at_ns`` is the value it read (the cycle's evaluation time).
+    ``samples`` broadcasts were drained by the monitor in that cycle, just
+    before the read; they precede this record in the file, in the order the
+    monitor ingested them.  ``samples_dropped`` counts samples the
+    monitor's recorder feed had to refuse since the previous read (an exact
+    replay is then impossible, and says so); ``index`` counts the reads
+    since the monitor started (a file that does not begin at 0 starts
+    mid-run).  Together these let
+    ``utm audit replay`` drive a fresh monitor through the very same cycles.
+    """
+
+    at_ns: TimeNs
+    samples: Count
+    samples_dropped: Count = 0
+    index: Count = 0
+    """0 for the read at monitor start, then one more per cycle."""
+
+
+class RegistryLoad(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """The in-process monitor loaded a registry snapshot that differs from the previous one (``.../audit/registry``).
+
+    ``now_ns`` is the clock value the load was made at; ``snapshot`` is the
+    monitor's view (``vehicles``: vehicle parameters and declared links,
+    ``certificates``: radius and link assumptions of each certificate in
+    force), as :func:`utm.audit.monitor_tap.snapshot_to_doc` writes it.
+    """
+
+    now_ns: TimeNs
+    snapshot: dict[str, Any]
+
+
 AUDIT_SCHEMA_FILES: dict[str, type[msgspec.Struct]] = {
     "certificate_event.schema.json": CertificateEvent,
     "recorder_status.schema.json": RecorderStatus,
+    "clock_read.schema.json": ClockRead,
+    "registry_load.schema.json": RegistryLoad,
 }
 """File name in ``schemas/`` -> audit message type (the Foxglove scene is added by :func:`export_audit_schemas`)."""
 

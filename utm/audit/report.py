@@ -224,7 +224,11 @@ def _pair_report(ev: Evidence, own: str, obs: str, certs: list[Certificate], t0:
         vrow = ev.vehicles.get(own, {})
         l_own = float(vrow["l"]) if isinstance(vrow.get("l"), int | float) and vrow["l"] > 0 else None
     r_m = next((c.value("r_m") for c in reversed(certs) if c.value("r_m") is not None), None)
+    if r_m is None:
+        r_m = _vehicle_radius(ev.vehicles.get(own, {}))
     r_o = next((c.value("r_o") for c in reversed(certs) if c.value("r_o") is not None), None)
+    if r_o is None:
+        r_o = _vehicle_radius(ev.vehicles.get(obs, {}))
     r_m_plus_r_o = r_m + r_o if r_m is not None and r_o is not None else None
     empty_t, empty_v = np.zeros(0, dtype=np.int64), np.zeros(0)
     t_e, e_o = empty_t, empty_v
@@ -274,6 +278,15 @@ def _pair_report(ev: Evidence, own: str, obs: str, certs: list[Certificate], t0:
         kinds_alerts=tuple(a.kind for _, a in pair_alerts),
     )
     return report, series
+
+
+def _vehicle_radius(row: dict[str, Any]) -> float | None:
+    """``r_m`` of a UAV or ``r_o`` of an obstacle from a registry vehicle row (registry or monitor layout)."""
+    for name in ("r_m", "r_o", "radius"):
+        v = row.get(name)
+        if isinstance(v, int | float) and not isinstance(v, bool):
+            return float(v)
+    return None
 
 
 def _broadcaster(ev: Evidence, vid: str, track: Track) -> BroadcasterReport:

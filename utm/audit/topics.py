@@ -17,7 +17,9 @@ from utm.wire import keys
 __all__ = [
     "AUDIT",
     "CERTIFICATES",
+    "CLOCK",
     "RECORDER",
+    "REGISTRY",
     "REJECTIONS",
     "SCENE",
     "audit_topic",
@@ -29,7 +31,9 @@ REJECTIONS: Final = "rejections"
 CERTIFICATES: Final = "certificates"
 RECORDER: Final = "recorder"
 SCENE: Final = "scene"
-_AUDIT_NAMES: Final = (REJECTIONS, CERTIFICATES, RECORDER, SCENE)
+CLOCK: Final = "clock"
+REGISTRY: Final = "registry"
+_AUDIT_NAMES: Final = (REJECTIONS, CERTIFICATES, RECORDER, SCENE, CLOCK, REGISTRY)
 
 
 def audit_topic(airspace: str, name: str) -> str:
