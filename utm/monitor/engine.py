@@ -203,6 +203,8 @@ class MonitorEngine:
         ]
         for key, old in zip(tr.expired_key.tolist(), tr.expired_state.tolist(), strict=True):
             alerts.append(self._expired_alert(int(key), int(old), now_ns))
+        # by ids, not track rows: rows depend on arrival order, ids do not
+        alerts.sort(key=lambda a: (a.ownship_id, a.obstacle_id or "", a.kind))
         self._last_eval, self._last_eval_ns = ev, now_ns
         self.counters["cycles"] += 1
         self.counters["alerts"] += len(alerts)

@@ -205,6 +205,7 @@ def validate_and_apply(
         dup[first] = False
         code[cand[dup]] = _CODES["duplicate"]
 
+    _reject_inconsistent_times(code, rows, seq, send)
     accepted = np.flatnonzero(code == _OK)
     reordered_idx = np.flatnonzero(code == _CODES["reordered"])
     reset_rows = np.unique(rows[accepted[restart[accepted]]])
@@ -238,6 +239,34 @@ def validate_and_apply(
         link_rows=rows[link_index],
         link_index=link_index,
     )
+
+
+def _reject_inconsistent_times(
+    code: npt.NDArray[np.int8], rows: npt.NDArray[np.intp], seq: IntArray, send: IntArray
+) -> None:
+    """Within one batch, a higher sequence number of a vehicle must carry a later send time.
+
+    A packet whose send time is not later than that of a lower sequence
+    number of the same vehicle in the batch is ``replayed`` (checked against
+    the track, this already holds across batches; it matters for a vehicle's
+    first batch, where there is no track to compare with).
+    """
+    idx = np.flatnonzero(code == _OK)
+    if idx.size < 2:
+        return
+    r, q = rows[idx], seq[idx]
+    order = np.lexsort((q, r))
+    r_s = r[order]
+    group = np.r_[0, np.cumsum(r_s[1:] != r_s[:-1])]
+    if group[-1] == idx.size - 1:
+        return  # one packet per vehicle: nothing to compare
+    _, send_rank = np.unique(send[idx][order], return_inverse=True)
+    key = group.astype(np.int64) * (idx.size + 1) + send_rank.reshape(-1)
+    running = np.maximum.accumulate(key)
+    first = np.r_[True, r_s[1:] != r_s[:-1]]
+    prev = np.r_[-1, running[:-1]]
+    bad = ~first & (prev >= key)
+    code[idx[order[bad]]] = _CODES["replayed"]
 
 
 def _mark_reordered(tracks: TrackTable, rows: npt.NDArray[np.intp], back: IntArray) -> None:
