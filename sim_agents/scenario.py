@@ -8,6 +8,7 @@ File layout (every key is documented in ``docs/scenarios.md``)::
     [defaults.<kind>]     vehicle fields every vehicle of that kind inherits
     [[vehicles]]          id, kind, p0, v0, radius, l, v_m, motion, goal, avoids, v_o, fleet,
                           noise = {model, b, v_b, <options>}, link = {T_s, tau_d, theta, phase, tau_dm, theta_m}
+                          (link.T_s defaults to the step: a broadcast every step)
     [cases.<X>.<kind>]    overrides for every vehicle of that kind in case X
     [cases.<X>.vehicle.<id>]  overrides for one vehicle in case X
 
@@ -58,7 +59,7 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _vehicle(table: dict[str, Any], where: str) -> VehicleSpec:
+def _vehicle(table: dict[str, Any], where: str, step: float) -> VehicleSpec:
     _check_keys(where, table, _VEHICLE)
     raw = dict(table)
     for key in ("id", "kind", "p0"):
@@ -74,6 +75,7 @@ def _vehicle(table: dict[str, Any], where: str) -> VehicleSpec:
         v_b=float(noise_raw.get("v_b", 0.0)),
         options=options,
     )
+    link_raw.setdefault("T_s", step)  # broadcast every step unless the file says otherwise
     link = LinkSpec(**{k: float(v) for k, v in link_raw.items()})
     for key in ("p0", "v0", "goal"):
         if key in raw:
@@ -104,6 +106,7 @@ def parse_scenario(doc: dict[str, Any], *, case: str | None = None, source: str 
     vehicles_raw = doc.get("vehicles", [])
     if not isinstance(vehicles_raw, list) or not vehicles_raw:
         raise DomainError("vehicles", f"{source} needs a [[vehicles]] array")
+    step = float(doc.get("step", 0.01))
     per_id = chosen.get("vehicle", {})
     ids = {str(v.get("id")) for v in vehicles_raw}
     unknown_ids = sorted(set(per_id) - ids)
@@ -115,7 +118,7 @@ def parse_scenario(doc: dict[str, Any], *, case: str | None = None, source: str 
         merged = _merge(defaults.get(kind, {}), raw)
         merged = _merge(merged, chosen.get(kind, {}))
         merged = _merge(merged, per_id.get(raw.get("id"), {}))
-        vehicles.append(_vehicle(merged, f"vehicles[{n}]"))
+        vehicles.append(_vehicle(merged, f"vehicles[{n}]", step))
     airspace = doc.get("airspace", {})
     _check_keys("airspace", airspace, _AIRSPACE)
     controller = doc.get("controller", {})
@@ -125,7 +128,7 @@ def parse_scenario(doc: dict[str, Any], *, case: str | None = None, source: str 
             name=str(doc.get("name", Path(source).stem)),
             description=str(doc.get("description", "")),
             vehicles=tuple(vehicles),
-            step=float(doc.get("step", 0.01)),
+            step=step,
             duration=float(doc.get("duration", 30.0)),
             seed=int(doc.get("seed", 0)),
             airspace=AirspaceSpec(**airspace),
