@@ -9,6 +9,7 @@ checks, so the whole embedded service shares one lifespan and one port.
 
 from __future__ import annotations
 
+import asyncio
 import logging
 from collections.abc import AsyncIterator, Callable, Sequence
 from contextlib import AbstractAsyncContextManager, AsyncExitStack, asynccontextmanager
@@ -73,6 +74,9 @@ def create_app(
                 engine=engine,
                 sessions=session_factory(engine),
                 principals=PrincipalCache(ttl=principal_cache_ttl),
+                # SQLite upgrades a reader to a writer only if no one else writes, else "busy" at
+                # once (no waiting); queueing writers here, in the event loop, avoids that.
+                write_lock=asyncio.Lock() if engine.dialect.name == "sqlite" else None,
             )
             async with AsyncExitStack() as stack:
                 for component in components:

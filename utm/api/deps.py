@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import AsyncIterator, Iterator
 from typing import Annotated
 
 from fastapi import Depends, Path, Query, Request
@@ -22,6 +22,7 @@ __all__ = [
     "PrincipalDep",
     "ServicesDep",
     "SessionDep",
+    "WriteSessionDep",
     "get_principal",
     "get_services",
     "get_session",
@@ -34,8 +35,12 @@ _bearer = HTTPBearer(
 )
 
 
-def get_services(request: Request) -> Services:
-    """The running app's :class:`Services` (set by the lifespan)."""
+async def get_services(request: Request) -> Services:
+    """The running app's :class:`Services` (set by the lifespan).
+
+    ``async`` on purpose: FastAPI runs a plain ``def`` dependency in the thread pool,
+    a hop that cost more than the whole radius computation.
+    """
     services: Services = request.app.state.services
     return services
 
@@ -53,13 +58,39 @@ def get_session(services: ServicesDep) -> Iterator[Session]:
 SessionDep = Annotated[Session, Depends(get_session, scope="function")]
 
 
+async def _write_turn(services: ServicesDep) -> AsyncIterator[None]:
+    # An asyncio lock, not a thread lock: waiting requests hold no worker thread, so the
+    # thread pool cannot fill up with waiters while the writer needs a thread to finish.
+    if services.write_lock is None:
+        yield
+        return
+    async with services.write_lock:
+        yield
+
+
+def get_write_session(
+    services: ServicesDep, _turn: Annotated[None, Depends(_write_turn, scope="function")]
+) -> Iterator[Session]:
+    """A unit of work for a request that writes; on SQLite, one such request at a time per process."""
+    with unit_of_work(services.sessions) as session:
+        yield session
+
+
+WriteSessionDep = Annotated[Session, Depends(get_write_session, scope="function")]
+
+
 async def get_principal(
-    services: ServicesDep,
+    request: Request,
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> Principal:
-    """The caller behind the bearer key; 401 without one or with an unknown or revoked one."""
+    """The caller behind the bearer key; 401 without one or with an unknown or revoked one.
+
+    Reads the services from ``request`` rather than through ``ServicesDep``: one
+    dependency less to solve on the hottest path (``/v1/radius``).
+    """
     if credentials is None or not credentials.credentials:
         raise AuthenticationError("a bearer API key is required (Authorization: Bearer <key>)")
+    services: Services = request.app.state.services
     cache = services.principals
     digest = cache.digest(credentials.credentials)
     principal = cache.get(digest)

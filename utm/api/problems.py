@@ -183,7 +183,7 @@ async def _on_unexpected(request: Request, exc: Exception) -> JSONResponse:
 
 
 def problems_only_in_openapi(doc: dict[str, Any]) -> dict[str, Any]:
-    """Drop the ``application/json`` twin FastAPI adds beside each documented problem body.
+    """Drop the twins FastAPI adds beside each documented problem body (the route's own media type).
 
     Error responses are ``application/problem+json`` only; the document should not say otherwise.
     """
@@ -192,7 +192,7 @@ def problems_only_in_openapi(doc: dict[str, Any]) -> dict[str, Any]:
             for response in op.get("responses", {}).values():
                 content = response.get("content", {})
                 if PROBLEM_JSON in content:
-                    content.pop("application/json", None)
+                    response["content"] = {PROBLEM_JSON: content[PROBLEM_JSON]}
     return doc
 
 

@@ -6,6 +6,7 @@ nothing here is created at import.
 
 from __future__ import annotations
 
+import asyncio
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -30,6 +31,8 @@ class Services:
     engine: Engine
     sessions: sessionmaker[Session]
     principals: PrincipalCache
+    write_lock: asyncio.Lock | None = None
+    """Serialises this process's write transactions on SQLite (one writer at a time anyway)."""
     health_checks: dict[str, HealthCheck] = field(default_factory=dict)
 
     def authenticate(self, secret: str) -> Principal:

@@ -16,7 +16,7 @@ from pydantic import AwareDatetime
 
 from utm.api.access import readable_certificate, readable_vehicle
 from utm.api.auth import READ_ALL_ROLES, Principal, require_role
-from utm.api.deps import IdPath, LimitQuery, OffsetQuery, PrincipalDep, SessionDep
+from utm.api.deps import IdPath, LimitQuery, OffsetQuery, PrincipalDep, SessionDep, WriteSessionDep
 from utm.api.models import (
     CertificateOut,
     CertificationIssued,
@@ -75,7 +75,7 @@ def _issuer(principal: Principal) -> None:
 
 
 @router.post("", status_code=201, summary="Certify one directed pair, or both directions (authority, admin)")
-def certify_pair(body: CertificationRequest, principal: PrincipalDep, session: SessionDep) -> CertificationIssued:
+def certify_pair(body: CertificationRequest, principal: PrincipalDep, session: WriteSessionDep) -> CertificationIssued:
     """Issue ``ownship <- obstacle`` (and ``obstacle <- ownship`` with ``both_directions``) from registry data."""
     _issuer(principal)
     pairs = [(body.ownship_id, body.obstacle_id)]
@@ -100,7 +100,7 @@ def certify_pair(body: CertificationRequest, principal: PrincipalDep, session: S
 
 @router.post("/fleet", status_code=201, summary="Certify every directed pair among vehicles (authority, admin)")
 def certify_fleet(
-    body: FleetCertificationRequest, principal: PrincipalDep, session: SessionDep
+    body: FleetCertificationRequest, principal: PrincipalDep, session: WriteSessionDep
 ) -> FleetCertificationOut:
     """Each UAV against every other listed vehicle, in one core call; the answer is a summary, not the rows."""
     _issuer(principal)
@@ -173,7 +173,7 @@ def get_certificate(certificate_id: IdPath, principal: PrincipalDep, session: Se
 
 @router.post("/{certificate_id}/revoke", summary="Revoke a certificate (authority, admin)")
 def revoke_certificate(
-    certificate_id: IdPath, body: RevokeRequest, principal: PrincipalDep, session: SessionDep
+    certificate_id: IdPath, body: RevokeRequest, principal: PrincipalDep, session: WriteSessionDep
 ) -> CertificateOut:
     """Revoke from now on; 409 if already revoked or superseded."""
     _issuer(principal)

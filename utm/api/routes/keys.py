@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, BackgroundTasks
 
 from utm.api.auth import require_role
-from utm.api.deps import IdPath, LimitQuery, OffsetQuery, PrincipalDep, ServicesDep, SessionDep
+from utm.api.deps import IdPath, LimitQuery, OffsetQuery, PrincipalDep, ServicesDep, SessionDep, WriteSessionDep
 from utm.api.models import KeyCreate, KeyCreated, KeyOut, Page
 from utm.api.problems import PROBLEM_RESPONSES
 from utm.registry import keys
@@ -16,7 +16,7 @@ router = APIRouter(prefix="/v1/keys", tags=["keys"], responses=PROBLEM_RESPONSES
 
 
 @router.post("", status_code=201, summary="Create an API key (admin)")
-def create_key(body: KeyCreate, principal: PrincipalDep, session: SessionDep) -> KeyCreated:
+def create_key(body: KeyCreate, principal: PrincipalDep, session: WriteSessionDep) -> KeyCreated:
     """A new key of ``body.role``; its ``secret`` is in this response only."""
     require_role(principal, "admin")
     row, secret = keys.create_api_key(session, role=body.role, operator_id=body.operator_id, label=body.label)
@@ -42,7 +42,7 @@ def get_key(key_id: IdPath, principal: PrincipalDep, session: SessionDep) -> Key
 
 @router.post("/{key_id}/revoke", summary="Revoke an API key (admin)")
 def revoke_key(
-    key_id: IdPath, principal: PrincipalDep, session: SessionDep, services: ServicesDep, after: BackgroundTasks
+    key_id: IdPath, principal: PrincipalDep, session: WriteSessionDep, services: ServicesDep, after: BackgroundTasks
 ) -> KeyOut:
     """Revoke from now on; this process forgets cached keys at once, other processes within the cache TTL."""
     require_role(principal, "admin")

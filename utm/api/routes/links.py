@@ -13,7 +13,7 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Query
 
 from utm.api.access import readable_vehicle, writable_vehicle
-from utm.api.deps import IdPath, LimitQuery, OffsetQuery, PrincipalDep, SessionDep
+from utm.api.deps import IdPath, LimitQuery, OffsetQuery, PrincipalDep, SessionDep, WriteSessionDep
 from utm.api.models import LinkCurrent, LinkDeclare, LinkOut, Page
 from utm.api.problems import PROBLEM_RESPONSES
 from utm.registry import links
@@ -24,7 +24,7 @@ router = APIRouter(prefix="/v1/vehicles/{vehicle_id}/links", tags=["links"], res
 
 
 @router.post("", status_code=201, summary="Declare the vehicle's link statistics (its operator, or admin)")
-def declare_link(vehicle_id: IdPath, body: LinkDeclare, principal: PrincipalDep, session: SessionDep) -> LinkOut:
+def declare_link(vehicle_id: IdPath, body: LinkDeclare, principal: PrincipalDep, session: WriteSessionDep) -> LinkOut:
     """Append a declaration; it becomes the current one that certification uses."""
     writable_vehicle(session, principal, vehicle_id)
     row = links.declare_link(

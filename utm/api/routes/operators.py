@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from utm.api.auth import require_role
-from utm.api.deps import IdPath, LimitQuery, OffsetQuery, PrincipalDep, SessionDep
+from utm.api.deps import IdPath, LimitQuery, OffsetQuery, PrincipalDep, SessionDep, WriteSessionDep
 from utm.api.models import OperatorCreate, OperatorOut, Page
 from utm.api.problems import PROBLEM_RESPONSES
 from utm.errors import PermissionDeniedError
@@ -17,7 +17,7 @@ router = APIRouter(prefix="/v1/operators", tags=["operators"], responses=PROBLEM
 
 
 @router.post("", status_code=201, summary="Register an operator (admin)")
-def create_operator(body: OperatorCreate, principal: PrincipalDep, session: SessionDep) -> OperatorOut:
+def create_operator(body: OperatorCreate, principal: PrincipalDep, session: WriteSessionDep) -> OperatorOut:
     """Create operator ``body.id``; 409 if it exists."""
     require_role(principal, "admin")
     row = operators.create_operator(session, id=body.id, name=body.name)

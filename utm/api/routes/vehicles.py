@@ -12,7 +12,7 @@ from fastapi import APIRouter, Query, Response
 
 from utm.api.access import readable_vehicle, writable_vehicle
 from utm.api.auth import READ_ALL_ROLES, require_role
-from utm.api.deps import IdPath, LimitQuery, OffsetQuery, PrincipalDep, SessionDep
+from utm.api.deps import IdPath, LimitQuery, OffsetQuery, PrincipalDep, SessionDep, WriteSessionDep
 from utm.api.models import Page, VehicleCreate, VehicleOut, VehicleParameters, VehicleUpdate
 from utm.api.problems import PROBLEM_RESPONSES
 from utm.errors import DomainError, PermissionDeniedError
@@ -26,7 +26,7 @@ _PARAMETERS = tuple(VehicleParameters.model_fields)
 
 
 @router.post("", status_code=201, summary="Register a vehicle (its operator, or admin)")
-def create_vehicle(body: VehicleCreate, principal: PrincipalDep, session: SessionDep) -> VehicleOut:
+def create_vehicle(body: VehicleCreate, principal: PrincipalDep, session: WriteSessionDep) -> VehicleOut:
     """Register ``body.id``; 409 if the id exists or existed, 404 for an unknown operator."""
     require_role(principal, "admin", "operator")
     operator_id = body.operator_id
@@ -66,7 +66,9 @@ def get_vehicle(vehicle_id: IdPath, principal: PrincipalDep, session: SessionDep
 
 
 @router.patch("/{vehicle_id}", summary="Change parameters (its operator, or admin)")
-def update_vehicle(vehicle_id: IdPath, body: VehicleUpdate, principal: PrincipalDep, session: SessionDep) -> VehicleOut:
+def update_vehicle(
+    vehicle_id: IdPath, body: VehicleUpdate, principal: PrincipalDep, session: WriteSessionDep
+) -> VehicleOut:
     """Apply the fields given (``null`` clears one); a real change bumps ``version`` and supersedes certificates."""
     writable_vehicle(session, principal, vehicle_id)
     changes = body.model_dump(include=set(_PARAMETERS), exclude_unset=True)
@@ -80,7 +82,7 @@ def update_vehicle(vehicle_id: IdPath, body: VehicleUpdate, principal: Principal
 def delete_vehicle(
     vehicle_id: IdPath,
     principal: PrincipalDep,
-    session: SessionDep,
+    session: WriteSessionDep,
     expected_version: Annotated[int | None, Query(ge=1, description="Refuse (409) unless at this version.")] = None,
 ) -> Response:
     """Soft delete: the id is never reused, its history stays, its certificates are superseded."""

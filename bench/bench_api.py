@@ -1,0 +1,266 @@
+"""Benchmark: the REST API under load, measured from a second process on loopback.
+
+Targets (issue 2), one uvicorn worker:
+
+- ``POST /v1/radius`` at >= 3,000 requests/s with p99 latency < 20 ms;
+- persisted ``POST /v1/certifications`` at >= 1,000 requests/s.
+
+``utm serve`` runs in a subprocess on a fresh SQLite file; the load comes from
+``wrk`` (a C load generator) in another process, with a Lua script that sets the
+POST body and the ``Authorization`` header and writes the latency percentiles.
+Baseline, in the same run and the same way: a bare ASGI app under the same
+uvicorn that answers a fixed JSON body without routing, validation, auth or
+math -- the ceiling of server plus loopback on this machine.
+
+    apt-get install -y wrk        # Debian's wrk 4.x, if `wrk` is missing
+    .venv/bin/python bench/bench_api.py [--duration 5] [--connections 16]
+
+Writes bench/results/api.json and prints it.  wrk measures latency per
+request on open connections (closed loop), so p99 is a service time under
+that concurrency, not an open-loop arrival latency.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import platform
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "bench" / "results" / "api.json"
+UTM = [str(Path(sys.executable).with_name("utm"))]  # the console script beside this interpreter
+
+RADIUS_BODY = {
+    "ownship": {"r_m": 5, "l": 5, "v_m": 10, "b": 3, "v_b": 3},
+    "obstacle": {"r_o": 10, "v_o": 5, "b_o": 1, "v_bo": 1},
+    "link": {"T_s": 0.01, "tau_dm": 1, "theta_m": 0.1},
+}
+
+# The Lua `done` hook prints one JSON line the script parses (wrk's own text output is for humans).
+LUA_DONE = r"""
+done = function(summary, latency, requests)
+  local e = summary.errors
+  io.write(string.format(
+    'WRK_JSON {"requests":%d,"duration_us":%d,"non_2xx":%d,"connect_errors":%d,"read_errors":%d,' ..
+    '"write_errors":%d,"timeouts":%d,"latency_mean_us":%.1f,"latency_p50_us":%d,"latency_p90_us":%d,' ..
+    '"latency_p99_us":%d,"latency_max_us":%d}\n',
+    summary.requests, summary.duration, e.status, e.connect, e.read, e.write, e.timeout,
+    latency.mean, latency:percentile(50), latency:percentile(90), latency:percentile(99), latency.max))
+end
+"""
+
+
+def lua_post(path: str, bodies: list[str], secret: str | None) -> str:
+    """A wrk script that POSTs ``bodies`` to ``path`` in turn, with the bearer key."""
+    quoted = ",\n".join(json.dumps(b) for b in bodies)  # JSON strings are valid Lua strings here
+    auth = f'wrk.headers["Authorization"] = "Bearer {secret}"\n' if secret else ""
+    return (
+        'wrk.method = "POST"\n'
+        'wrk.headers["Content-Type"] = "application/json"\n'
+        f"{auth}"
+        f"local bodies = {{\n{quoted}\n}}\n"
+        "local i = 0\n"
+        "request = function()\n"
+        "  i = i + 1\n"
+        f'  return wrk.format(nil, "{path}", nil, bodies[(i % #bodies) + 1])\n'
+        "end\n" + LUA_DONE
+    )
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def wait_healthy(url: str, proc: subprocess.Popen[bytes], timeout: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"server exited with {proc.returncode}")
+        with contextlib.suppress(httpx.HTTPError):
+            if httpx.get(url, timeout=1.0).status_code in (200, 404):
+                return
+        time.sleep(0.1)
+    raise RuntimeError(f"server not up after {timeout} s")
+
+
+@contextlib.contextmanager
+def running(cmd: list[str], env: dict[str, str], health_url: str) -> Iterator[subprocess.Popen[bytes]]:
+    """Start ``cmd``, wait for ``health_url``, and stop it (SIGINT, then kill) on the way out."""
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        wait_healthy(health_url, proc)
+        yield proc
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def run_wrk(url: str, script: str, *, duration: int, connections: int, threads: int = 1) -> dict[str, Any]:
+    with tempfile.NamedTemporaryFile("w", suffix=".lua", delete=False) as f:
+        f.write(script)
+        path = f.name
+    try:
+        cmd = ["wrk", f"-t{threads}", f"-c{connections}", f"-d{duration}s", "--timeout", "5s", "-s", path, url]
+        out = subprocess.run(cmd, capture_output=True, text=True, check=True, timeout=duration + 60).stdout
+    finally:
+        os.unlink(path)
+    line = next(ln for ln in out.splitlines() if ln.startswith("WRK_JSON "))
+    raw = json.loads(line.removeprefix("WRK_JSON "))
+    seconds = raw["duration_us"] / 1e6
+    ok = raw["requests"] - raw["non_2xx"]
+    return {
+        "requests": raw["requests"],
+        "non_2xx": raw["non_2xx"],
+        "socket_errors": raw["connect_errors"] + raw["read_errors"] + raw["write_errors"] + raw["timeouts"],
+        "seconds": round(seconds, 3),
+        "requests_per_s": round(raw["requests"] / seconds, 1),
+        "ok_per_s": round(ok / seconds, 1),
+        "latency_ms": {
+            "mean": round(raw["latency_mean_us"] / 1e3, 3),
+            "p50": round(raw["latency_p50_us"] / 1e3, 3),
+            "p90": round(raw["latency_p90_us"] / 1e3, 3),
+            "p99": round(raw["latency_p99_us"] / 1e3, 3),
+            "max": round(raw["latency_max_us"] / 1e3, 3),
+        },
+        "connections": connections,
+    }
+
+
+BASELINE_APP = """
+import json
+BODY = json.dumps({"r_v": 3.0, "r_e": 11.05, "r_s": 14.30, "r_s_plus_r_o": 24.30}).encode()
+
+async def app(scope, receive, send):
+    if scope["type"] == "lifespan":
+        while True:
+            message = await receive()
+            if message["type"] == "lifespan.startup":
+                await send({"type": "lifespan.startup.complete"})
+            elif message["type"] == "lifespan.shutdown":
+                await send({"type": "lifespan.shutdown.complete"})
+                return
+    more = True
+    while more:
+        message = await receive()
+        more = message.get("more_body", False)
+    await send({"type": "http.response.start", "status": 200, "headers": [(b"content-type", b"application/json")]})
+    await send({"type": "http.response.body", "body": BODY})
+"""
+
+
+def setup_registry(base: str, admin: str, n_uav: int) -> tuple[str, list[str]]:
+    """An authority key and ``n_uav`` UAVs with declared links, created through the API."""
+    h = {"Authorization": f"Bearer {admin}"}
+    with httpx.Client(base_url=base, headers=h, timeout=30) as c:
+        c.post("/v1/operators", json={"id": "bench-op", "name": "bench"}).raise_for_status()
+        authority = c.post("/v1/keys", json={"role": "authority", "label": "bench"}).json()["secret"]
+        ids = []
+        for k in range(n_uav):
+            vid = f"u{k:03d}"
+            body = {"id": vid, "kind": "uav", "operator_id": "bench-op", **RADIUS_BODY["ownship"]}
+            c.post("/v1/vehicles", json=body).raise_for_status()
+            link = {"T_s": 0.01, "tau_dm": 1.0, "theta_m": 0.1, "b_o": 1.0, "v_bo": 1.0}
+            c.post(f"/v1/vehicles/{vid}/links", json=link).raise_for_status()
+            ids.append(vid)
+    return authority, ids
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--duration", type=int, default=5, help="Seconds per load run.")
+    parser.add_argument("--connections", type=int, default=16, help="Open connections for wrk.")
+    parser.add_argument(
+        "--uavs", type=int, default=20, help="Vehicles whose pairs the certification run cycles through."
+    )
+    args = parser.parse_args()
+    if shutil.which("wrk") is None:
+        sys.exit("wrk is not installed: run `apt-get install -y wrk` (Debian) and try again")
+
+    data = Path(tempfile.mkdtemp(prefix="utm-bench-api-"))
+    env = os.environ | {"UTM_DATA_DIR": str(data)}
+    env.pop("UTM_DATABASE_URL", None)
+    results: dict[str, Any] = {
+        "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform()},
+        "settings": {"duration_s": args.duration, "connections": args.connections, "workers": 1, "wrk_threads": 1},
+    }
+    try:
+        admin = subprocess.run(
+            [*UTM, "keys", "create", "--role", "admin", "--label", "bench"],
+            env=env,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+
+        # Baseline: the same uvicorn (uvloop + httptools), a fixed response, no framework.
+        (data / "bench_baseline_app.py").write_text(BASELINE_APP, encoding="utf-8")
+        port = free_port()
+        cmd = [
+            sys.executable,
+            "-m",
+            "uvicorn",
+            "bench_baseline_app:app",
+            "--app-dir",
+            str(data),
+            "--port",
+            str(port),
+            "--no-access-log",
+            "--log-level",
+            "warning",
+        ]
+        with running(cmd, env, f"http://127.0.0.1:{port}/"):
+            script = lua_post("/", [json.dumps(RADIUS_BODY)], None)
+            results["baseline_bare_asgi"] = run_wrk(
+                f"http://127.0.0.1:{port}", script, duration=args.duration, connections=args.connections
+            )
+
+        port = free_port()
+        base = f"http://127.0.0.1:{port}"
+        with running([*UTM, "serve", "--port", str(port)], env, f"{base}/healthz"):
+            authority, ids = setup_registry(base, admin, args.uavs)
+            script = lua_post("/v1/radius", [json.dumps(RADIUS_BODY)], authority)
+            run_wrk(base, script, duration=1, connections=args.connections)  # warm-up
+            results["radius"] = run_wrk(base, script, duration=args.duration, connections=args.connections)
+
+            pairs = [json.dumps({"ownship_id": a, "obstacle_id": b}) for a in ids for b in ids if a != b]
+            script = lua_post("/v1/certifications", pairs, authority)
+            results["certifications"] = run_wrk(base, script, duration=args.duration, connections=args.connections)
+            with httpx.Client(base_url=base, headers={"Authorization": f"Bearer {authority}"}) as c:
+                stored = c.get("/v1/certifications", params={"vehicle_id": ids[0], "limit": 1}).json()["total"]
+            results["certifications"]["stored_for_first_vehicle"] = stored
+    finally:
+        shutil.rmtree(data, ignore_errors=True)
+
+    r, cert = results["radius"], results["certifications"]
+    results["targets"] = {
+        "radius_rps_ge_3000": r["ok_per_s"] >= 3000,
+        "radius_p99_lt_20ms": r["latency_ms"]["p99"] < 20,
+        "certifications_rps_ge_1000": cert["ok_per_s"] >= 1000,
+    }
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+    print(json.dumps(results, indent=2))
+
+
+if __name__ == "__main__":
+    main()
