@@ -88,7 +88,8 @@ def test_conflicts_history_and_metrics(tmp_path: Path) -> None:
         # operator b owns neither vehicle: sees nothing
         other = {"Authorization": f"Bearer {secrets['op-b']}"}
         assert client.get("/v1/conflicts", headers=other).json() == []
-        text = client.get("/metrics").text
+        assert client.get("/metrics").status_code == 401
+        text = client.get("/metrics", headers=other).text
         assert "utm_monitor_cycles_total 1" in text and "# TYPE utm_monitor_cycle_seconds histogram" in text
 
 

@@ -18,7 +18,11 @@ __all__ = ["build_service_app", "service_components"]
 
 def service_components(settings: Settings) -> list[Component]:
     """The parts that run beside the API, in start order (none yet: monitor and recorder add themselves)."""
-    return []
+    from utm.monitor.api import monitor_component  # the monitor joins unless UTM_MONITOR_ENABLED=false
+    from utm.monitor.settings import MonitorSettings
+
+    msettings = MonitorSettings()
+    return [monitor_component(settings, msettings)] if msettings.enabled else []
 
 
 def build_service_app(settings: Settings) -> FastAPI:

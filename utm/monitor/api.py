@@ -3,7 +3,7 @@
 - ``GET /v1/conflicts``: open pair states now (advisory, violation, uncertified);
 - ``GET /v1/alerts?after=<index>&limit=``: alert history, oldest first, paged by index;
 - ``GET /v1/alerts/stream``: server-sent events, one ``alert`` event per alert as it is published;
-- ``GET /metrics``: Prometheus text (no key, like ``/healthz``: scrapers carry none).
+- ``GET /metrics``: Prometheus text; any valid key (Prometheus sends one with ``authorization: credentials``).
 
 Operators see the alerts of pairs with one of their vehicles; read-all
 roles (admin, authority, auditor) see every alert.
@@ -25,8 +25,9 @@ from starlette.concurrency import run_in_threadpool
 from utm.api.app import Component
 from utm.api.auth import READ_ALL_ROLES, Principal
 from utm.api.deps import PrincipalDep, ServicesDep
+from utm.api.problems import problem_responses
 from utm.api.state import Services
-from utm.errors import UtmError
+from utm.errors import NotFoundError
 from utm.monitor.engine import MonitorEngine
 from utm.monitor.metrics import CONTENT_TYPE
 from utm.monitor.registry_source import SqlRegistry
@@ -42,10 +43,6 @@ from utm.wire.messages import AlertKind
 __all__ = ["build_router", "monitor_component"]
 
 logger = logging.getLogger(__name__)
-
-
-class MonitorUnavailableError(UtmError):
-    """The monitor is not running in this process."""
 
 
 class AlertOut(BaseModel):
@@ -81,7 +78,7 @@ def _out(a: Alert, index: int | None = None) -> AlertOut:
 def get_monitor(request: Request) -> Monitor:
     monitor: Monitor | None = getattr(request.app.state, "monitor", None)
     if monitor is None:
-        raise MonitorUnavailableError("the conflict monitor is not running in this service")
+        raise NotFoundError("monitor", "in this service (UTM_MONITOR_ENABLED=false?)")
     return monitor
 
 
@@ -102,7 +99,7 @@ def _visible(a: Alert, mine: set[str] | None) -> bool:
 
 def build_router() -> APIRouter:
     """The monitor's routes (they need ``app.state.monitor``, set by :func:`monitor_component`)."""
-    router = APIRouter(tags=["monitor"])
+    router = APIRouter(tags=["monitor"], responses=problem_responses(401, 404, 422))
 
     @router.get("/v1/conflicts", summary="Open conflicts now")
     async def conflicts(monitor: MonitorDep, services: ServicesDep, principal: PrincipalDep) -> list[AlertOut]:
@@ -122,7 +119,12 @@ def build_router() -> APIRouter:
         items = [_out(a, i) for i, a in page if _visible(a, mine)][:limit]
         return AlertPage(items=items, next_after=items[-1].index if items and items[-1].index is not None else nxt - 1)
 
-    @router.get("/v1/alerts/stream", summary="Live alerts as server-sent events", response_class=StreamingResponse)
+    @router.get(
+        "/v1/alerts/stream",
+        summary="Live alerts as server-sent events",
+        response_model=None,
+        responses={200: {"description": "`event: alert` per alert", "content": {"text/event-stream": {}}}},
+    )
     async def stream(
         monitor: MonitorDep, services: ServicesDep, principal: PrincipalDep, request: Request
     ) -> StreamingResponse:
@@ -142,8 +144,13 @@ def build_router() -> APIRouter:
 
         return StreamingResponse(events(), media_type="text/event-stream")
 
-    @router.get("/metrics", summary="Prometheus metrics (no key needed)", response_class=PlainTextResponse)
-    async def metrics(monitor: MonitorDep) -> PlainTextResponse:
+    @router.get(
+        "/metrics",
+        summary="Prometheus metrics (any valid key)",
+        response_model=None,
+        responses={200: {"description": "Prometheus text format 0.0.4", "content": {"text/plain": {}}}},
+    )
+    async def metrics(monitor: MonitorDep, principal: PrincipalDep) -> PlainTextResponse:
         return PlainTextResponse(monitor.metrics_text(), media_type=CONTENT_TYPE)
 
     return router
