@@ -16,6 +16,7 @@ only a small marker, coloured orange.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Mapping
 from typing import Any
 
@@ -171,13 +172,17 @@ class SceneBuilder:
 
     Decoding happens only when a scene is due (10 Hz by default), on the
     latest payload of each state/batch topic, so the recorder's per-message
-    cost is one dict assignment.
+    cost is one dict assignment.  A scene of a large fleet is expensive
+    (about 20 us per vehicle); the period then stretches so that rendering
+    takes at most ``duty`` of the writer thread's time (2 %): 10 Hz up to
+    about 100 vehicles, 1 Hz at about 1,000.
     """
 
-    def __init__(self, frame: EnuFrame, radii: RadiusBook, *, period_ns: int = 100_000_000) -> None:
+    def __init__(self, frame: EnuFrame, radii: RadiusBook, *, period_ns: int = 100_000_000, duty: float = 0.02) -> None:
         self.frame = frame
         self.radii = radii
         self.period_ns = period_ns
+        self.duty = duty
         self._latest: dict[str, tuple[str, bytes]] = {}
         self._next_ns: int | None = None
 
@@ -193,10 +198,13 @@ class SceneBuilder:
 
     def render(self, log_time_ns: int) -> bytes:
         """Encode the scene at ``log_time_ns`` and schedule the next one."""
-        self._next_ns = log_time_ns + self.period_ns
+        t0 = time.perf_counter()
         states = self._states()
         update = SceneUpdate(deletions=[], entities=self._entities(states, log_time_ns))
-        return msgspec.json.encode(update)
+        data = msgspec.json.encode(update)
+        spent_ns = int((time.perf_counter() - t0) * 1e9)
+        self._next_ns = log_time_ns + max(self.period_ns, int(spent_ns / self.duty))
+        return data
 
     def _states(self) -> dict[str, VehicleState]:
         latest: dict[str, VehicleState] = {}
