@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from utm.cli import audit, db, keys, monitor, paper, record, router, schemas, serve
+from utm.cli import audit, db, keys, monitor, paper, record, router, schemas, serve, sim
 
 app = typer.Typer(
     help="utm: certified safety radii for UAV pairs, a registry, an API and a live monitor.", no_args_is_help=True
@@ -21,6 +21,7 @@ app.add_typer(router.app, name="router")
 app.add_typer(record.app, name="record")
 app.add_typer(audit.app, name="audit")
 app.add_typer(monitor.app, name="monitor")
+app.add_typer(sim.app, name="sim")
 
 
 @app.callback()

@@ -1,0 +1,221 @@
+"""Fly a scenario and publish its broadcasts on the ``utm/v1`` key space (this module does the I/O).
+
+Each step of :class:`sim_agents.engine.Engine` yields the packets that
+arrive now (after the injected delay; lost ones never do) and those sent
+now.  The runner publishes
+
+- every **delivered** packet as a :class:`utm.wire.VehicleState` on
+  ``utm/v1/<airspace>/state/<id>`` — or, with ``batch``, one
+  :class:`utm.wire.StateBatch` per fleet and step on ``.../batch/<fleet>``;
+  positions are converted from the airspace ENU frame to WGS84 with
+  :class:`utm.wire.geodesy.EnuFrame`, velocities to the level frame at the
+  vehicle, ``send_time_ns = epoch_ns + simulated send time``, and
+  F3411 accuracy categories are the tightest ones that cover ``b`` and ``v_b``;
+- every **sent** packet's ground truth (true ``p``, ``v``, same ``seq`` and
+  send time) on ``.../truth/<id>`` (Delivery DISPLAY: dropping a truth
+  sample never distorts the timing being tested; the flight record of
+  truth is the engine's own :class:`~sim_agents.result.SimResult`).
+
+Publication is in simulated-time order.  :class:`Pacing` decides the wall
+clock: ``speed = 1`` is real time (a packet is published when it arrives),
+a larger ``speed`` runs faster, ``None`` as fast as possible; ``max_rate``
+caps states per second.  Steps before ``t = 0`` (the engine's pre-history)
+are not published.  Setting ``stop`` ends the run after the current step.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim_agents.engine import Engine, StepOutput
+from sim_agents.link import Packets
+from utm.transport import Bus, Delivery, PayloadPublisher, wait_for_subscribers
+from utm.wire import StateBatch, VehicleState, encode, keys
+from utm.wire.accuracy import HORIZONTAL_BOUND_M, SPEED_BOUND_MPS
+from utm.wire.geodesy import EnuFrame
+
+__all__ = ["Pacing", "RunStats", "ScenarioPublisher", "accuracy_categories"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Pacing:
+    """Wall-clock pacing: ``speed`` simulated seconds per wall second (``None``: unpaced), ``max_rate`` states/s."""
+
+    speed: float | None = 1.0
+    max_rate: float | None = None
+
+
+@dataclass
+class RunStats:
+    """What a run published."""
+
+    steps: int = 0
+    states: int = 0
+    samples: int = 0
+    truth: int = 0
+    wall_s: float = 0.0
+    interrupted: bool = False
+
+    @property
+    def states_per_s(self) -> float:
+        return self.states / self.wall_s if self.wall_s > 0 else 0.0
+
+
+def _tightest(bounds: dict[str, float], value: float) -> str | None:
+    fits = [(bound, name) for name, bound in bounds.items() if bound >= value]
+    return min(fits)[1] if fits else None
+
+
+def accuracy_categories(b: float, v_b: float) -> tuple[str | None, str | None]:
+    """F3411 ``accuracy_h`` and ``speed_accuracy`` categories: the tightest whose bounds cover ``b`` and ``v_b``."""
+    return _tightest(HORIZONTAL_BOUND_M, b), _tightest(SPEED_BOUND_MPS, v_b)
+
+
+class ScenarioPublisher:
+    """Publishes an :class:`Engine`'s steps on a :class:`utm.transport.Bus` (see the module docstring)."""
+
+    def __init__(
+        self,
+        engine: Engine,
+        bus: Bus,
+        *,
+        epoch_ns: int,
+        airspace: str | None = None,
+        batch: bool = False,
+        truth: bool = True,
+    ) -> None:
+        spec = engine.spec
+        self.engine = engine
+        self.bus = bus
+        self.epoch_ns = int(epoch_ns)
+        self.airspace = keys.check_chunk("airspace", airspace or spec.airspace.name)
+        self.frame = EnuFrame(spec.airspace.lat0, spec.airspace.lon0, spec.airspace.alt0)
+        self.batch = batch
+        self.truth = truth
+        self.ids = [v.id for v in spec.vehicles]
+        for vid in self.ids:
+            keys.check_chunk("vehicle_id", vid)
+        self.fleets = [keys.check_chunk("fleet", v.fleet) for v in spec.vehicles]
+        cats = [accuracy_categories(v.noise.b, v.noise.v_b) for v in spec.vehicles]
+        self._acc_h = [c[0] for c in cats]
+        self._acc_s = [c[1] for c in cats]
+        self._publishers: dict[str, PayloadPublisher] = {}
+
+    def _publisher(self, key: str, delivery: Delivery) -> PayloadPublisher:
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self._publishers[key] = self.bus.publisher(key, delivery)
+        return pub
+
+    def first_key(self) -> str:
+        """The first key this run publishes on (to wait for a subscriber)."""
+        if self.batch:
+            return keys.batch_key(self.airspace, self.fleets[0])
+        return keys.state_key(self.airspace, self.ids[0])
+
+    def wait_for_subscribers(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s for a subscriber on :meth:`first_key`."""
+        return wait_for_subscribers(self._publisher(self.first_key(), Delivery.MONITORED), timeout)
+
+    def states(self, packets: Packets, p: np.ndarray | None = None, v: np.ndarray | None = None) -> list[VehicleState]:
+        """``packets`` as wire states (``p``, ``v`` replace the broadcast content, for truth)."""
+        if len(packets) == 0:
+            return []
+        pos = packets.p_hat if p is None else p
+        vel = packets.v if v is None else v
+        lat, lon, alt = self.frame.to_geodetic(pos)
+        v_local = self.frame.velocity_from_enu(lat, lon, vel)
+        out = []
+        for i in range(len(packets)):
+            j = int(packets.sender[i])
+            out.append(
+                VehicleState(
+                    vehicle_id=self.ids[j],
+                    seq=int(packets.seq[i]),
+                    send_time_ns=self.epoch_ns + int(packets.send_ns[i]),
+                    lat=float(lat[i]),
+                    lon=float(lon[i]),
+                    alt=float(alt[i]),
+                    v_east=float(v_local[i, 0]),
+                    v_north=float(v_local[i, 1]),
+                    v_up=float(v_local[i, 2]),
+                    accuracy_h=self._acc_h[j],  # type: ignore[arg-type]
+                    speed_accuracy=self._acc_s[j],  # type: ignore[arg-type]
+                )
+            )
+        return out
+
+    def publish_step(self, out: StepOutput) -> tuple[int, int, int]:
+        """Publish one step; returns (states, samples, truth samples)."""
+        states = self.states(out.delivered)
+        samples = 0
+        if self.batch:
+            by_fleet: dict[str, list[VehicleState]] = {}
+            for s, j in zip(states, out.delivered.sender, strict=True):
+                by_fleet.setdefault(self.fleets[int(j)], []).append(s)
+            for fleet, members in by_fleet.items():
+                key = keys.batch_key(self.airspace, fleet)
+                self._publisher(key, Delivery.MONITORED).put(encode(StateBatch(fleet=fleet, states=members)))
+                samples += 1
+        else:
+            for s in states:
+                self._publisher(keys.state_key(self.airspace, s.vehicle_id), Delivery.MONITORED).put(encode(s))
+                samples += 1
+        n_truth = 0
+        if self.truth and len(out.sent):
+            idx = out.sent.sender
+            for s in self.states(out.sent, out.p[idx], out.v[idx]):
+                self._publisher(keys.truth_key(self.airspace, s.vehicle_id), Delivery.DISPLAY).put(encode(s))
+                n_truth += 1
+        return len(states), samples, n_truth
+
+    def run(
+        self,
+        pacing: Pacing,
+        *,
+        stop: threading.Event | None = None,
+        on_step: Callable[[StepOutput], None] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> RunStats:
+        """Fly and publish the whole scenario (or until ``stop`` is set)."""
+        stats = RunStats()
+        start = clock()
+        for out in self.engine.stream():
+            if out.k < 0:
+                continue
+            if stop is not None and stop.is_set():
+                stats.interrupted = True
+                break
+            t_sim = out.t_ns / 1e9
+            due = 0.0
+            if pacing.speed is not None:
+                due = t_sim / pacing.speed
+            if pacing.max_rate is not None:
+                due = max(due, stats.states / pacing.max_rate)
+            wait = start + due - clock()
+            if wait > 0:
+                sleep(wait)
+            n_states, n_samples, n_truth = self.publish_step(out)
+            stats.steps += 1
+            stats.states += n_states
+            stats.samples += n_samples
+            stats.truth += n_truth
+            if on_step is not None:
+                on_step(out)
+        stats.wall_s = clock() - start
+        return stats
+
+    def close(self) -> None:
+        """Undeclare every publisher."""
+        for pub in self._publishers.values():
+            pub.close()
+        self._publishers.clear()

@@ -1,0 +1,244 @@
+"""``utm sim``: fly the paper's scenarios (or any scenario file) and publish them on Zenoh.
+
+``utm sim run SCENARIO`` registers the scenario's vehicles and link
+declarations (REST API with ``--api``, else the registry library on
+``--registry-url`` / ``UTM_DATABASE_URL`` / the embedded SQLite file), then
+flies it and publishes every delivered broadcast and the ground truth
+(:mod:`sim_agents.runner`).  Ctrl-C or SIGTERM ends the run after the
+current step and closes the Zenoh session.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import signal
+import threading
+import time
+from types import FrameType
+from typing import TYPE_CHECKING, Annotated
+
+import numpy as np
+import typer
+
+if TYPE_CHECKING:
+    from sim_agents.spec import ScenarioSpec
+
+__all__ = ["app"]
+
+logger = logging.getLogger(__name__)
+
+app = typer.Typer(help="Simulated agents: fly scenarios and publish their broadcasts.", no_args_is_help=True)
+
+
+def _load(
+    scenario: str, case: str | None, seed: int | None, duration: float | None, noise: str | None, options: list[str]
+) -> ScenarioSpec:
+    from sim_agents.scenario import load_scenario
+    from sim_agents.spec import NoiseSpec
+    from utm.errors import DomainError
+
+    try:
+        spec = load_scenario(scenario, case=case, seed=seed)
+        if duration is not None:
+            spec = dataclasses.replace(spec, duration=duration)
+        if noise is not None:
+            opts: list[tuple[str, object]] = []
+            for item in options:
+                name, sep, value = item.partition("=")
+                if not sep:
+                    raise DomainError("noise-option", f"expected KEY=VALUE, got {item!r}")
+                try:
+                    opts.append((name, float(value)))
+                except ValueError:
+                    opts.append((name, value))
+            vehicles = tuple(
+                dataclasses.replace(v, noise=NoiseSpec(noise, v.noise.b, v.noise.v_b, tuple(sorted(opts))))
+                for v in spec.vehicles
+            )
+            spec = dataclasses.replace(spec, vehicles=vehicles)
+        return spec
+    except DomainError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+
+
+CaseOpt = Annotated[str | None, typer.Option("--case", "-c", help="Case of the scenario file (e.g. Table I A/B/C).")]
+SeedOpt = Annotated[int | None, typer.Option(help="Seed instead of the file's.")]
+DurationOpt = Annotated[float | None, typer.Option(min=0.0, help="Simulated seconds instead of the file's.")]
+NoiseOpt = Annotated[
+    str | None, typer.Option(help="Noise model for every vehicle (zero, random_walk, rotating, adversarial).")
+]
+NoiseOptionOpt = Annotated[
+    list[str] | None, typer.Option("--noise-option", help="KEY=VALUE option of --noise (repeatable).")
+]
+
+
+@app.command("list")
+def list_scenarios() -> None:
+    """The packaged scenarios, their cases and descriptions."""
+    from sim_agents.scenario import available_scenarios, load_scenario, scenario_cases
+
+    for name in available_scenarios():
+        cases = scenario_cases(name)
+        spec = load_scenario(name)
+        typer.echo(f"{name:<24} cases: {','.join(cases) or '-':<6} {spec.description}")
+
+
+@app.command("report")
+def report(
+    scenario: Annotated[str, typer.Argument(help="Packaged scenario name or a .toml file.")],
+    case: CaseOpt = None,
+    seed: SeedOpt = None,
+    duration: DurationOpt = None,
+    noise: NoiseOpt = None,
+    noise_option: NoiseOptionOpt = None,
+) -> None:
+    """Fly a scenario offline (no I/O) and print, per ownship, its radii, margins and first violations."""
+    from sim_agents.engine import Engine
+
+    spec = _load(scenario, case, seed, duration, noise, noise_option or [])
+    t0 = time.perf_counter()
+    result = Engine(spec).run()
+    typer.echo(
+        f"{spec.name} case {spec.case or '-'} seed {spec.seed}: {spec.n_steps} steps of {spec.step} s "
+        f"in {time.perf_counter() - t0:.2f} s wall"
+    )
+    typer.echo(
+        f"{'ownship':<14} {'obstacle':<14} {'r_s+r_o':>8} {'min ||e_o||-R':>14} {'first <':>8} "
+        f"{'min true-(r_m+r_o)':>19} {'first <':>8}"
+    )
+    pairs = result.pairs
+    for m in np.flatnonzero(pairs.avoided):
+        e_margin = result.margin_e_o([m])
+        t_margin = result.margin_true([m])
+        first_e, first_t = result.first_time_below(e_margin), result.first_time_below(t_margin)
+        typer.echo(
+            f"{result.ids[pairs.own[m]]:<14} {result.ids[pairs.obs[m]]:<14} {pairs.r_s_plus_r_o[m]:>8.2f} "
+            f"{np.nanmin(e_margin):>14.2f} {'-' if first_e is None else f'{first_e:.2f}':>8} "
+            f"{t_margin.min():>19.2f} {'-' if first_t is None else f'{first_t:.2f}':>8}"
+        )
+
+
+@app.command("run")
+def run(
+    scenario: Annotated[str, typer.Argument(help="Packaged scenario name (utm sim list) or a .toml file.")],
+    case: CaseOpt = None,
+    seed: SeedOpt = None,
+    duration: DurationOpt = None,
+    noise: NoiseOpt = None,
+    noise_option: NoiseOptionOpt = None,
+    register: Annotated[bool, typer.Option(help="Register vehicles and link declarations first.")] = True,
+    api: Annotated[str | None, typer.Option(help="Register through this REST API base URL.")] = None,
+    api_key: Annotated[str | None, typer.Option(envvar="UTM_API_KEY", help="Bearer key for --api.")] = None,
+    registry_url: Annotated[str | None, typer.Option(help="Registry SQLAlchemy URL (without --api).")] = None,
+    operator: Annotated[str, typer.Option(help="Operator the vehicles are registered under.")] = "sim",
+    certify: Annotated[bool, typer.Option(help="Also certify every directed pair.")] = False,
+    connect: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to connect to (repeatable).")] = None,
+    listen: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to listen on (repeatable).")] = None,
+    mode: Annotated[str | None, typer.Option(help="Zenoh mode: peer or client.")] = None,
+    airspace: Annotated[str | None, typer.Option(help="Airspace key chunk (default: the scenario's).")] = None,
+    fast: Annotated[bool, typer.Option("--fast/--realtime", help="Unpaced, or paced by the wall clock.")] = False,
+    speed: Annotated[float | None, typer.Option(min=1e-6, help="Simulated s per wall s (rate limit).")] = None,
+    max_rate: Annotated[float | None, typer.Option(min=1e-6, help="Cap on published states per second.")] = None,
+    batch: Annotated[
+        bool, typer.Option(help="One StateBatch per fleet and step instead of one put per state.")
+    ] = False,
+    truth: Annotated[bool, typer.Option(help="Publish ground truth on the truth keys.")] = True,
+    epoch_ns: Annotated[int | None, typer.Option(min=0, help="Unix time (ns) of simulated t = 0; default now.")] = None,
+    wait_subscribers: Annotated[float, typer.Option(min=0.0, help="Wait up to this many s for a subscriber.")] = 0.0,
+    progress: Annotated[bool, typer.Option(help="Progress bar (on a terminal).")] = True,
+) -> None:
+    """Register SCENARIO, fly it and publish its broadcasts and ground truth over Zenoh."""
+    import httpx
+    from pydantic import ValidationError
+    from tqdm import tqdm
+
+    from sim_agents.engine import Engine
+    from sim_agents.registration import (
+        RegistrationError,
+        register_in_database,
+        register_through_api,
+        registry_records,
+    )
+    from sim_agents.runner import Pacing, ScenarioPublisher
+    from utm.errors import UtmError
+    from utm.settings import Settings
+    from utm.transport import ZenohBus, open_session
+
+    spec = _load(scenario, case, seed, duration, noise, noise_option or [])
+    try:
+        update: dict[str, object] = {}
+        for name, value in (
+            ("database_url", registry_url),
+            ("zenoh_connect", connect),
+            ("zenoh_listen", listen),
+            ("zenoh_mode", mode),
+        ):
+            if value is not None:
+                update[name] = value
+        settings = Settings.model_validate({**Settings().model_dump(), **update})
+    except ValidationError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    pacing = Pacing(speed=speed if speed is not None else (None if fast else 1.0), max_rate=max_rate)
+
+    if register:
+        records = registry_records(spec)
+        try:
+            if api is not None:
+                if not api_key:
+                    typer.echo("error: --api needs --api-key (or UTM_API_KEY)", err=True)
+                    raise typer.Exit(2)
+                headers = {"Authorization": f"Bearer {api_key}"}
+                with httpx.Client(base_url=api, headers=headers, timeout=30.0) as client:
+                    rep = register_through_api(records, client, operator_id=operator, certify=certify)
+            else:
+                rep = register_in_database(
+                    records, settings.resolved_database_url(), operator_id=operator, certify=certify
+                )
+        except (RegistrationError, UtmError, httpx.HTTPError) as exc:
+            typer.echo(f"error: registration failed: {exc}", err=True)
+            raise typer.Exit(1) from None
+        typer.echo(
+            f"registered {len(records)} vehicles: {len(rep.created)} new, {len(rep.updated)} updated, "
+            f"{len(rep.unchanged)} unchanged; {len(rep.links_declared)} link declarations; "
+            f"{rep.certificates} certificates"
+        )
+
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = signal.signal(signal.SIGINT, on_signal), signal.signal(signal.SIGTERM, on_signal)
+    engine = Engine(spec)
+    epoch = time.time_ns() if epoch_ns is None else epoch_ns
+    try:
+        with open_session(settings) as session:
+            publisher = ScenarioPublisher(
+                engine, ZenohBus(session), epoch_ns=epoch, airspace=airspace, batch=batch, truth=truth
+            )
+            try:
+                if wait_subscribers > 0 and not publisher.wait_for_subscribers(wait_subscribers):
+                    logger.warning(
+                        "no subscriber on %s after %.1f s; publishing anyway", publisher.first_key(), wait_subscribers
+                    )
+                if pacing.speed is not None and epoch_ns is None:
+                    # Real-time stamps: simulated t = 0 is now.
+                    publisher.epoch_ns = time.time_ns()
+                with tqdm(total=spec.n_steps + 1, unit="step", disable=None if progress else True, leave=False) as bar:
+                    stats = publisher.run(pacing, stop=stop, on_step=lambda _out: bar.update())
+            finally:
+                publisher.close()
+    except UtmError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(1) from None
+    finally:
+        signal.signal(signal.SIGINT, previous[0])
+        signal.signal(signal.SIGTERM, previous[1])
+    typer.echo(
+        f"{'interrupted' if stats.interrupted else 'done'}: {stats.steps} steps, {stats.states} states in "
+        f"{stats.samples} samples, {stats.truth} truth, {stats.wall_s:.2f} s wall ({stats.states_per_s:,.0f} states/s) "
+        f"on airspace {publisher.airspace!r}"
+    )
