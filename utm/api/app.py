@@ -19,6 +19,7 @@ from fastapi import APIRouter, FastAPI
 
 import utm
 from utm.api.auth import PRINCIPAL_CACHE_TTL_S, PrincipalCache
+from utm.api.certifier import GroupCommitCertifier
 from utm.api.problems import install_problem_handlers
 from utm.api.routes import ROUTERS
 from utm.api.state import Services
@@ -70,13 +71,16 @@ def create_app(
             if settings.database_url is None:
                 # The embedded default owns its SQLite file: bring it to the newest schema.
                 upgrade_to_head(engine)
+            sessions = session_factory(engine)
+            # SQLite upgrades a reader to a writer only if no one else writes, else "busy" at
+            # once (no waiting); queueing writers here, in the event loop, avoids that.
+            write_lock = asyncio.Lock() if engine.dialect.name == "sqlite" else None
             app.state.services = Services(
                 engine=engine,
-                sessions=session_factory(engine),
+                sessions=sessions,
                 principals=PrincipalCache(ttl=principal_cache_ttl),
-                # SQLite upgrades a reader to a writer only if no one else writes, else "busy" at
-                # once (no waiting); queueing writers here, in the event loop, avoids that.
-                write_lock=asyncio.Lock() if engine.dialect.name == "sqlite" else None,
+                write_lock=write_lock,
+                certifier=GroupCommitCertifier(sessions, write_lock),
             )
             async with AsyncExitStack() as stack:
                 for component in components:

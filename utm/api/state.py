@@ -14,6 +14,8 @@ from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
 from utm.api.auth import Principal, PrincipalCache
+from utm.api.calculator import BatchedCalculator
+from utm.api.certifier import GroupCommitCertifier
 from utm.errors import AuthenticationError
 from utm.registry import keys
 from utm.registry.db import unit_of_work
@@ -34,6 +36,10 @@ class Services:
     write_lock: asyncio.Lock | None = None
     """Serialises this process's write transactions on SQLite (one writer at a time anyway)."""
     health_checks: dict[str, HealthCheck] = field(default_factory=dict)
+    calculator: BatchedCalculator = field(default_factory=BatchedCalculator)
+    """Coalesces concurrent ``/v1/radius`` requests into one core call."""
+    certifier: GroupCommitCertifier | None = None
+    """Issues concurrent ``POST /v1/certifications`` in shared transactions (set by the lifespan)."""
 
     def authenticate(self, secret: str) -> Principal:
         """Look ``secret`` up in the registry (blocking; call from a worker thread)."""

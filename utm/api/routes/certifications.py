@@ -16,58 +16,28 @@ from pydantic import AwareDatetime
 
 from utm.api.access import readable_certificate, readable_vehicle
 from utm.api.auth import READ_ALL_ROLES, Principal, require_role
-from utm.api.deps import IdPath, LimitQuery, OffsetQuery, PrincipalDep, SessionDep, WriteSessionDep
+from utm.api.certifier import CertificationOrder
+from utm.api.convert import certificate_out
+from utm.api.deps import IdPath, LimitQuery, OffsetQuery, PrincipalDep, ServicesDep, SessionDep, WriteSessionDep
 from utm.api.models import (
     CertificateOut,
     CertificationIssued,
     CertificationRequest,
-    ConditionIII,
     FleetCertificationOut,
     FleetCertificationRequest,
-    Formula,
     InForce,
     Page,
     RevokeRequest,
 )
 from utm.api.problems import PROBLEM_RESPONSES
-from utm.errors import PermissionDeniedError
+from utm.errors import DomainError, PermissionDeniedError
 from utm.registry import certificates, certification, vehicles
-from utm.registry.models import Certificate
 
-__all__ = ["certificate_out", "router"]
+__all__ = ["router"]
 
 router = APIRouter(prefix="/v1/certifications", tags=["certifications"], responses=PROBLEM_RESPONSES)
 
 IdQuery = Annotated[str, Query(min_length=1, max_length=64)]
-
-
-def certificate_out(row: Certificate, *, now: dt.datetime | None = None) -> CertificateOut:
-    """The response model of a stored certificate, with its effective status at ``now``."""
-    return CertificateOut(
-        id=row.id,
-        ownship_id=row.ownship_id,
-        obstacle_id=row.obstacle_id,
-        phase=row.phase,
-        status=certificates.effective_status(row, now=now),
-        r_v=row.r_v,
-        r_e=row.r_e,
-        r_s=row.r_s,
-        r_s_plus_r_o=row.r_s_plus_r_o,
-        v_o=row.v_o,
-        condition_iii=ConditionIII(holds=row.condition_iii, speed_margin=row.speed_margin),
-        cooperative=row.cooperative,
-        formula=Formula(name=row.formula_name, version=row.formula_version),
-        inputs=row.inputs,
-        inputs_hash=row.inputs_hash,
-        issued_at=row.issued_at,
-        expires_at=row.expires_at,
-        issued_by=row.issued_by,
-        superseded_at=row.superseded_at,
-        superseded_reason=row.superseded_reason,
-        revoked_at=row.revoked_at,
-        revoked_reason=row.revoked_reason,
-        revoked_by=row.revoked_by,
-    )
 
 
 def _issuer(principal: Principal) -> None:
@@ -75,27 +45,24 @@ def _issuer(principal: Principal) -> None:
 
 
 @router.post("", status_code=201, summary="Certify one directed pair, or both directions (authority, admin)")
-def certify_pair(body: CertificationRequest, principal: PrincipalDep, session: WriteSessionDep) -> CertificationIssued:
-    """Issue ``ownship <- obstacle`` (and ``obstacle <- ownship`` with ``both_directions``) from registry data."""
+async def certify_pair(
+    body: CertificationRequest, principal: PrincipalDep, services: ServicesDep
+) -> CertificationIssued:
+    """Issue ``ownship <- obstacle`` (and ``obstacle <- ownship`` with ``both_directions``) from registry data.
+
+    Answered after the commit; concurrent requests share a transaction (:mod:`utm.api.certifier`).
+    """
     _issuer(principal)
     pairs = [(body.ownship_id, body.obstacle_id)]
     if body.both_directions:
         pairs.append((body.obstacle_id, body.ownship_id))
-    now = dt.datetime.now(dt.UTC)
-    validity = dt.timedelta(seconds=body.validity_s)
-    rows = [
-        certification.certify_pair(
-            session,
-            ownship_id=own,
-            obstacle_id=obs,
-            issued_by=principal.key_id,
-            validity=validity,
-            now=now,
-            phase=body.phase,
-        )
-        for own, obs in pairs
-    ]
-    return CertificationIssued(certificates=[certificate_out(r, now=now) for r in rows])
+    if body.ownship_id == body.obstacle_id:
+        raise DomainError("obstacle_id", "a vehicle is not its own obstacle")
+    order = CertificationOrder(
+        pairs=tuple(pairs), issued_by=principal.key_id, validity=dt.timedelta(seconds=body.validity_s), phase=body.phase
+    )
+    assert services.certifier is not None  # set by the lifespan
+    return CertificationIssued(certificates=await services.certifier.issue(order))
 
 
 @router.post("/fleet", status_code=201, summary="Certify every directed pair among vehicles (authority, admin)")

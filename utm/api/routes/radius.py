@@ -1,7 +1,7 @@
 """``POST /v1/radius`` and ``POST /v1/radius/inverse``: the stateless calculator.
 
 Any valid key may call them (every role can read the formula); they touch no
-stored data.  The handlers are ``async``: the work is a few microseconds of
+stored data.  The handlers are ``async``: the work is tens of microseconds of
 numpy, cheaper than a hop to the thread pool.
 """
 
@@ -12,7 +12,7 @@ import math
 import numpy as np
 from fastapi import APIRouter
 
-from utm.api.deps import PrincipalDep
+from utm.api.deps import PrincipalDep, ServicesDep
 from utm.api.models import (
     ConditionIII,
     Formula,
@@ -23,7 +23,7 @@ from utm.api.models import (
     RadiusResponse,
 )
 from utm.api.problems import problem_responses
-from utm.core import RadiusInputs, certify, filtered_rate_bound, max_tolerable
+from utm.core import RadiusInputs, filtered_rate_bound, max_tolerable
 from utm.errors import DomainError
 
 __all__ = ["router", "to_inputs"]
@@ -63,22 +63,22 @@ def _finite(field: str, *values: float) -> None:
 
 
 @router.post("", summary="Safety radius of one directed pair (Theorem 2)")
-async def compute_radius(body: RadiusRequest, principal: PrincipalDep) -> RadiusResponse:
-    """``r_v``, ``r_e``, ``r_s`` and condition (iii) for the pair in ``body``."""
+async def compute_radius(body: RadiusRequest, principal: PrincipalDep, services: ServicesDep) -> RadiusResponse:
+    """``r_v``, ``r_e``, ``r_s`` and condition (iii) for the pair in ``body``.
+
+    Concurrent requests share one vectorised core call (:mod:`utm.api.calculator`).
+    """
     inputs, derived = to_inputs(body)
-    with np.errstate(over="ignore", invalid="ignore"):  # overflow is refused just below, not warned
-        result = certify(inputs)
-    r_v, r_e, r_s, r_s_plus_r_o = (float(x) for x in (result.r_v, result.r_e, result.r_s, result.r_s_plus_r_o))
-    margin = float(result.speed_margin)
-    _finite("ownship", r_v, r_e, r_s, r_s_plus_r_o, margin)
+    result = await services.calculator.certify(inputs)
+    _finite("ownship", result.r_v, result.r_e, result.r_s, result.r_s_plus_r_o, result.speed_margin)
     return RadiusResponse(
-        r_v=r_v,
-        r_e=r_e,
-        r_s=r_s,
-        r_s_plus_r_o=r_s_plus_r_o,
+        r_v=result.r_v,
+        r_e=result.r_e,
+        r_s=result.r_s,
+        r_s_plus_r_o=result.r_s_plus_r_o,
         v_o=float(inputs.v_o),  # type: ignore[arg-type]
         v_o_source="filtered_rate_bound" if derived else "given",
-        condition_iii=ConditionIII(holds=bool(result.condition_iii), speed_margin=margin),
+        condition_iii=ConditionIII(holds=result.condition_iii, speed_margin=result.speed_margin),
         formula=Formula(),
     )
 
