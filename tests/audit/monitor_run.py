@@ -45,6 +45,7 @@ def run_recorded_monitor(out_dir: Path, *, seconds: float = 12.0, lateral_m: flo
         RecorderConfig(out_dir=out_dir, airspace=AIRSPACE, frame=FRAME, flush_interval_s=0.05),
         snapshot=tap.snapshot,
         metadata=tap.metadata(engine.config, scfg),
+        clock_ns=lambda: now[0],  # heartbeats on the simulated clock, like everything else in the file
     )
     tap.attach(monitor, rec)
     rec.start()

@@ -220,7 +220,7 @@ class MonitorTap:
 
     def _poll_outputs(self) -> list[tuple[str, bytes, int, int]]:
         out: list[tuple[str, bytes, int, int]] = []
-        now = time.time_ns()
+        now = self._recorder.now_ns() if self._recorder is not None else time.time_ns()
         if self._alerts is not None:
             for a in self._alerts.drain():
                 out.append(

@@ -240,6 +240,10 @@ class Recorder(RecordSink):
             failed=self._failed,
         )
 
+    def now_ns(self) -> int:
+        """The recorder's clock (ns since the Unix epoch): log time for what it stamps itself."""
+        return self._clock_ns()
+
     @property
     def writer_cpu_s(self) -> float:
         """CPU time (s) the writer thread has used so far, updated at each flush and at stop."""

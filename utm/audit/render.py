@@ -130,7 +130,8 @@ def _plot(p: PairReport, s: PairSeries, path: Path) -> None:
                     zorder=3,
                     label=f"alert: {kind}",
                 )
-        ax.set_xlabel("time since start of recording (s)")
+        ax.set_xlabel("time since the first broadcast (s)")
+        ax.ticklabel_format(axis="x", useOffset=False)
         ax.set_ylabel("distance (m)")
         ax.set_title(f"{p.ownship_id} <- {p.obstacle_id}")
         ax.set_ylim(bottom=0)

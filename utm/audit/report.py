@@ -332,9 +332,16 @@ def _broadcaster(ev: Evidence, vid: str, track: Track) -> BroadcasterReport:
     )
 
 
+def _first_data_ns(ev: Evidence) -> int:
+    """Time origin of the plots: the first broadcast, truth sample or alert (not the recorder's own records)."""
+    firsts = [int(t.recv_ns.min()) for t in (*ev.tracks.values(), *ev.truth.values()) if len(t)]
+    firsts += [t for t, _ in ev.alerts[:1]]
+    return min(firsts) if firsts else (ev.info.start_ns or 0)
+
+
 def build_report(ev: Evidence) -> AuditReport:
     """The audit of the evidence of one recording."""
-    t0 = ev.info.start_ns or 0
+    t0 = _first_data_ns(ev)
     by_pair: dict[tuple[str, str], list[Certificate]] = {}
     for c in sorted(ev.certificates.values(), key=lambda c: (c.in_force_from_ns or 0, c.certificate_id)):
         by_pair.setdefault((c.ownship_id, c.obstacle_id), []).append(c)
