@@ -45,4 +45,8 @@ def serve(
         log_config=None,  # keep the logging the root command configured
         server_header=False,
     )
-    uvicorn.Server(config).run()
+    try:
+        uvicorn.Server(config).run()
+    except KeyboardInterrupt:
+        # uvicorn shuts down gracefully, then re-raises the SIGINT it caught: a clean stop, exit 0.
+        logger.info("stopped")

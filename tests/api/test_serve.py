@@ -1,0 +1,67 @@
+"""``utm serve`` for real: a uvicorn process on loopback, a key from ``utm keys create``, a clean stop."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+UTM = str(Path(sys.executable).with_name("utm"))
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.mark.integration
+def test_utm_serve_answers_and_stops_cleanly(tmp_path: Path) -> None:
+    env = os.environ | {"UTM_DATA_DIR": str(tmp_path), "UTM_MONITOR_ENABLED": "false"}
+    env.pop("UTM_DATABASE_URL", None)
+    secret = subprocess.run(
+        [UTM, "keys", "create", "--role", "auditor"], env=env, capture_output=True, text=True, check=True, timeout=60
+    ).stdout.strip()
+    port = _free_port()
+    log = (tmp_path / "serve.log").open("wb")
+    proc = subprocess.Popen([UTM, "serve", "--port", str(port)], env=env, stdout=log, stderr=subprocess.STDOUT)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 30
+        while True:
+            assert proc.poll() is None, (tmp_path / "serve.log").read_text()
+            try:
+                health = httpx.get(f"{base}/healthz", timeout=1)
+                break
+            except httpx.TransportError:
+                assert time.monotonic() < deadline, "utm serve did not come up"
+                time.sleep(0.1)
+        assert health.status_code == 200
+        body = {
+            "ownship": {"r_m": 5, "l": 5, "v_m": 10, "b": 5, "v_b": 6},
+            "obstacle": {"r_o": 10, "v_o": 5, "b_o": 2, "v_bo": 5},
+            "link": {"T_s": 0.01, "tau_dm": 2, "theta_m": 0.2},
+        }
+        r = httpx.post(f"{base}/v1/radius", json=body, headers={"Authorization": f"Bearer {secret}"}, timeout=5)
+        assert r.status_code == 200, r.text
+        assert round(r.json()["r_s"], 2) == 22.31  # Table I case C
+        assert httpx.post(f"{base}/v1/radius", json=body, timeout=5).status_code == 401
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            rc = proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            raise
+        finally:
+            log.close()
+    assert rc == 0, (tmp_path / "serve.log").read_text()
+    assert (tmp_path / "utm.sqlite3").exists()
