@@ -73,6 +73,9 @@ class MonitorConfig:
     """Received samples kept per broadcaster for link statistics (memory: 24 B each)."""
     link_z: float = 3.0
     """One-sided z of the Wilson lower bound used to declare loss above ``theta_m``."""
+    delay_tolerance_s: float = 0.05
+    """A packet counts as late (lost, Remark 3) only beyond ``tau_dm`` plus this: the monitor's own path and
+    scheduling add delay the broadcaster's link does not have."""
     link_min_span: int = 20
     """Fewest sequence numbers spanned before loss can be judged at all."""
     stale_alpha: float = 1e-6
@@ -80,6 +83,12 @@ class MonitorConfig:
     stale_tolerance_s: float = 0.5
     default_stale_s: float = 5.0
     """Silence (s) after which a broadcaster with no declared link is reported stale."""
+    align_ownship_time: bool = True
+    """Judge an ownship estimate against the obstacle estimate held at its send time (see utm.monitor.history)."""
+    history_depth: int = 32
+    """Slots of track history per vehicle (memory: 40 B each); with ``history_step_s`` it spans the longest delay."""
+    history_step_s: float = 0.1
+    """Bucket of the track history (s); alignment is exact to within this much hold time."""
     max_rejections_kept: int = 10_000
     """Bound on the rejection records kept for the recorder between two drains."""
 
@@ -92,6 +101,7 @@ class MonitorConfig:
             "min_dwell_s",
             "uncertified_proximity_m",
             "clock_tolerance_s",
+            "delay_tolerance_s",
             "track_expiry_s",
             "stale_tolerance_s",
             "default_stale_s",

@@ -11,7 +11,8 @@ Cycle (:meth:`MonitorEngine.evaluate`):
 1. active tracks (received within ``track_expiry_s``);
 2. candidate pairs from a k-d tree over filtered positions
    (:mod:`utm.monitor.candidates`), plus every pair still open;
-3. both directions judged (:mod:`utm.monitor.evaluate`);
+3. both directions judged (:mod:`utm.monitor.evaluate`), each ownship estimate against the
+   obstacle estimate held when it was sent (:mod:`utm.monitor.history`);
 4. hysteretic state machine (:mod:`utm.monitor.alerts`), one alert per transition.
 
 Link assumptions are checked by :meth:`MonitorEngine.check_links`
@@ -46,6 +47,7 @@ from utm.monitor.evaluate import (
     max_recomputed_radius,
     possible_ownship,
 )
+from utm.monitor.history import StateHistory
 from utm.monitor.ingest import AcceptResult, Observations, Rejection, validate_and_apply
 from utm.monitor.linkcheck import LinkCheck, LinkChecker
 from utm.monitor.linkhealth import LinkHealth
@@ -82,6 +84,8 @@ class MonitorEngine:
         self.params = ParamTable()
         self.tracks.on_grow(self.links)
         self.tracks.on_grow(self.params)
+        self.history = StateHistory(self.config.history_depth, self.config.history_step_s)
+        self.tracks.on_grow(self.history)
         self.certs = CertIndex()
         self.states = ConflictStates()
         self.counters: Counter[str] = Counter()
@@ -124,6 +128,10 @@ class MonitorEngine:
             self._certs_dirty = True
         if res.reset_rows.size:
             self.links.reset(res.reset_rows)
+            self.history.reset(res.reset_rows)
+        up = res.updated_rows
+        t = self.tracks
+        self.history.record(up, t.recv_ns[up], t.send_ns[up], t.pos[up], t.vel[up])
         li = res.link_index
         self.links.record(res.link_rows, obs.seq[li], obs.send_ns[li], obs.recv_ns[li])
         self.counters.update(res.counts)
@@ -171,7 +179,18 @@ class MonitorEngine:
         inv_l = inverse_l(params.values["l"][active], has_l)
         points = tree_points(pos[active], vel[active], inv_l)
         speed = np.linalg.norm(vel[active], axis=1)
-        radius = query_radius(self._max_threshold(active, now_ns), speed, inv_l, possible_ownship(params, active))
+        owners = possible_ownship(params, active)
+        max_threshold = self._max_threshold(active, now_ns)
+        radius = query_radius(max_threshold, speed, inv_l, owners)
+        shift = 0.0
+        if cfg.align_ownship_time and owners.any() and speed.size:
+            # An aligned obstacle estimate is older than the current one: its position by at most
+            # s_max * (ownship age), its velocity term v / l_i by at most 2 s_max / l_i.
+            span_s = cfg.history_depth * cfg.history_step_s
+            age_s = min(span_s, max(0.0, (now_ns - int(tracks.send_ns[active[owners]].min())) * 1e-9))
+            s_max = float(speed.max())
+            shift = s_max * age_s + 2.0 * s_max * float(inv_l.max(initial=0.0))
+            radius += s_max * age_s
         local = candidate_pairs(points, radius)
         own, obs = directed_pairs(active[local], params)
         # every open pair whose tracks are still active is evaluated too, so it can clear
@@ -193,8 +212,22 @@ class MonitorEngine:
                 obs = np.r_[obs, o_obs[alive][missing]].astype(np.intp)
                 order = np.argsort(pair_key(own, obs), kind="stable")
                 own, obs = own[order], obs[order]
+        obs_pos, obs_vel, obs_send = pos[obs], vel[obs], tracks.send_ns[obs]
+        if cfg.align_ownship_time and own.size:
+            obs_pos, obs_vel, obs_send = self._aligned(own, obs, obs_pos, obs_vel, obs_send, max_threshold + shift)
         ev = evaluate_pairs(
-            own, obs, pos=pos, vel=vel, params=params, certs=self.certs, policy=cfg.policy, now_ns=now_ns, n_rows=n
+            own,
+            obs,
+            pos=pos,
+            vel=vel,
+            params=params,
+            certs=self.certs,
+            policy=cfg.policy,
+            now_ns=now_ns,
+            n_rows=n,
+            obs_pos=obs_pos,
+            obs_vel=obs_vel,
+            obs_send_ns=obs_send,
         )
         tr = self.states.step(ev, now_ns, cfg)
         alerts = [
@@ -217,6 +250,36 @@ class MonitorEngine:
             directed_pairs=len(ev),
             query_radius_m=radius,
         )
+
+    def _aligned(
+        self,
+        own: npt.NDArray[np.intp],
+        obs: npt.NDArray[np.intp],
+        obs_pos: npt.NDArray[np.float64],
+        obs_vel: npt.NDArray[np.float64],
+        obs_send: npt.NDArray[np.int64],
+        reach_m: float,
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.int64]]:
+        """Obstacle estimates held at each ownship estimate's send time (:mod:`utm.monitor.history`).
+
+        Only pairs that alignment could bring under a threshold (unaligned ``||e_o||`` below
+        ``reach_m``) or that are open are looked up; the others stay clear either way.
+        """
+        tracks, params = self.tracks, self.params
+        has_l = params.is_uav[own] & params.complete[own]
+        inv_l = np.where(has_l, 1.0 / np.where(has_l, params.values["l"][own], 1.0), 0.0)
+        e0 = (tracks.pos[own] - obs_pos) + (tracks.vel[own] - obs_vel) * inv_l[:, None]
+        need = np.einsum("ij,ij->i", e0, e0) < reach_m * reach_m
+        if self.states.key.size:
+            need |= np.isin(pair_key(own, obs), self.states.key)
+        idx = np.flatnonzero(need)
+        if idx.size == 0:
+            return obs_pos, obs_vel, obs_send
+        found, h_pos, h_vel, h_send = self.history.as_of(obs[idx], tracks.send_ns[own[idx]])
+        hit = idx[found]
+        obs_pos, obs_vel, obs_send = obs_pos.copy(), obs_vel.copy(), obs_send.copy()
+        obs_pos[hit], obs_vel[hit], obs_send[hit] = h_pos[found], h_vel[found], h_send[found]
+        return obs_pos, obs_vel, obs_send
 
     # -- alert construction -----------------------------------------------------------------
 
@@ -255,7 +318,9 @@ class MonitorEngine:
             r_s=r_s if np.isfinite(r_s) else None,
             certificate_id=self.certs.records[cert].certificate_id if cert >= 0 else None,
             ownship_data_age_s=self.age_s(own, now_ns),
-            obstacle_data_age_s=self.age_s(obs, now_ns),
+            obstacle_data_age_s=(now_ns - int(ev.obs_send_ns[k])) * 1e-9
+            if ev.obs_send_ns[k]
+            else self.age_s(obs, now_ns),
             eval_time_ns=now_ns,
             detail=detail,
         )

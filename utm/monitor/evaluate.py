@@ -50,6 +50,8 @@ class PairEvaluation:
     r_o: FloatArray
     cert: IntpArray
     judged: npt.NDArray[np.bool_]
+    obs_send_ns: npt.NDArray[np.int64]
+    """Send time of the obstacle estimate used (an older one under ownship-time alignment)."""
 
     def __len__(self) -> int:
         return int(self.own.size)
@@ -58,7 +60,7 @@ class PairEvaluation:
     def empty(cls) -> PairEvaluation:
         i = np.zeros(0, dtype=np.intp)
         f = np.zeros(0)
-        return cls(i, i, np.zeros(0, np.int64), f, f, f, f, i, np.zeros(0, dtype=bool))
+        return cls(i, i, np.zeros(0, np.int64), f, f, f, f, i, np.zeros(0, dtype=bool), np.zeros(0, np.int64))
 
 
 def possible_ownship(params: ParamTable, rows: IntpArray) -> npt.NDArray[np.bool_]:
@@ -87,14 +89,23 @@ def evaluate_pairs(
     policy: RadiusPolicy,
     now_ns: int,
     n_rows: int,
+    obs_pos: FloatArray | None = None,
+    obs_vel: FloatArray | None = None,
+    obs_send_ns: npt.NDArray[np.int64] | None = None,
 ) -> PairEvaluation:
-    """``||e_o||`` and the applicable radius of each directed pair (``pos``/``vel`` indexed by track row)."""
+    """``||e_o||`` and the applicable radius of each directed pair (``pos``/``vel`` indexed by track row).
+
+    ``obs_pos``/``obs_vel`` (one row per pair) replace the obstacles' current
+    estimates, e.g. by those held at the ownship estimate's send time.
+    """
     if own.size == 0:
         return PairEvaluation.empty()
     key = pair_key(own, obs)
     has_l = params.is_uav[own] & params.complete[own]
     inv_l = np.where(has_l, 1.0 / np.where(has_l, params.values["l"][own], 1.0), 0.0)
-    e = (pos[own] - pos[obs]) + (vel[own] - vel[obs]) * inv_l[:, None]
+    p_j = pos[obs] if obs_pos is None else obs_pos
+    v_j = vel[obs] if obs_vel is None else obs_vel
+    e = (pos[own] - p_j) + (vel[own] - v_j) * inv_l[:, None]
     e_norm = np.sqrt(np.einsum("ij,ij->i", e, e))
     cert = certs.lookup(key, now_ns)
     nan = np.full(own.size, np.nan)
@@ -120,6 +131,7 @@ def evaluate_pairs(
         r_o=r_o,
         cert=cert,
         judged=judged,
+        obs_send_ns=np.zeros(own.size, np.int64) if obs_send_ns is None else obs_send_ns,
     )
 
 

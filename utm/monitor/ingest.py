@@ -120,6 +120,7 @@ class AcceptResult:
     reset_rows: npt.NDArray[np.intp] = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
     link_rows: npt.NDArray[np.intp] = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
     link_index: npt.NDArray[np.intp] = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
+    updated_rows: npt.NDArray[np.intp] = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
 
 
 def _inside(pos: FloatArray, airspace: Airspace) -> npt.NDArray[np.bool_]:
@@ -216,7 +217,7 @@ def validate_and_apply(
         tracks.has_state[reset_rows] = False
 
     _mark_reordered(tracks, rows[reordered_idx], back[reordered_idx])
-    _apply_newest(tracks, rows, accepted, obs, replay_window)
+    updated = _apply_newest(tracks, rows, accepted, obs, replay_window)
 
     counts: dict[str, int] = {}
     rejections: list[Rejection] = []
@@ -238,6 +239,7 @@ def validate_and_apply(
         reset_rows=reset_rows,
         link_rows=rows[link_index],
         link_index=link_index,
+        updated_rows=updated,
     )
 
 
@@ -278,10 +280,10 @@ def _mark_reordered(tracks: TrackTable, rows: npt.NDArray[np.intp], back: IntArr
 
 def _apply_newest(
     tracks: TrackTable, rows: npt.NDArray[np.intp], accepted: npt.NDArray[np.intp], obs: Observations, window: int
-) -> None:
-    """Move each track to its newest accepted packet and update the replay window."""
+) -> npt.NDArray[np.intp]:
+    """Move each track to its newest accepted packet and update the replay window; returns the rows moved."""
     if accepted.size == 0:
-        return
+        return np.zeros(0, dtype=np.intp)
     r = rows[accepted]
     s = obs.seq[accepted]
     order = np.lexsort((s, r))
@@ -306,3 +308,4 @@ def _apply_newest(
     within = back < window
     bits = np.left_shift(np.uint64(1), back[within].astype(np.uint64))
     np.bitwise_or.at(tracks.seen_mask, r[within], bits)
+    return nr.astype(np.intp)

@@ -115,7 +115,16 @@ class LinkChecker:
             rows = uniq[:, 0].astype(np.intp)
             T_s, tau, theta = uniq[:, 1], uniq[:, 2], uniq[:, 3]
             limit = stale_after_array(T_s, theta, tau, cfg.stale_alpha, cfg.stale_tolerance_s)
-            a = eng.links.assess(rows, tracks.recv_ns[rows], now_ns, tau, theta, limit, cfg.link_z, cfg.link_min_span)
+            a = eng.links.assess(
+                rows,
+                tracks.recv_ns[rows],
+                now_ns,
+                tau + cfg.delay_tolerance_s,
+                theta,
+                limit,
+                cfg.link_z,
+                cfg.link_min_span,
+            )
             p99 = eng.links.stats(rows).delay_p99_s
             for c, u in zip(idx.tolist(), inverse.tolist(), strict=True):
                 cert_id = certs.records[c].certificate_id

@@ -67,16 +67,20 @@ class TrackTable:
         Returns the rows and the list of rows created by this call.
         """
         index = self._index
-        out = np.empty(len(vehicle_ids), dtype=np.intp)
+        found = list(map(index.get, vehicle_ids))  # C-level loop: the hot path at 100,000 states
         created: list[int] = []
-        for k, vid in enumerate(vehicle_ids):
-            row = index.get(vid)
-            if row is None:
-                row = len(self.ids)
-                index[vid] = row
-                self.ids.append(vid)
-                created.append(row)
-            out[k] = row
+        if None in found:
+            for k, row in enumerate(found):
+                if row is None:
+                    vid = vehicle_ids[k]
+                    row = index.get(vid)
+                    if row is None:
+                        row = len(self.ids)
+                        index[vid] = row
+                        self.ids.append(vid)
+                        created.append(row)
+                    found[k] = row
+        out = np.fromiter(found, dtype=np.intp, count=len(found))
         if len(self.ids) > self.capacity:
             self._grow(len(self.ids))
         return out, created
