@@ -47,7 +47,8 @@ def run_recorded_monitor(out_dir: Path, *, seconds: float = 12.0, lateral_m: flo
         metadata=tap.metadata(engine.config, scfg),
         clock_ns=lambda: now[0],  # heartbeats on the simulated clock, like everything else in the file
     )
-    tap.attach(monitor, rec)
+    tap.bind(rec)
+    tap.attach(monitor)
     rec.start()
     monitor.start(thread=False)
     pubs = {v: bus.publisher(keys.state_key(AIRSPACE, v)) for v in ("a", "b")}

@@ -106,7 +106,8 @@ def record_paper_case(
         metadata=tap.metadata(mon_engine.config, scfg),
         clock_ns=lambda: now[0],  # heartbeats on the simulated clock, like everything else in the file
     )
-    tap.attach(monitor, rec)
+    tap.bind(rec)
+    tap.attach(monitor)
     pubs: dict[str, PayloadPublisher] = {}
 
     def publish(key: str, state: VehicleState, recv_ns: int) -> None:

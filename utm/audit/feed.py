@@ -26,16 +26,33 @@ log = logging.getLogger(__name__)
 
 
 class ZenohFeed:
-    """Subscribes ``sink`` to the airspace on an open ``session`` (which the caller owns and closes)."""
+    """Subscribes ``sink`` to the airspace on an open ``session`` (which the caller owns and closes).
+
+    ``kinds`` limits the subscription to some key kinds (``("truth",)``
+    inside ``utm serve``, where the monitor hands over the rest).
+    """
 
     def __init__(
-        self, session: zenoh.Session, airspace: str, sink: RecordSink, clock_ns: Callable[[], int] = time.time_ns
+        self,
+        session: zenoh.Session,
+        airspace: str,
+        sink: RecordSink,
+        clock_ns: Callable[[], int] = time.time_ns,
+        kinds: tuple[str, ...] | None = None,
     ) -> None:
-        self.key_expr = keys.airspace_all(airspace)
+        if kinds is None:
+            self.key_exprs = [keys.airspace_all(airspace)]
+        else:
+            bad = [k for k in kinds if k not in keys.KINDS]
+            if bad:
+                raise keys.InvalidKeyError("kinds", f"{bad} are not key kinds {keys.KINDS}")
+            self.key_exprs = [
+                f"{keys.PREFIX}/{keys.VERSION}/{keys.check_chunk('airspace', airspace)}/{k}/**" for k in kinds
+            ]
         self._session = session
         self._sink = sink
         self._clock_ns = clock_ns
-        self._subscriber: Any = None
+        self._subscribers: list[Any] = []
         self.received = 0
 
     def start(self) -> None:
@@ -53,14 +70,14 @@ class ZenohFeed:
             record(key, payload, now, publish_time_ns(key, payload, now))
             self.received += 1
 
-        self._subscriber = self._session.declare_subscriber(self.key_expr, on_sample)
-        log.info("recording %s", self.key_expr)
+        for key_expr in self.key_exprs:
+            self._subscribers.append(self._session.declare_subscriber(key_expr, on_sample))
+        log.info("recording %s", ", ".join(self.key_exprs))
 
     def close(self) -> None:
         """Undeclare the subscriber (idempotent)."""
-        if self._subscriber is not None:
-            self._subscriber.undeclare()
-            self._subscriber = None
+        while self._subscribers:
+            self._subscribers.pop().undeclare()
 
     def __enter__(self) -> ZenohFeed:
         self.start()

@@ -14,10 +14,11 @@
 
 Use::
 
-    tap = MonitorTap(recorder_config_airspace)
-    monitor = Monitor(engine, bus, tap.registry(registry), service_config, clock_ns=tap.clock(time.time_ns))
+    tap = MonitorTap(airspace)
     recorder = Recorder(cfg, snapshot=tap.snapshot, metadata=tap.metadata(engine.config, service_config))
-    tap.attach(monitor, recorder)
+    tap.bind(recorder)
+    monitor = Monitor(engine, bus, tap.registry(registry), service_config, clock_ns=tap.clock(time.time_ns))
+    tap.attach(monitor)
     recorder.start(); monitor.start()
 """
 
@@ -142,6 +143,7 @@ class MonitorTap:
 
     def __init__(self, airspace: str) -> None:
         self.airspace = airspace
+        self.recorder: Recorder | None = None
         self._recorder: Recorder | None = None
         self._samples: Feed[Received] | None = None
         self._alerts: Feed[Alert] | None = None
@@ -170,14 +172,17 @@ class MonitorTap:
         """The monitor's registry port, recording each changed snapshot."""
         return _RecordingRegistry(inner, self)
 
-    def attach(self, monitor: Monitor, recorder: Recorder, capacity: int = _FEED_CAPACITY) -> None:
-        """Attach feeds to ``monitor`` and register the writer-thread source on ``recorder`` (before starting)."""
-        self._recorder = recorder
+    def bind(self, recorder: Recorder) -> None:
+        """Record into ``recorder`` (before it starts): its writer thread drains the monitor's output feeds."""
+        self._recorder = self.recorder = recorder
+        recorder.add_source(self._poll_outputs)
+
+    def attach(self, monitor: Monitor, capacity: int = _FEED_CAPACITY) -> None:
+        """Attach the recorder's feeds to ``monitor`` (before it starts)."""
         self._samples = monitor.samples.attach("audit", capacity)
         self._alerts = monitor.alerts.attach("audit", capacity)
         self._rejections = monitor.rejections.attach("audit", capacity)
         self._links = monitor.link_reports.attach("audit", capacity)
-        recorder.add_source(self._poll_outputs)
 
     def metadata(self, engine_config: MonitorConfig, service_config: ServiceConfig) -> dict[str, dict[str, str]]:
         """The ``utm.monitor`` metadata record: both configurations, so a replay builds the same monitor."""

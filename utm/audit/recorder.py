@@ -191,15 +191,13 @@ class Recorder(RecordSink):
         return self.record(self._cert_topic, msgspec.json.encode(event), now, event.at_ns)
 
     def add_source(self, poll: Source) -> None:
-        """Have the writer thread call ``poll()`` on every loop and write what it returns (before :meth:`start`).
+        """Have the writer thread call ``poll()`` on every loop and write what it returns.
 
         ``poll`` returns ``(topic, payload, log_time_ns, publish_time_ns)``
         tuples; it is how already-bounded queues (the monitor's feeds) are
         drained without another thread.
         """
-        if self._thread is not None:
-            raise RuntimeError("add sources before start()")
-        self._sources.append(poll)
+        self._sources = [*self._sources, poll]  # copy on write: the writer thread may be iterating
 
     # -- lifecycle -----------------------------------------------------------------
 

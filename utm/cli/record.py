@@ -96,7 +96,7 @@ def record(
     recorder = Recorder(cfg, snapshot=snapshot)
     try:
         with recorder, open_session(conf) as session, ZenohFeed(session, air, recorder) as feed:
-            typer.echo(f"recording {feed.key_expr} into {out}", err=True)
+            typer.echo(f"recording {', '.join(feed.key_exprs)} into {out}", err=True)
             stop.wait(run_for)
     finally:
         for s, handler in previous.items():
