@@ -235,3 +235,9 @@ def test_last_resort_handler_hides_the_traceback(api: Api) -> None:
     problem = _problem(r, 500)
     assert "secret" not in r.text
     assert problem["type"] == "urn:utm:problem:internal-error"
+
+
+def test_authentication_comes_before_validation(api: Api) -> None:
+    """No key and a broken body: the answer is 401, so an anonymous caller learns nothing of the schema."""
+    r = api.client.post("/v1/radius", json={"ownship": "?"})
+    assert _problem(r, 401)["type"] == "urn:utm:problem:unauthenticated"
