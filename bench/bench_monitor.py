@@ -11,7 +11,9 @@ k-d tree query radius is about 105 m.
 Measured per N, median of ``--repeat`` cycles:
 
 - ``ingest_s``: validating and applying one fresh state per vehicle;
-- ``evaluate_s``: the cycle itself (tree, candidates, both directions, radii, states);
+- ``evaluate_s``: the cycle itself (tree, candidates, both directions, radii, states), wall time;
+  ``evaluate_cpu_s`` the process CPU time of the same cycles (less sensitive to other load on
+  the machine; numpy here is single-threaded, so CPU ~ wall on an idle machine);
 - ``baseline_s``: the all-pairs approach of BlueSky's ``statebased.py``: N x N
   matrices of relative position and velocity, ``||e_o||`` for every directed
   pair, then the radius of the pairs under the largest threshold.  It needs
@@ -107,18 +109,19 @@ def run(n: int, repeat: int, density: float, baseline_max: int) -> dict[str, obj
     cfg = MonitorConfig(policy="recompute", min_dwell_s=0.0, airspace=Airspace((-half, half), (-half, half), (0, 1000)))
     engine = MonitorEngine(cfg, snap)
     ids = [v.vehicle_id for v in snap.vehicles]
-    ingest, evaluate, candidates, pairs = [], [], [], []
+    ingest, evaluate, evaluate_cpu, candidates, pairs = [], [], [], [], []
     for k in range(repeat + 1):
         p = pos + vel * 0.1 * k
         obs = batch(ids, k, p, vel)
         t0 = time.perf_counter()
         engine.ingest(obs)
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         res = engine.evaluate(T0 + k * S // 10 + S // 10)
-        t2 = time.perf_counter()
+        t2, c2 = time.perf_counter(), time.process_time()
         if k:  # the first cycle builds the tables
             ingest.append(t1 - t0)
             evaluate.append(t2 - t1)
+            evaluate_cpu.append(c2 - c1)
             candidates.append(res.candidates)
             pairs.append(res.directed_pairs)
     out: dict[str, object] = {
@@ -127,6 +130,7 @@ def run(n: int, repeat: int, density: float, baseline_max: int) -> dict[str, obj
         "ingest_s": float(np.median(ingest)),
         "evaluate_s": float(np.median(evaluate)),
         "evaluate_max_s": float(np.max(evaluate)),
+        "evaluate_cpu_s": float(np.median(evaluate_cpu)),
         "candidates": int(np.median(candidates)),
         "directed_pairs": int(np.median(pairs)),
         "query_radius_m": res.query_radius_m,
@@ -153,6 +157,7 @@ def main() -> None:
     parser.add_argument("--baseline-max", type=int, default=10000)
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args()
+    load_before = list(os.getloadavg())
     rows = []
     for n in args.n:
         row = run(n, args.repeat, args.density, args.baseline_max)
@@ -168,7 +173,13 @@ def main() -> None:
         "policy": "recompute",
         "repeat": args.repeat,
         "targets": {"evaluate_s_at_100000": 0.25, "speedup_at_3000": 30},
-        "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform()},
+        "machine": {
+            "python": platform.python_version(),
+            "cpus": os.cpu_count(),
+            "platform": platform.platform(),
+            "load_average_at_start": load_before,
+            "load_average_at_end": list(os.getloadavg()),
+        },
         "results": rows,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
