@@ -74,7 +74,7 @@ def _registry(engine: Engine) -> RegistrySnapshot:
 
 
 def record_paper_case(
-    out_dir: Path, scenario: str, case: str, *, ownship_link: str = "ideal", duration_s: float | None = None
+    out_dir: Path, scenario: str, case: str, *, ownship_link: str = "same", duration_s: float | None = None
 ) -> tuple[list[Alert], Path, Engine]:
     """Fly ``scenario`` ``case`` under a recorded monitor; the live alerts, the MCAP file, the engine.
 

@@ -68,7 +68,7 @@ def test_pair_numbers_match_the_closed_form(recording: Path) -> None:
     [p] = [p for p in r.pairs if (p.ownship_id, p.obstacle_id) == ("a", "b")]
     # xi_a - xi_b = (x_a + 5 / l, -4, 0): smallest |.| = 4 when x_a = -2.5 (t = 5.5 s, a sample)
     assert p.min_e_o == pytest.approx(4.0, abs=1e-3)
-    assert p.min_e_o_at_ns == T0 + 55 * 100_000_000 + DELAY_NS
+    assert p.min_e_o_at_ns == T0 + 55 * 100_000_000  # on board: at the ownship's send time
     assert p.r_s_plus_r_o == 6.0 and p.e_o_below_radius is True
     # truth: |p_a - p_b| = 4 at x_a = 0 (t = 6 s); r_m + r_o = 2: no collision
     assert p.min_true_distance == pytest.approx(4.0, abs=1e-3)

@@ -2,12 +2,13 @@
 
 Per directed pair ownship ``i`` <- obstacle ``j`` (:class:`PairReport`):
 
-- ``||e_o||`` **re-evaluated** from the recorded broadcasts: at every
-  receive time of either vehicle, ``e_o = xi_hat_i - xi_hat_j`` with both
-  filtered positions ``p + v / l_i`` built with the ownship's ``l`` (from the
-  certificate's inputs), each vehicle's estimate held at its latest received
-  broadcast (hold-last-value, out-of-order packets ignored, as the monitor
-  does); its minimum is compared with ``r_s + r_o`` of the certificate;
+- ``||e_o||`` **re-evaluated** from the recorded broadcasts, as the ownship
+  formed it on board: at the send time ``s_i`` of each ownship broadcast,
+  ``e_o = xi_hat_i - xi_hat_j`` with both filtered positions ``p + v / l_i``
+  built with the ownship's ``l`` (from the certificate's inputs), the
+  obstacle's estimate being the latest one received by ``s_i``
+  (hold-last-value, out-of-order packets ignored; the monitor's
+  ownship-time alignment); its minimum is compared with ``r_s + r_o``;
 - the same minimum **as the monitor reported it** in its alerts, and the time
   spent in advisory and in violation **from the recorded alerts** (an open
   state at the end of the recording is counted up to the last message and
@@ -140,7 +141,8 @@ class AuditReport:
 
 
 _METHOD = {
-    "min_e_o": "re-evaluated from the recorded broadcasts (hold-last-value at every receive time, xi = p + v / l_own)",
+    "min_e_o": "re-evaluated from the recorded broadcasts: at each ownship send time, its estimate against the "
+    "obstacle's latest received by then (on-board e_o, xi = p + v / l_own)",
     "min_e_o_alerted": "smallest ||e_o|| carried by the monitor's recorded alerts for the pair",
     "advisory_s, violation_s": "from the recorded alerts: time from entering the level to the next alert of the pair",
     "min_true_distance": "from the truth keys (simulation ground truth), hold-last-value over their time stamps",
@@ -167,11 +169,19 @@ def _in_order(track: Track) -> Track:
 
 
 def _e_o_series(own: Track, obs: Track, l_own: float) -> tuple[npt.NDArray[np.int64], FloatArray]:
-    t = np.union1d(own.recv_ns, obs.recv_ns)
-    i, ok_i = _held(own, t, "recv")
-    j, ok_j = _held(obs, t, "recv")
-    ok = ok_i & ok_j
-    t, i, j = t[ok], i[ok], j[ok]
+    """On-board ``||e_o(s_i)||`` at each ownship broadcast's send time ``s_i``.
+
+    The ownship's estimate sent at ``s_i`` against the obstacle's estimate
+    as held (received) by ``s_i`` — what the ownship itself held then, when
+    the obstacle's broadcast reaches it as it reached the recorder.  This is
+    the monitor's ownship-time alignment, so the two agree; judging the
+    late-arriving ownship estimate against the obstacle's *latest* one
+    instead would make ``||e_o||`` too small by up to ``v_o`` times the
+    ownship's data age.
+    """
+    t = own.send_ns
+    j, ok = _held(obs, t, "recv")
+    t, i, j = t[ok], np.flatnonzero(ok), j[ok]
     xi_own = own.pos[i] + own.vel[i] / l_own
     xi_obs = obs.pos[j] + obs.vel[j] / l_own
     return t, np.linalg.norm(xi_own - xi_obs, axis=1)
