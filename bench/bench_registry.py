@@ -8,7 +8,8 @@ Measures, per back end, in one run:
   reissuing (which supersedes every previous row first);
 - the ORM path :func:`certify_fleet` against the bulk path on a smaller fleet;
 - single-pair certification as ``POST /v1/certifications`` does it, one
-  committed unit of work per certificate (target in issue 2: 1,000/s);
+  committed unit of work per certificate (target in issue 2: 1,000/s),
+  and the same certificates grouped 50 to a transaction with ``certify_many``;
 - ``in_force_at`` look-ups against the full certificate table.
 
     .venv/bin/python bench/bench_registry.py [--n 1000] [--single 1000] [--postgres-url URL]
@@ -38,7 +39,7 @@ from sqlalchemy import Engine, create_engine, func, make_url, select, text
 
 from utm.core import certify_fleet as core_certify_fleet
 from utm.registry import certificates, links, operators, vehicles
-from utm.registry.certification import certify_fleet, certify_fleet_bulk, certify_pair
+from utm.registry.certification import certify_fleet, certify_fleet_bulk, certify_many, certify_pair
 from utm.registry.db import create_engine_for, session_factory, unit_of_work, upgrade_to_head
 from utm.registry.models import Certificate, Operator
 from utm.registry.snapshot import load_fleet
@@ -109,9 +110,16 @@ def seed(engine: Engine, n: int, prefix: str, seed: int = 1) -> list[str]:
     return ids
 
 
+CPU: dict[str, float] = {}
+"""Process CPU seconds of the last :func:`timed` call, keyed "last" (the machine may be shared)."""
+
+
 def timed(fn: Callable[[], Any]) -> tuple[float, Any]:
+    """Wall seconds and result of ``fn()``; this process's CPU seconds go to ``CPU["last"]``."""
+    c0 = time.process_time()
     t0 = time.perf_counter()
     out = fn()
+    CPU["last"] = time.process_time() - c0
     return time.perf_counter() - t0, out
 
 
@@ -134,10 +142,17 @@ def run_backend(engine: Engine, path: Path | None, args: argparse.Namespace) -> 
             return certify_fleet_bulk(s, vehicle_ids=ids, issued_by="bench", validity=DAY, now=now)
 
     bulk_s, summary = timed(lambda: bulk(T0))
-    out.update(fleet_bulk_s=bulk_s, fleet_bulk_rows_per_s=pairs / bulk_s, fleet_bulk_issued=summary.issued)
+    out.update(
+        fleet_bulk_s=bulk_s,
+        fleet_bulk_client_cpu_s=CPU["last"],
+        fleet_bulk_rows_per_s=pairs / bulk_s,
+        fleet_bulk_issued=summary.issued,
+    )
     if not args.skip_reissue:
         again_s, again = timed(lambda: bulk(T0 + dt.timedelta(hours=1)))
-        out.update(fleet_reissue_s=again_s, fleet_reissue_superseded=again.superseded)
+        out.update(
+            fleet_reissue_s=again_s, fleet_reissue_client_cpu_s=CPU["last"], fleet_reissue_superseded=again.superseded
+        )
 
     # In-force look-ups on the full table (what an audit asks), random pairs.
     rng = np.random.default_rng(2)
@@ -184,7 +199,28 @@ def run_backend(engine: Engine, path: Path | None, args: argparse.Namespace) -> 
                 )
 
     single_s, _ = timed(single)
-    out.update(single_certifications=args.single, single_per_s=args.single / single_s, single_target_per_s=1000)
+    out.update(
+        single_certifications=args.single,
+        single_per_s=args.single / single_s,
+        single_per_client_cpu_s=args.single / CPU["last"],
+        single_target_per_s=1000,
+    )
+
+    # The same certifications grouped 50 to a transaction (what a batching writer would do).
+    def batched(batch: int = 50) -> None:
+        for start in range(0, len(pairs_1), batch):
+            group = list(dict.fromkeys(pairs_1[start : start + batch]))
+            with unit_of_work(factory) as s:
+                certify_many(
+                    s,
+                    pairs=group,
+                    issued_by="bench",
+                    validity=DAY,
+                    now=T0 + 2 * DAY + dt.timedelta(microseconds=start),
+                )
+
+    batched_s, _ = timed(batched)
+    out.update(batched_50_per_s=args.single / batched_s, batched_50_per_client_cpu_s=args.single / CPU["last"])
     if path is not None:
         out["sqlite_file_mb"] = sum(p.stat().st_size for p in path.parent.glob(path.name + "*")) / 1e6
     return out
@@ -212,6 +248,8 @@ def main() -> None:
             print(json.dumps(runs[-1], indent=2), flush=True)
     result = {
         "benchmark": "registry",
+        "note": "wall seconds unless *_cpu_s (this process only; PostgreSQL's server CPU is not included)",
+        "load_average_at_end": os.getloadavg()[0],
         "machine": platform.processor() or platform.machine(),
         "python": platform.python_version(),
         "command": "bench/bench_registry.py "

@@ -269,7 +269,13 @@ def test_bulk_fleet_certification_writes_the_same_rows_and_supersedes(factory: s
         assert len(bulk) == 9
         for c in bulk:
             old = orm[(c.ownship_id, c.obstacle_id)]
-            assert (c.r_s, c.inputs_hash, c.issued_at) == (old.r_s, old.inputs_hash, T0 + HOUR)
+            assert (c.r_s, c.inputs_hash, c.inputs, c.issued_at) == (old.r_s, old.inputs_hash, old.inputs, T0 + HOUR)
+            assert (c.phase, c.cooperative, c.condition_iii, c.expires_at) == (
+                old.phase,
+                old.cooperative,
+                old.condition_iii,
+                T0 + HOUR + DAY,
+            )
             assert certificates.get_certificate(s, certificate_id=old.id).status == "superseded"
             assert verify_certificate(c)
 

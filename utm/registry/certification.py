@@ -22,17 +22,17 @@ import json
 import uuid
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from sqlalchemy import Table, insert
 from sqlalchemy.orm import Session
 
 from utm.core import FORMULA_NAME, FORMULA_VERSION, PairRadii, RadiusInputs, certify, certify_pairs
 from utm.core import certify_fleet as core_certify_fleet
 from utm.core.radius import pair_inputs
 from utm.errors import DomainError
+from utm.registry._bulk import certificate_row, insert_certificates
 from utm.registry._common import now_utc
 from utm.registry.certificates import supersede_exact_pairs, supersede_pairs
 from utm.registry.models import PHASES, Certificate
@@ -89,6 +89,8 @@ class PairRadius:
     cooperative: bool
     inputs: dict[str, Any]
     inputs_hash: str
+    inputs_json: str
+    """:func:`canonical_json` of ``inputs`` (the text ``inputs_hash`` is the SHA-256 of)."""
 
 
 _SLICE = 50_000
@@ -126,6 +128,7 @@ def _pair_records(snap: FleetSnapshot, radii: PairRadii) -> Iterator[PairRadius]
                 obstacle_v_m=v_m_all[j] if uav_obstacle else None,
                 link_id=snap.link_ids[j],
             )
+            text = canonical_json(doc)
             yield PairRadius(
                 ownship_id=snap.ids[i],
                 obstacle_id=snap.ids[j],
@@ -138,7 +141,8 @@ def _pair_records(snap: FleetSnapshot, radii: PairRadii) -> Iterator[PairRadius]
                 speed_margin=out["speed_margin"][k],
                 cooperative=bool(coop[k]),
                 inputs=doc,
-                inputs_hash=inputs_hash(doc),
+                inputs_hash=hashlib.sha256(text.encode("utf-8")).hexdigest(),
+                inputs_json=text,
             )
 
 
@@ -311,10 +315,11 @@ def certify_fleet_bulk(
     phase: str = "design",
     chunk_size: int = 20_000,
 ) -> FleetCertification:
-    """:func:`certify_fleet` for large fleets: same rows, inserted in chunks of plain dicts.
+    """:func:`certify_fleet` for large fleets: the same rows, written by :mod:`utm.registry._bulk`.
 
-    One core call computes every pair; memory stays bounded by
-    ``chunk_size`` rows.  Everything is in the caller's transaction.
+    One core call computes every pair; rows stream to the database (COPY on
+    PostgreSQL), so memory stays bounded.  Everything is in the caller's
+    transaction; no ORM objects are built, so the answer is a summary.
     """
     _check_issue(issued_by, validity, phase)
     if chunk_size < 1:
@@ -324,17 +329,20 @@ def certify_fleet_bulk(
     snap, records, n = _fleet_records(session, vehicle_ids)
     uavs = [vid for vid, kind in zip(snap.ids, snap.kinds, strict=True) if kind == "uav"]
     superseded = supersede_pairs(session, ownship_ids=uavs, obstacle_ids=snap.ids, now=t, reason="reissued")
-    # Core insert on the session's connection: same transaction, no ORM bookkeeping per row.
-    conn = session.connection()
-    stmt = insert(cast(Table, Certificate.__table__))
-    chunk: list[dict[str, Any]] = []
-    for rec in records:
-        chunk.append(_row(rec, phase=phase, issued_by=issued_by, issued_at=t, expires_at=expires))
-        if len(chunk) >= chunk_size:
-            conn.execute(stmt, chunk)
-            chunk = []
-    if chunk:
-        conn.execute(stmt, chunk)
+    formula = (FORMULA_NAME, FORMULA_VERSION)
+    rows = (
+        certificate_row(
+            rec,
+            cert_id=str(uuid.uuid4()),
+            phase=phase,
+            issued_by=issued_by,
+            issued_at=t,
+            expires_at=expires,
+            formula=formula,
+        )
+        for rec in records
+    )
+    insert_certificates(session.connection(), rows, chunk_size=chunk_size)
     return FleetCertification(issued=n, superseded=superseded, issued_at=t, expires_at=expires)
 
 

@@ -1,0 +1,143 @@
+"""Bulk insert of certificate rows for fleet certification.
+
+PostgreSQL gets ``COPY ... FROM STDIN`` (psycopg's copy protocol); SQLite one
+prepared ``executemany``.  Both bypass SQLAlchemy's per-row parameter
+processing, which dominates at a million rows, but keep its encodings: the
+time columns go through the column type's own bind processor (computed once,
+they are the same for every row), and ``inputs`` is stored as the canonical
+JSON text whose SHA-256 is ``inputs_hash``.  Other back ends fall back to a
+Core ``executemany``.  Everything runs on the caller's connection, inside its
+transaction.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Iterator
+from typing import TYPE_CHECKING, Any, cast
+
+from sqlalchemy import Connection, Table, insert
+
+from utm.registry.models import Certificate
+
+if TYPE_CHECKING:
+    from utm.registry.certification import PairRadius
+
+__all__ = ["COLUMNS", "insert_certificates"]
+
+COLUMNS = (
+    "id",
+    "ownship_id",
+    "obstacle_id",
+    "phase",
+    "inputs",
+    "inputs_hash",
+    "r_v",
+    "r_e",
+    "r_s",
+    "r_s_plus_r_o",
+    "v_o",
+    "condition_iii",
+    "speed_margin",
+    "cooperative",
+    "formula_name",
+    "formula_version",
+    "issued_at",
+    "expires_at",
+    "issued_by",
+    "status",
+)
+"""Columns written for a new certificate, in the order of the tuples below."""
+
+
+def _table() -> Table:
+    return cast(Table, Certificate.__table__)
+
+
+def _chunks(rows: Iterable[tuple[Any, ...]], size: int) -> Iterator[list[tuple[Any, ...]]]:
+    chunk: list[tuple[Any, ...]] = []
+    for row in rows:
+        chunk.append(row)
+        if len(chunk) >= size:
+            yield chunk
+            chunk = []
+    if chunk:
+        yield chunk
+
+
+def insert_certificates(
+    conn: Connection,
+    rows: Iterable[tuple[Any, ...]],
+    *,
+    chunk_size: int = 20_000,
+) -> None:
+    """Insert new certificate rows: tuples in :data:`COLUMNS` order, ``inputs`` as canonical JSON text.
+
+    Times are aware UTC datetimes, booleans Python bools, as the ORM takes them.
+    """
+    dialect = conn.dialect
+    cols = ", ".join(COLUMNS)
+    if dialect.name == "postgresql":
+        raw: Any = conn.connection.driver_connection
+        with raw.cursor() as cur, cur.copy(f"COPY {_table().name} ({cols}) FROM STDIN") as copy:
+            for row in rows:
+                copy.write_row(row)
+        return
+    if dialect.name == "sqlite":
+        table = _table()
+        procs = [table.c[name].type.bind_processor(dialect) for name in COLUMNS]
+        procs[COLUMNS.index("inputs")] = None  # already JSON text
+        active = [(k, p) for k, p in enumerate(procs) if p is not None]
+        sql = f"INSERT INTO {table.name} ({cols}) VALUES ({', '.join('?' * len(COLUMNS))})"
+        for chunk in _chunks(rows, chunk_size):
+            if active:
+                converted = []
+                for row in chunk:
+                    values = list(row)
+                    for k, proc in active:
+                        values[k] = proc(values[k])
+                    converted.append(tuple(values))
+                chunk = converted
+            conn.exec_driver_sql(sql, chunk)
+        return
+    stmt = insert(_table())
+    for chunk in _chunks(rows, chunk_size):
+        dicts = [dict(zip(COLUMNS, row, strict=True)) for row in chunk]
+        for d in dicts:
+            d["inputs"] = json.loads(d["inputs"])
+        conn.execute(stmt, dicts)
+
+
+def certificate_row(
+    rec: PairRadius,
+    *,
+    cert_id: str,
+    phase: str,
+    issued_by: str,
+    issued_at: Any,
+    expires_at: Any,
+    formula: tuple[str, str],
+) -> tuple[Any, ...]:
+    """One tuple in :data:`COLUMNS` order for :func:`insert_certificates`."""
+    return (
+        cert_id,
+        rec.ownship_id,
+        rec.obstacle_id,
+        phase,
+        rec.inputs_json,
+        rec.inputs_hash,
+        rec.r_v,
+        rec.r_e,
+        rec.r_s,
+        rec.r_s_plus_r_o,
+        rec.v_o,
+        rec.condition_iii,
+        rec.speed_margin,
+        rec.cooperative,
+        formula[0],
+        formula[1],
+        issued_at,
+        expires_at,
+        issued_by,
+        "valid",
+    )
