@@ -115,13 +115,24 @@ def running(cmd: list[str], env: dict[str, str], health_url: str) -> Iterator[su
             proc.wait()
 
 
-def run_wrk(url: str, script: str, *, duration: int, connections: int, threads: int = 1) -> dict[str, Any]:
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of process ``pid`` so far (s), from /proc (Linux)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def run_wrk(
+    url: str, script: str, *, duration: int, connections: int, server_pid: int, threads: int = 1
+) -> dict[str, Any]:
+    """One wrk run; also the server's CPU time, since on a shared machine it may not get a whole core."""
     with tempfile.NamedTemporaryFile("w", suffix=".lua", delete=False) as f:
         f.write(script)
         path = f.name
     try:
         cmd = ["wrk", f"-t{threads}", f"-c{connections}", f"-d{duration}s", "--timeout", "5s", "-s", path, url]
+        cpu0 = cpu_seconds(server_pid)
         out = subprocess.run(cmd, capture_output=True, text=True, check=True, timeout=duration + 60).stdout
+        cpu = cpu_seconds(server_pid) - cpu0
     finally:
         os.unlink(path)
     line = next(ln for ln in out.splitlines() if ln.startswith("WRK_JSON "))
@@ -143,6 +154,9 @@ def run_wrk(url: str, script: str, *, duration: int, connections: int, threads: 
             "max": round(raw["latency_max_us"] / 1e3, 3),
         },
         "connections": connections,
+        "server_cpu_s": round(cpu, 2),
+        "server_cpu_share": round(cpu / seconds, 2),
+        "ok_per_server_cpu_s": round(ok / cpu, 1) if cpu > 0 else None,
     }
 
 
@@ -197,11 +211,19 @@ def main() -> None:
         sys.exit("wrk is not installed: run `apt-get install -y wrk` (Debian) and try again")
 
     data = Path(tempfile.mkdtemp(prefix="utm-bench-api-"))
-    env = os.environ | {"UTM_DATA_DIR": str(data)}
+    # The API alone: the monitor (which `utm serve` also starts) would share the worker's core.
+    env = os.environ | {"UTM_DATA_DIR": str(data), "UTM_MONITOR_ENABLED": "false"}
     env.pop("UTM_DATABASE_URL", None)
     results: dict[str, Any] = {
         "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform()},
-        "settings": {"duration_s": args.duration, "connections": args.connections, "workers": 1, "wrk_threads": 1},
+        "settings": {
+            "duration_s": args.duration,
+            "connections": args.connections,
+            "workers": 1,
+            "wrk_threads": 1,
+            "monitor": "disabled",
+            "load_average_before": os.getloadavg()[0],
+        },
     }
     try:
         admin = subprocess.run(
@@ -228,23 +250,28 @@ def main() -> None:
             "--log-level",
             "warning",
         ]
-        with running(cmd, env, f"http://127.0.0.1:{port}/"):
+        with running(cmd, env, f"http://127.0.0.1:{port}/") as proc:
             script = lua_post("/", [json.dumps(RADIUS_BODY)], None)
             results["baseline_bare_asgi"] = run_wrk(
-                f"http://127.0.0.1:{port}", script, duration=args.duration, connections=args.connections
+                f"http://127.0.0.1:{port}",
+                script,
+                duration=args.duration,
+                connections=args.connections,
+                server_pid=proc.pid,
             )
 
         port = free_port()
         base = f"http://127.0.0.1:{port}"
-        with running([*UTM, "serve", "--port", str(port)], env, f"{base}/healthz"):
+        with running([*UTM, "serve", "--port", str(port)], env, f"{base}/healthz") as proc:
+            load = {"duration": args.duration, "connections": args.connections, "server_pid": proc.pid}
             authority, ids = setup_registry(base, admin, args.uavs)
             script = lua_post("/v1/radius", [json.dumps(RADIUS_BODY)], authority)
-            run_wrk(base, script, duration=1, connections=args.connections)  # warm-up
-            results["radius"] = run_wrk(base, script, duration=args.duration, connections=args.connections)
+            run_wrk(base, script, **(load | {"duration": 1}))  # warm-up
+            results["radius"] = run_wrk(base, script, **load)
 
             pairs = [json.dumps({"ownship_id": a, "obstacle_id": b}) for a in ids for b in ids if a != b]
             script = lua_post("/v1/certifications", pairs, authority)
-            results["certifications"] = run_wrk(base, script, duration=args.duration, connections=args.connections)
+            results["certifications"] = run_wrk(base, script, **load)
             with httpx.Client(base_url=base, headers={"Authorization": f"Bearer {authority}"}) as c:
                 stored = c.get("/v1/certifications", params={"vehicle_id": ids[0], "limit": 1}).json()["total"]
             results["certifications"]["stored_for_first_vehicle"] = stored

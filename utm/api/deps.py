@@ -6,7 +6,7 @@ from collections.abc import AsyncIterator, Iterator
 from typing import Annotated
 
 from fastapi import Depends, Path, Query, Request
-from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from fastapi.security import HTTPBearer
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
@@ -16,6 +16,7 @@ from utm.errors import AuthenticationError
 from utm.registry.db import unit_of_work
 
 __all__ = [
+    "ApiKeyBearer",
     "IdPath",
     "LimitQuery",
     "OffsetQuery",
@@ -27,12 +28,6 @@ __all__ = [
     "get_services",
     "get_session",
 ]
-
-_bearer = HTTPBearer(
-    auto_error=False,
-    scheme_name="ApiKey",
-    description="An API key: `Authorization: Bearer <key>` (create one with `utm keys create`).",
-)
 
 
 async def get_services(request: Request) -> Services:
@@ -79,27 +74,33 @@ def get_write_session(
 WriteSessionDep = Annotated[Session, Depends(get_write_session, scope="function")]
 
 
-async def get_principal(
-    request: Request,
-    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
-) -> Principal:
-    """The caller behind the bearer key; 401 without one or with an unknown or revoked one.
+class ApiKeyBearer(HTTPBearer):
+    """The caller behind ``Authorization: Bearer <key>``; 401 without one or with an unknown or revoked one.
 
-    Reads the services from ``request`` rather than through ``ServicesDep``: one
-    dependency less to solve on the hottest path (``/v1/radius``).
+    A security scheme (so OpenAPI documents it) that resolves the whole principal
+    itself: one dependency to solve on the hottest path (``/v1/radius``) instead of three.
     """
-    if credentials is None or not credentials.credentials:
-        raise AuthenticationError("a bearer API key is required (Authorization: Bearer <key>)")
-    services: Services = request.app.state.services
-    cache = services.principals
-    digest = cache.digest(credentials.credentials)
-    principal = cache.get(digest)
-    if principal is None:
-        principal = await run_in_threadpool(services.authenticate, credentials.credentials)
-        cache.put(digest, principal)
-    return principal
+
+    async def __call__(self, request: Request) -> Principal:  # type: ignore[override]
+        scheme, _, secret = (request.headers.get("Authorization") or "").partition(" ")
+        secret = secret.strip()
+        if scheme.lower() != "bearer" or not secret:
+            raise AuthenticationError("a bearer API key is required (Authorization: Bearer <key>)")
+        services: Services = request.app.state.services
+        cache = services.principals
+        digest = cache.digest(secret)
+        principal = cache.get(digest)
+        if principal is None:
+            principal = await run_in_threadpool(services.authenticate, secret)
+            cache.put(digest, principal)
+        return principal
 
 
+get_principal = ApiKeyBearer(
+    auto_error=False,
+    scheme_name="ApiKey",
+    description="An API key: `Authorization: Bearer <key>` (create one with `utm keys create`).",
+)
 PrincipalDep = Annotated[Principal, Depends(get_principal)]
 
 OffsetQuery = Annotated[int, Query(ge=0, description="Rows to skip.")]

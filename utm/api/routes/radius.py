@@ -10,9 +10,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 
-from utm.api.deps import PrincipalDep, ServicesDep
+from utm.api.deps import PrincipalDep
 from utm.api.models import (
     ConditionIII,
     Formula,
@@ -23,6 +23,7 @@ from utm.api.models import (
     RadiusResponse,
 )
 from utm.api.problems import problem_responses
+from utm.api.state import Services
 from utm.core import RadiusInputs, filtered_rate_bound, max_tolerable
 from utm.errors import DomainError
 
@@ -63,12 +64,13 @@ def _finite(field: str, *values: float) -> None:
 
 
 @router.post("", summary="Safety radius of one directed pair (Theorem 2)")
-async def compute_radius(body: RadiusRequest, principal: PrincipalDep, services: ServicesDep) -> RadiusResponse:
+async def compute_radius(body: RadiusRequest, principal: PrincipalDep, request: Request) -> RadiusResponse:
     """``r_v``, ``r_e``, ``r_s`` and condition (iii) for the pair in ``body``.
 
     Concurrent requests share one vectorised core call (:mod:`utm.api.calculator`).
     """
     inputs, derived = to_inputs(body)
+    services: Services = request.app.state.services  # not ServicesDep: one dependency less on the hot path
     result = await services.calculator.certify(inputs)
     _finite("ownship", result.r_v, result.r_e, result.r_s, result.r_s_plus_r_o, result.speed_margin)
     return RadiusResponse(
