@@ -132,14 +132,16 @@ class Engine:
             )
             self._noise.append((idx, gen))
         self.dense = n <= DENSE_PAIRS_MAX
-        own_grid, obs_grid = np.meshgrid(self._ctrl_idx, np.arange(n), indexing="ij")
-        own, obs = own_grid.ravel(), obs_grid.ravel()
-        keep = own != obs
-        self.pair_own, self.pair_obs = own[keep].astype(np.intp), obs[keep].astype(np.intp)
+        if self.dense:  # every directed pair with a controlled ownship: evaluated and recorded each step
+            own_grid, obs_grid = np.meshgrid(self._ctrl_idx, np.arange(n), indexing="ij")
+            own, obs = own_grid.ravel(), obs_grid.ravel()
+            keep = own != obs
+            self.pair_own, self.pair_obs = own[keep].astype(np.intp), obs[keep].astype(np.intp)
+        else:  # a swarm: candidate pairs come from the k-d tree each step
+            self.pair_own = self.pair_obs = np.zeros(0, dtype=np.intp)
         self.pair_avoided = self.fleet.avoids(self.pair_own, self.pair_obs)
-        if self.dense:
-            self.pair_R = self.radii.r_s_plus_r_o(self.pair_own, self.pair_obs)
-            self.pair_rm = self.radii.r_m_plus_r_o(self.pair_own, self.pair_obs)
+        self.pair_R = self.radii.r_s_plus_r_o(self.pair_own, self.pair_obs)
+        self.pair_rm = self.radii.r_m_plus_r_o(self.pair_own, self.pair_obs)
         l_spread = float(self.l.max() ** -1 - self.l.min() ** -1) if n else 0.0
         self._search = (
             self.radii.max_r_s_plus_r_o()
@@ -218,9 +220,10 @@ class Engine:
             empty = np.zeros(0, dtype=np.intp)
             return empty, empty, np.zeros(0)
         held_xi = self.link.held_p[rx] + self.link.held_v[rx] / self.l[rx, None]
-        hits = cKDTree(xi_hat[self._ctrl_idx]).sparse_distance_matrix(
-            cKDTree(held_xi), self._search, output_type="ndarray"
-        )
+        # Unbalanced, non-compact trees build several times faster and query about as fast (rebuilt every step).
+        own_tree = cKDTree(xi_hat[self._ctrl_idx], balanced_tree=False, compact_nodes=False)
+        held_tree = cKDTree(held_xi, balanced_tree=False, compact_nodes=False)
+        hits = own_tree.sparse_distance_matrix(held_tree, self._search, output_type="ndarray")
         own = self._ctrl_idx[hits["i"]].astype(np.intp)
         obs = rx[hits["j"]].astype(np.intp)
         sel = self.fleet.avoids(own, obs)

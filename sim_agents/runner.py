@@ -16,7 +16,9 @@ now.  The runner publishes
   sample never distorts the timing being tested; the flight record of
   truth is the engine's own :class:`~sim_agents.result.SimResult`).
 
-Publication is in simulated-time order.  :class:`Pacing` decides the wall
+Every payload is checked against its own message type before it leaves
+(``validate``, the wire codec's default); a benchmark may turn that off to
+measure the transport alone.  Publication is in simulated-time order.  :class:`Pacing` decides the wall
 clock: ``speed = 1`` is real time (a packet is published when it arrives),
 a larger ``speed`` runs faster, ``None`` as fast as possible; ``max_rate``
 caps states per second.  Steps before ``t = 0`` (the engine's pre-history)
@@ -91,8 +93,10 @@ class ScenarioPublisher:
         airspace: str | None = None,
         batch: bool = False,
         truth: bool = True,
+        validate: bool = True,
     ) -> None:
         spec = engine.spec
+        self.validate = validate
         self.engine = engine
         self.bus = bus
         self.epoch_ns = int(epoch_ns)
@@ -133,25 +137,26 @@ class ScenarioPublisher:
         vel = packets.v if v is None else v
         lat, lon, alt = self.frame.to_geodetic(pos)
         v_local = self.frame.velocity_from_enu(lat, lon, vel)
-        out = []
-        for i in range(len(packets)):
-            j = int(packets.sender[i])
-            out.append(
-                VehicleState(
-                    vehicle_id=self.ids[j],
-                    seq=int(packets.seq[i]),
-                    send_time_ns=self.epoch_ns + int(packets.send_ns[i]),
-                    lat=float(lat[i]),
-                    lon=float(lon[i]),
-                    alt=float(alt[i]),
-                    v_east=float(v_local[i, 0]),
-                    v_north=float(v_local[i, 1]),
-                    v_up=float(v_local[i, 2]),
-                    accuracy_h=self._acc_h[j],  # type: ignore[arg-type]
-                    speed_accuracy=self._acc_s[j],  # type: ignore[arg-type]
-                )
+        ids, acc_h, acc_s = self.ids, self._acc_h, self._acc_s
+        v_e, v_n, v_u = v_local.T.tolist()
+        send = (self.epoch_ns + packets.send_ns).tolist()
+        # Positional, in VehicleState's field order (id, seq, send time, lat, lon, alt, v_e, v_n, v_u,
+        # accuracy_h, accuracy_v, speed_accuracy): the hot loop of a swarm run.
+        return [
+            VehicleState(ids[j], q, t, la, lo, al, e, n, u, acc_h[j], None, acc_s[j])
+            for j, q, t, la, lo, al, e, n, u in zip(
+                packets.sender.tolist(),
+                packets.seq.tolist(),
+                send,
+                lat.tolist(),
+                lon.tolist(),
+                alt.tolist(),
+                v_e,
+                v_n,
+                v_u,
+                strict=True,
             )
-        return out
+        ]
 
     def publish_step(self, out: StepOutput) -> tuple[int, int, int]:
         """Publish one step; returns (states, samples, truth samples)."""
@@ -159,21 +164,25 @@ class ScenarioPublisher:
         samples = 0
         if self.batch:
             by_fleet: dict[str, list[VehicleState]] = {}
-            for s, j in zip(states, out.delivered.sender, strict=True):
-                by_fleet.setdefault(self.fleets[int(j)], []).append(s)
+            fleets = self.fleets
+            for s, j in zip(states, out.delivered.sender.tolist(), strict=True):
+                by_fleet.setdefault(fleets[j], []).append(s)
             for fleet, members in by_fleet.items():
                 key = keys.batch_key(self.airspace, fleet)
-                self._publisher(key, Delivery.MONITORED).put(encode(StateBatch(fleet=fleet, states=members)))
+                batch_msg = StateBatch(fleet=fleet, states=members)
+                self._publisher(key, Delivery.MONITORED).put(encode(batch_msg, validate=self.validate))
                 samples += 1
         else:
             for s in states:
-                self._publisher(keys.state_key(self.airspace, s.vehicle_id), Delivery.MONITORED).put(encode(s))
+                key = keys.state_key(self.airspace, s.vehicle_id)
+                self._publisher(key, Delivery.MONITORED).put(encode(s, validate=self.validate))
                 samples += 1
         n_truth = 0
         if self.truth and len(out.sent):
             idx = out.sent.sender
             for s in self.states(out.sent, out.p[idx], out.v[idx]):
-                self._publisher(keys.truth_key(self.airspace, s.vehicle_id), Delivery.DISPLAY).put(encode(s))
+                key = keys.truth_key(self.airspace, s.vehicle_id)
+                self._publisher(key, Delivery.DISPLAY).put(encode(s, validate=self.validate))
                 n_truth += 1
         return len(states), samples, n_truth
 
