@@ -102,3 +102,37 @@ def test_integrity_error_becomes_conflict_and_nothing_is_written(factory: sessio
         s.add(Operator(id="op", name="Duplicate", created_at=T0))
     with factory() as s:
         assert [o.id for o in s.scalars(select(Operator))] == ["op"]
+
+
+@pytest.mark.parametrize(
+    ("table", "values"),
+    [
+        ("vehicles", {"kind": "balloon"}),
+        ("vehicles", {"kind": "uav", "l": 0.0}),
+        ("vehicles", {"kind": "uav", "r_o": 1.0}),
+        ("link_statistics", {"origin": "declared", "theta_m": 1.0}),
+        ("link_statistics", {"origin": "declared", "T_s": 0.0}),
+        ("link_statistics", {"origin": "declared", "v_bo": None}),
+    ],
+)
+def test_the_database_itself_enforces_the_domain(
+    factory: sessionmaker[Session], table: str, values: dict[str, object]
+) -> None:
+    """CHECK constraints back the repositories up even for writes that bypass them."""
+    from sqlalchemy.exc import IntegrityError
+
+    from utm.registry.models import LinkStatistics, Vehicle
+
+    with unit_of_work(factory) as s:
+        s.add(Operator(id="op", name="Op", created_at=T0))
+        s.add(Vehicle(id="v", operator_id="op", kind="uav", created_at=T0, updated_at=T0))
+    base: dict[str, object]
+    if table == "vehicles":
+        model: type[Base] = Vehicle
+        base = {"id": "w", "operator_id": "op", "created_at": T0, "updated_at": T0, "version": 1}
+    else:
+        model = LinkStatistics
+        base = {"vehicle_id": "v", "observed_at": T0, "created_at": T0, "source": "t"}
+        base.update(T_s=0.1, tau_dm=0.0, theta_m=0.0, b_o=0.0, v_bo=0.0)
+    with pytest.raises(IntegrityError), factory() as s:
+        s.execute(model.__table__.insert().values(**{**base, **values}))  # type: ignore[attr-defined]
