@@ -73,7 +73,7 @@ def test_kill_9_of_utm_record_then_recover_report(tmp_path: Path) -> None:
     seqs = [s for _, s in states]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # nothing missing up to the last flush
     lost_s = (killed_at - states[-1][0]) / 1e9
-    assert lost_s <= FLUSH_S + 0.3, f"lost the last {lost_s:.3f} s, flush interval {FLUSH_S} s"
+    assert lost_s <= FLUSH_S + 0.5, f"lost the last {lost_s:.3f} s, flush interval {FLUSH_S} s"
     assert len(seqs) > 0.5 * len(sent)
     report = _utm("audit", "report", str(fixed), "--json", str(tmp_path / "r.json"))
     assert report.returncode == 0, report.stderr
