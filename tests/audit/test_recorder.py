@@ -169,3 +169,35 @@ def test_bad_configuration_is_refused_by_name(tmp_path: Path, field: str, kwargs
         RecorderConfig(**args)  # type: ignore[arg-type]
     assert err.value.field == field
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_failing_disk_stops_recording_but_never_the_producer(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from utm.audit.logfile import LogFile
+
+    rec = Recorder(RecorderConfig(out_dir=tmp_path, airspace=AIRSPACE, scene_rate_hz=0))
+    rec.start()
+
+    def disk_full(self: LogFile, *args: object) -> None:
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(LogFile, "write", disk_full)
+    rec.record(keys.state_key(AIRSPACE, "a"), b"{}", T0, T0)
+    deadline = time.monotonic() + 5
+    while rec.stats().failed is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    stats = rec.stats()
+    assert stats.failed is not None and "No space left" in stats.failed
+    t = time.perf_counter()
+    assert not any(rec.record(keys.state_key(AIRSPACE, "a"), b"{}", T0, T0) for _ in range(1000))
+    assert time.perf_counter() - t < 0.5
+    assert rec.stats().dropped == 1000
+    assert "utm_audit_failed 1" in rec.metrics_text() and "utm_audit_dropped_total 1000" in rec.metrics_text()
+    rec.stop()
+
+
+def test_metrics_text_counts(tmp_path: Path) -> None:
+    with Recorder(RecorderConfig(out_dir=tmp_path, airspace=AIRSPACE)) as rec:
+        _feed(rec, 10)
+    text = rec.metrics_text()
+    assert "utm_audit_written_total 10\n" in text and "utm_audit_dropped_total 0\n" in text
+    assert "# TYPE utm_audit_queued gauge" in text

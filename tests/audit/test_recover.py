@@ -129,6 +129,7 @@ def test_kill_9_mid_run_loses_at_most_the_flush_interval(tmp_path: Path) -> None
     assert seqs == list(range(len(seqs)))  # a prefix: nothing missing before the last flush
     assert result.last_log_time_ns is not None
     lost_s = (killed_at - result.last_log_time_ns) / 1e9
-    # The last fsync'd chunk ends at most one flush interval before the kill (plus 0.5 s of scheduling slack on a shared 2-core machine).
+    # The last fsync'd chunk ends at most one flush interval before the kill
+    # (plus 0.5 s of scheduling slack on a shared 2-core machine).
     assert lost_s <= flush_s + 0.5, f"lost {lost_s:.3f} s of messages, flush interval {flush_s} s"
     assert len(seqs) >= 0.7 * rate_hz * (2.3 - flush_s)

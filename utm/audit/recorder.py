@@ -26,7 +26,7 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any, Final
+from typing import IO, Any, Final, Protocol
 
 import msgspec
 
@@ -48,7 +48,7 @@ Source = Callable[[], list[tuple[str, bytes, int, int]]]
 """A poll function the writer thread drains (see :meth:`Recorder.add_source`)."""
 
 
-class RecordSink:
+class RecordSink(Protocol):
     """The recorder's input, as the monitor and the Zenoh feed see it.
 
     ``record(topic, payload_bytes, log_time_ns, publish_time_ns) -> bool``:
@@ -58,8 +58,7 @@ class RecordSink:
     when the message had to be dropped.  Never blocks.
     """
 
-    def record(self, topic: str, payload: bytes, log_time_ns: int, publish_time_ns: int) -> bool:
-        raise NotImplementedError
+    def record(self, topic: str, payload: bytes, log_time_ns: int, publish_time_ns: int) -> bool: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -111,7 +110,7 @@ class RecorderStats:
     failed: str | None
 
 
-class Recorder(RecordSink):
+class Recorder:
     """Records everything handed to :meth:`record` into rotating MCAP files under ``config.out_dir``.
 
     ``snapshot`` returns the registry snapshot (``{"vehicles": [...],
@@ -237,6 +236,23 @@ class Recorder(RecordSink):
             files=tuple(self._files),
             failed=self._failed,
         )
+
+    def metrics_text(self) -> str:
+        """The counters in Prometheus text format (for the service's ``/metrics``)."""
+        st = self.stats()
+        rows = [
+            ("utm_audit_written_total", "counter", "Messages written to MCAP chunks.", st.written),
+            (
+                "utm_audit_dropped_total",
+                "counter",
+                "Messages dropped because the queue was full or closed.",
+                st.dropped,
+            ),
+            ("utm_audit_queued", "gauge", "Messages waiting for the writer thread.", st.queued),
+            ("utm_audit_files_total", "counter", "MCAP files opened (rotation).", len(st.files)),
+            ("utm_audit_failed", "gauge", "1 if the writer thread stopped on an error.", int(st.failed is not None)),
+        ]
+        return "".join(f"# HELP {n} {h}\n# TYPE {n} {t}\n{n} {v}\n" for n, t, h, v in rows)
 
     def now_ns(self) -> int:
         """The recorder's clock (ns since the Unix epoch): log time for what it stamps itself."""
