@@ -202,7 +202,13 @@ def setup_registry(base: str, admin: str, n_uav: int) -> tuple[str, list[str]]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--duration", type=int, default=5, help="Seconds per load run.")
-    parser.add_argument("--connections", type=int, default=16, help="Open connections for wrk.")
+    parser.add_argument("--connections", type=int, default=16, help="Open connections for the radius runs.")
+    parser.add_argument(
+        "--cert-connections",
+        type=int,
+        default=64,
+        help="Open connections for the certification run (concurrent issuers; more share each commit).",
+    )
     parser.add_argument(
         "--uavs", type=int, default=20, help="Vehicles whose pairs the certification run cycles through."
     )
@@ -219,6 +225,7 @@ def main() -> None:
         "settings": {
             "duration_s": args.duration,
             "connections": args.connections,
+            "cert_connections": args.cert_connections,
             "workers": 1,
             "wrk_threads": 1,
             "monitor": "disabled",
@@ -271,7 +278,7 @@ def main() -> None:
 
             pairs = [json.dumps({"ownship_id": a, "obstacle_id": b}) for a in ids for b in ids if a != b]
             script = lua_post("/v1/certifications", pairs, authority)
-            results["certifications"] = run_wrk(base, script, **load)
+            results["certifications"] = run_wrk(base, script, **(load | {"connections": args.cert_connections}))
             with httpx.Client(base_url=base, headers={"Authorization": f"Bearer {authority}"}) as c:
                 stored = c.get("/v1/certifications", params={"vehicle_id": ids[0], "limit": 1}).json()["total"]
             results["certifications"]["stored_for_first_vehicle"] = stored
