@@ -136,9 +136,9 @@ def take_picture(engine: MonitorEngine, now_ns: int) -> TrackPicture:
         cfg.default_stale_s,
     )
     stale = (now_ns - tracks.recv_ns[rows]) * 1e-9 > stale_after
-    flags = (
-        is_uav * FLAG_UAV + registered * FLAG_REGISTERED + complete * FLAG_COMPLETE + stale * FLAG_STALE
-    ).astype(np.uint8)
+    flags = (is_uav * FLAG_UAV + registered * FLAG_REGISTERED + complete * FLAG_COMPLETE + stale * FLAG_STALE).astype(
+        np.uint8
+    )
     radius = np.where(registered, v["radius"][rows], np.nan)
     l_row = np.where(is_uav & complete, v["l"][rows], np.nan)
 
@@ -157,7 +157,7 @@ def take_picture(engine: MonitorEngine, now_ns: int) -> TrackPicture:
         rows=rows,
         pos=tracks.pos[rows].copy(),
         vel=tracks.vel[rows].copy(),
-        age_s=(now_ns - tracks.send_ns[rows]) * 1e-9,
+        age_s=((now_ns - tracks.send_ns[rows]) * 1e-9).astype(np.float64),
         flags=flags,
         radius=radius,
         r_s_max=r_s_max,

@@ -1,0 +1,199 @@
+"""One page's WebSocket session: authenticate, say hello, then stream ticks until either side stops.
+
+Close codes (the WebSocket counterpart of the API's problem statuses):
+4400 bad request, 4401 no or unknown key, 4403 role may not, 4404 unknown
+recording, 4503 the monitor is not running here; 1000 a replay ended.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import math
+from collections.abc import Awaitable, Callable
+from typing import Any, Final
+
+from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketState
+
+from utm.api.state import Services
+from utm.errors import AuthenticationError, NotFoundError, PermissionDeniedError, UtmError
+from utm.monitor.picture import pair_value
+from utm.web.access import Viewer, authenticate, load_viewer
+from utm.web.protocol import FrameEncoder, alert_items, link_message, status_message
+from utm.web.sources import Source
+from utm.wire import LinkReport
+
+__all__ = ["CLOSE_CODES", "SessionState", "run_session"]
+
+logger = logging.getLogger(__name__)
+
+AUTH_TIMEOUT_S: Final = 10.0
+MAX_RATE_HZ: Final = 10.0
+MIN_RATE_HZ: Final = 0.5
+VIEWER_REFRESH_S: Final = 10.0
+CLOSE_CODES: Final = {
+    "bad_request": 4400,
+    "unauthenticated": 4401,
+    "forbidden": 4403,
+    "not_found": 4404,
+    "unavailable": 4503,
+}
+
+
+class SourceUnavailableError(UtmError):
+    """The stream's source (the monitor, a recording) cannot be opened here."""
+
+
+SourceFactory = Callable[[Viewer], Awaitable[Source]]
+
+
+class SessionState:
+    """What the client asked for: rate, watched pair (track rows), selected vehicle."""
+
+    def __init__(self) -> None:
+        self.rate_hz = MAX_RATE_HZ
+        self.watch: tuple[int, int] | None = None
+        self.selected: str | None = None
+
+    def apply(self, msg: dict[str, Any]) -> bool:
+        """Apply a client message; ``False`` if it is not a session message."""
+        kind = msg.get("type")
+        if kind == "rate":
+            hz = msg.get("hz")
+            if isinstance(hz, int | float) and math.isfinite(hz):
+                self.rate_hz = min(MAX_RATE_HZ, max(MIN_RATE_HZ, float(hz)))
+            return True
+        if kind == "watch":
+            own, obs = msg.get("own"), msg.get("obs")
+            ok = all(isinstance(x, int) and not isinstance(x, bool) and 0 <= x < 2**31 for x in (own, obs))
+            self.watch = (int(own), int(obs)) if ok else None  # type: ignore[arg-type]
+            return True
+        if kind == "select":
+            vid = msg.get("vehicle_id")
+            self.selected = vid if isinstance(vid, str) and 0 < len(vid) <= 64 else None
+            return True
+        return False
+
+
+async def _close(ws: WebSocket, reason: str, detail: str) -> None:
+    with contextlib.suppress(Exception):
+        await ws.send_json({"type": "error", "error": reason, "detail": detail})
+        await ws.close(code=CLOSE_CODES[reason], reason=detail[:120])
+
+
+async def _handshake(ws: WebSocket, services: Services) -> Viewer | None:
+    try:
+        raw = await asyncio.wait_for(ws.receive_text(), timeout=AUTH_TIMEOUT_S)
+        msg = json.loads(raw)
+        if not isinstance(msg, dict) or msg.get("type") != "auth":
+            raise AuthenticationError('the first message must be {"type": "auth", "key": "<API key>"}')
+        principal = await authenticate(services, msg.get("key"))
+    except (TimeoutError, ValueError, AuthenticationError) as exc:
+        await _close(ws, "unauthenticated", str(exc) or "no API key within the time allowed")
+        return None
+    return await load_viewer(services, principal)
+
+
+async def _receive(ws: WebSocket, state: SessionState, source: Source) -> None:
+    """Read client messages until the client goes away; bad messages are ignored (and logged at debug)."""
+    while True:
+        raw = await ws.receive_text()
+        try:
+            msg = json.loads(raw)
+        except ValueError:
+            logger.debug("ignoring a non-JSON client message")
+            continue
+        if isinstance(msg, dict) and not state.apply(msg):
+            source.control(msg)
+
+
+async def run_session(ws: WebSocket, services: Services, open_source: SourceFactory, encoder: FrameEncoder) -> None:
+    """Serve one WebSocket until the client leaves or the source ends."""
+    await ws.accept()
+    viewer = await _handshake(ws, services)
+    if viewer is None:
+        return
+    try:
+        source = await open_source(viewer)
+    except PermissionDeniedError as exc:
+        await _close(ws, "forbidden", str(exc))
+        return
+    except NotFoundError as exc:
+        await _close(ws, "not_found", str(exc))
+        return
+    except SourceUnavailableError as exc:
+        await _close(ws, "unavailable", str(exc))
+        return
+    state = SessionState()
+    receiver = asyncio.create_task(_receive(ws, state, source))
+    try:
+        await _stream(ws, services, viewer, source, state, encoder, receiver)
+    except (WebSocketDisconnect, RuntimeError, OSError):
+        pass  # the client went away mid-send
+    finally:
+        receiver.cancel()
+        with contextlib.suppress(asyncio.CancelledError, WebSocketDisconnect, RuntimeError, Exception):
+            await receiver
+        source.close()
+
+
+async def _stream(
+    ws: WebSocket,
+    services: Services,
+    viewer: Viewer,
+    source: Source,
+    state: SessionState,
+    encoder: FrameEncoder,
+    receiver: asyncio.Task[None],
+) -> None:
+    p = viewer.principal
+    await ws.send_json(
+        {
+            "type": "hello",
+            "role": p.role,
+            "operator_id": p.operator_id,
+            "own": sorted(viewer.own) if viewer.own is not None else None,
+            "source": source.describe(),
+            "max_rate_hz": MAX_RATE_HZ,
+        }
+    )
+    loop = asyncio.get_running_loop()
+    known_ids = 0
+    seq = 0
+    last_picture = None
+    links: dict[str, LinkReport] = {}
+    sent_link: LinkReport | None = None
+    refresh_at = loop.time() + VIEWER_REFRESH_S
+    while not receiver.done():
+        tick = await source.tick(1.0 / state.rate_hz)
+        if viewer.own is not None and loop.time() >= refresh_at:
+            refresh_at = loop.time() + VIEWER_REFRESH_S
+            viewer = await load_viewer(services, p)  # an operator's newly registered vehicles
+        pic = tick.picture
+        if pic is not None and pic is not last_picture:
+            last_picture = pic
+            if pic.n_ids > known_ids:
+                await ws.send_json({"type": "ids", "from": known_ids, "ids": list(pic.ids[known_ids : pic.n_ids])})
+                known_ids = pic.n_ids
+            await ws.send_bytes(encoder.frame(pic, viewer, seq=seq, replay=source.replay))
+            seq += 1
+            watch = pair_value(pic, *state.watch) if state.watch is not None else None
+            await ws.send_json(status_message(pic, viewer, watch))
+        items = alert_items(tick.alerts, viewer)
+        if items or tick.dropped:
+            await ws.send_json({"type": "alerts", "items": items, "dropped": tick.dropped})
+        for r in tick.links:
+            links[r.vehicle_id] = r
+        if len(links) > 200_000:
+            links.clear()
+        selected = links.get(state.selected) if state.selected is not None else None
+        if selected is not None and selected is not sent_link and viewer.sees_pair(selected.vehicle_id, None):
+            await ws.send_json(link_message(selected))
+            sent_link = selected
+        if tick.ended:
+            await ws.send_json({"type": "end"})
+            if ws.client_state == WebSocketState.CONNECTED:
+                await ws.close(code=1000, reason="replay ended")
+            return
