@@ -20,9 +20,10 @@ def service_components(settings: Settings) -> list[Component]:
     """The parts that run beside the API, in start order (none yet: monitor and recorder add themselves)."""
     from utm.monitor.api import monitor_component  # the monitor joins unless UTM_MONITOR_ENABLED=false
     from utm.monitor.settings import MonitorSettings
+    from utm.web import web_component  # the live page (/, /v1/live); it finds the monitor on app.state
 
     msettings = MonitorSettings()
-    return [monitor_component(settings, msettings)] if msettings.enabled else []
+    return [*([monitor_component(settings, msettings)] if msettings.enabled else []), web_component(settings)]
 
 
 def build_service_app(settings: Settings) -> FastAPI:
