@@ -23,6 +23,17 @@ Measured per N, median of ``--repeat`` cycles:
     .venv/bin/python bench/bench_monitor.py [--n 1000 3000 10000 100000] [--repeat 5]
 
 Writes bench/results/monitor.json.
+
+``--ingest``: sustained ingestion over real Zenoh on loopback instead.  A
+publisher **process** (its own interpreter, so its encoding does not share
+the monitor's GIL) sends ``--vehicles`` states at ``--rate`` Hz in
+``StateBatch`` samples of ``--batch`` states (what a fleet gateway does),
+for ``--seconds``; the monitor (its worker thread, 100 ms cycle) decodes,
+ingests and evaluates everything.  Probe pairs jump between 5 m and 500 m
+apart every second; the publisher process also subscribes to the alert keys
+and measures **publish -> alert** latency per jump (publish time of the
+batch that made the conflict start or end, to the receipt of its first
+alert).  Writes bench/results/monitor_ingest.json.
 """
 
 from __future__ import annotations
@@ -33,6 +44,7 @@ import os
 import platform
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -149,14 +161,205 @@ def run(n: int, repeat: int, density: float, baseline_max: int) -> dict[str, obj
     return out
 
 
+def _publisher(endpoint: str, n: int, batch: int, rate: float, seconds: float, probes: int, out: Any) -> None:
+    """Runs in its own process: publish batches at ``rate`` Hz and time the probes' alerts."""
+    import threading
+
+    from utm.transport import ZenohBus, build_config, open_session, wait_for_subscribers
+    from utm.wire import StateBatch, VehicleState, decode_alert, encode, keys
+    from utm.wire.geodesy import EnuFrame
+
+    frame = EnuFrame(*FRAME)
+    rng = np.random.default_rng(2)
+    side = float(np.sqrt(n / 25.0) * 1000.0)
+    pos = np.column_stack([rng.uniform(-side / 2, side / 2, (n, 2)), rng.uniform(30, 150, n)])
+    # probe pairs on a line far outside the swarm: vehicle 2p at x_p, 2p+1 jumps between +500 m and +5 m
+    px = side + 1000.0 + 1000.0 * np.arange(probes)
+    ids = [f"v{k}" for k in range(n)] + [f"p{k}" for k in range(2 * probes)]
+    lat, lon, alt = frame.to_geodetic(pos)
+    # Swarm vehicles hover (positions fixed): what is measured is the cost of receiving,
+    # decoding, validating and evaluating every state, which does not depend on motion.
+    templates, sizes = [], []
+    for g in range((n + batch - 1) // batch):
+        lo, hi = g * batch, min(n, (g + 1) * batch)
+        states = [
+            VehicleState(ids[k], 987654321, 1111111111111111111, float(lat[k]), float(lon[k]), float(alt[k]), 0, 0, 0)
+            for k in range(lo, hi)
+        ]
+        templates.append(encode(StateBatch(f"gw{g}", states), validate=False))
+        sizes.append(hi - lo)
+    toggles: dict[str, list[tuple[int, bool]]] = {}
+    latencies: list[float] = []
+    lock = threading.Lock()
+    with open_session(build_config(connect=[endpoint])) as session:
+        bus = ZenohBus(session)
+        gateways = [bus.publisher(keys.batch_key(AIR_BENCH, f"gw{g}")) for g in range((n + batch - 1) // batch)]
+        probe_pub = bus.publisher(keys.batch_key(AIR_BENCH, "probes"))
+        for pub in [*gateways, probe_pub]:
+            wait_for_subscribers(pub, 10.0)
+        sub = bus.subscribe(keys.alerts_all(AIR_BENCH))
+
+        def watch() -> None:
+            seen: set[tuple[str, int]] = set()
+            while not stop.is_set():
+                s_ = sub.get(timeout=0.2)
+                if s_ is None:
+                    continue
+                a = decode_alert(s_.payload)
+                if not a.ownship_id.startswith("p") or a.kind not in ("violation", "clear"):
+                    continue
+                pair = min(a.ownship_id, a.obstacle_id or "")
+                with lock:
+                    hist = toggles.get(pair, [])
+                    want = a.kind == "violation"
+                    for k in range(len(hist) - 1, -1, -1):
+                        t_ns, close = hist[k]
+                        if close == want:
+                            if (pair, k) not in seen:
+                                seen.add((pair, k))
+                                latencies.append((s_.received_at_ns - t_ns) / 1e9)
+                            break
+
+        stop = threading.Event()
+        watcher = threading.Thread(target=watch, daemon=True)
+        watcher.start()
+        period = 1.0 / rate
+        start = time.monotonic()
+        tick = 0
+        sent = 0
+        encode_s = 0.0
+        while time.monotonic() - start < seconds:
+            t_ns = time.time_ns()
+            c0 = time.perf_counter()
+            for g, pub in enumerate(gateways):
+                # seq and send time spliced into a pre-encoded batch: the publisher's own cost stays small
+                payload = (
+                    templates[g]
+                    .replace(b"987654321", str(tick).encode())
+                    .replace(b"1111111111111111111", str(t_ns).encode())
+                )
+                pub.put(payload)
+                sent += sizes[g]
+            pstates = []
+            for q in range(probes):
+                close = ((tick // int(rate)) + q) % 2 == 1
+                x2 = px[q] + (5.0 if close else 500.0)
+                for j, x in ((2 * q, px[q]), (2 * q + 1, x2)):
+                    la, lo_, al = frame.to_geodetic(np.array([[x, 0.0, 100.0]]))
+                    pstates.append(
+                        VehicleState(f"p{j}", tick, t_ns, float(la[0]), float(lo_[0]), float(al[0]), 0, 0, 0)
+                    )
+                pair = f"p{2 * q}"
+                with lock:
+                    hist = toggles.setdefault(pair, [])
+                    if not hist or hist[-1][1] != close:
+                        hist.append((t_ns, close))
+            probe_pub.put(encode(StateBatch("probes", pstates), validate=False))
+            encode_s += time.perf_counter() - c0
+            tick += 1
+            delay = start + tick * period - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        elapsed = time.monotonic() - start
+        time.sleep(1.0)
+        stop.set()
+        watcher.join(timeout=2)
+        sub.close()
+    out.put(
+        {
+            "sent": sent,
+            "elapsed_s": elapsed,
+            "ticks": tick,
+            "publisher_busy_s": encode_s,
+            "latencies_s": latencies,
+            "alert_drops": sub.dropped,
+        }
+    )
+
+
+AIR_BENCH = "bench"
+FRAME = (47.0, 8.0, 400.0)
+
+
+def run_ingest(vehicles: int, batch: int, rate: float, seconds: float, probes: int) -> dict[str, Any]:
+    import multiprocessing as mp
+    import socket
+
+    from utm.monitor.registry_source import StaticRegistry
+    from utm.monitor.service import Monitor, ServiceConfig
+    from utm.transport import ZenohBus, build_config, open_session
+    from utm.wire.geodesy import EnuFrame
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    endpoint = f"tcp/127.0.0.1:{port}"
+    params = {"T_s": 1.0 / rate, "tau_dm": 0.5, "theta_m": 0.05, "b_o": 1.0, "v_bo": 0.5}
+    uavs = [f"v{k}" for k in range(vehicles)] + [f"p{k}" for k in range(2 * probes)]
+    snap = RegistrySnapshot(
+        tuple(VehicleParams(v, True, radius=1.0, l=5.0, v_m=10.0, b=1.0, v_b=0.5, **params) for v in uavs)
+    )
+    ctx = mp.get_context("spawn")
+    results = ctx.Queue()
+    with open_session(build_config(listen=[endpoint])) as session:
+        cfg = MonitorConfig(policy="recompute", min_dwell_s=0.0, airspace=Airspace(max_range_m=None))
+        scfg = ServiceConfig(AIR_BENCH, EnuFrame(*FRAME), period_s=0.1, state_file=None, link_record_s=1e9)
+        monitor = Monitor(MonitorEngine(cfg), ZenohBus(session), StaticRegistry(snap), scfg)
+        monitor.start()
+        proc = ctx.Process(target=_publisher, args=(endpoint, vehicles, batch, rate, seconds, probes, results))
+        proc.start()
+        res = results.get(timeout=seconds + 120)
+        proc.join(timeout=30)
+        monitor.stop()
+    lat = np.asarray(res.pop("latencies_s"))
+    hist = monitor.cycle_seconds
+    c = monitor.engine.counters
+    return {
+        "vehicles": vehicles,
+        "batch": batch,
+        "rate_hz": rate,
+        "seconds": seconds,
+        "probe_pairs": probes,
+        "published_states": res["sent"],
+        "published_states_per_s": res["sent"] / res["elapsed_s"],
+        "accepted_states": int(c["accepted"]),
+        "accepted_states_per_s": int(c["accepted"]) / res["elapsed_s"],
+        "rejections": {k: int(v) for k, v in c.items() if k not in ("accepted", "cycles", "alerts")},
+        "subscriber_dropped": sum(s.dropped for s in monitor._subs),
+        "cycles": int(c["cycles"]),
+        "cycle_mean_s": hist.total / max(hist.n, 1),
+        "publisher_busy_fraction": res["publisher_busy_s"] / res["elapsed_s"],
+        "latency_samples": int(lat.size),
+        "latency_p50_s": float(np.percentile(lat, 50)) if lat.size else None,
+        "latency_p99_s": float(np.percentile(lat, 99)) if lat.size else None,
+        "latency_max_s": float(lat.max()) if lat.size else None,
+        "load_average": list(os.getloadavg()),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--ingest", action="store_true", help="sustained ingestion over Zenoh instead")
+    parser.add_argument("--vehicles", type=int, default=10_000)
+    parser.add_argument("--batch", type=int, default=1000)
+    parser.add_argument("--rate", type=float, default=10.0)
+    parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--probes", type=int, default=20)
     parser.add_argument("--n", type=int, nargs="+", default=[1000, 3000, 10000, 100000])
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--density", type=float, default=25.0, help="vehicles per km^2")
     parser.add_argument("--baseline-max", type=int, default=10000)
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args()
+    if args.ingest:
+        row = run_ingest(args.vehicles, args.batch, args.rate, args.seconds, args.probes)
+        print(json.dumps(row, indent=2))
+        out = RESULTS.with_name("monitor_ingest.json") if args.out == RESULTS else args.out
+        out.write_text(
+            json.dumps({"benchmark": "sustained ingestion over Zenoh, publish -> alert", **row}, indent=2) + "\n"
+        )
+        print(f"wrote {out}")
+        return
     load_before = list(os.getloadavg())
     rows = []
     for n in args.n:

@@ -11,6 +11,7 @@ over every state of a cycle.
 from __future__ import annotations
 
 import logging
+import operator
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
@@ -97,21 +98,23 @@ def decode_samples(samples: Iterable[Received], frame: EnuFrame, *, max_bytes: i
     return DecodedBatch(_to_observations(states, recv, frame), rejections)
 
 
+_KINEMATICS = tuple(operator.attrgetter(f) for f in ("lat", "lon", "alt", "v_east", "v_north", "v_up"))
+_SEQ = operator.attrgetter("seq")
+_SEND = operator.attrgetter("send_time_ns")
+_ID = operator.attrgetter("vehicle_id")
+
+
 def _to_observations(states: list[VehicleState], recv: list[int], frame: EnuFrame) -> Observations:
     if not states:
         return Observations.empty()
     n = len(states)
-    cols = np.empty((n, 6))
-    seq = np.empty(n, dtype=np.int64)
-    send = np.empty(n, dtype=np.int64)
-    for k, st in enumerate(states):
-        cols[k] = (st.lat, st.lon, st.alt, st.v_east, st.v_north, st.v_up)
-        seq[k] = st.seq
-        send[k] = st.send_time_ns
+    cols = np.column_stack([np.fromiter(map(get, states), dtype=np.float64, count=n) for get in _KINEMATICS])
+    seq = np.fromiter(map(_SEQ, states), dtype=np.int64, count=n)
+    send = np.fromiter(map(_SEND, states), dtype=np.int64, count=n)
     pos = frame.to_enu(cols[:, 0], cols[:, 1], cols[:, 2])
     vel = frame.velocity_to_enu(cols[:, 0], cols[:, 1], cols[:, 3:6])
     return Observations(
-        vehicle_id=[st.vehicle_id for st in states],
+        vehicle_id=list(map(_ID, states)),
         seq=seq,
         send_ns=send,
         recv_ns=np.asarray(recv, dtype=np.int64),

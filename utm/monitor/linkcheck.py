@@ -18,10 +18,13 @@ leaving (or when the certificate stops being in force).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 
 from utm.monitor.alerts import AlertEvent, alert_id
 from utm.monitor.config import stale_after_array
@@ -49,14 +52,25 @@ class LinkReportRecord:
     measured_at_ns: int
 
 
-@dataclass(frozen=True)
+@dataclass
 class LinkCheck:
+    """Assumption alerts of one check; the per-broadcaster reports are built on first access (100,000 objects
+    cost more than the check itself, and most checks only need the alerts)."""
+
     alerts: list[AlertEvent]
-    reports: list[LinkReportRecord]
+    _build: Callable[[], list[LinkReportRecord]] = field(repr=False)
+    _reports: list[LinkReportRecord] | None = field(default=None, repr=False)
+
+    @property
+    def reports(self) -> list[LinkReportRecord]:
+        if self._reports is None:
+            self._reports = self._build()
+        return self._reports
 
 
-def _opt(x: float) -> float | None:
-    return float(x) if np.isfinite(x) else None
+def _nones(a: npt.NDArray[np.float64]) -> list[float | None]:
+    """Floats, with NaN and infinities as ``None``."""
+    return [x if math.isfinite(x) else None for x in a.tolist()]
 
 
 class LinkChecker:
@@ -71,7 +85,6 @@ class LinkChecker:
         cfg, tracks, params, links = eng.config, eng.tracks, eng.params, eng.links
         n = len(tracks)
         rows = np.flatnonzero(tracks.has_state[:n] & (links.count[:n] > 0))
-        stats = links.stats(rows)
         declared = params.complete[rows]
         v = params.values
         stale_after = np.where(
@@ -83,23 +96,40 @@ class LinkChecker:
         )
         silent = (now_ns - tracks.recv_ns[rows]) * 1e-9
         stale = silent > stale_after
-        reports = [
-            LinkReportRecord(
-                vehicle_id=tracks.ids[int(r)],
-                window_s=float(np.nan_to_num(stats.window_s[k])),
-                samples=int(stats.samples[k]),
-                interval_mean_s=_opt(stats.interval_mean_s[k]),
-                loss_rate=_opt(stats.loss_rate[k]),
-                delay_p50_s=_opt(stats.delay_p50_s[k]),
-                delay_p99_s=_opt(stats.delay_p99_s[k]),
-                delay_max_s=_opt(stats.delay_max_s[k]),
-                stale=bool(stale[k]),
-                last_seq=int(stats.last_seq[k]),
-                measured_at_ns=now_ns,
-            )
-            for k, r in enumerate(rows.tolist())
-        ]
-        return LinkCheck(alerts=self._certificate_alerts(now_ns), reports=reports)
+        ids = tracks.ids
+
+        def build() -> list[LinkReportRecord]:
+            stats = links.stats(rows)
+            cols = [
+                _nones(a)
+                for a in (
+                    stats.interval_mean_s,
+                    stats.loss_rate,
+                    stats.delay_p50_s,
+                    stats.delay_p99_s,
+                    stats.delay_max_s,
+                )
+            ]
+            window = np.nan_to_num(stats.window_s).tolist()
+            samples, last_seq, stale_l = stats.samples.tolist(), stats.last_seq.tolist(), stale.tolist()
+            return [
+                LinkReportRecord(
+                    vehicle_id=ids[r],
+                    window_s=window[k],
+                    samples=samples[k],
+                    interval_mean_s=cols[0][k],
+                    loss_rate=cols[1][k],
+                    delay_p50_s=cols[2][k],
+                    delay_p99_s=cols[3][k],
+                    delay_max_s=cols[4][k],
+                    stale=stale_l[k],
+                    last_seq=last_seq[k],
+                    measured_at_ns=now_ns,
+                )
+                for k, r in enumerate(rows.tolist())
+            ]
+
+        return LinkCheck(alerts=self._certificate_alerts(now_ns), _build=build)
 
     def _certificate_alerts(self, now_ns: int) -> list[AlertEvent]:
         eng = self.engine

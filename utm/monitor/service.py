@@ -24,7 +24,7 @@ import logging
 import os
 import threading
 import time
-from collections import Counter, deque
+from collections import Counter, OrderedDict, deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -64,6 +64,10 @@ class ServiceConfig:
     source: str = "monitor"
     state_file: Path | None = None
     restart_grace_s: float = 10.0
+    max_publishers: int = 4096
+    """Declared Zenoh publishers kept (alert and link keys); the least recently used beyond are closed."""
+    links_per_publish: int = 250
+    """Link reports put on Zenoh per ``link_publish_s`` round (round robin over broadcasters)."""
 
 
 class Monitor:
@@ -91,7 +95,8 @@ class Monitor:
         self._next_index = 0
         self._history_lock = threading.Lock()
         self._subs: list[Subscription] = []
-        self._publishers: dict[str, PayloadPublisher] = {}
+        self._publishers: OrderedDict[str, PayloadPublisher] = OrderedDict()
+        self._link_cursor = 0
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._due = {"reload": 0, "check": 0, "publish": 0, "record": 0}
@@ -123,12 +128,12 @@ class Monitor:
         """Stop the worker, undeclare subscriptions and publishers."""
         self._stop.set()
         if self._thread is not None:
-            self._thread.join(timeout=10)
+            self._thread.join(timeout=60)
             self._thread = None
         for sub in self._subs:
             sub.close()
         self._subs = []
-        for pub in self._publishers.values():
+        for pub in list(self._publishers.values()):
             pub.close()
         self._publishers.clear()
 
@@ -215,10 +220,16 @@ class Monitor:
         self.counters["registry_loads"] += 1
 
     def _publisher(self, key: str) -> PayloadPublisher:
+        """A declared publisher per key, least recently used ones closed beyond ``max_publishers``."""
         pub = self._publishers.get(key)
         if pub is None:
             pub = self.bus.publisher(key, Delivery.MONITORED)
             self._publishers[key] = pub
+            while len(self._publishers) > self.config.max_publishers:
+                _, old = self._publishers.popitem(last=False)
+                old.close()
+        else:
+            self._publishers.move_to_end(key)
         return pub
 
     def _publish_alerts(self, alerts: list[Alert]) -> None:
@@ -235,10 +246,17 @@ class Monitor:
         self.alerts.publish(alerts)
 
     def _publish_links(self, reports: list[LinkReport]) -> None:
-        air = self.config.airspace
-        for r in reports:
-            self._publisher(keys.link_key(air, r.vehicle_id)).put(encode(r, validate=False))
+        """Link reports go to the feeds in full; on Zenoh at most ``links_per_publish`` per round, round robin."""
         self.link_reports.publish(reports)
+        if not reports:
+            return
+        air = self.config.airspace
+        cap = min(len(reports), self.config.links_per_publish)
+        start = self._link_cursor % len(reports)
+        chosen = (reports[start:] + reports[:start])[:cap]
+        self._link_cursor = start + cap
+        for r in chosen:
+            self._publisher(keys.link_key(air, r.vehicle_id)).put(encode(r, validate=False))
 
     def _forward_rejections(self) -> None:
         rej = self.engine.drain_rejections()
