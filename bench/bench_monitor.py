@@ -328,6 +328,9 @@ def run_ingest(vehicles: int, batch: int, rate: float, seconds: float, probes: i
         "subscriber_dropped": sum(s.dropped for s in monitor._subs),
         "cycles": int(c["cycles"]),
         "cycle_mean_s": hist.total / max(hist.n, 1),
+        "cycle_histogram_s": {
+            f"le_{b:g}": int(x) for b, x in zip((*hist.bounds, float("inf")), hist.counts, strict=True)
+        },
         "publisher_busy_fraction": res["publisher_busy_s"] / res["elapsed_s"],
         "latency_samples": int(lat.size),
         "latency_p50_s": float(np.percentile(lat, 50)) if lat.size else None,

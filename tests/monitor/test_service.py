@@ -88,6 +88,7 @@ def test_bad_payloads_are_counted_and_a_batch_is_salvaged(tmp_path: Path) -> Non
     clock = Clock()
     bus = InMemoryBus(clock_ns=clock)
     mon = make(bus, StaticRegistry(RegistrySnapshot((uav("uav-1"),))), clock, tmp_path)
+    refused = mon.rejections.attach("recorder")
     mon.start(thread=False)
     st = bus.publisher(keys.state_key(AIR, "uav-1"))
     st.put(b"{not json")
@@ -103,6 +104,8 @@ def test_bad_payloads_are_counted_and_a_batch_is_salvaged(tmp_path: Path) -> Non
     assert c["malformed"] == 1 and c["schema"] == 2 and c["key_mismatch"] == 1 and c["accepted"] == 2
     text = mon.metrics_text()
     assert 'utm_monitor_rejections_total{kind="malformed"} 1' in text
+    first = refused.drain()[0]  # what the audit recorder gets: where, why, how big
+    assert (first.reason_kind, first.key, first.payload_size) == ("malformed", keys.state_key(AIR, "uav-1"), 9)
     assert 'utm_monitor_rejections_total{kind="unknown_vehicle"} 1' in text
     mon.stop()
 

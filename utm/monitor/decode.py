@@ -68,14 +68,22 @@ def decode_samples(samples: Iterable[Received], frame: EnuFrame, *, max_bytes: i
         try:
             parsed = keys.parse_key(s.key)
         except InvalidKeyError as exc:
-            rejections.append(Rejection(SCHEMA, "", -1, s.received_at_ns, f"{s.key}: {exc}"))
+            rejections.append(Rejection(SCHEMA, "", -1, s.received_at_ns, str(exc), s.key, len(s.payload)))
             continue
         try:
             if parsed.kind == "state":
                 state = decode_state(s.payload, max_bytes=max_bytes)
                 if state.vehicle_id != parsed.ids[0]:
                     rejections.append(
-                        Rejection("key_mismatch", state.vehicle_id, state.seq, s.received_at_ns, f"on key {s.key}")
+                        Rejection(
+                            "key_mismatch",
+                            state.vehicle_id,
+                            state.seq,
+                            s.received_at_ns,
+                            f"state of {state.vehicle_id} on key {s.key}",
+                            s.key,
+                            len(s.payload),
+                        )
                     )
                     continue
                 states.append(state)
@@ -90,11 +98,15 @@ def decode_samples(samples: Iterable[Received], frame: EnuFrame, *, max_bytes: i
                     if not batch and not bad:
                         raise
                     for kind in bad:
-                        rejections.append(Rejection(kind, "", -1, s.received_at_ns, f"state in batch {s.key}"))
+                        rejections.append(
+                            Rejection(kind, "", -1, s.received_at_ns, "one state of a batch", s.key, len(s.payload))
+                        )
                 states.extend(batch)
                 recv.extend([s.received_at_ns] * len(batch))
         except WireDecodeError as exc:
-            rejections.append(Rejection(exc.reason_kind, "", -1, s.received_at_ns, f"{s.key}: {exc}"[:300]))
+            rejections.append(
+                Rejection(exc.reason_kind, "", -1, s.received_at_ns, str(exc)[:500], s.key, len(s.payload))
+            )
     return DecodedBatch(_to_observations(states, recv, frame), rejections)
 
 

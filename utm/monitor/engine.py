@@ -107,11 +107,18 @@ class MonitorEngine:
         self._certs_dirty = True
 
     def count_rejection(
-        self, kind: str, vehicle_id: str = "", seq: int = -1, recv_ns: int = 0, detail: str = ""
+        self,
+        kind: str,
+        vehicle_id: str = "",
+        seq: int = -1,
+        recv_ns: int = 0,
+        detail: str = "",
+        key: str = "",
+        payload_size: int = 0,
     ) -> None:
         """Count a packet rejected before it became an observation (the wire decoder's reasons)."""
         self.counters[kind] += 1
-        self.rejections.append(Rejection(kind, vehicle_id, seq, recv_ns, detail))
+        self.rejections.append(Rejection(kind, vehicle_id, seq, recv_ns, detail, key, payload_size))
 
     def ingest(self, obs: Observations) -> AcceptResult:
         """Validate ``obs`` and apply the accepted states to the tracks and link statistics."""

@@ -107,6 +107,8 @@ class Rejection:
     seq: int
     recv_ns: int
     detail: str = ""
+    key: str = ""
+    payload_size: int = 0
 
 
 @dataclass

@@ -168,7 +168,7 @@ class Monitor:
             self.samples.publish(received)
         decoded = decode_samples(received, cfg.frame, max_bytes=cfg.max_payload_bytes)
         for r in decoded.rejections:
-            eng.count_rejection(r.kind, r.vehicle_id, r.seq, r.recv_ns, r.detail)
+            eng.count_rejection(r.kind, r.vehicle_id, r.seq, r.recv_ns, r.detail, r.key, r.payload_size)
         eng.ingest(decoded.observations)
         now = self.clock_ns()
         if now >= self._due["reload"]:
@@ -265,11 +265,11 @@ class Monitor:
         air = self.config.airspace
         wire = [
             Rejection(
-                key=keys.state_key(air, r.vehicle_id) if r.vehicle_id else "",
+                key=r.key or (keys.state_key(air, r.vehicle_id) if r.vehicle_id else ""),
                 reason_kind=r.kind,
-                detail=(r.detail or f"seq {r.seq}")[:4096],
+                detail=(r.detail or f"{r.vehicle_id} seq {r.seq}")[:4096],
                 received_at_ns=max(0, r.recv_ns),
-                payload_size=0,
+                payload_size=r.payload_size,
             )
             for r in rej
         ]
