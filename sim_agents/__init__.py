@@ -5,8 +5,9 @@ Pure simulation, no I/O: the VTOL model integrated exactly
 (:mod:`~sim_agents.controller`), navigation noise (:mod:`~sim_agents.noise`),
 the broadcast link (:mod:`~sim_agents.link`), scenarios as data
 (:mod:`~sim_agents.scenario`) and the deterministic engine
-(:mod:`~sim_agents.engine`).  :mod:`sim_agents.runner` publishes a run on
-Zenoh and is the only module here that does I/O.
+(:mod:`~sim_agents.engine`).  :mod:`sim_agents.runner` (Zenoh publishing)
+and :mod:`sim_agents.registration` (registry and REST API) are the only
+modules here that do I/O; an import-linter contract keeps the rest pure.
 """
 
 from sim_agents.controller import ControllerGains, command

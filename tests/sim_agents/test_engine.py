@@ -149,7 +149,11 @@ def test_three_obstacles_case_b():
 
 @pytest.mark.slow
 def test_cooperative_keeps_e_o_without_condition_iii_and_everyone_arrives():
-    """Remark 6, measured: v_m = v_o,3 violates (iii), yet ||e_o|| >= r_s + r_o for every avoided pair."""
+    """Remark 6, measured on the shipped seed: v_m = v_o,3 violates (iii), yet ||e_o|| >= r_s + r_o.
+
+    Not a guarantee: seed 2 dips 0.59 m below r_s + r_o at 11.25 s (docs/scenarios.md); the
+    assertions on e_o are a regression check of the shipped scenario, not of the paper's claim.
+    """
     spec = load_scenario("paper_cooperative")
     r = Engine(spec).run()
     assert np.nanmin(r.margin_e_o(np.flatnonzero(r.pairs.avoided))) >= 0
