@@ -15,7 +15,7 @@ const state = {
   selectedRow: null, pair: null, vehicle: null,
   indexOfRow(row) { return this.rowIndex.get(row) ?? -1; },
 };
-window.utmPage = state; // for the end-to-end test and the curious
+window.utmPage = state; // for the end-to-end test and the curious (state.selectVehicle, state.selectPair below)
 
 const api = makeApi(() => sessionStorage.getItem(KEY) || "");
 const view = new PlanView($("map"));
@@ -36,7 +36,7 @@ $("login-form").addEventListener("submit", () => {
   connect();
 });
 $("logout").addEventListener("click", () => { sessionStorage.removeItem(KEY); stream?.close(); setConn("idle", "signed out"); askKey(); });
-$("fit").addEventListener("click", () => view.fit(state.frame));
+$("fit").addEventListener("click", () => { view.follow = true; view.fit(state.frame); });
 $("source-select").addEventListener("change", () => connect());
 $("speed-select").addEventListener("change", () => stream?.send({ type: "speed", x: Number($("speed-select").value) }));
 
@@ -193,5 +193,8 @@ function frame(now) {
   }
   requestAnimationFrame(frame);
 }
+state.selectVehicle = selectVehicle;
+state.selectPair = selectPair;
+state.seriesPoints = () => series.t.length;
 requestAnimationFrame(frame);
 connect();

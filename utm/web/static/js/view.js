@@ -13,6 +13,7 @@ export class PlanView {
     this.ctx = canvas.getContext("2d");
     this.cx = 0; this.cy = 0; this.scale = 4; // metres at the centre, pixels per metre
     this.fitted = false;
+    this.follow = true; // keep every vehicle in view until the user pans or zooms
     this.dirty = true;
     this.colors = {};
     this.#bind();
@@ -24,6 +25,7 @@ export class PlanView {
     let drag = null;
     c.addEventListener("pointerdown", (e) => {
       drag = { x: e.clientX, y: e.clientY, cx: this.cx, cy: this.cy, moved: false };
+      this.follow = false;
       c.setPointerCapture(e.pointerId);
     });
     c.addEventListener("pointermove", (e) => {
@@ -41,6 +43,7 @@ export class PlanView {
     });
     c.addEventListener("wheel", (e) => {
       e.preventDefault();
+      this.follow = false;
       const before = this.toWorld(e.offsetX, e.offsetY);
       this.scale = Math.min(2000, Math.max(1e-4, this.scale * Math.exp(-e.deltaY * 0.0015)));
       const after = this.toWorld(e.offsetX, e.offsetY);
@@ -70,6 +73,16 @@ export class PlanView {
     this.dirty = true;
   }
 
+  #outOfView(f) {
+    const m = 20; // px
+    for (let i = 0; i < f.n; i++) {
+      const p = this.toScreen(f.pos[3 * i], f.pos[3 * i + 1]);
+      const r = Math.max(f.radius[i] || 0, f.rs[i] || 0) * this.scale;
+      if (p.x - r < m || p.y - r < m || p.x + r > this.width - m || p.y + r > this.height - m) return true;
+    }
+    return false;
+  }
+
   /** Nearest vehicle index in `frame` to world point p within 12 px, or -1. */
   pick(frame, p) {
     let best = -1, bestD = (12 / this.scale) ** 2;
@@ -96,7 +109,7 @@ export class PlanView {
     this.#grid(col);
     const f = s.frame;
     if (f) {
-      if (!this.fitted) this.fit(f);
+      if (!this.fitted || (this.follow && this.#outOfView(f))) this.fit(f);
       this.#conflicts(s, col);
       this.#vehicles(s, col);
     }
@@ -127,7 +140,7 @@ export class PlanView {
     ctx.fillStyle = col.text; ctx.textAlign = "center";
     ctx.fillText(metres >= 1000 ? `${metres / 1000} km` : `${metres} m`, x + px / 2, y - 7);
     ctx.textAlign = "start";
-    ctx.fillStyle = col.muted; ctx.fillText("N ↑", this.width - 34, 20);
+    ctx.fillStyle = col.muted; ctx.fillText("N ↑", this.width - 34, 40);
   }
 
   #conflicts(s, col) {
