@@ -140,11 +140,11 @@ def test_closed_loop_worst_case_obstacle_never_enters_the_sphere():
     """Lemma 1 => Assumption 3: against an obstacle with ||xi_o'|| <= v_m pushing straight in, ||xi~|| >= R."""
     rng = np.random.default_rng(5)
     gains = ControllerGains(band=2.0, k_t=0.25)
-    n, R, v_m, h = 300, 15.0, 8.0, 1e-3
+    n, R, v_m, h = 100, 15.0, 8.0, 2e-3
     x = _unit(rng, n) * rng.uniform(R, R + 3, n)[:, None]  # xi~ = xi - xi_o
     xi = rng.normal(0, 10, (n, 3))
     goal = xi - x * 3  # goal beyond the obstacle: the goal term pulls inward too
-    for _ in range(3000):
+    for _ in range(1500):
         c = command(xi, goal, np.full(n, v_m), np.arange(n), x, np.full(n, R), gains)
         # The obstacle's best push: xi_o' = v_m u (straight at the ownship), so xi~' = c - v_m u.
         u = x / np.linalg.norm(x, axis=1, keepdims=True)

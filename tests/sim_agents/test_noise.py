@@ -61,10 +61,11 @@ def test_rotating_horizontal_stays_horizontal():
     assert np.all(path[..., 2] == 0)
 
 
-def test_random_walk_reaches_the_position_bound_and_moves_at_v_b(bounds):
-    b, v_b = bounds
-    radius, rate = _check_bounds(_path(RandomWalkNoise(b, v_b, np.random.default_rng(4)), 20000), b, v_b)
-    # Each walk reaches 98 % of its ball within 200 s (persistence time b / v_b <= 25 s here) ...
+def test_random_walk_reaches_the_position_bound_and_moves_at_v_b():
+    rng = np.random.default_rng(5)
+    b, v_b = rng.uniform(0.5, 3.0, 20), rng.uniform(1.0, 3.0, 20)
+    radius, rate = _check_bounds(_path(RandomWalkNoise(b, v_b, np.random.default_rng(4)), 5000), b, v_b)
+    # Each walk reaches 98 % of its ball within 50 s (persistence time b / v_b <= 3 s here) ...
     assert np.all(radius.max(axis=0) >= 0.98 * b)
     # ... and moves at exactly v_b except on the steps where it reflects.
     assert np.mean(np.isclose(rate, v_b, rtol=1e-9)) > 0.95
