@@ -5,9 +5,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from sim_agents import Engine
 from utm.core import RadiusInputs, certify, filtered_rate_bound
 from utm.errors import DomainError
 from utm.paper.batch import STRAIGHT, EncounterSet, fly
+from utm.paper.crosscheck import encounter_scenario
 from utm.paper.encounters import sample_encounters
 from utm.paper.montecarlo import smallest_safe_fraction
 
@@ -106,3 +108,21 @@ def test_smallest_safe_fraction() -> None:
     out = smallest_safe_fraction(collided, fractions)
     np.testing.assert_array_equal(out[[0, 1, 3]], [0.5, 1.0, 0.0])
     assert np.isnan(out[2])
+
+
+def test_batch_flyer_matches_sim_agents_engine() -> None:
+    """Without noise and loss (nothing random), the batched flyer is sim_agents' engine, to the last bit."""
+    enc = sample_encounters("certified", 30, 3, duration=15.0)
+    zero = np.zeros_like(enc.b)
+    enc = replace(enc, theta=zero, b=zero, v_b=zero, noise=np.ones_like(enc.noise))
+    idx = np.flatnonzero(enc.behaviour == STRAIGHT)[:3]
+    R = enc.R.copy()
+    expected = {}
+    for m in idx:
+        res = Engine(encounter_scenario(enc, int(m))).run()
+        p = res.pair("own", "obs")
+        R[m, 0] = res.pairs.r_s_plus_r_o[p]  # the engine certifies the noiseless inputs itself
+        expected[m] = (res.margin_true([p]).min(), np.nanmin(res.margin_e_o([p])))
+    out = fly(replace(enc, R=R))
+    for m in idx:
+        assert (out.min_true[m], out.min_e[m]) == expected[m]

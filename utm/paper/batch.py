@@ -113,6 +113,24 @@ class EncounterSet:
         """Broadcast interval of each vehicle (s), ``(M, 2)``."""
         return np.asarray(self.period * self.h, dtype=np.float64)
 
+    def refined(self, factor: int) -> EncounterSet:
+        """The same encounters on a step ``h / factor``: schedules, delays and phases in steps scale by ``factor``.
+
+        Flying the *whole* set refined keeps the loss realisation (one draw per
+        packet, same packets in the same order) and the rotating and adversarial
+        noise (deterministic given their start); a random walk draws per step
+        and so changes.
+        """
+        if factor < 1:
+            raise DomainError("factor", f"must be an integer >= 1, got {factor!r}")
+        return replace(
+            self,
+            period=self.period * factor,
+            phase=self.phase * factor,
+            delay=self.delay * factor,
+            h=self.h / factor,
+        )
+
     def with_radius_scale(self, fraction: float) -> EncounterSet:
         """The same encounters flown with ``r_s`` scaled by ``fraction`` (both directions)."""
         r_o = self.radius[:, ::-1]  # obstacle radius of each directed pair

@@ -138,6 +138,23 @@ def write_montecarlo(res: StudyResult, out: Path, command: str) -> list[Path]:
     return paths
 
 
+def _step_sentence(res: StudyResult) -> str:
+    sc = res.step_check
+    if not sc.get("collisions"):
+        return ""
+    return (
+        f"Flown again with the step halved (h = {sc['h_fine_s']:g} s; same packets and losses, the deterministic "
+        f"noise generators unchanged, random walks redrawn), {sc['persist_at_fine_step']} of the {sc['collisions']} "
+        f"collisions persist ({sc['persist_excluding_random_walk']} of the {sc['excluding_random_walk']} without "
+        "random-walk noise): they are not an integration artefact."
+        if sc["persist_excluding_random_walk"] == sc["excluding_random_walk"]
+        else f"Flown again with the step halved (h = {sc['h_fine_s']:g} s), {sc['persist_at_fine_step']} of the "
+        f"{sc['collisions']} collisions persist ({sc['persist_excluding_random_walk']} of the "
+        f"{sc['excluding_random_walk']} with deterministic noise): the others depend on the step and are "
+        "flagged for investigation."
+    )
+
+
 def _markdown(res: StudyResult, path: Path, command: str, n_col: int, n_col_over: int) -> Path:
     c1, cl = res.arm("certified"), res.arm("certified_lossless")
     lines = [
@@ -216,6 +233,7 @@ def _markdown(res: StudyResult, path: Path, command: str, n_col: int, n_col_over
             else f"Without loss there are still {cl.collisions.k} collisions: these are NOT explained by loss "
             "streaks and need their own investigation."
         ),
+        _step_sentence(res),
         "A worst-case radius needs a bound on the streak, e.g. the monitor's measured longest gap `n_max`:",
         "`r_e = v_o (tau_dm + n_max T_s) + b + b_o`.",
         "",

@@ -86,6 +86,7 @@ class StudyResult:
     breakdown: list[dict[str, Any]] = field(default_factory=list)
     conservatism: dict[str, dict[str, Any]] = field(default_factory=dict)
     per_encounter: dict[str, dict[str, FloatArray]] = field(default_factory=dict)
+    step_check: dict[str, Any] = field(default_factory=dict)
 
     def arm(self, name: str, fraction: float = 1.0) -> ArmResult:
         """The result of arm ``name`` at radius fraction ``fraction``."""
@@ -105,6 +106,7 @@ class StudyResult:
             "arms": [a.as_dict() for a in self.arms],
             "certified_breakdown": self.breakdown,
             "conservatism": self.conservatism,
+            "step_check": self.step_check,
         }
 
 
@@ -194,6 +196,27 @@ def _breakdown(enc: EncounterSet, out: BatchOutcome) -> list[dict[str, Any]]:
     return rows
 
 
+def _step_check(enc: EncounterSet, out: BatchOutcome, say: Callable[[str], None]) -> dict[str, Any]:
+    """Re-fly the certified arm's collisions with the step halved: are they integration artefacts?"""
+    hit = np.flatnonzero(_premise(enc, out) & (out.min_true < 0))
+    if hit.size == 0:
+        return {"collisions": 0}
+    fine = fly(enc.refined(2))  # the whole set, so every random stream is consumed as before
+    random_walk = np.array([NOISE_CHOICES[c][0] == "random_walk" for c in enc.noise[hit]])
+    kept = fine.min_true[hit] < 0
+    say(f"step check: {int(kept.sum())}/{hit.size} collisions persist at h = {enc.h / 2:g} s")
+    return {
+        "collisions": int(hit.size),
+        "h_fine_s": enc.h / 2,
+        "persist_at_fine_step": int(kept.sum()),
+        "persist_excluding_random_walk": int(kept[~random_walk].sum()),
+        "excluding_random_walk": int((~random_walk).sum()),
+        "min_true_coarse_m": [float(x) for x in out.min_true[hit]],
+        "min_true_fine_m": [float(x) for x in fine.min_true[hit]],
+        "collisions_at_fine_step": int((_premise(enc, fine) & (fine.min_true < 0)).sum()),
+    }
+
+
 def run_study(
     encounters: int,
     seed: int,
@@ -236,6 +259,7 @@ def run_study(
                 }
                 if arm == "certified":
                     result.breakdown = _breakdown(enc, out)
+                    result.step_check = _step_check(enc, out, say)
         ok = result.per_encounter[arm]["premise"].astype(bool)
         sf = smallest_safe_fraction(np.array(collided), fractions)
         sf = np.where(ok, sf, np.nan)

@@ -145,14 +145,20 @@ def _assumption(rep: Reproduction) -> list[str]:
     lines += [
         "",
         "- **Normality "
-        + ("does not reproduce.**" if not normal else "reproduces for " + ", ".join(c.name for c in normal) + ".**")
-        + " The Kolmogorov-Smirnov test against a normal with the fitted mean and standard deviation rejects "
-        "for every input where the p-value is below 0.05. The plain `scipy.stats.kstest` p-value is not valid when "
-        "the parameters are fitted from the same data (it is too large, i.e. too lenient); the Lilliefors p-value "
-        "(`scipy.stats.goodness_of_fit`, parameters refitted on each of 999 Monte Carlo samples; 0.001 is its floor) "
-        "is the honest one. For the paper's input the error is lattice-valued: with constant velocity the held "
-        "value lags by a whole number of packets, so `eps_o` takes a handful of values `v_o T_s (n - theta/(1-theta))` "
-        "(`distinct values` above) with most mass on one of them — no continuous distribution fits it.",
+        + (
+            "does not reproduce.** The Kolmogorov-Smirnov test against a normal with fitted mean and standard "
+            "deviation rejects it for every input"
+            if not normal
+            else "reproduces for " + ", ".join(c.name for c in normal) + ".** The Kolmogorov-Smirnov test accepts it"
+            " there and rejects it elsewhere"
+        )
+        + " (Lilliefors p-values in the table). The plain `scipy.stats.kstest` p-value is not valid when the "
+        "parameters are fitted from the same data (it is too large, i.e. too lenient); the Lilliefors p-value "
+        "(`scipy.stats.goodness_of_fit`, parameters refitted on each of 999 Monte Carlo samples, so 0.001 is its "
+        "floor) is the honest one. For the paper's input the error is lattice-valued: with constant velocity the "
+        "held value lags by a whole number of packets, so `eps_o` takes a handful of values "
+        "`v_o T_s (n - theta/(1-theta))` (`distinct values` above) with most mass on one of them — no continuous "
+        "distribution fits it; with the manoeuvring input it is not lattice-valued but still far from normal.",
         "- **Position bound "
         + ("holds" if bound else "fails")
         + "**: `max ||eps_o|| <= b_o = 1 m`. But the loss term of `r_e`, `theta T_s/(1-theta) v_o`, is the *mean* "
