@@ -306,9 +306,11 @@ def run_ingest(vehicles: int, batch: int, rate: float, seconds: float, probes: i
         scfg = ServiceConfig(AIR_BENCH, EnuFrame(*FRAME), period_s=0.1, state_file=None, link_record_s=1e9)
         monitor = Monitor(MonitorEngine(cfg), ZenohBus(session), StaticRegistry(snap), scfg)
         monitor.start()
+        cpu0, wall0 = time.process_time(), time.monotonic()
         proc = ctx.Process(target=_publisher, args=(endpoint, vehicles, batch, rate, seconds, probes, results))
         proc.start()
         res = results.get(timeout=seconds + 120)
+        monitor_cpu = (time.process_time() - cpu0) / (time.monotonic() - wall0)
         proc.join(timeout=30)
         monitor.stop()
     lat = np.asarray(res.pop("latencies_s"))
@@ -332,6 +334,7 @@ def run_ingest(vehicles: int, batch: int, rate: float, seconds: float, probes: i
             f"le_{b:g}": int(x) for b, x in zip((*hist.bounds, float("inf")), hist.counts, strict=True)
         },
         "publisher_busy_fraction": res["publisher_busy_s"] / res["elapsed_s"],
+        "monitor_process_cpu_cores": monitor_cpu,
         "latency_samples": int(lat.size),
         "latency_p50_s": float(np.percentile(lat, 50)) if lat.size else None,
         "latency_p99_s": float(np.percentile(lat, 99)) if lat.size else None,

@@ -216,8 +216,10 @@ class Monitor:
             self.counters["registry_errors"] += 1
             logger.exception("reloading the registry failed; keeping the previous snapshot")
             return
-        self.engine.load_snapshot(snap)
         self.counters["registry_loads"] += 1
+        if snap == self.engine.snapshot:
+            return  # unchanged: keep the compiled tables
+        self.engine.load_snapshot(snap)
 
     def _publisher(self, key: str) -> PayloadPublisher:
         """A declared publisher per key, least recently used ones closed beyond ``max_publishers``."""

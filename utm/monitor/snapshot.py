@@ -140,14 +140,16 @@ class ParamTable:
 
     def fill(self, rows: list[int], tracks: TrackTable) -> None:
         """(Re)fill ``rows`` (e.g. newly created tracks) from the loaded snapshot."""
-        for row in rows:
-            params = self._by_id.get(tracks.ids[row])
-            self.registered[row] = params is not None
-            self.is_uav[row] = bool(params and params.is_uav)
-            self.complete[row] = bool(params and params.complete)
-            for name in _PARAMS:
-                value = getattr(params, name) if params is not None else None
-                self.values[name][row] = value if _finite(value) else _FILL.get(name, 0.0)
+        if not rows:
+            return
+        idx = np.asarray(rows, dtype=np.intp)
+        found = [self._by_id.get(tracks.ids[row]) for row in rows]
+        self.registered[idx] = [p is not None for p in found]
+        self.is_uav[idx] = [bool(p and p.is_uav) for p in found]
+        self.complete[idx] = [bool(p and p.complete) for p in found]
+        for name in _PARAMS:
+            col = np.array([getattr(p, name) if p is not None else None for p in found], dtype=np.float64)
+            self.values[name][idx] = np.where(np.isfinite(col), col, _FILL.get(name, 0.0))
 
     def fleet(self, n: int) -> Fleet:
         """The first ``n`` rows as a :class:`utm.core.Fleet` (for :func:`utm.core.certify_pairs`)."""
