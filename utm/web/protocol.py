@@ -149,7 +149,7 @@ def status_message(picture: TrackPicture, viewer: Viewer, watch: PairValue | Non
             _num(cf.radius[k]),
             _num(cf.r_s[k]),
             cf.cert_ids[k],
-            cf.since_ns[k] / 1e9,
+            int(cf.since_ns[k]) / 1e9,
         ]
         for k in range(len(cf.kind))
         if viewer.sees_pair(ids[int(cf.own[k])], ids[int(cf.obs[k])])
