@@ -53,13 +53,16 @@ def montecarlo(
     encounters: Annotated[int, typer.Option("--encounters", "-n", min=1, help="Encounters per arm.")] = 2000,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of every random draw.")] = 2022,
     out: Annotated[Path, typer.Option("--out", help="Docs folder: montecarlo.md, img/, results/.")] = Path("docs"),
+    duration: Annotated[float, typer.Option("--duration", min=1.0, help="Simulated seconds per encounter.")] = 45.0,
 ) -> None:
     """Monte Carlo safety study of Theorem 2's radius (writes docs/montecarlo.md, figures and tables)."""
     from utm.paper.mc_report import write_montecarlo
     from utm.paper.montecarlo import run_study
 
-    result = run_study(encounters, seed, progress=typer.echo)
+    result = run_study(encounters, seed, duration=duration, progress=typer.echo)
     command = f"utm paper montecarlo --encounters {encounters} --seed {seed} --out {out}"
+    if duration != 45.0:
+        command += f" --duration {duration:g}"
     for path in write_montecarlo(result, out, command):
         typer.echo(f"wrote {path}")
     c = result.arm("certified")
