@@ -35,13 +35,13 @@ import msgspec
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_monitor import T0, batch, fleet  # noqa: E402  (the same fleet as the monitor's benchmark)
+from bench_monitor import T0, batch, fleet
 
-from utm.api.auth import Principal  # noqa: E402
-from utm.monitor import Airspace, MonitorConfig, MonitorEngine  # noqa: E402
-from utm.monitor.picture import take_picture  # noqa: E402
-from utm.web.access import Viewer  # noqa: E402
-from utm.web.protocol import FrameEncoder, status_message  # noqa: E402
+from utm.api.auth import Principal
+from utm.monitor import Airspace, MonitorConfig, MonitorEngine
+from utm.monitor.picture import take_picture
+from utm.web.access import Viewer
+from utm.web.protocol import FrameEncoder, status_message
 
 RESULTS = Path(__file__).parent / "results" / "web.json"
 S = 1_000_000_000

@@ -53,10 +53,12 @@ def test_replay_streams_tracks_conflicts_and_the_recorded_alerts(
 ) -> None:
     path, live_alerts = recording
     shutil.copy(path, tmp_path / path.name)
-    with started(tmp_path, with_monitor=False) as page:
-        with page.client.websocket_connect(f"/v1/replay?recording={path.name}&speed=20") as ws:
-            ws.send_json({"type": "auth", "key": page.secrets["auditor"]})
-            got = receive_until(ws, _closed, max_messages=2000)
+    with (
+        started(tmp_path, with_monitor=False) as page,
+        page.client.websocket_connect(f"/v1/replay?recording={path.name}&speed=20") as ws,
+    ):
+        ws.send_json({"type": "auth", "key": page.secrets["auditor"]})
+        got = receive_until(ws, _closed, max_messages=2000)
     hello = got[0]
     assert hello["type"] == "hello" and hello["source"]["kind"] == "replay" and hello["source"]["exact_cycles"]
     assert sorted(of_type(got, "ids")[0]["ids"]) == ["obstacle", "uav"]
@@ -87,10 +89,10 @@ def test_replay_refusals(
     path, _ = recording
     shutil.copy(path, tmp_path / path.name)
     shutil.copy(path, tmp_path.parent / "outside.mcap")
-    with started(tmp_path, with_monitor=False) as page:
-        with page.client.websocket_connect(f"/v1/replay?recording={name.replace('REC', path.name)}") as ws:
-            ws.send_json({"type": "auth", "key": page.secrets[role] if role else "utm_wrong"})
-            got = receive_until(ws, _closed)
+    url = f"/v1/replay?recording={name.replace('REC', path.name)}"
+    with started(tmp_path, with_monitor=False) as page, page.client.websocket_connect(url) as ws:
+        ws.send_json({"type": "auth", "key": page.secrets[role] if role else "utm_wrong"})
+        got = receive_until(ws, _closed)
     assert got[-1]["code"] == code and not any(isinstance(m, bytes) for m in got)
 
 
