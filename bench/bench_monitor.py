@@ -122,7 +122,9 @@ def run(n: int, repeat: int, density: float, baseline_max: int) -> dict[str, obj
     engine = MonitorEngine(cfg, snap)
     ids = [v.vehicle_id for v in snap.vehicles]
     ingest, evaluate, evaluate_cpu, candidates, pairs = [], [], [], [], []
-    for k in range(repeat + 1):
+    # small N: more cycles, the median of a few ms is otherwise at the mercy of the machine's other load
+    cycles = repeat if n > 10_000 else max(repeat, 25)
+    for k in range(cycles + 1):
         p = pos + vel * 0.1 * k
         obs = batch(ids, k, p, vel)
         t0 = time.perf_counter()

@@ -197,7 +197,7 @@ class MonitorEngine:
             age_s = min(span_s, max(0.0, (now_ns - int(tracks.send_ns[active[owners]].min())) * 1e-9))
             s_max = float(speed.max())
             shift = s_max * age_s + 2.0 * s_max * float(inv_l.max(initial=0.0))
-            radius += s_max * age_s
+            radius += shift
         local = candidate_pairs(points, radius)
         own, obs = directed_pairs(active[local], params)
         # every open pair whose tracks are still active is evaluated too, so it can clear
