@@ -138,6 +138,16 @@ def run(
     listen: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to listen on (repeatable).")] = None,
     mode: Annotated[str | None, typer.Option(help="Zenoh mode: peer or client.")] = None,
     airspace: Annotated[str | None, typer.Option(help="Airspace key chunk (default: the scenario's).")] = None,
+    origin: Annotated[
+        str,
+        typer.Option(
+            help="ENU origin: 'scenario' (the file's) or 'settings' (fly the scenario at UTM_AIRSPACE_* origin "
+            "and airspace, where the monitor looks)."
+        ),
+    ] = "scenario",
+    settle: Annotated[
+        float, typer.Option(min=0.0, help="Seconds to wait after registering (a monitor reloads the registry).")
+    ] = 0.0,
     fast: Annotated[bool, typer.Option("--fast/--realtime", help="Unpaced, or paced by the wall clock.")] = False,
     speed: Annotated[float | None, typer.Option(min=1e-6, help="Simulated s per wall s (rate limit).")] = None,
     max_rate: Annotated[float | None, typer.Option(min=1e-6, help="Cap on published states per second.")] = None,
@@ -182,6 +192,26 @@ def run(
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
     pacing = Pacing(speed=speed if speed is not None else (None if fast else 1.0), max_rate=max_rate)
+    if origin not in ("scenario", "settings"):
+        typer.echo(f"error: --origin must be 'scenario' or 'settings', got {origin!r}", err=True)
+        raise typer.Exit(2)
+    if origin == "settings":
+        from sim_agents.spec import AirspaceSpec
+
+        place = AirspaceSpec(settings.airspace, settings.airspace_lat0, settings.airspace_lon0, settings.airspace_alt0)
+        spec = dataclasses.replace(spec, airspace=place)
+    elif (spec.airspace.name == (airspace or spec.airspace.name) == settings.airspace) and (
+        abs(spec.airspace.lat0 - settings.airspace_lat0) > 0.5 or abs(spec.airspace.lon0 - settings.airspace_lon0) > 0.5
+    ):
+        logger.warning(
+            "airspace %r: the scenario's ENU origin (%.4f, %.4f) is not the service's (%.4f, %.4f); a monitor on "
+            "this airspace may refuse the states as out of its airspace (use --origin settings)",
+            settings.airspace,
+            spec.airspace.lat0,
+            spec.airspace.lon0,
+            settings.airspace_lat0,
+            settings.airspace_lon0,
+        )
 
     if register:
         records = registry_records(spec)
@@ -205,6 +235,8 @@ def run(
             f"{len(rep.unchanged)} unchanged; {len(rep.links_declared)} link declarations; "
             f"{rep.certificates} certificates"
         )
+        if settle > 0:
+            time.sleep(settle)
 
     stop = threading.Event()
 
