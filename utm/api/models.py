@@ -359,7 +359,9 @@ class CertificationRequest(ApiModel):
 class FleetCertificationRequest(ApiModel):
     """Certify every directed pair among ``vehicle_ids`` (each UAV as ownship against every other vehicle)."""
 
-    vehicle_ids: list[Ident] = Field(min_length=2, max_length=5000)
+    vehicle_ids: list[Ident] = Field(
+        min_length=2, max_length=1000, description="Up to 1,000 vehicles (999,000 directed pairs) per request."
+    )
     validity_s: ValiditySeconds = 86400.0
     phase: Phase = "design"
 

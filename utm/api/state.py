@@ -33,13 +33,13 @@ class Services:
     engine: Engine
     sessions: sessionmaker[Session]
     principals: PrincipalCache
+    certifier: GroupCommitCertifier
+    """Issues concurrent ``POST /v1/certifications`` in shared transactions."""
     write_lock: asyncio.Lock | None = None
     """Serialises this process's write transactions on SQLite (one writer at a time anyway)."""
     health_checks: dict[str, HealthCheck] = field(default_factory=dict)
     calculator: BatchedCalculator = field(default_factory=BatchedCalculator)
     """Coalesces concurrent ``/v1/radius`` requests into one core call."""
-    certifier: GroupCommitCertifier | None = None
-    """Issues concurrent ``POST /v1/certifications`` in shared transactions (set by the lifespan)."""
 
     def authenticate(self, secret: str) -> Principal:
         """Look ``secret`` up in the registry (blocking; call from a worker thread)."""

@@ -61,7 +61,6 @@ async def certify_pair(
     order = CertificationOrder(
         pairs=tuple(pairs), issued_by=principal.key_id, validity=dt.timedelta(seconds=body.validity_s), phase=body.phase
     )
-    assert services.certifier is not None  # set by the lifespan
     return CertificationIssued(certificates=await services.certifier.issue(order))
 
 
