@@ -315,3 +315,22 @@ def test_both_directions_at_once_and_held_objects_see_the_supersede(factory: ses
         certify_many(s, pairs=[("a", "b"), ("a", "b")], issued_by="k", validity=DAY)
     with factory() as s:
         assert s.scalar(select(func.count()).select_from(Certificate)) == 3
+
+
+def test_many_pairs_supersede_exactly_those_pairs(factory: sessionmaker[Session]) -> None:
+    ids = [f"u{k:02d}" for k in range(12)]
+    pairs = [(a, b) for a in ids for b in ids if a != b]  # 132 pairs: more than one statement's worth
+    with unit_of_work(factory) as s:
+        seed_operator(s)
+        for vid in ids:
+            seed_uav(s, vid)
+        certify_many(s, pairs=pairs, issued_by="k", validity=DAY, now=T0)
+    with unit_of_work(factory) as s:
+        certify_many(s, pairs=pairs[:-1], issued_by="k", validity=DAY, now=T0 + HOUR)
+    with factory() as s:
+        by_status = {
+            st: n for st, n in s.execute(select(Certificate.status, func.count()).group_by(Certificate.status))
+        }
+        assert by_status == {"valid": 132, "superseded": 131}
+        last = certificates.in_force_at(s, ownship_id=pairs[-1][0], obstacle_id=pairs[-1][1], t=T0 + 2 * HOUR)
+        assert last is not None and last.issued_at == T0

@@ -18,7 +18,7 @@ import functools
 from collections.abc import Callable, Collection
 from typing import Any, Literal, cast
 
-from sqlalchemy import ColumnElement, Table, Update, and_, bindparam, inspect, or_, select, tuple_, update
+from sqlalchemy import ColumnElement, Table, Update, and_, bindparam, inspect, or_, select, update
 from sqlalchemy.orm import Session
 from sqlalchemy.orm.attributes import set_committed_value
 
@@ -209,15 +209,30 @@ def supersede_exact_pairs(
     if not pairs:
         return 0
     params: dict[str, Any] = {"now": now_utc(now), "reason": reason}
-    if len(pairs) == 1:
-        ((own, obs),) = pairs
-        stmt = _supersede_one_pair()
-        params.update(own=own, obs=obs)
-    else:
-        c = _table().c
-        stmt = _supersede_stmt(tuple_(c.ownship_id, c.obstacle_id).in_(list(pairs)))
-    wanted = set(pairs)
-    return _run_supersede(session, stmt, params, lambda cert: (cert.ownship_id, cert.obstacle_id) in wanted)
+    wanted = list(dict.fromkeys(pairs))
+    if len(wanted) == 1:
+        ((own, obs),) = wanted
+        return _run_supersede(
+            session,
+            _supersede_one_pair(),
+            {**params, "own": own, "obs": obs},
+            lambda c: (c.ownship_id, c.obstacle_id) == (own, obs),
+        )
+    # OR of (ownship = ? AND obstacle = ?): SQLite scans the whole table for a row-value IN,
+    # but searches the pair index once per term here; chunks keep the expression shallow.
+    c = _table().c
+    members = set(wanted)  # held rows of later chunks are mirrored early; their statements follow
+    done = 0
+    for start in range(0, len(wanted), _PAIRS_PER_STATEMENT):
+        chunk = wanted[start : start + _PAIRS_PER_STATEMENT]
+        cond = or_(*(and_(c.ownship_id == own, c.obstacle_id == obs) for own, obs in chunk))
+        done += _run_supersede(
+            session, _supersede_stmt(cond), params, lambda cert: (cert.ownship_id, cert.obstacle_id) in members
+        )
+    return done
+
+
+_PAIRS_PER_STATEMENT = 100
 
 
 def supersede_pairs(
