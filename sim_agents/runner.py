@@ -12,9 +12,9 @@ now.  The runner publishes
   vehicle, ``send_time_ns = epoch_ns + simulated send time``, and
   F3411 accuracy categories are the tightest ones that cover ``b`` and ``v_b``;
 - every **sent** packet's ground truth (true ``p``, ``v``, same ``seq`` and
-  send time) on ``.../truth/<id>`` (Delivery DISPLAY: dropping a truth
-  sample never distorts the timing being tested; the flight record of
-  truth is the engine's own :class:`~sim_agents.result.SimResult`).
+  send time) on ``.../truth/<id>``, by default with Delivery DISPLAY
+  (dropping a truth sample never distorts the timing being tested); a run
+  whose truth is audited by the recorder passes ``Delivery.MONITORED``.
 
 Every payload is checked against its own message type before it leaves
 (``validate``, the wire codec's default); a benchmark may turn that off to
@@ -93,10 +93,12 @@ class ScenarioPublisher:
         airspace: str | None = None,
         batch: bool = False,
         truth: bool = True,
+        truth_delivery: Delivery = Delivery.DISPLAY,
         validate: bool = True,
     ) -> None:
         spec = engine.spec
         self.validate = validate
+        self.truth_delivery = truth_delivery
         self.engine = engine
         self.bus = bus
         self.epoch_ns = int(epoch_ns)
@@ -182,7 +184,7 @@ class ScenarioPublisher:
             idx = out.sent.sender
             for s in self.states(out.sent, out.p[idx], out.v[idx]):
                 key = keys.truth_key(self.airspace, s.vehicle_id)
-                self._publisher(key, Delivery.DISPLAY).put(encode(s, validate=self.validate))
+                self._publisher(key, self.truth_delivery).put(encode(s, validate=self.validate))
                 n_truth += 1
         return len(states), samples, n_truth
 

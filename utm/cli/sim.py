@@ -155,6 +155,9 @@ def run(
         bool, typer.Option(help="One StateBatch per fleet and step instead of one put per state.")
     ] = False,
     truth: Annotated[bool, typer.Option(help="Publish ground truth on the truth keys.")] = True,
+    audit_truth: Annotated[
+        bool, typer.Option(help="Truth with BLOCK congestion control (for a recorder that audits it), not DROP.")
+    ] = False,
     epoch_ns: Annotated[int | None, typer.Option(min=0, help="Unix time (ns) of simulated t = 0; default now.")] = None,
     wait_subscribers: Annotated[float, typer.Option(min=0.0, help="Wait up to this many s for a subscriber.")] = 0.0,
     progress: Annotated[bool, typer.Option(help="Progress bar (on a terminal).")] = True,
@@ -174,7 +177,7 @@ def run(
     from sim_agents.runner import Pacing, ScenarioPublisher
     from utm.errors import UtmError
     from utm.settings import Settings
-    from utm.transport import ZenohBus, open_session
+    from utm.transport import Delivery, ZenohBus, open_session
 
     spec = _load(scenario, case, seed, duration, noise, noise_option or [])
     try:
@@ -249,7 +252,13 @@ def run(
     try:
         with open_session(settings) as session:
             publisher = ScenarioPublisher(
-                engine, ZenohBus(session), epoch_ns=epoch, airspace=airspace, batch=batch, truth=truth
+                engine,
+                ZenohBus(session),
+                epoch_ns=epoch,
+                airspace=airspace,
+                batch=batch,
+                truth=truth,
+                truth_delivery=Delivery.MONITORED if audit_truth else Delivery.DISPLAY,
             )
             try:
                 if wait_subscribers > 0 and not publisher.wait_for_subscribers(wait_subscribers):
