@@ -13,9 +13,9 @@ uvicorn that answers a fixed JSON body without routing, validation, auth or
 math -- the ceiling of server plus loopback on this machine.
 
     apt-get install -y wrk        # Debian's wrk 4.x, if `wrk` is missing
-    .venv/bin/python bench/bench_api.py [--duration 5] [--connections 16]
+    .venv/bin/python bench/bench_api.py [--duration 5] [--connections 16] [--database-url URL]
 
-Writes bench/results/api.json and prints it.  wrk measures latency per
+Writes bench/results/api.json (api_postgresql.json with --database-url) and prints it.  wrk measures latency per
 request on open connections (closed loop), so p99 is a service time under
 that concurrency, not an open-loop arrival latency.
 """
@@ -212,6 +212,11 @@ def main() -> None:
     parser.add_argument(
         "--uavs", type=int, default=20, help="Vehicles whose pairs the certification run cycles through."
     )
+    parser.add_argument(
+        "--database-url",
+        default=None,
+        help="Run against this registry (an EMPTY PostgreSQL database) instead of a fresh SQLite file.",
+    )
     args = parser.parse_args()
     if shutil.which("wrk") is None:
         sys.exit("wrk is not installed: run `apt-get install -y wrk` (Debian) and try again")
@@ -220,6 +225,9 @@ def main() -> None:
     # The API alone: the monitor (which `utm serve` also starts) would share the worker's core.
     env = os.environ | {"UTM_DATA_DIR": str(data), "UTM_MONITOR_ENABLED": "false"}
     env.pop("UTM_DATABASE_URL", None)
+    if args.database_url:
+        env["UTM_DATABASE_URL"] = args.database_url
+        subprocess.run([*UTM, "db", "upgrade"], env=env, capture_output=True, check=True)
     results: dict[str, Any] = {
         "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform()},
         "settings": {
@@ -229,6 +237,7 @@ def main() -> None:
             "workers": 1,
             "wrk_threads": 1,
             "monitor": "disabled",
+            "registry": "postgresql" if args.database_url else "sqlite file",
             "load_average_before": os.getloadavg()[0],
         },
     }
@@ -291,8 +300,9 @@ def main() -> None:
         "radius_p99_lt_20ms": r["latency_ms"]["p99"] < 20,
         "certifications_rps_ge_1000": cert["ok_per_s"] >= 1000,
     }
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+    out = RESULTS.with_name("api_postgresql.json") if args.database_url else RESULTS
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
     print(json.dumps(results, indent=2))
 
 

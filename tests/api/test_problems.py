@@ -215,7 +215,8 @@ def test_one_hostile_leaf_in_a_valid_body_is_422_naming_it(api: Api, leaf: tuple
 )
 def test_broken_json_is_422(api: Api, raw: bytes) -> None:
     r = api.client.post("/v1/radius", content=raw, headers=api.auth("auditor") | {"content-type": "application/json"})
-    _problem(r, 422)
+    problem = _problem(r, 422)
+    assert problem["field"] in {"body", "ownship", "obstacle", "link"}, problem
 
 
 def test_last_resort_handler_hides_the_traceback(api: Api) -> None:

@@ -125,7 +125,10 @@ def _field_errors(exc: RequestValidationError) -> list[dict[str, Any]]:
     out = []
     for err in exc.errors():
         loc = [p if isinstance(p, int) else str(p) for p in err.get("loc", ())]
-        out.append({"field": _dotted(loc), "loc": loc, "message": str(err.get("msg", "")), "type": err.get("type", "")})
+        kind = str(err.get("type", ""))
+        # Unparsable JSON is located by character offset ("body", 12): the field at fault is the body.
+        field = "body" if kind == "json_invalid" else _dotted(loc)
+        out.append({"field": field, "loc": loc, "message": str(err.get("msg", "")), "type": kind})
     return out
 
 
