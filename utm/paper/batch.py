@@ -133,6 +133,8 @@ class EncounterSet:
 
     def with_radius_scale(self, fraction: float) -> EncounterSet:
         """The same encounters flown with ``r_s`` scaled by ``fraction`` (both directions)."""
+        if fraction == 1.0:
+            return self  # bit for bit the certified radii
         r_o = self.radius[:, ::-1]  # obstacle radius of each directed pair
         return replace(self, R=(self.R - r_o) * fraction + r_o)
 

@@ -189,12 +189,18 @@ def head_on_figure(runs: list[tuple[HeadOn, Any]], path: Path) -> Path:
     fig, axes = new_figure(9.0, 5.0, ncols=2, nrows=2)
     for ax, (ho, res) in zip(axes, runs, strict=True):
         for i in range(2):
-            ax.plot(res.p[:, i, 0], res.p[:, i, 1], lw=1.0)
+            line = ax.plot(res.p[:, i, 0], res.p[:, i, 1], lw=1.0, label=f"UAV {i + 1}")[0]
+            ax.plot(res.p[0, i, 0], res.p[0, i, 1], "o", ms=3, color=line.get_color())
+            ax.plot(res.p[-1, i, 0], res.p[-1, i, 1], "s", ms=3, color=line.get_color())
         ax.set_title(
             f"k_t = {ho.k_t:g}, {'case B' if ho.uncertain else 'no'} uncertainty: "
             + ("deadlock" if ho.deadlock else f"both arrive by {max(a or 0 for a in ho.arrival):.1f} s"),
             fontsize=8,
         )
-        ax.set_aspect("equal")
+        ax.set_xlim(-45, 45)
+        ax.set_ylim(-20, 20)  # same scale in every panel; a deadlock is a straight line that stops short
+        ax.set_xlabel("east (m)", fontsize=8)
+        ax.set_ylabel("north (m)", fontsize=8)
         ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, title="dot: start, square: end", title_fontsize=7)
     return save(fig, path)

@@ -134,7 +134,8 @@ def write_montecarlo(res: StudyResult, out: Path, command: str) -> list[Path]:
     jpath = out / "results" / "montecarlo.json"
     jpath.write_text(json.dumps(data, indent=2) + "\n")
     paths += [jpath, _csv(res, out / "results" / "montecarlo-certified.csv")]
-    paths.append(_markdown(res, out / "montecarlo.md", command, int(col.sum()), int((col & over).sum())))
+    first = int(np.flatnonzero(col)[0]) if col.any() else None
+    paths.append(_markdown(res, out / "montecarlo.md", command, int(col.sum()), int((col & over).sum()), first))
     return paths
 
 
@@ -155,7 +156,7 @@ def _step_sentence(res: StudyResult) -> str:
     )
 
 
-def _markdown(res: StudyResult, path: Path, command: str, n_col: int, n_col_over: int) -> Path:
+def _markdown(res: StudyResult, path: Path, command: str, n_col: int, n_col_over: int, first: int | None) -> Path:
     c1, cl = res.arm("certified"), res.arm("certified_lossless")
     lines = [
         "# Monte Carlo safety study of the certified radius",
@@ -242,6 +243,21 @@ def _markdown(res: StudyResult, path: Path, command: str, n_col: int, n_col_over
         "without the controller having had a chance to react; Theorem 1 (iii) is proved for the smooth averaged",
         "model. These dips are paid for by `r_e` (no collisions without loss).",
         "",
+        *(
+            [
+                f"To replay one of them (encounter {first} of seed {res.seed}) and look at it:",
+                "",
+                "    from utm.paper.batch import fly",
+                "    from utm.paper.encounters import sample_encounters",
+                f"    enc = sample_encounters('certified', {res.encounters}, {res.seed}, duration={res.duration:g})",
+                f"    out = fly(enc)  # out.min_true[{first}] < 0; out.max_age[{first}] vs enc.tau_dm[{first}, 1]",
+                "",
+                "(the whole set, since every encounter shares the random streams).",
+                "",
+            ]
+            if first is not None
+            else []
+        ),
         "![certified arm: margin against held-value age](img/mc-held-age.png)",
         "",
         "### Certified arm by factor",
