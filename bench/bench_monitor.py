@@ -337,6 +337,7 @@ def run_ingest(vehicles: int, batch: int, rate: float, seconds: float, probes: i
         },
         "publisher_busy_fraction": res["publisher_busy_s"] / res["elapsed_s"],
         "monitor_process_cpu_cores": monitor_cpu,
+        "monitor_worker_cpu_s_by_stage": {k: round(v, 4) for k, v in sorted(monitor.stage_cpu.items())},
         "latency_samples": int(lat.size),
         "latency_p50_s": float(np.percentile(lat, 50)) if lat.size else None,
         "latency_p99_s": float(np.percentile(lat, 99)) if lat.size else None,

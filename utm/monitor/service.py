@@ -70,6 +70,19 @@ class ServiceConfig:
     """Link reports put on Zenoh per ``link_publish_s`` round (round robin over broadcasters)."""
 
 
+class _Lap:
+    """Adds the worker thread's CPU time since the previous lap to ``counter[stage]``."""
+
+    def __init__(self, counter: dict[str, float]) -> None:
+        self.counter = counter
+        self.t = time.thread_time()
+
+    def __call__(self, stage: str) -> None:
+        t = time.thread_time()
+        self.counter[stage] = self.counter.get(stage, 0.0) + (t - self.t)
+        self.t = t
+
+
 class Monitor:
     """Runs a :class:`MonitorEngine` against a bus and a registry."""
 
@@ -102,6 +115,8 @@ class Monitor:
         self._due = {"reload": 0, "check": 0, "publish": 0, "record": 0}
         self.counters: Counter[str] = Counter()
         self.cycle_seconds = Histogram()
+        self.stage_cpu: dict[str, float] = {}
+        """CPU seconds of the worker thread per stage (decode, ingest, evaluate, links, publish)."""
         self.last_cycle: dict[str, float] = {}
         self._restart_pending: dict[tuple[str, str], dict[str, str]] = {}
         self._restart_deadline = 0
@@ -160,6 +175,7 @@ class Monitor:
     def step(self) -> list[Alert]:
         """Drain, ingest, evaluate, publish: one cycle.  Returns the alerts it published."""
         t0 = time.perf_counter()
+        lap = _Lap(self.stage_cpu)
         cfg, eng = self.config, self.engine
         received: list[Received] = []
         for sub in self._subs:
@@ -167,13 +183,16 @@ class Monitor:
         if received:
             self.samples.publish(received)
         decoded = decode_samples(received, cfg.frame, max_bytes=cfg.max_payload_bytes)
+        lap("decode")
         for r in decoded.rejections:
             eng.count_rejection(r.kind, r.vehicle_id, r.seq, r.recv_ns, r.detail, r.key, r.payload_size)
         eng.ingest(decoded.observations)
+        lap("ingest")
         now = self.clock_ns()
         if now >= self._due["reload"]:
             self._reload(now)
         result = eng.evaluate(now)
+        lap("evaluate")
         events = list(result.alerts)
         if now >= self._due["check"]:
             self._due["check"] = now + int(cfg.link_check_s * 1e9)
@@ -189,6 +208,7 @@ class Monitor:
                 except Exception:
                     self.counters["registry_errors"] += 1
                     logger.exception("writing measured links to the registry failed")
+        lap("links")
         alerts = [to_wire_alert(a) for a in events]
         alerts += self._reconcile_restart(now)
         self._publish_alerts(alerts)
@@ -196,6 +216,7 @@ class Monitor:
         if alerts:
             self._save_open()
         self.picture.offer(eng, now)
+        lap("publish")
         dt_s = time.perf_counter() - t0
         self.cycle_seconds.observe(dt_s)
         self.last_cycle = {
@@ -376,6 +397,10 @@ class Monitor:
                     float(sum(s.dropped for s in self._subs)),
                 ),
                 "utm_monitor_feed_dropped_total": ("Items dropped by slow consumers' feeds.", feeds),
+                "utm_monitor_stage_cpu_seconds_total": (
+                    "CPU seconds of the worker thread per cycle stage.",
+                    {k: float(v) for k, v in self.stage_cpu.items()},
+                ),
             },
             gauges={
                 "utm_monitor_tracks": ("Vehicles ever tracked.", float(lc.get("tracks", 0))),
