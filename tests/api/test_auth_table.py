@@ -125,3 +125,12 @@ def test_healthz_needs_no_key(api: Api) -> None:
     assert r.status_code == 200
     assert r.json()["status"] == "ok"
     assert r.json()["checks"] == {"registry": True}
+
+
+def test_healthz_is_503_when_a_component_check_fails(api: Api) -> None:
+    services = api.client.app.state.services  # type: ignore[attr-defined]
+    services.health_checks["monitor"] = lambda: False
+    r = api.client.get("/healthz")
+    assert r.status_code == 503
+    assert r.json()["status"] == "degraded"
+    assert r.json()["checks"] == {"registry": True, "monitor": False}
