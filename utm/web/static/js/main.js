@@ -196,5 +196,6 @@ function frame(now) {
 state.selectVehicle = selectVehicle;
 state.selectPair = selectPair;
 state.seriesPoints = () => series.t.length;
+state.view = view;
 requestAnimationFrame(frame);
 connect();

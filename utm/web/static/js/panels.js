@@ -1,5 +1,6 @@
 // The side panels: active alerts, recent alert log, selected vehicle, pair values.  DOM only, no data fetching.
 
+const MAX_ACTIVE_ROWS = 100;
 const fmt = (x, d = 2) => (x == null || !Number.isFinite(x) ? "—" : Number(x).toFixed(d));
 
 function el(tag, attrs = {}, ...children) {
@@ -24,8 +25,13 @@ export function renderActive(tbody, empty, status, ids, selectedPair, onPick) {
   }
   const order = { violation: 0, assumption_violated: 1, advisory: 2, uncertified: 3 };
   rows.sort((a, b) => (order[a.kind] ?? 9) - (order[b.kind] ?? 9) || (a.e ?? 1e18) - (b.e ?? 1e18));
+  // rebuild the table only when its rows or their rounded values change (DOM work is the page's main cost)
+  const shown = rows.slice(0, MAX_ACTIVE_ROWS);
+  const signature = shown.map((r) => `${r.own},${r.obs},${r.kind},${fmt(r.e)},${r.cert}`).join(";") + `|${selectedPair}`;
+  if (tbody.dataset.signature === signature) return;
+  tbody.dataset.signature = signature;
   const frag = document.createDocumentFragment();
-  for (const r of rows.slice(0, 300)) {
+  for (const r of shown) {
     const tr = el("tr", { dataset: { kind: r.kind, own: r.own, obs: r.obs } },
       el("td", {}, r.kind === "assumption_violated" ? `link: ${r.reasons.join(", ")}` : r.kind),
       el("td", { className: "id" }, `${ids[r.own] ?? r.own} ← ${ids[r.obs] ?? r.obs}`),
@@ -36,13 +42,17 @@ export function renderActive(tbody, empty, status, ids, selectedPair, onPick) {
     tr.addEventListener("click", () => onPick(r.own, r.obs));
     frag.append(tr);
   }
+  if (rows.length > shown.length) {
+    frag.append(el("tr", {}, el("td", { colspan: "5", className: "small" }, `… and ${rows.length - shown.length} more`)));
+  }
   tbody.replaceChildren(frag);
   empty.hidden = rows.length > 0;
 }
 
 /** Prepend alerts (newest first) to the log, keeping at most `max` entries. */
-export function logAlerts(list, alerts, max = 400) {
-  for (const a of alerts) {
+export function logAlerts(list, alerts, max = 300) {
+  const frag = document.createDocumentFragment();
+  for (const a of alerts.slice(-max)) {
     const when = new Date(a.eval_time_ns / 1e6).toISOString().slice(11, 23);
     const pair = `${a.ownship_id} ← ${a.obstacle_id ?? "—"}`;
     const nums = a.e_o_norm != null ? ` ‖e_o‖ ${fmt(a.e_o_norm)} m vs ${fmt(a.radius)} m` : "";
@@ -50,8 +60,9 @@ export function logAlerts(list, alerts, max = 400) {
     const li = el("li", { dataset: { kind: a.kind }, title: a.detail || "" },
       el("b", {}, a.kind), `${when} ${pair}${nums}${extra}`,
       a.certificate_id ? ` · cert ${a.certificate_id.slice(0, 12)}` : "");
-    list.prepend(li);
+    frag.prepend(li);
   }
+  list.prepend(frag);
   while (list.children.length > max) list.lastChild.remove();
 }
 

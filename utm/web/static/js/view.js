@@ -101,11 +101,12 @@ export class PlanView {
       canvas.width = Math.round(w * dpr); canvas.height = Math.round(h * dpr);
     }
     ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
-    ctx.fillStyle = css("--bg"); ctx.fillRect(0, 0, w, h);
-    const col = {
-      uav: css("--uav"), obstacle: css("--obstacle"), own: css("--own"), stale: css("--stale"),
+    // read once: getComputedStyle after a DOM change forces a style recalculation
+    const col = this.colors.text ? this.colors : Object.assign(this.colors, {
+      bg: css("--bg"), uav: css("--uav"), obstacle: css("--obstacle"), own: css("--own"), stale: css("--stale"),
       adv: css("--adv"), vio: css("--vio"), unc: css("--unc"), rs: css("--rs"), text: css("--text"), muted: css("--muted"),
-    };
+    });
+    ctx.fillStyle = col.bg; ctx.fillRect(0, 0, w, h);
     this.#grid(col);
     const f = s.frame;
     if (f) {
@@ -146,18 +147,24 @@ export class PlanView {
   #conflicts(s, col) {
     const { ctx } = this;
     const f = s.frame;
-    const conflicts = s.status?.conflicts || [];
-    for (const [own, obs, kind] of conflicts) {
-      const a = s.indexOfRow(own), b = s.indexOfRow(obs);
-      if (a < 0 || b < 0) continue;
-      const pa = this.toScreen(f.pos[3 * a], f.pos[3 * a + 1]), pb = this.toScreen(f.pos[3 * b], f.pos[3 * b + 1]);
-      ctx.strokeStyle = kind === "violation" ? col.vio : kind === "advisory" ? col.adv : col.unc;
-      ctx.lineWidth = kind === "violation" ? 3 : 2;
-      ctx.setLineDash(kind === "uncertified" ? [4, 4] : []);
-      ctx.beginPath(); ctx.moveTo(pa.x, pa.y); ctx.lineTo(pb.x, pb.y); ctx.stroke();
-      if (kind === "violation") {
-        ctx.beginPath(); ctx.arc(pa.x, pa.y, 10, 0, 2 * Math.PI); ctx.stroke();
+    // one path per kind: hundreds of open pairs cost three strokes, not hundreds
+    const styles = {
+      violation: { color: col.vio, width: 3, dash: [] },
+      advisory: { color: col.adv, width: 2, dash: [] },
+      uncertified: { color: col.unc, width: 1.5, dash: [4, 4] },
+    };
+    for (const [kind, st] of Object.entries(styles)) {
+      ctx.strokeStyle = st.color; ctx.lineWidth = st.width; ctx.setLineDash(st.dash);
+      ctx.beginPath();
+      for (const [own, obs, k] of s.status?.conflicts || []) {
+        if (k !== kind) continue;
+        const a = s.indexOfRow(own), b = s.indexOfRow(obs);
+        if (a < 0 || b < 0) continue;
+        const pa = this.toScreen(f.pos[3 * a], f.pos[3 * a + 1]), pb = this.toScreen(f.pos[3 * b], f.pos[3 * b + 1]);
+        ctx.moveTo(pa.x, pa.y); ctx.lineTo(pb.x, pb.y);
+        if (kind === "violation") { ctx.moveTo(pa.x + 10, pa.y); ctx.arc(pa.x, pa.y, 10, 0, 2 * Math.PI); }
       }
+      ctx.stroke();
     }
     ctx.setLineDash([]);
   }
