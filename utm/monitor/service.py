@@ -19,9 +19,7 @@ gets an explicit ``clear`` saying so.  No open conflict disappears silently.
 
 from __future__ import annotations
 
-import json
 import logging
-import os
 import threading
 import time
 from collections import Counter, OrderedDict, deque
@@ -29,7 +27,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from utm.monitor.alerts import alert_id
 from utm.monitor.convert import to_wire_alert, to_wire_link_report
 from utm.monitor.decode import decode_samples
 from utm.monitor.engine import MonitorEngine
@@ -38,6 +35,7 @@ from utm.monitor.ingest import REJECTION_KINDS
 from utm.monitor.metrics import Histogram, render
 from utm.monitor.picture import PictureTap
 from utm.monitor.registry_source import RegistryPort
+from utm.monitor.restart import OpenConflictStore
 from utm.transport import Bus, Delivery, PayloadPublisher, Received, Subscription
 from utm.wire import Alert, LinkReport, Rejection, encode, keys
 from utm.wire.geodesy import EnuFrame
@@ -118,9 +116,7 @@ class Monitor:
         self.stage_cpu: dict[str, float] = {}
         """CPU seconds of the worker thread per stage (decode, ingest, evaluate, links, publish)."""
         self.last_cycle: dict[str, float] = {}
-        self._restart_pending: dict[tuple[str, str], dict[str, str]] = {}
-        self._restart_deadline = 0
-        self._open_saved: set[tuple[str, str, str]] = set()
+        self.open_store = OpenConflictStore(config.state_file, config.restart_grace_s)
 
     # -- lifecycle --------------------------------------------------------------------------
 
@@ -134,7 +130,7 @@ class Monitor:
         ]
         now = self.clock_ns()
         self._reload(now)
-        self._restore(now)
+        self.open_store.restore(now)
         if thread:
             self._thread = threading.Thread(target=self._run, name="utm-monitor", daemon=True)
             self._thread.start()
@@ -210,11 +206,12 @@ class Monitor:
                     logger.exception("writing measured links to the registry failed")
         lap("links")
         alerts = [to_wire_alert(a) for a in events]
-        alerts += self._reconcile_restart(now)
+        if self.open_store.path is not None:
+            alerts += self.open_store.reconcile(eng.open_conflicts(), now)
         self._publish_alerts(alerts)
         self._forward_rejections()
-        if alerts:
-            self._save_open()
+        if alerts and self.open_store.path is not None:
+            self.open_store.save(eng.open_conflicts())
         self.picture.offer(eng, now)
         lap("publish")
         dt_s = time.perf_counter() - t0
@@ -308,64 +305,6 @@ class Monitor:
 
     def open_conflicts(self) -> list[Alert]:
         return [to_wire_alert(a) for a in self.engine.open_conflicts()]
-
-    # -- restart ------------------------------------------------------------------------------
-
-    def _save_open(self) -> None:
-        path = self.config.state_file
-        if path is None:
-            return
-        current = {(a.ownship_id, a.obstacle_id, a.kind) for a in self.engine.open_conflicts()}
-        if current == self._open_saved:
-            return
-        doc = {"open": [{"ownship_id": o, "obstacle_id": b, "kind": k} for o, b, k in sorted(current)]}
-        tmp = path.with_suffix(path.suffix + ".tmp")
-        tmp.write_text(json.dumps(doc, indent=1))
-        os.replace(tmp, path)
-        self._open_saved = current
-
-    def _restore(self, now: int) -> None:
-        path = self.config.state_file
-        if path is None or not path.exists():
-            return
-        try:
-            doc = json.loads(path.read_text())
-            items = {(d["ownship_id"], d["obstacle_id"]): d for d in doc.get("open", [])}
-        except (OSError, ValueError, KeyError, TypeError):
-            logger.exception("could not read the monitor state file %s; starting without it", path)
-            return
-        self._restart_pending = items
-        self._restart_deadline = now + int(self.config.restart_grace_s * 1e9)
-        logger.info("restart: %d conflicts were open; re-announcing those found again", len(items))
-
-    def _reconcile_restart(self, now: int) -> list[Alert]:
-        if not self._restart_pending:
-            return []
-        for a in self.engine.open_conflicts():
-            self._restart_pending.pop((a.ownship_id, a.obstacle_id), None)
-        if now < self._restart_deadline:
-            return []
-        out = []
-        for (own, obs), d in sorted(self._restart_pending.items()):
-            out.append(
-                Alert(
-                    alert_id=alert_id("clear", own, obs, now, "restart"),
-                    kind="clear",
-                    ownship_id=own,
-                    obstacle_id=obs,
-                    e_o_norm=None,
-                    radius=None,
-                    r_s=None,
-                    certificate_id=None,
-                    ownship_data_age_s=None,
-                    obstacle_data_age_s=None,
-                    eval_time_ns=now,
-                    detail=f"{d.get('kind', 'conflict')} open before a monitor restart was not found again "
-                    f"within {self.config.restart_grace_s:g} s",
-                )
-            )
-        self._restart_pending = {}
-        return out
 
     # -- metrics ------------------------------------------------------------------------------
 
