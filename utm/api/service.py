@@ -8,22 +8,53 @@ join by returning a :class:`utm.api.app.Component` from :func:`service_component
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import AsyncIterator
+
 from fastapi import FastAPI
+from starlette.concurrency import run_in_threadpool
 
 from utm.api.app import Component, create_app
 from utm.settings import Settings
+from utm.transport import open_session
 
-__all__ = ["build_service_app", "service_components"]
+__all__ = ["build_service_app", "service_components", "zenoh_component"]
+
+
+def zenoh_component(settings: Settings) -> Component:
+    """The service's one Zenoh peer session, on ``app.state.zenoh_session`` for the parts that follow.
+
+    One session per process: several would each try to listen on ``UTM_ZENOH_LISTEN``.
+    """
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        stack = contextlib.ExitStack()
+        app.state.zenoh_session = await run_in_threadpool(stack.enter_context, open_session(settings))
+        try:
+            yield
+        finally:
+            app.state.zenoh_session = None
+            await run_in_threadpool(stack.close)
+
+    return Component(name="zenoh", lifespan=lifespan)
 
 
 def service_components(settings: Settings) -> list[Component]:
-    """The parts that run beside the API, in start order (none yet: monitor and recorder add themselves)."""
+    """The parts that run beside the API, in start order: recorder, monitor, live page."""
+    from utm.audit.component import audit_component  # before the monitor: it taps the monitor's feeds
+    from utm.audit.settings import AuditSettings
     from utm.monitor.api import monitor_component  # the monitor joins unless UTM_MONITOR_ENABLED=false
     from utm.monitor.settings import MonitorSettings
     from utm.web import web_component  # the live page (/, /v1/live); it finds the monitor on app.state
 
     msettings = MonitorSettings()
-    return [*([monitor_component(settings, msettings)] if msettings.enabled else []), web_component(settings)]
+    parts = [zenoh_component(settings)]
+    if AuditSettings().enabled:
+        parts.append(audit_component(settings))
+    if msettings.enabled:
+        parts.append(monitor_component(settings, msettings))
+    return [*parts, web_component(settings)]
 
 
 def build_service_app(settings: Settings) -> FastAPI:

@@ -5,8 +5,8 @@ before the monitor and puts a :class:`~utm.audit.monitor_tap.MonitorTap`
 on ``app.state.audit_tap``; the monitor's component then builds its
 ``Monitor`` with ``tap.clock(...)`` and ``tap.registry(...)`` and calls
 ``tap.attach(monitor)`` before starting it (see ``docs/audit.md``).  With
-``record_truth`` the recorder also subscribes, on its own Zenoh session, to
-the truth keys a simulation publishes (the monitor never reads them).
+``record_truth`` the recorder also subscribes, on the service's Zenoh
+session, to the truth keys a simulation publishes (the monitor never reads them).
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 from collections.abc import AsyncIterator, Iterator
 
+import zenoh
 from fastapi import FastAPI
 from starlette.concurrency import run_in_threadpool
 
@@ -24,12 +25,15 @@ from utm.audit.recorder import Recorder
 from utm.audit.settings import AuditSettings
 from utm.monitor.settings import MonitorSettings
 from utm.settings import Settings
+from utm.transport import open_session
 
 __all__ = ["audit_component"]
 
 
 @contextlib.contextmanager
-def _running_recorder(settings: Settings, asettings: AuditSettings, msettings: MonitorSettings) -> Iterator[MonitorTap]:
+def _running_recorder(
+    settings: Settings, asettings: AuditSettings, msettings: MonitorSettings, session: zenoh.Session | None
+) -> Iterator[MonitorTap]:
     tap = MonitorTap(settings.airspace)
     recorder = Recorder(
         asettings.recorder_config(settings),
@@ -39,10 +43,7 @@ def _running_recorder(settings: Settings, asettings: AuditSettings, msettings: M
     tap.bind(recorder)
     with contextlib.ExitStack() as stack:
         stack.enter_context(recorder)
-        if asettings.record_truth:
-            from utm.transport import open_session
-
-            session = stack.enter_context(open_session(settings))
+        if asettings.record_truth and session is not None:
             stack.enter_context(ZenohFeed(session, settings.airspace, recorder, kinds=("truth",)))
         yield tap
 
@@ -55,7 +56,10 @@ def audit_component(settings: Settings, asettings: AuditSettings | None = None) 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         stack = contextlib.ExitStack()
-        tap = await run_in_threadpool(stack.enter_context, _running_recorder(settings, aset, mset))
+        session = getattr(app.state, "zenoh_session", None)  # the service's one Zenoh peer
+        if session is None and aset.record_truth:  # an app built without it: a session of its own
+            session = await run_in_threadpool(stack.enter_context, open_session(settings))
+        tap = await run_in_threadpool(stack.enter_context, _running_recorder(settings, aset, mset, session))
         app.state.audit_tap = tap
         services = app.state.services
         services.health_checks["audit"] = lambda: tap.recorder is not None and tap.recorder.stats().failed is None

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from utm.cli import audit, db, keys, monitor, paper, record, router, schemas, serve, sim
+from utm.cli import audit, db, keys, monitor, paper, record, router, run, schemas, serve, sim
 
 app = typer.Typer(
     help="utm: certified safety radii for UAV pairs, a registry, an API and a live monitor.", no_args_is_help=True
@@ -22,6 +22,7 @@ app.add_typer(record.app, name="record")
 app.add_typer(audit.app, name="audit")
 app.add_typer(monitor.app, name="monitor")
 app.add_typer(sim.app, name="sim")
+app.command("run")(run.run)
 
 
 @app.callback()

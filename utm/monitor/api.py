@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import time
 from collections.abc import AsyncIterator, Iterator
 from typing import Annotated
 
+import zenoh
 from fastapi import APIRouter, Depends, FastAPI, Query, Request
 from fastapi.responses import PlainTextResponse, StreamingResponse
 from pydantic import BaseModel, Field
@@ -27,6 +29,7 @@ from utm.api.auth import READ_ALL_ROLES, Principal
 from utm.api.deps import PrincipalDep, ServicesDep
 from utm.api.problems import problem_responses
 from utm.api.state import Services
+from utm.audit.monitor_tap import MonitorTap
 from utm.errors import NotFoundError
 from utm.monitor.engine import MonitorEngine
 from utm.monitor.metrics import CONTENT_TYPE
@@ -157,30 +160,45 @@ def build_router() -> APIRouter:
 
 
 @contextlib.contextmanager
-def _running_monitor(settings: Settings, msettings: MonitorSettings, services: Services) -> Iterator[Monitor]:
-    with open_session(settings) as session:
-        monitor = Monitor(
-            MonitorEngine(msettings.engine_config()),
-            ZenohBus(session),
-            SqlRegistry(services.sessions),
-            msettings.service_config(settings),
-        )
-        monitor.start()
-        try:
-            yield monitor
-        finally:
-            monitor.stop()
+def _running_monitor(
+    session: zenoh.Session,
+    settings: Settings,
+    msettings: MonitorSettings,
+    services: Services,
+    tap: MonitorTap | None,
+) -> Iterator[Monitor]:
+    # With the audit recorder in the service (``tap``), the monitor's clock reads, registry loads and feeds
+    # are recorded so that ``utm audit replay`` can reproduce its decisions exactly (docs/audit.md).
+    registry = SqlRegistry(services.sessions)
+    monitor = Monitor(
+        MonitorEngine(msettings.engine_config()),
+        ZenohBus(session),
+        tap.registry(registry) if tap else registry,
+        msettings.service_config(settings),
+        clock_ns=tap.clock(time.time_ns) if tap else time.time_ns,
+    )
+    if tap:
+        tap.attach(monitor)
+    monitor.start()
+    try:
+        yield monitor
+    finally:
+        monitor.stop()
 
 
 def monitor_component(settings: Settings, msettings: MonitorSettings | None = None) -> Component:
-    """The monitor as a part of the embedded service: its own Zenoh session, the registry of the app."""
+    """The monitor as a part of the embedded service: the service's Zenoh session, the registry of the app."""
     ms = msettings or MonitorSettings()
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         services: Services = app.state.services
         stack = contextlib.ExitStack()
-        monitor = await run_in_threadpool(stack.enter_context, _running_monitor(settings, ms, services))
+        tap = getattr(app.state, "audit_tap", None)  # set by utm.audit.component when the recorder runs
+        session: zenoh.Session | None = getattr(app.state, "zenoh_session", None)  # the service's (utm.api.service)
+        if session is None:  # an app built without it (tests, other compositions): a session of its own
+            session = await run_in_threadpool(stack.enter_context, open_session(settings))
+        monitor = await run_in_threadpool(stack.enter_context, _running_monitor(session, settings, ms, services, tap))
         app.state.monitor = monitor
         services.health_checks["monitor"] = lambda: monitor._thread is not None and monitor._thread.is_alive()
         try:

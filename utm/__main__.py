@@ -1,0 +1,5 @@
+"""``python -m utm`` is the ``utm`` command."""
+
+from utm.cli import main
+
+main()

@@ -1,0 +1,35 @@
+"""``utm run``: the main job (``make run``): the paper's scenarios end to end through the service."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from utm.endtoend import default_out_dir, run_end_to_end
+
+
+def run(
+    out: Annotated[Path | None, typer.Option(help="Output folder (default var/run/<UTC time>).")] = None,
+    scenario: Annotated[str, typer.Option(help="Scenario to fly.")] = "paper_one_obstacle",
+    cases: Annotated[str, typer.Option(help="Comma-separated cases, flown one after the other.")] = "B,C",
+    keep_serving: Annotated[bool, typer.Option(help="Keep the service running after the flights (Ctrl-C).")] = False,
+) -> None:
+    """Start utm serve, certify the paper's vehicles over REST, fly them over Zenoh, print live alerts, audit."""
+    logging.getLogger("httpx").setLevel(logging.WARNING)  # one line per request would bury the alerts
+    result = run_end_to_end(
+        out or default_out_dir(),
+        scenario=scenario,
+        cases=tuple(c.strip() for c in cases.split(",") if c.strip()),
+        keep_serving=keep_serving,
+        echo=typer.echo,
+    )
+    typer.echo("\n== summary")
+    for o in result.outcomes:
+        first = f", first at {o.first_violation_s:.2f} s after take-off" if o.first_violation_s is not None else ""
+        typer.echo(f"  {o.scenario} case {o.case}: {o.alerts['violation']} violation alert(s){first}")
+    typer.echo(f"  recordings: {', '.join(str(p) for p in result.recordings) or 'none'}")
+    if result.report_html:
+        typer.echo(f"  report: {result.report_html}")

@@ -1,0 +1,310 @@
+"""The main job (``make run`` = ``utm run``): the paper's scenarios flown end to end through the service.
+
+Nothing here computes a verdict of its own.  It starts the embedded service
+(``utm serve``: API, monitor, recorder, SQLite, a Zenoh peer) as a separate
+process on loopback, and then plays the three users against it:
+
+1. the administrator gets the first key with ``utm keys create --role admin``
+   and creates an operator, an operator key and an authority key over REST;
+2. the operator registers the scenario's vehicles and link declarations over
+   REST; the authority certifies every directed pair over REST;
+3. ``utm sim run`` flies the scenario in real time and publishes the
+   broadcasts (after delay and loss) over Zenoh; this process subscribes to
+   the alert keys and prints every alert as the monitor raises it;
+4. the service stops (the recorder closes its MCAP files) and the audit
+   report of the recordings is printed and written as HTML.
+
+Every number printed comes from the running service or its recordings.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Iterator
+from datetime import UTC, datetime
+from pathlib import Path
+
+import httpx
+
+from sim_agents.registration import register_through_api, registry_records
+from sim_agents.scenario import load_scenario
+from utm.transport import ZenohBus, open_session
+from utm.transport.zenoh_session import build_config
+from utm.wire import Alert, WireDecodeError, decode_alert, keys
+
+__all__ = ["CaseOutcome", "EndToEndRun", "run_end_to_end"]
+
+OPERATOR = "paper-lab"
+Echo = Callable[[str], None]
+
+
+@dataclasses.dataclass
+class CaseOutcome:
+    """What the monitor said while one case flew."""
+
+    scenario: str
+    case: str
+    radii: dict[str, float]
+    alerts: Counter[str] = dataclasses.field(default_factory=Counter)
+    first_violation_s: float | None = None
+
+
+@dataclasses.dataclass
+class EndToEndRun:
+    out_dir: Path
+    outcomes: list[CaseOutcome]
+    recordings: list[Path]
+    report_html: Path | None
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _utm(*args: str) -> list[str]:
+    return [sys.executable, "-m", "utm", *args]
+
+
+@contextlib.contextmanager
+def _service(env: dict[str, str], port: int, log: Path, keep: Callable[[], bool]) -> Iterator[str]:
+    """``utm serve`` as a child process; stopped with SIGINT (the recorder finishes its files)."""
+    base = f"http://127.0.0.1:{port}"
+    with log.open("wb") as out:
+        proc = subprocess.Popen(_utm("serve", "--port", str(port)), env=env, stdout=out, stderr=subprocess.STDOUT)
+        try:
+            deadline = time.monotonic() + 60
+            while True:
+                if proc.poll() is not None:
+                    raise RuntimeError(f"utm serve exited with {proc.returncode}; see {log}")
+                with contextlib.suppress(httpx.HTTPError):
+                    if httpx.get(f"{base}/healthz", timeout=1).status_code == 200:
+                        break
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"utm serve did not become healthy in 60 s; see {log}")
+                time.sleep(0.2)
+            yield base
+            while keep():
+                time.sleep(0.5)
+        finally:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(timeout=60)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+
+
+def _client(base: str, key: str) -> httpx.Client:
+    return httpx.Client(base_url=base, headers={"Authorization": f"Bearer {key}"}, timeout=30)
+
+
+def _create_key(admin: httpx.Client, role: str, operator_id: str | None = None) -> str:
+    body: dict[str, object] = {"role": role, "label": "make run"}
+    if operator_id:
+        body["operator_id"] = operator_id
+    r = admin.post("/v1/keys", json=body)
+    r.raise_for_status()
+    return str(r.json()["secret"])
+
+
+def _format_alert(alert: Alert, t0_ns: int) -> str:
+    t = (alert.eval_time_ns - t0_ns) / 1e9
+    pair = f"{alert.ownship_id} <- {alert.obstacle_id}" if alert.obstacle_id else alert.ownship_id
+    text = f"  [t={t:6.2f} s] {alert.kind.upper():<20} {pair}"
+    if alert.e_o_norm is not None and alert.radius is not None:
+        text += f"  ||e_o|| = {alert.e_o_norm:6.2f} m  vs r_s + r_o = {alert.radius:6.2f} m"
+    if alert.certificate_id:
+        text += f"  (certificate {alert.certificate_id[:8]})"
+    if alert.detail:
+        text += f"  {alert.detail}"
+    return text
+
+
+def run_end_to_end(
+    out_dir: Path,
+    *,
+    scenario: str = "paper_one_obstacle",
+    cases: tuple[str, ...] = ("B", "C"),
+    keep_serving: bool = False,
+    echo: Echo = print,
+) -> EndToEndRun:
+    """Start ``utm serve``, certify and fly ``cases`` of ``scenario``, print live alerts, then audit."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    data_dir = out_dir / "data"
+    if data_dir.exists():
+        shutil.rmtree(data_dir)
+    spec0 = load_scenario(scenario, case=cases[0])
+    api_port, zenoh_port = _free_port(), _free_port()
+    endpoint = f"tcp/127.0.0.1:{zenoh_port}"
+    env = {k: v for k, v in os.environ.items() if k != "UTM_DATABASE_URL"}  # the embedded SQLite default
+    env |= {
+        "UTM_DATA_DIR": str(data_dir),
+        "UTM_ZENOH_MODE": "peer",
+        "UTM_ZENOH_LISTEN": json.dumps([endpoint]),
+        "UTM_ZENOH_CONNECT": "[]",
+        "UTM_AIRSPACE": spec0.airspace.name,
+        "UTM_AIRSPACE_LAT0": str(spec0.airspace.lat0),
+        "UTM_AIRSPACE_LON0": str(spec0.airspace.lon0),
+        "UTM_AIRSPACE_ALT0": str(spec0.airspace.alt0),
+        "UTM_MONITOR_RELOAD_S": "1",
+    }
+    echo(f"utm run: output in {out_dir}")
+    made = subprocess.run(
+        _utm("keys", "create", "--role", "admin", "--label", "make run"),
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    admin_key = next(line for line in made.stdout.splitlines() if line.startswith("utm_"))
+
+    interrupted = threading.Event()
+    outcomes: list[CaseOutcome] = []
+    current: list[CaseOutcome] = []
+    t0_ns = time.time_ns()
+
+    def keep() -> bool:
+        return keep_serving and not interrupted.is_set()
+
+    with (
+        _service(env, api_port, out_dir / "service.log", keep) as base,
+        _client(base, admin_key) as admin,
+    ):
+        echo(f"service up at {base} (Zenoh {endpoint}); live page: {base}/")
+        r = admin.post("/v1/operators", json={"id": OPERATOR, "name": "Paper reproduction lab"})
+        if r.status_code not in (201, 409):
+            r.raise_for_status()
+        operator_key = _create_key(admin, "operator", OPERATOR)
+        authority_key = _create_key(admin, "authority")
+        auditor_key = _create_key(admin, "auditor")
+        (out_dir / "keys.txt").write_text(
+            f"admin {admin_key}\noperator {operator_key}\nauthority {authority_key}\nauditor {auditor_key}\n"
+        )
+        echo(f"keys (admin, operator '{OPERATOR}', authority, auditor) written to {out_dir / 'keys.txt'}")
+
+        with (
+            open_session(build_config(mode="peer", connect=[endpoint])) as session,
+            ZenohBus(session).subscribe(keys.alerts_all(spec0.airspace.name)) as alerts,
+            _client(base, operator_key) as operator,
+            _client(base, authority_key) as authority,
+        ):
+            stop_printing = threading.Event()
+
+            def print_alerts() -> None:
+                while not stop_printing.is_set():
+                    got = alerts.get(timeout=0.2)
+                    if got is None:
+                        continue
+                    try:
+                        alert = decode_alert(got.payload)
+                    except WireDecodeError as exc:
+                        echo(f"  (undecodable alert on {got.key}: {exc})")
+                        continue
+                    echo(_format_alert(alert, case_start_ns[0] or t0_ns))
+                    if current:
+                        case = current[-1]
+                        case.alerts[alert.kind] += 1
+                        if alert.kind == "violation" and case.first_violation_s is None:
+                            case.first_violation_s = (alert.eval_time_ns - case_start_ns[0]) / 1e9
+
+            case_start_ns = [0]
+            printer = threading.Thread(target=print_alerts, name="alert-printer", daemon=True)
+            printer.start()
+            try:
+                for case in cases:
+                    spec = load_scenario(scenario, case=case)
+                    records = registry_records(spec)
+                    register_through_api(records, operator, operator_id=None)
+                    ids = [rec.vehicle_id for rec in records]
+                    cert = authority.post("/v1/certifications/fleet", json={"vehicle_ids": ids, "validity_s": 3600})
+                    cert.raise_for_status()
+                    radii = _certified_radii(authority, ids)
+                    outcome = CaseOutcome(scenario, case, radii)
+                    echo(f"\n== {scenario} case {case}: {spec.description}")
+                    for pair, rs in radii.items():
+                        echo(f"   certified over REST: {pair}  r_s + r_o = {rs:.2f} m")
+                    time.sleep(2.5)  # the monitor reloads certificates every UTM_MONITOR_RELOAD_S
+                    current.append(outcome)
+                    case_start_ns[0] = time.time_ns()
+                    sim = subprocess.run(
+                        _utm(
+                            "sim",
+                            "run",
+                            scenario,
+                            "--case",
+                            case,
+                            "--no-register",
+                            "--connect",
+                            endpoint,
+                            "--realtime",
+                            "--no-progress",
+                            "--wait-subscribers",
+                            "5",
+                        ),
+                        env={**env, "UTM_ZENOH_LISTEN": "[]"},
+                        capture_output=True,
+                        text=True,
+                    )
+                    if sim.returncode != 0:
+                        raise RuntimeError(f"utm sim run failed: {sim.stderr.strip()[-2000:]}")
+                    time.sleep(3.0)  # late packets (tau_d) and the last evaluation cycles
+                    outcomes.append(outcome)
+                    verdict = "violation raised" if outcome.alerts["violation"] else "no violation"
+                    echo(f"   case {case}: {verdict}; alerts by kind: {dict(outcome.alerts) or 'none'}")
+                if keep_serving:
+                    echo(f"\nserving on {base}; auditor key in {out_dir / 'keys.txt'}; Ctrl-C to stop")
+                    with contextlib.suppress(KeyboardInterrupt):
+                        while True:
+                            time.sleep(1)
+                    interrupted.set()
+            finally:
+                stop_printing.set()
+                printer.join(timeout=2)
+
+    recordings = sorted((data_dir / "recordings").glob("*.mcap"))
+    report_html = _audit(recordings, out_dir / "report", echo)
+    return EndToEndRun(out_dir, outcomes, recordings, report_html)
+
+
+def _certified_radii(authority: httpx.Client, ids: list[str]) -> dict[str, float]:
+    radii: dict[str, float] = {}
+    for own in ids:
+        r = authority.get("/v1/certifications", params={"vehicle_id": own, "limit": 100})
+        r.raise_for_status()
+        for c in r.json()["items"]:
+            if c["status"] == "valid" and c["ownship_id"] == own:
+                radii[f"{c['ownship_id']} <- {c['obstacle_id']}"] = float(c["r_s_plus_r_o"])
+    return radii
+
+
+def _audit(recordings: list[Path], html_dir: Path, echo: Echo) -> Path | None:
+    from utm.audit.render import render_html, render_text
+    from utm.audit.report import report_files
+
+    if not recordings:
+        echo("no recordings were written; nothing to audit")
+        return None
+    report = report_files(recordings)
+    echo("\n== audit report of the recordings")
+    echo(render_text(report).rstrip())
+    path = render_html(report, html_dir)
+    echo(f"\nHTML report with plots: {path}")
+    return Path(path)
+
+
+def default_out_dir() -> Path:
+    return Path("var") / "run" / datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
