@@ -38,8 +38,8 @@ def main(batch_sizes: tuple[int, ...], baseline: int, duration: float, out: Path
         Engine(encounter_scenario(enc, m)).run()
     per_encounter = (time.perf_counter() - t) / baseline
     for row in rows:
-        row["engine_one_at_a_time_s_extrapolated"] = per_encounter * int(row["encounters"])  # type: ignore[arg-type]
-        row["speedup"] = row["engine_one_at_a_time_s_extrapolated"] / row["batched_s"]  # type: ignore[operator]
+        row["engine_one_at_a_time_s_extrapolated"] = per_encounter * int(row["encounters"])
+        row["speedup"] = row["engine_one_at_a_time_s_extrapolated"] / row["batched_s"]
     result: dict[str, object] = {
         "what": "seconds to fly N two-body encounters of simulated duration_s at step 0.02 s",
         "duration_s": duration,
