@@ -20,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import shutil
 import signal
 import socket
@@ -160,7 +161,8 @@ def test_page_shows_case_c_vehicles_and_violation(driver: Path, service: tuple[s
     browser.stdin = None  # written and closed: communicate() only reads
     try:
         sim_env = {k: v for k, v in env.items() if k != "UTM_SIM_ZENOH"}
-        fly = ["sim", "run", "paper_one_obstacle", "--case", "C", "--api", base, "--certify", "--no-progress"]
+        fly = ["sim", "run", "paper_one_obstacle", "--case", "C", "--duration", "16", "--api", base, "--certify"]
+        fly.append("--no-progress")  # 16 s of the scenario: the obstacle passes at 8 s, the violation follows
         sim = subprocess.run(
             [UTM, *fly, "--connect", env["UTM_SIM_ZENOH"]],
             env=sim_env | {"UTM_API_KEY": admin},
@@ -180,10 +182,14 @@ def test_page_shows_case_c_vehicles_and_violation(driver: Path, service: tuple[s
     assert result.get("ok"), result.get("error")
     assert result["dataBeforeKey"] is False  # no key, no data
     assert result["vehiclesShown"] == 2 and sorted(result["ids"]) == ["obstacle", "uav"]
-    kind, pair, e_o, radius, cert = result["violationRow"].split("\t")
+    kind, pair, _e_o_now, radius, cert = result["violationRow"].split("\t")  # open (with hysteresis): e_o now
     assert kind == "violation" and pair == "uav ← obstacle" and cert
-    assert float(e_o) < float(radius) == pytest.approx(22.31 + 10.0, abs=0.01)  # r_s + r_o of Table I case C
+    assert float(radius) == pytest.approx(22.31 + 10.0, abs=0.01)  # r_s + r_o of Table I case C
     assert result["violationLogged"] >= 1
+    # the alert itself: ||e_o|| below the radius when the monitor raised it
+    found = re.search(r"uav ← obstacle ‖e_o‖ ([\d.]+) m vs ([\d.]+) m · cert (\S+)", result["violationAlert"])
+    assert found, result["violationAlert"]
+    assert float(found[1]) < float(found[2]) == float(radius) and cert.startswith(found[3][:8])
     assert "22.31" in result["pairValues"] and result["seriesPoints"] > 10
     assert "v_m\n10.00 m/s" in result["vehicleDetails"] and "CERTIFICATES IN FORCE (1)" in result["vehicleDetails"]
     assert result["offOrigin"] == [], "the page contacted something other than the service"

@@ -80,6 +80,7 @@ def test_replay_streams_tracks_conflicts_and_the_recorded_alerts(
         ("auditor", "missing.mcap", 4404),
         ("auditor", "../outside.mcap", 4404),
         ("auditor", "utm.sqlite3", 4404),
+        ("auditor", "cut.mcap", 4400),
         (None, "REC", 4401),
     ],
 )
@@ -89,6 +90,7 @@ def test_replay_refusals(
     path, _ = recording
     shutil.copy(path, tmp_path / path.name)
     shutil.copy(path, tmp_path.parent / "outside.mcap")
+    (tmp_path / "cut.mcap").write_bytes(path.read_bytes()[:5000])  # no summary: not replayable as is
     url = f"/v1/replay?recording={name.replace('REC', path.name)}"
     with started(tmp_path, with_monitor=False) as page, page.client.websocket_connect(url) as ws:
         ws.send_json({"type": "auth", "key": page.secrets[role] if role else "utm_wrong"})

@@ -18,7 +18,7 @@ from typing import Any, Final
 from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketState
 
 from utm.api.state import Services
-from utm.errors import AuthenticationError, NotFoundError, PermissionDeniedError, UtmError
+from utm.errors import AuthenticationError, DomainError, NotFoundError, PermissionDeniedError, UtmError
 from utm.monitor.picture import pair_value
 from utm.web.access import Viewer, authenticate, load_viewer
 from utm.web.protocol import FrameEncoder, alert_items, link_message, status_message
@@ -125,6 +125,9 @@ async def run_session(ws: WebSocket, services: Services, open_source: SourceFact
         return
     except SourceUnavailableError as exc:
         await _close(ws, "unavailable", str(exc))
+        return
+    except DomainError as exc:  # e.g. a recording without summary: `utm audit recover` it first
+        await _close(ws, "bad_request", str(exc))
         return
     state = SessionState()
     receiver = asyncio.create_task(_receive(ws, state, source))

@@ -52,13 +52,15 @@ try {
   const row = await page.waitForSelector('#active-alerts tr[data-kind="violation"]', { timeout: deadline });
   out.violationRow = await row.innerText();
   out.violationLogged = await page.locator('#alert-log li[data-kind="violation"]').count();
+  out.violationAlert = await page.locator('#alert-log li[data-kind="violation"]').first().innerText();
   await page.evaluate((a) => window.utmPage.selectVehicle(window.utmPage.idIndex.get(a)), ownId);
   await page.waitForSelector("#vehicle-details dl", { timeout: 10000 });
-  await page.waitForTimeout(3000); // the series past the crossing
-  out.seriesPoints = await page.evaluate(() => document.getElementById("series") && window.utmPage.seriesPoints?.());
+  await page.waitForTimeout(300); // the next panel refresh
+  await page.screenshot({ path: shot }); // during the violation
+  await page.waitForTimeout(2000); // the series past the crossing
+  out.seriesPoints = await page.evaluate(() => window.utmPage.seriesPoints());
   out.pairValues = await page.textContent("#pair-values");
   out.vehicleDetails = await page.innerText("#vehicle-details");
-  await page.screenshot({ path: shot });
   out.ok = true;
 } catch (e) {
   out.error = String(e);

@@ -1,7 +1,7 @@
 // Boot: ask for the key, open the stream, keep the latest frame and status, draw on animation frames.
 
 import { ApiError, makeApi } from "./api.js";
-import { logAlerts, renderActive, renderVehicle } from "./panels.js";
+import { logAlerts, renderActive, renderVehicle, renderVehicleLive } from "./panels.js";
 import { PairSeries } from "./series.js";
 import { FLAG, openStream } from "./stream.js";
 import { PlanView } from "./view.js";
@@ -42,6 +42,7 @@ $("speed-select").addEventListener("change", () => stream?.send({ type: "speed",
 
 function streamPath() {
   const rec = $("source-select").value;
+  $("speed-select").disabled = !rec; // live runs at the monitor's pace
   if (!rec) return "/v1/live";
   return `/v1/replay?recording=${encodeURIComponent(rec)}&speed=${Number($("speed-select").value)}`;
 }
@@ -161,7 +162,7 @@ async function selectVehicle(row) {
   showVehicle();
 }
 
-function showVehicle() {
+function showVehicle(liveOnly = false) {
   const v = state.vehicle;
   if (!v) return;
   const i = state.indexOfRow(v.row), f = state.frame;
@@ -170,7 +171,8 @@ function showVehicle() {
     speed: Math.hypot(f.vel[3 * i], f.vel[3 * i + 1], f.vel[3 * i + 2]),
     stale: (f.flags[i] & FLAG.stale) !== 0, registered: (f.flags[i] & FLAG.registered) !== 0, complete: (f.flags[i] & FLAG.complete) !== 0,
   };
-  renderVehicle($("vehicle-details"), v);
+  if (liveOnly) renderVehicleLive($("vehicle-details"), v);
+  else renderVehicle($("vehicle-details"), v);
 }
 
 // -- drawing -----------------------------------------------------------------------------
@@ -189,7 +191,7 @@ function frame(now) {
     $("conflict-count").textContent = state.status?.conflicts.length ?? 0;
     $("clock").textContent = f ? new Date(f.t * 1000).toISOString().slice(11, 23) + " UTC" : "—";
     renderActive($("active-alerts").tBodies[0], $("active-empty"), state.status, state.ids, state.pair, selectPair);
-    if (state.vehicle) showVehicle();
+    if (state.vehicle) showVehicle(true);
   }
   requestAnimationFrame(frame);
 }

@@ -72,15 +72,21 @@ function kv(pairs) {
   return dl;
 }
 
-/** The selected vehicle: live values, registry parameters, links, certificates in force. */
-export function renderVehicle(box, v) {
-  const parts = [];
-  parts.push(el("h3", {}, "live"), kv([
+/** The live part of the selected vehicle (updated every panel refresh, the rest only when fetched). */
+export function renderVehicleLive(box, v) {
+  let live = box.querySelector(".live");
+  if (!live) { live = el("div", { className: "live" }); box.prepend(live); }
+  live.replaceChildren(el("h3", {}, "live"), kv([
     ["position E, N, U", `${fmt(v.live.x, 1)}, ${fmt(v.live.y, 1)}, ${fmt(v.live.z, 1)} m`],
     ["speed", `${fmt(v.live.speed, 2)} m/s`],
     ["data age", `${fmt(v.live.age, 2)} s${v.live.stale ? " — STALE" : ""}`],
     ["registered", v.live.registered ? (v.live.complete ? "yes, complete" : "yes, incomplete parameters") : "no"],
   ]));
+}
+
+/** The selected vehicle: live values, registry parameters, links, certificates in force. */
+export function renderVehicle(box, v) {
+  const parts = [el("div", { className: "live" })];
   if (v.error) parts.push(el("p", { className: "small" }, v.error));
   const p = v.params;
   if (p) {
@@ -117,4 +123,5 @@ export function renderVehicle(box, v) {
     parts.push(t);
   }
   box.replaceChildren(...parts);
+  renderVehicleLive(box, v);
 }
