@@ -84,6 +84,19 @@ class Evidence:
     undecodable: Counter[str]
     heartbeats: list[RecorderStatus]
     vehicles: dict[str, dict[str, Any]] = field(default_factory=dict)
+    vehicle_history: dict[str, list[tuple[int | None, dict[str, Any]]]] = field(default_factory=dict)
+    """Every registry row of each vehicle with the time it was loaded (``None`` = the file-start snapshot)."""
+
+    def vehicle_at(self, vehicle_id: str, t_ns: int | None) -> dict[str, Any]:
+        """The vehicle's registry row in force at ``t_ns`` (the first one known if none was loaded by then)."""
+        rows = self.vehicle_history.get(vehicle_id)
+        if not rows:
+            return self.vehicles.get(vehicle_id, {})
+        best = rows[0][1]
+        for at, row in rows:
+            if at is None or (t_ns is not None and at <= t_ns):
+                best = row
+        return best
 
 
 class _Columns:
@@ -151,6 +164,7 @@ def collect(files: Sequence[Path]) -> Evidence:
     undecodable: Counter[str] = Counter()
     heartbeats: list[RecorderStatus] = []
     vehicles: dict[str, dict[str, Any]] = {}
+    history: dict[str, list[tuple[int | None, dict[str, Any]]]] = defaultdict(list)
     for snap in info.registry[:1]:
         for row in snap.get("certificates", []) if isinstance(snap.get("certificates"), list) else []:
             cert = _certificate_from(row, None) if isinstance(row, Mapping) else None
@@ -161,6 +175,7 @@ def collect(files: Sequence[Path]) -> Evidence:
                 vid = row.get("vehicle_id", row.get("id"))
                 if isinstance(vid, str):
                     vehicles[vid] = dict(row)
+                    history[vid].append((None, dict(row)))
     for rec in iter_recording(files):
         kind = rec.kind
         try:
@@ -182,7 +197,7 @@ def collect(files: Sequence[Path]) -> Evidence:
             elif kind == "audit/certificates":
                 _apply_event(certs, msgspec.json.decode(rec.data, type=CertificateEvent))
             elif kind == "audit/registry":
-                _apply_load(certs, vehicles, msgspec.json.decode(rec.data, type=RegistryLoad))
+                _apply_load(certs, vehicles, history, msgspec.json.decode(rec.data, type=RegistryLoad))
         except (WireDecodeError, msgspec.ValidationError, msgspec.DecodeError):
             undecodable[kind or "raw"] += 1  # recorded as it arrived; the monitor rejected it too
     return Evidence(
@@ -196,6 +211,7 @@ def collect(files: Sequence[Path]) -> Evidence:
         undecodable=undecodable,
         heartbeats=heartbeats,
         vehicles=vehicles,
+        vehicle_history=dict(history),
     )
 
 
@@ -223,11 +239,17 @@ def _apply_event(certs: dict[str, Certificate], ev: CertificateEvent) -> None:
     cert.ended_by = ev.event
 
 
-def _apply_load(certs: dict[str, Certificate], vehicles: dict[str, dict[str, Any]], load: RegistryLoad) -> None:
+def _apply_load(
+    certs: dict[str, Certificate],
+    vehicles: dict[str, dict[str, Any]],
+    history: dict[str, list[tuple[int | None, dict[str, Any]]]],
+    load: RegistryLoad,
+) -> None:
     """A registry snapshot the monitor loaded: new certificates start, vanished ones end, at ``load.now_ns``."""
     for row in load.snapshot.get("vehicles", []):
         if isinstance(row, Mapping) and isinstance(row.get("vehicle_id"), str):
             vehicles[row["vehicle_id"]] = dict(row)
+            history[row["vehicle_id"]].append((load.now_ns, dict(row)))
     seen = set()
     for row in load.snapshot.get("certificates", []):
         cert = _certificate_from(row, load.now_ns) if isinstance(row, Mapping) else None
@@ -235,8 +257,10 @@ def _apply_load(certs: dict[str, Certificate], vehicles: dict[str, dict[str, Any
             continue
         seen.add(cert.certificate_id)
         old = certs.get(cert.certificate_id)
-        if old is None or old.in_force_until_ns is not None:
-            certs[cert.certificate_id] = cert
+        if old is None or (
+            old.ended_by != "expiry" and old.in_force_until_ns is not None and old.in_force_until_ns <= load.now_ns
+        ):
+            certs[cert.certificate_id] = cert  # new, or back in force after it had ended
     for cert in certs.values():
         if cert.certificate_id not in seen and cert.in_force_until_ns is None and cert.ended_by == "":
             cert.in_force_until_ns = load.now_ns

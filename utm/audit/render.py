@@ -2,8 +2,10 @@
 
 The plots follow the paper's distance-versus-time figures: the true
 distance (where ground truth was recorded), the estimated ``||e_o||``, and
-the radius lines ``r_s + r_o`` and ``r_m + r_o``; the monitor's alerts are
-marked on the ``||e_o||`` curve.
+the radius lines ``r_s + r_o`` and ``r_m + r_o`` drawn as steps that follow
+the certificate in force (a dotted vertical line and the certificate's
+short id at each change); the monitor's alerts are marked on the
+``||e_o||`` curve.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from utm.audit.report import AuditReport, PairReport, PairSeries
+from utm.audit.report import AuditReport, BroadcasterReport, LinkSegment, PairPeriod, PairReport, PairSeries
 
 __all__ = ["render_html", "render_json", "render_text"]
 
@@ -34,14 +36,54 @@ def _f(x: float | None, unit: str = "", digits: int = 3) -> str:
     return f"{x:.{digits}f}{unit}"
 
 
-def _verdict(p: PairReport) -> str:
-    if p.true_below_r_m_plus_r_o:
-        return "COLLISION (true distance < r_m + r_o)"
-    if p.e_o_below_radius or p.alerts_by_kind.get("violation"):
-        return "VIOLATION (||e_o|| < r_s + r_o)"
-    if p.alerts_by_kind.get("advisory"):
-        return "advisory"
-    return "clear"
+_VERDICTS = {
+    "collision": "COLLISION (true distance < r_m + r_o)",
+    "violation": "VIOLATION (||e_o|| < r_s + r_o)",
+    "advisory": "advisory",
+    "clear": "clear",
+    "uncertified": "UNCERTIFIED (no certificate in force)",
+    "no data": "no data",
+}
+
+
+def _verdict(p: PairReport | PairPeriod) -> str:
+    return _VERDICTS.get(p.verdict, p.verdict)
+
+
+def _short(cid: str | None) -> str:
+    return "none" if cid is None else cid[:8]
+
+
+def _signed(x: float | None) -> str:
+    return "-" if x is None else f"{x:+.3f}"
+
+
+def _span(from_ns: int | None, until_ns: int | None) -> str:
+    a = _ts(from_ns) if from_ns is not None else "before the recording"
+    b = _ts(until_ns) if until_ns is not None else "after the recording"
+    return f"{a} .. {b}"
+
+
+def _period_text(q: PairPeriod) -> str:
+    return (
+        f"    certificate {_short(q.certificate_id)}  {_span(q.from_ns, q.until_ns)}: {_verdict(q)}\n"
+        f"      min ||e_o|| {_f(q.min_e_o)} at {_ts(q.min_e_o_at_ns)} vs r_s + r_o {_f(q.r_s_plus_r_o)}"
+        f"  margin {_signed(q.margin)}   (alerted min {_f(q.min_e_o_alerted)}; {q.e_o_samples} samples)\n"
+        f"      advisory {_f(q.advisory_s, ' s', 2)}   violation {_f(q.violation_s, ' s', 2)}"
+        f"   first violation {_ts(q.first_violation_ns)}   alerts {q.alerts_by_kind}\n"
+        f"      min true distance {_f(q.min_true_distance)} at {_ts(q.min_true_distance_at_ns)}"
+        f" vs r_m + r_o {_f(q.r_m_plus_r_o)}  margin {_signed(q.true_margin)}"
+        + "".join(f"\n      note: {n}" for n in q.notes)
+    )
+
+
+def _link_text(b: BroadcasterReport | LinkSegment) -> str:
+    return (
+        f"interval {_f(b.interval_s, ' s')} (T_s {_f(b.certified_T_s, ' s')}),"
+        f" loss {_f(b.loss_rate)} (theta_m {_f(b.certified_theta_m)}),"
+        f" delay p50/p99/max {_f(b.delay_p50_s)}/{_f(b.delay_p99_s)}/{_f(b.delay_max_s)} s"
+        f" (tau_dm {_f(b.certified_tau_dm, ' s')})" + (f"  EXCEEDED: {', '.join(b.exceeded)}" if b.exceeded else "")
+    )
 
 
 def render_text(r: AuditReport) -> str:
@@ -56,24 +98,22 @@ def render_text(r: AuditReport) -> str:
     ]
     for p in r.pairs:
         lines.append(
-            f"  {p.ownship_id} <- {p.obstacle_id}: {_verdict(p)}\n"
-            f"    min ||e_o|| {_f(p.min_e_o)} at {_ts(p.min_e_o_at_ns)} vs r_s + r_o {_f(p.r_s_plus_r_o)}"
-            f"   (alerted min {_f(p.min_e_o_alerted)})\n"
-            f"    advisory {_f(p.advisory_s, ' s', 2)}   violation {_f(p.violation_s, ' s', 2)}"
-            f"   first violation {_ts(p.first_violation_ns)}   alerts {p.alerts_by_kind}"
+            f"  {p.ownship_id} <- {p.obstacle_id}: {_verdict(p)}"
+            f"  (worst period: certificate {_short(p.certificate_id)}, margin {_signed(p.margin)})"
+            f"   advisory {_f(p.advisory_s, ' s', 2)}   violation {_f(p.violation_s, ' s', 2)}"
             + (f"   OPEN AT END: {p.open_at_end}" if p.open_at_end else "")
-            + f"\n    min true distance {_f(p.min_true_distance)} at {_ts(p.min_true_distance_at_ns)}"
-            f" vs r_m + r_o {_f(p.r_m_plus_r_o)}" + "".join(f"\n    note: {n}" for n in p.notes)
         )
-    lines += ["", "broadcasters: measured vs certified"]
+        lines += [_period_text(q) for q in p.periods]
+    lines += ["", "broadcasters: measured vs certified (per segment between restarts)"]
     for b in r.broadcasters:
-        lines.append(
-            f"  {b.vehicle_id}: {b.samples} samples,"
-            f" interval {_f(b.interval_s, ' s')} (T_s {_f(b.certified_T_s, ' s')}),"
-            f" loss {_f(b.loss_rate)} (theta_m {_f(b.certified_theta_m)}),"
-            f" delay p50/p99/max {_f(b.delay_p50_s)}/{_f(b.delay_p99_s)}/{_f(b.delay_max_s)} s"
-            f" (tau_dm {_f(b.certified_tau_dm, ' s')})" + (f"  EXCEEDED: {', '.join(b.exceeded)}" if b.exceeded else "")
-        )
+        lines.append(f"  {b.vehicle_id}: {b.samples} samples, {b.restarts} restart(s), overall {_link_text(b)}")
+        if len(b.segments) > 1:
+            lines += [
+                f"    segment {g.index} seq {g.first_seq}..{g.last_seq} {_span(g.from_ns, g.until_ns)}"
+                f" (certificates {', '.join(_short(c) for c in g.certificate_ids) or 'none'}): {g.samples} samples,"
+                f" {_link_text(g)}"
+                for g in b.segments
+            ]
     lines += ["", "certificates in force"]
     for c in r.certificates:
         lines.append(
@@ -101,6 +141,43 @@ def render_json(r: AuditReport) -> str:
     return json.dumps(_clean(r.to_dict()), indent=2, sort_keys=True) + "\n"
 
 
+def _step_line(s: PairSeries, pick: str) -> tuple[list[float], list[float]]:
+    """x, y of a radius drawn as steps over the periods (NaN breaks where no certificate or value applies)."""
+    xs: list[float] = []
+    ys: list[float] = []
+    for k, st in enumerate(s.steps):
+        y = st.r_s_plus_r_o if pick == "r_s" else st.r_m_plus_r_o
+        if k and (xs and xs[-1] != st.t_from_s):
+            xs.append(math.nan)
+            ys.append(math.nan)
+        xs += [st.t_from_s, st.t_until_s]
+        ys += [math.nan if y is None else y] * 2
+    return xs, ys
+
+
+def _radius_steps(ax: Any, s: PairSeries) -> None:
+    """``r_s + r_o`` and ``r_m + r_o`` as steps following the certificate in force, each change marked."""
+    for pick, style, label in (
+        ("r_s", {"color": "tab:red", "ls": "--", "lw": 1.0}, r"$r_s + r_o$ (certificate in force)"),
+        ("r_m", {"color": "tab:gray", "ls": ":", "lw": 1.2}, r"$r_m + r_o$"),
+    ):
+        xs, ys = _step_line(s, pick)
+        if any(math.isfinite(y) for y in ys):
+            ax.plot(xs, ys, label=label, **style)
+    for k, st in enumerate(s.steps):
+        if k:
+            ax.axvline(st.t_from_s, color="tab:purple", ls=":", lw=0.8)
+        if st.r_s_plus_r_o is not None:
+            ax.annotate(
+                f"{_short(st.certificate_id)}: {st.r_s_plus_r_o:.2f} m",
+                (st.t_from_s, st.r_s_plus_r_o),
+                textcoords="offset points",
+                xytext=(2, 3),
+                fontsize=7,
+                color="tab:red",
+            )
+
+
 def _plot(p: PairReport, s: PairSeries, path: Path) -> None:
     import matplotlib
 
@@ -113,10 +190,7 @@ def _plot(p: PairReport, s: PairSeries, path: Path) -> None:
             ax.plot(s.t_true, s.d_true, color="black", lw=1.2, label=r"true distance $\|p - p_o\|$")
         if s.t_e_o.size:
             ax.plot(s.t_e_o, s.e_o, color="tab:blue", lw=1.2, label=r"$\|e_o\|$ (estimated)")
-        if p.r_s_plus_r_o is not None:
-            ax.axhline(p.r_s_plus_r_o, color="tab:red", ls="--", lw=1.0, label=r"$r_s + r_o$")
-        if p.r_m_plus_r_o is not None:
-            ax.axhline(p.r_m_plus_r_o, color="tab:gray", ls=":", lw=1.2, label=r"$r_m + r_o$")
+        _radius_steps(ax, s)
         colours = {"advisory": "tab:orange", "violation": "tab:red", "clear": "tab:green"}
         for kind, colour in colours.items():
             pick = [i for i, k in enumerate(s.kinds_alerts) if k == kind]
@@ -151,22 +225,30 @@ def render_html(r: AuditReport, out_dir: Path) -> Path:
     plotted = 0
     for p in r.pairs:
         rows.append(
-            f"<tr><td>{e(p.ownship_id)} &lt;- {e(p.obstacle_id)}</td>"
+            f"<tr><th>{e(p.ownship_id)} &lt;- {e(p.obstacle_id)}</th><th>all</th><th>{e(_verdict(p))}</th>"
+            f'<th colspan="8">worst period: certificate {e(_short(p.certificate_id))}, margin {_signed(p.margin)}</th>'
+            "</tr>"
+        )
+        rows += [
+            "<tr><td></td>"
             + "".join(
                 f"<td>{e(str(x))}</td>"
                 for x in (
-                    _verdict(p),
-                    _f(p.min_e_o),
-                    _f(p.r_s_plus_r_o),
-                    _f(p.min_e_o_alerted),
-                    _f(p.advisory_s, "", 2),
-                    _f(p.violation_s, "", 2),
-                    _f(p.min_true_distance),
-                    _f(p.r_m_plus_r_o),
+                    f"{_short(q.certificate_id)} ({_span(q.from_ns, q.until_ns)})",
+                    _verdict(q),
+                    _f(q.min_e_o),
+                    _f(q.r_s_plus_r_o),
+                    _signed(q.margin),
+                    _f(q.min_e_o_alerted),
+                    _f(q.advisory_s, "", 2),
+                    _f(q.violation_s, "", 2),
+                    _f(q.min_true_distance),
+                    _f(q.r_m_plus_r_o),
                 )
             )
             + "</tr>"
-        )
+            for q in p.periods
+        ]
         s = r.series.get((p.ownship_id, p.obstacle_id))
         if s is not None and (s.t_e_o.size or s.t_true.size) and plotted < _MAX_PLOTS:
             name = f"pair_{p.ownship_id}__{p.obstacle_id}.png"
@@ -181,15 +263,17 @@ def render_html(r: AuditReport, out_dir: Path) -> Path:
             f"<td>{e(x)}</td>"
             for x in (
                 b.vehicle_id,
-                str(b.samples),
-                f"{_f(b.interval_s)} / {_f(b.certified_T_s)}",
-                f"{_f(b.loss_rate)} / {_f(b.certified_theta_m)}",
-                f"{_f(b.delay_max_s)} / {_f(b.certified_tau_dm)}",
-                ", ".join(b.exceeded) or "-",
+                name,
+                str(g.samples),
+                f"{_f(g.interval_s)} / {_f(g.certified_T_s)}",
+                f"{_f(g.loss_rate)} / {_f(g.certified_theta_m)}",
+                f"{_f(g.delay_max_s)} / {_f(g.certified_tau_dm)}",
+                ", ".join(g.exceeded) or "-",
             )
         )
         + "</tr>"
         for b in r.broadcasters
+        for name, g in [("all", b)] + ([] if len(b.segments) < 2 else [(f"segment {x.index}", x) for x in b.segments])
     ]
     certs = [
         f"<tr><td>{e(c.certificate_id)}</td><td>{e(c.ownship_id)} &lt;- {e(c.obstacle_id)}</td><td>{_f(c.r_s)}</td>"
@@ -208,13 +292,14 @@ figure{{display:inline-block;margin:0.5em}}img{{max-width:800px}}</style></head>
 formula {e(r.formula)}, service {e(r.service_version)}, recorder drops {e(str(r.recorder_dropped))}</p>
 <p>alerts {e(json.dumps(r.alerts_by_kind))}; rejections {e(json.dumps(r.rejections_by_kind))}</p>
 <h2>Directed pairs (m, s)</h2>
-<table><tr><th>pair</th><th>verdict</th><th>min ||e_o||</th><th>r_s + r_o</th><th>alerted min</th>
-<th>advisory s</th><th>violation s</th><th>min true distance</th><th>r_m + r_o</th></tr>
+<table><tr><th>pair</th><th>certificate period</th><th>verdict</th><th>min ||e_o||</th><th>r_s + r_o</th>
+<th>margin</th><th>alerted min</th><th>advisory s</th><th>violation s</th><th>min true distance</th>
+<th>r_m + r_o</th></tr>
 {"".join(rows)}</table>
 <h2>Distance versus time</h2>
 {"".join(figures) or "<p>nothing to plot</p>"}
 <h2>Broadcasters: measured / certified</h2>
-<table><tr><th>vehicle</th><th>samples</th><th>interval / T_s (s)</th><th>loss / theta_m</th>
+<table><tr><th>vehicle</th><th>segment</th><th>samples</th><th>interval / T_s (s)</th><th>loss / theta_m</th>
 <th>max delay / tau_dm (s)</th><th>exceeded</th></tr>{"".join(links)}</table>
 <h2>Certificates</h2>
 <table><tr><th>id</th><th>pair</th><th>r_s</th><th>r_s + r_o</th><th>from</th><th>until</th><th>ended by</th></tr>

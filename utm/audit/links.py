@@ -1,0 +1,174 @@
+"""A broadcaster's measured link, per flight segment: restarts, interval, loss, delay.
+
+A broadcaster that restarts begins its sequence numbers again (from 0).
+As in the monitor (:mod:`utm.monitor.ingest`), a sequence number that
+falls back **with a send time later than any before it** is a restart, not
+a reordered or replayed packet (those carry their old send time).  Every
+statistic is taken within a segment between restarts, so two flights of
+the same vehicle id never mix; the overall figures pool the segments
+(sum of received over sum of spans, the median of all interval steps).
+Unlike the monitor, no replay window is required: a short flight followed
+by a restart is still split.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from utm.audit.evidence import Evidence, Track
+from utm.audit.findings import BroadcasterReport, LinkSegment
+from utm.audit.periods import Period, overlaps
+
+__all__ = ["LinkStats", "broadcaster_report", "link_stats", "pooled", "restart_points"]
+
+INTERVAL_TOLERANCE = 0.05
+"""A measured interval more than 5 % above the certified ``T_s`` is flagged."""
+
+IntArray = npt.NDArray[np.int64]
+FloatArray = npt.NDArray[np.float64]
+
+
+def restart_points(seq: IntArray, send_ns: IntArray) -> list[int]:
+    """Indices (in receive order) where a new segment begins; the first is always 0 (empty input: ``[]``)."""
+    if seq.size == 0:
+        return []
+    starts = [0]
+    while True:
+        s0 = starts[-1]
+        seq_max = np.maximum.accumulate(seq[s0:])
+        send_max = np.maximum.accumulate(send_ns[s0:])
+        back = (seq[s0 + 1 :] < seq_max[:-1]) & (send_ns[s0 + 1 :] > send_max[:-1])
+        hit = np.flatnonzero(back)
+        if hit.size == 0:
+            return starts
+        starts.append(s0 + 1 + int(hit[0]))
+
+
+@dataclass(frozen=True)
+class LinkStats:
+    """One segment's (or the pooled) link figures: interval and delays in s, loss as a fraction."""
+
+    samples: int
+    received: int
+    span: int
+    steps_s: FloatArray
+    delays_s: FloatArray
+
+    @property
+    def loss_rate(self) -> float | None:
+        return 1.0 - self.received / self.span if self.span else None
+
+    @property
+    def interval_s(self) -> float | None:
+        return float(np.median(self.steps_s)) if self.steps_s.size else None
+
+    def delay(self, q: float) -> float | None:
+        return float(np.quantile(self.delays_s, q)) if self.delays_s.size else None
+
+    @property
+    def delay_max_s(self) -> float | None:
+        return float(self.delays_s.max()) if self.delays_s.size else None
+
+
+def link_stats(seq: IntArray, send_ns: IntArray, recv_ns: IntArray) -> LinkStats:
+    """Figures of one segment: distinct sequence numbers over their span; send-time step per sequence step."""
+    distinct = np.unique(seq)
+    span = int(distinct[-1] - distinct[0] + 1) if distinct.size else 0
+    order = np.lexsort((send_ns, seq))
+    s, t = seq[order], send_ns[order]
+    ds = np.diff(s)
+    step = ds > 0
+    steps = (np.diff(t)[step] / ds[step]) / 1e9
+    return LinkStats(int(seq.size), int(distinct.size), span, steps, (recv_ns - send_ns) / 1e9)
+
+
+def pooled(parts: list[LinkStats]) -> LinkStats:
+    """All segments together: counts summed, interval steps and delays pooled."""
+    return LinkStats(
+        sum(p.samples for p in parts),
+        sum(p.received for p in parts),
+        sum(p.span for p in parts),
+        np.concatenate([p.steps_s for p in parts]) if parts else np.zeros(0),
+        np.concatenate([p.delays_s for p in parts]) if parts else np.zeros(0),
+    )
+
+
+def _exceeded(st: LinkStats, T_s: float | None, theta_m: float | None, tau_dm: float | None) -> list[str]:
+    out = []
+    interval, loss, dmax = st.interval_s, st.loss_rate, st.delay_max_s
+    if interval is not None and T_s is not None and interval > T_s * (1 + INTERVAL_TOLERANCE):
+        out.append("T_s")
+    if loss is not None and theta_m is not None and loss > theta_m:
+        out.append("theta_m")
+    if dmax is not None and tau_dm is not None and dmax > tau_dm:
+        out.append("tau_dm")
+    return out
+
+
+def _strictest(periods: Sequence[Period], name: str) -> float | None:
+    return min((v for p in periods if p.certificate and (v := p.certificate.value(name)) is not None), default=None)
+
+
+def broadcaster_report(ev: Evidence, vid: str, track: Track, periods: Sequence[Period]) -> BroadcasterReport:
+    """``vid``'s link per segment, against the certificates relying on it (``periods`` of pairs ``* <- vid``)."""
+    starts = restart_points(track.seq, track.send_ns)
+    bounds = [*starts, len(track)]
+    reports = sorted(ev.link_reports.get(vid, []), key=lambda r: r.measured_at_ns)
+    segments: list[LinkSegment] = []
+    parts: list[LinkStats] = []
+    for k in range(len(starts)):
+        a, b = bounds[k], bounds[k + 1]
+        st = link_stats(track.seq[a:b], track.send_ns[a:b], track.recv_ns[a:b])
+        lo, hi = int(track.recv_ns[a:b].min()), int(track.recv_ns[a:b].max())
+        relying = [p for p in periods if p.certificate is not None and overlaps(p, lo, hi)]
+        T_s, theta_m, tau_dm = (_strictest(relying, n) for n in ("T_s", "theta_m", "tau_dm"))
+        nxt = int(track.recv_ns[b]) if b < len(track) else None
+        mine = [r.loss_rate for r in reports if r.measured_at_ns >= lo and (nxt is None or r.measured_at_ns < nxt)]
+        segments.append(
+            LinkSegment(
+                index=k,
+                first_seq=int(track.seq[a:b].min()),
+                last_seq=int(track.seq[a:b].max()),
+                from_ns=int(track.send_ns[a:b].min()),
+                until_ns=int(track.send_ns[a:b].max()),
+                samples=st.samples,
+                interval_s=st.interval_s,
+                loss_rate=st.loss_rate,
+                delay_p50_s=st.delay(0.5),
+                delay_p99_s=st.delay(0.99),
+                delay_max_s=st.delay_max_s,
+                certificate_ids=tuple(dict.fromkeys(p.certificate.certificate_id for p in relying if p.certificate)),
+                certified_T_s=T_s,
+                certified_theta_m=theta_m,
+                certified_tau_dm=tau_dm,
+                monitor_max_loss_rate=max(mine, default=None),
+                exceeded=tuple(_exceeded(st, T_s, theta_m, tau_dm)),
+            )
+        )
+        parts.append(st)
+    total = pooled(parts)
+    exceeded = {x for s in segments for x in s.exceeded}
+
+    def strictest(vals: list[float | None]) -> float | None:
+        return min((v for v in vals if v is not None), default=None)
+
+    return BroadcasterReport(
+        vehicle_id=vid,
+        samples=total.samples,
+        interval_s=total.interval_s,
+        loss_rate=total.loss_rate,
+        delay_p50_s=total.delay(0.5),
+        delay_p99_s=total.delay(0.99),
+        delay_max_s=total.delay_max_s,
+        certified_T_s=strictest([s.certified_T_s for s in segments]),
+        certified_theta_m=strictest([s.certified_theta_m for s in segments]),
+        certified_tau_dm=strictest([s.certified_tau_dm for s in segments]),
+        monitor_max_loss_rate=max((r.loss_rate for r in reports), default=None),
+        exceeded=tuple(x for x in ("T_s", "theta_m", "tau_dm") if x in exceeded),
+        restarts=max(0, len(segments) - 1),
+        segments=tuple(segments),
+    )
