@@ -17,6 +17,7 @@ Skipped, with the reason, when chromium or Node.js is missing — unless
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -65,7 +66,7 @@ def driver() -> Path:
     cache_root = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
     target = cache_root / "utm" / "web-node" / hashlib.sha256(lock).hexdigest()[:16]
     target.mkdir(parents=True, exist_ok=True)
-    for name in ("package.json", "package-lock.json", "e2e.mjs"):
+    for name in ("package.json", "package-lock.json", "e2e.mjs", "replay.mjs"):
         shutil.copy(NODE_DIR / name, target / name)
     if not (target / "node_modules" / "playwright-core" / "package.json").exists():
         assert NPM is not None
@@ -104,19 +105,16 @@ def _stop(proc: subprocess.Popen[bytes]) -> None:
             proc.wait()
 
 
-@pytest.fixture
-def service(tmp_path: Path) -> Iterator[tuple[str, dict[str, str], str, str]]:
-    """``utm serve`` on loopback: (base URL, environment for clients, admin key, auditor key)."""
-    zenoh = f"tcp/127.0.0.1:{_free_port()}"
-    base_env = {k: v for k, v in os.environ.items() if not k.startswith("UTM_")} | AIRSPACE
-    base_env["UTM_DATA_DIR"] = str(tmp_path / "data")
-    admin, auditor = _key(base_env, "admin"), _key(base_env, "auditor")
+@contextlib.contextmanager
+def _serving(data_dir: Path, env: dict[str, str], log_path: Path) -> Iterator[str]:
+    """``utm serve`` on a free loopback port with ``env``, until the block ends; yields its base URL."""
     port = _free_port()
-    serve_env = base_env | {"UTM_ZENOH_LISTEN": json.dumps([zenoh])}
-    log_path = tmp_path / "serve.log"
     with log_path.open("wb") as log:
         proc = subprocess.Popen(
-            [UTM, "serve", "--port", str(port)], env=serve_env, stdout=log, stderr=subprocess.STDOUT
+            [UTM, "serve", "--port", str(port)],
+            env=env | {"UTM_DATA_DIR": str(data_dir)},
+            stdout=log,
+            stderr=subprocess.STDOUT,
         )
         base = f"http://127.0.0.1:{port}"
         try:
@@ -125,17 +123,51 @@ def service(tmp_path: Path) -> Iterator[tuple[str, dict[str, str], str, str]]:
                 assert proc.poll() is None, log_path.read_text()
                 try:
                     health = httpx.get(f"{base}/healthz", timeout=1)
-                    if health.status_code == 200 and health.json()["checks"].get("monitor"):
+                    if health.status_code == 200 and all(health.json()["checks"].values()):
                         break
                 except httpx.TransportError:
                     pass
                 assert time.monotonic() < deadline, "utm serve did not come up:\n" + log_path.read_text()
                 time.sleep(0.2)
-            yield base, base_env | {"UTM_SIM_ZENOH": zenoh}, admin, auditor
+            yield base
         finally:
             _stop(proc)
+
+
+def _clean_env(data_dir: Path) -> dict[str, str]:
+    return (
+        {k: v for k, v in os.environ.items() if not k.startswith("UTM_")} | AIRSPACE | {"UTM_DATA_DIR": str(data_dir)}
+    )
+
+
+@pytest.fixture
+def service(tmp_path: Path) -> Iterator[tuple[str, dict[str, str], str, str]]:
+    """``utm serve`` on loopback: (base URL, environment for clients, admin key, auditor key)."""
+    zenoh = f"tcp/127.0.0.1:{_free_port()}"
+    data = tmp_path / "data"
+    base_env = _clean_env(data)
+    admin, auditor = _key(base_env, "admin"), _key(base_env, "auditor")
+    log_path = tmp_path / "serve.log"
+    with _serving(data, base_env | {"UTM_ZENOH_LISTEN": json.dumps([zenoh])}, log_path) as base:
+        yield base, base_env | {"UTM_SIM_ZENOH": zenoh}, admin, auditor
     text = log_path.read_text()
     assert admin not in text and auditor not in text, "a secret reached the service log"
+
+
+def _node(driver: Path, script: str, key: str, *args: str, timeout: float = 120) -> dict[str, object]:
+    assert NODE is not None
+    done = subprocess.run(
+        [NODE, script, *args],
+        cwd=driver,
+        input=key,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=os.environ | {"UTM_CHROMIUM": CHROMIUM},
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    result: dict[str, object] = json.loads(done.stdout.strip().splitlines()[-1])
+    return result
 
 
 @pytest.mark.integration
@@ -196,3 +228,25 @@ def test_page_shows_case_c_vehicles_and_violation(driver: Path, service: tuple[s
     assert all(u.startswith((base, base.replace("http", "ws", 1))) for u in result["requests"])
     assert result["consoleErrors"] == [] and result["pageErrors"] == []
     assert shot.stat().st_size > 10_000
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_page_replays_a_recording_of_case_c(driver: Path, tmp_path: Path) -> None:
+    """A recording in the data directory, picked in the source menu, replays with its recorded violation."""
+    from tests.audit.paper_cases import record_paper_case
+
+    data = tmp_path / "data"
+    _, path, _ = record_paper_case(data / "recordings", "paper_one_obstacle", "C", duration_s=12.0)
+    env = _clean_env(data) | {"UTM_MONITOR_ENABLED": "false", "UTM_AUDIT_ENABLED": "false"}
+    auditor = _key(env, "auditor")
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    shot = ARTIFACTS / "replay-case-c.png"
+    name = f"recordings/{path.name}"
+    with _serving(data, env, tmp_path / "serve.log") as base:
+        result = _node(driver, "replay.mjs", auditor, base + "/", name, str(shot))
+    (ARTIFACTS / "replay-case-c.json").write_text(json.dumps(result, indent=1))
+    assert result.get("ok"), result.get("error")
+    assert result["sourceLabel"] == f"replay: {name}"
+    assert str(result["violationRow"]).startswith("violation\tuav ← obstacle")
+    assert result["ended"] and result["offOrigin"] == [] and result["consoleErrors"] == []

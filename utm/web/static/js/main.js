@@ -38,7 +38,11 @@ $("login-form").addEventListener("submit", () => {
 $("logout").addEventListener("click", () => { sessionStorage.removeItem(KEY); stream?.close(); setConn("idle", "signed out"); askKey(); });
 $("fit").addEventListener("click", () => { view.follow = true; view.fit(state.frame); });
 $("source-select").addEventListener("change", () => connect());
-$("speed-select").addEventListener("change", () => stream?.send({ type: "speed", x: Number($("speed-select").value) }));
+$("speed-select").addEventListener("change", () => {
+  const x = Number($("speed-select").value);
+  stream?.send({ type: "speed", x });
+  if (state.hello?.source.kind === "replay") setConn("open", `replay ×${x}`);
+});
 
 function streamPath() {
   const rec = $("source-select").value;
@@ -57,13 +61,13 @@ function connect() {
   $("alert-log").replaceChildren();
   view.fitted = false;
   setConn("connecting", "connecting…");
+  if ($("source-select").options.length === 1) loadRecordings(); // also when no monitor runs here
   stream = openStream(streamPath(), key, {
     onHello(h) {
       state.hello = h;
       setConn("open", h.source.kind === "replay" ? `replay ×${h.source.speed}` : "live");
       $("source-label").textContent = h.source.kind === "replay" ? `replay: ${h.source.recording}` : `live airspace ${h.source.airspace}`;
       $("who").textContent = h.operator_id ? `${h.role} ${h.operator_id}` : h.role;
-      if (h.role !== "operator" && $("source-select").options.length === 1) loadRecordings();
       if (h.source.kind === "live") loadHistory();
     },
     onIds(m) {
@@ -105,8 +109,9 @@ const fmtn = (x) => (x == null ? "—" : Number(x).toFixed(2));
 
 async function loadRecordings() {
   try {
-    const recs = await api.recordings();
+    const recs = await api.recordings(); // 403 for operator keys: then no replays are offered
     const sel = $("source-select");
+    if (sel.options.length > 1) return;
     for (const r of recs.filter((x) => x.finished)) sel.append(new Option(`replay ${r.name}`, r.name));
   } catch (e) { if (!(e instanceof ApiError)) console.warn(e); }
 }

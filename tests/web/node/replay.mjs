@@ -1,0 +1,49 @@
+// The page replays a recording: pick it in the source menu, see the tracks and the recorded violation.
+// Usage: node replay.mjs <base url> <recording name> <screenshot.png>   (API key on stdin)
+import { chromium } from "playwright-core";
+
+const [base, recording, shot] = process.argv.slice(2);
+const key = (await new Promise((resolve) => {
+  let data = "";
+  process.stdin.on("data", (d) => { data += d; });
+  process.stdin.on("end", () => resolve(data));
+})).trim();
+const origin = new URL(base);
+const browser = await chromium.launch({
+  executablePath: process.env.UTM_CHROMIUM || "/usr/bin/chromium",
+  args: ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync"],
+});
+const out = { offOrigin: [], consoleErrors: [] };
+try {
+  const context = await browser.newContext({ viewport: { width: 1400, height: 860 } });
+  await context.route("**/*", (route) => {
+    const u = new URL(route.request().url());
+    if (u.host === origin.host || u.protocol === "data:") return route.continue();
+    out.offOrigin.push(u.href);
+    return route.abort();
+  });
+  const page = await context.newPage();
+  page.on("console", (m) => { if (m.type() === "error") out.consoleErrors.push(m.text()); });
+  await page.goto(base);
+  await page.fill("#key-input", key);
+  await page.click("#login button[type=submit]");
+  await page.waitForSelector(`#source-select option[value="${recording}"]`, { state: "attached", timeout: 20000 });
+  await page.selectOption("#source-select", recording);
+  await page.waitForFunction(() => window.utmPage.hello?.source.kind === "replay", null, { timeout: 20000 });
+  await page.selectOption("#speed-select", "5"); // sent to the running replay
+  out.sourceLabel = await page.textContent("#source-label");
+  await page.waitForFunction(() => Number(document.getElementById("vehicle-count").textContent) === 2, null, { timeout: 20000 });
+  const row = await page.waitForSelector('#active-alerts tr[data-kind="violation"]', { timeout: 30000 });
+  out.violationRow = await row.innerText();
+  out.violationLogged = await page.locator('#alert-log li[data-kind="violation"]').count();
+  await page.screenshot({ path: shot });
+  await page.waitForFunction(() => document.getElementById("conn").textContent === "replay ended", null, { timeout: 30000 });
+  out.ended = true;
+  out.ok = true;
+} catch (e) {
+  out.error = String(e);
+} finally {
+  await browser.close();
+}
+console.log(JSON.stringify(out));
