@@ -90,7 +90,7 @@ def _seed(app: FastAPI, secrets: dict[str, str]) -> None:
 
 
 @contextlib.contextmanager
-def started(tmp_path: Path, *, with_monitor: bool = True) -> Iterator[Page]:
+def started(tmp_path: Path, *, with_monitor: bool = True, principal_cache_ttl: float = 5.0) -> Iterator[Page]:
     clock = Clock()
     bus = InMemoryBus(clock_ns=clock)
     holder: dict[str, Monitor] = {}
@@ -117,7 +117,11 @@ def started(tmp_path: Path, *, with_monitor: bool = True) -> Iterator[Page]:
         mon.stop()
 
     settings = Settings(data_dir=tmp_path, database_url=None)
-    app = create_app(settings, components=[Component("monitor", lifespan), web_component(settings)])
+    app = create_app(
+        settings,
+        components=[Component("monitor", lifespan), web_component(settings)],
+        principal_cache_ttl=principal_cache_ttl,
+    )
     with TestClient(app) as client:
         yield Page(client, secrets, holder.get("m"), bus, clock, settings)
 

@@ -178,3 +178,29 @@ def test_viewer_detaches_on_disconnect(page: Page) -> None:
         page.fly({"uav-1": 0.0})
     assert page.monitor.picture.viewers == 0 and page.monitor.alerts.feeds == []
     assert struct.calcsize("<4sHHdIIII") == HEADER.size == 32
+
+
+def test_revoked_key_stops_the_stream(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from utm.registry import keys
+    from utm.registry.db import unit_of_work
+    from utm.web import session
+
+    monkeypatch.setattr(session, "VIEWER_REFRESH_S", 0.05)  # re-check the key every 50 ms
+    with started(tmp_path, principal_cache_ttl=0) as page:
+        ws = _connect(page, "auditor")
+        try:
+            assert ws.receive_json()["type"] == "hello"
+            services = page.client.app.state.services  # type: ignore[attr-defined]
+            with unit_of_work(services.sessions) as s:
+                found = keys.authenticate(s, secret=page.secrets["auditor"])
+                assert found is not None
+                keys.revoke_key(s, key_id=found.key_id)
+            got = []
+            for k in range(100):
+                page.fly({"uav-1": 0.0, "balloon-1": 80.0}, seq=k)
+                got += receive_until(ws, lambda m: bool(m))
+                if isinstance(got[-1], dict) and got[-1].get("type") == "closed":
+                    break
+        finally:
+            ws.__exit__(None, None, None)
+    assert got[-1]["code"] == 4401 and of_type(got, "error")[-1]["error"] == "unauthenticated"

@@ -32,7 +32,8 @@ logger = logging.getLogger(__name__)
 AUTH_TIMEOUT_S: Final = 10.0
 MAX_RATE_HZ: Final = 10.0
 MIN_RATE_HZ: Final = 0.5
-VIEWER_REFRESH_S: Final = 10.0
+VIEWER_REFRESH_S = 10.0
+"""How often (s) the key is authenticated again (a revoked key stops the stream) and a fleet re-read."""
 CLOSE_CODES: Final = {
     "bad_request": 4400,
     "unauthenticated": 4401,
@@ -83,17 +84,18 @@ async def _close(ws: WebSocket, reason: str, detail: str) -> None:
         await ws.close(code=CLOSE_CODES[reason], reason=detail[:120])
 
 
-async def _handshake(ws: WebSocket, services: Services) -> Viewer | None:
+async def _handshake(ws: WebSocket, services: Services) -> tuple[Viewer, str] | None:
     try:
         raw = await asyncio.wait_for(ws.receive_text(), timeout=AUTH_TIMEOUT_S)
         msg = json.loads(raw)
         if not isinstance(msg, dict) or msg.get("type") != "auth":
             raise AuthenticationError('the first message must be {"type": "auth", "key": "<API key>"}')
-        principal = await authenticate(services, msg.get("key"))
+        secret = msg.get("key")
+        principal = await authenticate(services, secret)
     except (TimeoutError, ValueError, AuthenticationError) as exc:
         await _close(ws, "unauthenticated", str(exc) or "no API key within the time allowed")
         return None
-    return await load_viewer(services, principal)
+    return await load_viewer(services, principal), str(secret)
 
 
 async def _receive(ws: WebSocket, state: SessionState, source: Source) -> None:
@@ -112,9 +114,10 @@ async def _receive(ws: WebSocket, state: SessionState, source: Source) -> None:
 async def run_session(ws: WebSocket, services: Services, open_source: SourceFactory, encoder: FrameEncoder) -> None:
     """Serve one WebSocket until the client leaves or the source ends."""
     await ws.accept()
-    viewer = await _handshake(ws, services)
-    if viewer is None:
+    shook = await _handshake(ws, services)
+    if shook is None:
         return
+    viewer, secret = shook
     try:
         source = await open_source(viewer)
     except PermissionDeniedError as exc:
@@ -132,7 +135,9 @@ async def run_session(ws: WebSocket, services: Services, open_source: SourceFact
     state = SessionState()
     receiver = asyncio.create_task(_receive(ws, state, source))
     try:
-        await _stream(ws, services, viewer, source, state, encoder, receiver)
+        await _stream(ws, services, viewer, secret, source, state, encoder, receiver)
+    except AuthenticationError as exc:
+        await _close(ws, "unauthenticated", f"{exc}: the stream stops")
     except (WebSocketDisconnect, RuntimeError, OSError):
         pass  # the client went away mid-send
     finally:
@@ -146,6 +151,7 @@ async def _stream(
     ws: WebSocket,
     services: Services,
     viewer: Viewer,
+    secret: str,
     source: Source,
     state: SessionState,
     encoder: FrameEncoder,
@@ -171,9 +177,10 @@ async def _stream(
     refresh_at = loop.time() + VIEWER_REFRESH_S
     while not receiver.done():
         tick = await source.tick(1.0 / state.rate_hz)
-        if viewer.own is not None and loop.time() >= refresh_at:
+        if loop.time() >= refresh_at:
             refresh_at = loop.time() + VIEWER_REFRESH_S
-            viewer = await load_viewer(services, p)  # an operator's newly registered vehicles
+            p = await authenticate(services, secret)  # raises once the key is revoked (within the cache TTL)
+            viewer = await load_viewer(services, p)  # and an operator's newly registered vehicles
         pic = tick.picture
         if pic is not None and pic is not last_picture:
             last_picture = pic
