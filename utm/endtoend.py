@@ -142,7 +142,11 @@ def run_end_to_end(
     keep_serving: bool = False,
     echo: Echo = print,
 ) -> EndToEndRun:
-    """Start ``utm serve``, certify and fly ``cases`` of ``scenario``, print live alerts, then audit."""
+    """Start ``utm serve``, certify and fly ``cases`` of ``scenario``, print live alerts, then audit.
+
+    An alert counts for a case when it arrives during its flight or the few seconds after; alerts
+    between flights (e.g. tracks going stale) are printed but counted for none.
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
     data_dir = out_dir / "data"
     if data_dir.exists():
@@ -262,6 +266,7 @@ def run_end_to_end(
                     if sim.returncode != 0:
                         raise RuntimeError(f"utm sim run failed: {sim.stderr.strip()[-2000:]}")
                     time.sleep(3.0)  # late packets (tau_d) and the last evaluation cycles
+                    current.clear()
                     outcomes.append(outcome)
                     verdict = "violation raised" if outcome.alerts["violation"] else "no violation"
                     echo(f"   case {case}: {verdict}; alerts by kind: {dict(outcome.alerts) or 'none'}")
