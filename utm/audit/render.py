@@ -106,14 +106,26 @@ def render_text(r: AuditReport) -> str:
         lines += [_period_text(q) for q in p.periods]
     lines += ["", "broadcasters: measured vs certified (per segment between restarts)"]
     for b in r.broadcasters:
-        lines.append(f"  {b.vehicle_id}: {b.samples} samples, {b.restarts} restart(s), overall {_link_text(b)}")
-        if len(b.segments) > 1:
-            lines += [
-                f"    segment {g.index} seq {g.first_seq}..{g.last_seq} {_span(g.from_ns, g.until_ns)}"
-                f" (certificates {', '.join(_short(c) for c in g.certificate_ids) or 'none'}): {g.samples} samples,"
-                f" {_link_text(g)}"
-                for g in b.segments
-            ]
+        if len(b.segments) < 2:
+            lines.append(f"  {b.vehicle_id}: {b.samples} samples, {_link_text(b)}")
+            continue
+        lines.append(
+            f"  {b.vehicle_id}: {b.samples} samples, {b.restarts} restart(s);"
+            f" pooled: interval {_f(b.interval_s, ' s')},"
+            f" loss {_f(b.loss_rate)}, delay p50/p99/max {_f(b.delay_p50_s)}/{_f(b.delay_p99_s)}/{_f(b.delay_max_s)} s;"
+            + (
+                " no certificate relies on its link"
+                if not any(g.certificate_ids for g in b.segments)
+                else " each segment against its own certificates:"
+                + (f"  EXCEEDED: {', '.join(b.exceeded)}" if b.exceeded else " within them")
+            )
+        )
+        lines += [
+            f"    segment {g.index} seq {g.first_seq}..{g.last_seq} {_span(g.from_ns, g.until_ns)}"
+            f" (certificates {', '.join(_short(c) for c in g.certificate_ids) or 'none'}): {g.samples} samples,"
+            f" {_link_text(g)}"
+            for g in b.segments
+        ]
     lines += ["", "certificates in force"]
     for c in r.certificates:
         lines.append(
@@ -172,9 +184,11 @@ def _radius_steps(ax: Any, s: PairSeries) -> None:
                 f"{_short(st.certificate_id)}: {st.r_s_plus_r_o:.2f} m",
                 (st.t_from_s, st.r_s_plus_r_o),
                 textcoords="offset points",
-                xytext=(2, 3),
+                xytext=(3, -10),
                 fontsize=7,
                 color="tab:red",
+                bbox={"fc": "white", "alpha": 0.8, "lw": 0, "pad": 1},
+                zorder=1,
             )
 
 
