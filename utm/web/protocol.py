@@ -71,6 +71,8 @@ class FrameEncoder:
         self._picture: TrackPicture | None = None
         self._cache: dict[str | None, bytes] = {}
         self._own_rows: dict[frozenset[str], tuple[int, npt.NDArray[np.bool_]]] = {}
+        self._status_of: TrackPicture | None = None
+        self._status: dict[tuple[str, str | None], dict[str, Any]] = {}
 
     def own_mask(self, picture: TrackPicture, own: frozenset[str]) -> npt.NDArray[np.bool_]:
         """Boolean mask over track rows ``[0, n_ids)``: the rows of vehicles in ``own`` (built incrementally)."""
@@ -86,6 +88,20 @@ class FrameEncoder:
             self._own_rows[own] = (picture.n_ids, grown)
             mask = grown
         return mask
+
+    def status(self, picture: TrackPicture, viewer: Viewer, watch: PairValue | None) -> dict[str, Any]:
+        """:func:`status_message`, its conflict lists built once per picture and kind of viewer."""
+        if self._status_of is not picture:
+            self._status_of, self._status = picture, {}
+        key = ("status", viewer.key)
+        base = self._status.get(key)
+        if base is None:
+            base = status_message(picture, viewer, None)
+            self._status[key] = base
+        out = dict(base)
+        if watch is not None:
+            out["watch"] = status_message(picture, viewer, watch, with_lists=False)["watch"]
+        return out
 
     def frame(self, picture: TrackPicture, viewer: Viewer, *, seq: int, replay: bool = False) -> bytes:
         """The binary frame of ``picture`` as ``viewer`` may see it."""
@@ -133,13 +149,17 @@ def _num(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
 
-def status_message(picture: TrackPicture, viewer: Viewer, watch: PairValue | None) -> dict[str, Any]:
+def status_message(
+    picture: TrackPicture, viewer: Viewer, watch: PairValue | None, *, with_lists: bool = True
+) -> dict[str, Any]:
     """Open conflicts, open assumption alerts and the watched pair, as ``viewer`` may see them.
 
     Conflict rows: ``[own_row, obs_row, kind, ||e_o|| (m), r_s + r_o (m), r_s (m), certificate_id, since (s)]``.
+    ``with_lists=False`` leaves the two lists empty (only the watched pair).
     """
     ids = picture.ids
     cf = picture.conflicts
+    shown = range(len(cf.kind)) if with_lists else range(0)
     conflicts = [
         [
             int(cf.own[k]),
@@ -151,12 +171,12 @@ def status_message(picture: TrackPicture, viewer: Viewer, watch: PairValue | Non
             cf.cert_ids[k],
             int(cf.since_ns[k]) / 1e9,
         ]
-        for k in range(len(cf.kind))
+        for k in shown
         if viewer.sees_pair(ids[int(cf.own[k])], ids[int(cf.obs[k])])
     ]
     assumptions = [
         [a.own, a.obs, a.certificate_id, list(a.reasons)]
-        for a in picture.assumptions
+        for a in (picture.assumptions if with_lists else ())
         if viewer.sees_pair(ids[a.own], ids[a.obs])
     ]
     out: dict[str, Any] = {

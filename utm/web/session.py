@@ -21,7 +21,7 @@ from utm.api.state import Services
 from utm.errors import AuthenticationError, DomainError, NotFoundError, PermissionDeniedError, UtmError
 from utm.monitor.picture import pair_value
 from utm.web.access import Viewer, authenticate, load_viewer
-from utm.web.protocol import FrameEncoder, alert_items, link_message, status_message
+from utm.web.protocol import FrameEncoder, alert_items, link_message
 from utm.web.sources import Source
 from utm.wire import LinkReport
 
@@ -190,7 +190,7 @@ async def _stream(
             await ws.send_bytes(encoder.frame(pic, viewer, seq=seq, replay=source.replay))
             seq += 1
             watch = pair_value(pic, *state.watch) if state.watch is not None else None
-            await ws.send_json(status_message(pic, viewer, watch))
+            await ws.send_json(encoder.status(pic, viewer, watch))
         items = alert_items(tick.alerts, viewer)
         if items or tick.dropped:
             await ws.send_json({"type": "alerts", "items": items, "dropped": tick.dropped})
