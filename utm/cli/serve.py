@@ -8,16 +8,38 @@ component that joins its lifespan (the monitor, the recorder).
 
 from __future__ import annotations
 
+import gc
 import logging
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from utm.settings import Settings
 
+if TYPE_CHECKING:
+    import uvicorn
+
 __all__ = ["app", "serve"]
 
 logger = logging.getLogger(__name__)
+
+
+def _frozen_after_startup(server_class: type[uvicorn.Server]) -> type[uvicorn.Server]:
+    """A uvicorn server that moves everything alive after startup out of the cyclic GC's reach.
+
+    The service starts with a large heap (numpy, SQLAlchemy, pydantic, Zenoh); a full
+    collection scanning it took 100-175 ms and was the whole p99 tail of ``/v1/radius``.
+    After ``gc.freeze()`` full collections scan only what requests allocate (about 1 ms).
+    """
+
+    class Server(server_class):  # type: ignore[valid-type,misc]
+        async def startup(self, sockets: list[object] | None = None) -> None:
+            await super().startup(sockets=sockets)
+            gc.collect()
+            gc.freeze()
+
+    return Server
+
 
 app = typer.Typer(help="Run the embedded service (REST API and the parts that join it).")
 
@@ -46,7 +68,7 @@ def serve(
         server_header=False,
     )
     try:
-        uvicorn.Server(config).run()
+        _frozen_after_startup(uvicorn.Server)(config).run()
     except KeyboardInterrupt:
         # uvicorn shuts down gracefully, then re-raises the SIGINT it caught: a clean stop, exit 0.
         logger.info("stopped")
