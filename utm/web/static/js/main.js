@@ -51,7 +51,10 @@ function streamPath() {
   return `/v1/replay?recording=${encodeURIComponent(rec)}&speed=${Number($("speed-select").value)}`;
 }
 
+let retryMs = 0, retryTimer = null;
+
 function connect() {
+  clearTimeout(retryTimer);
   const key = sessionStorage.getItem(KEY);
   if (!key) { askKey(); return; }
   stream?.close();
@@ -65,6 +68,7 @@ function connect() {
   stream = openStream(streamPath(), key, {
     onHello(h) {
       state.hello = h;
+      retryMs = 0;
       setConn("open", h.source.kind === "replay" ? `replay ×${h.source.speed}` : "live");
       $("source-label").textContent = h.source.kind === "replay" ? `replay: ${h.source.recording}` : `live airspace ${h.source.airspace}`;
       $("who").textContent = h.operator_id ? `${h.role} ${h.operator_id}` : h.role;
@@ -101,6 +105,12 @@ function connect() {
     onClose(code, reason) {
       if (code === 4401) { sessionStorage.removeItem(KEY); askKey(reason || "unknown API key"); }
       if (code !== 1000) setConn("closed", `closed: ${reason || code}`);
+      // the service restarted or the network blinked: try again, slower each time (not for refusals)
+      if (![1000, 4400, 4401, 4403, 4404].includes(code) && !$("source-select").value) {
+        retryMs = Math.min(2 * retryMs || 1000, 15000);
+        setConn("closed", `closed: ${reason || code} — retrying in ${Math.round(retryMs / 1000)} s`);
+        retryTimer = setTimeout(connect, retryMs);
+      }
     },
   });
 }
