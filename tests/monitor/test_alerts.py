@@ -77,6 +77,25 @@ def test_unregistered_vehicle_near_registered_one_is_uncertified() -> None:
     assert "rogue is not registered" in unc.detail and unc.radius is None and unc.certificate_id is None
 
 
+def test_vehicle_registered_later_as_an_obstacle_stops_being_judged_as_an_ownship() -> None:
+    """Broadcasts before the registry knows a vehicle: both directions are uncertified.  Once it is
+    registered as a non-cooperative obstacle (certificate u <- o), "o <- u" is no pair to judge: it clears."""
+    eng = MonitorEngine(
+        MonitorConfig(align_ownship_time=False, min_dwell_s=0.0, uncertified_proximity_m=50.0),
+        RegistrySnapshot((uav("u"),), ()),
+    )
+    early = run(eng, [40.0] * 3)
+    assert sorted((a.kind, a.ownship_id) for a in early) == [("uncertified", "o"), ("uncertified", "u")]
+    eng.load_snapshot(RegistrySnapshot(VS, (CERT,)))
+    later = run(eng, [40.0] * 3, start=3)
+    cleared = [a for a in later if a.ownship_id == "o"]
+    assert [a.kind for a in cleared] == ["clear"]
+    assert "registered as a non-cooperative obstacle" in cleared[0].detail
+    # the real pair is now judged against its certificate (40 m is outside r_s + r_o here)
+    assert [(a.kind, a.ownship_id) for a in later if a.ownship_id == "u"] == [("clear", "u")]
+    assert [a.ownship_id for a in eng.open_conflicts()] == []
+
+
 def test_expired_and_revoked_certificates_leave_the_pair_uncertified() -> None:
     expiring = certify(VS, "u", "o", valid_until_ns=T0 + 5 * S // 10)
     for cert in (expiring, certify(VS, "u", "o", revoked=True)):

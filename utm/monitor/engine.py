@@ -206,6 +206,9 @@ class MonitorEngine:
         o_own = (self.states.key >> 32).astype(np.intp)
         o_obs = (self.states.key & _LOW).astype(np.intp)
         alive = is_active[o_own] & is_active[o_obs] if o_own.size else np.zeros(0, dtype=bool)
+        # an open pair whose ownship turned out (registry reload) to be a non-cooperative obstacle is no
+        # longer a pair to judge: leaving it out of the evaluation clears it (see _expired_alert)
+        alive &= possible_ownship(params, o_own) if o_own.size else alive
         # candidate directed pairs are unique by construction; add the open ones they miss, sort by key
         keys = pair_key(own, obs)
         order = np.argsort(keys, kind="stable")
@@ -347,6 +350,10 @@ class MonitorEngine:
     def _expired_alert(self, key: int, old: int, now_ns: int) -> AlertEvent:
         own, obs = key >> 32, key & int(_LOW)
         ids = self.tracks.ids
+        if bool(possible_ownship(self.params, np.asarray([own], dtype=np.intp))[0]):
+            why = f"a track expired (silent > {self.config.track_expiry_s:g} s)"
+        else:
+            why = f"{ids[own]} is registered as a non-cooperative obstacle, not an ownship"
         return AlertEvent(
             alert_id=alert_id("clear", ids[own], ids[obs], now_ns),
             kind="clear",
@@ -359,7 +366,7 @@ class MonitorEngine:
             ownship_data_age_s=self.age_s(own, now_ns),
             obstacle_data_age_s=self.age_s(obs, now_ns),
             eval_time_ns=now_ns,
-            detail=f"{KIND_NAMES[old]} ended: a track expired (silent > {self.config.track_expiry_s:g} s)",
+            detail=f"{KIND_NAMES[old]} ended: {why}",
         )
 
     def open_conflicts(self) -> list[AlertEvent]:
