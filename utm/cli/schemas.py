@@ -15,31 +15,17 @@ import typer
 
 app = typer.Typer(help="Generated schema files.", no_args_is_help=True)
 
-# Each exporter returns {file name: JSON document}.  Modules register here.
+# Each exporter returns {file name: JSON document}.
 Exporter = Callable[[], dict[str, Any]]
 
 
 def _exporters() -> list[Exporter]:
-    found: list[Exporter] = []
-    try:
-        from utm.api.openapi import export_openapi
-    except ImportError:  # the API layer is optional while the package is being built
-        pass
-    else:
-        found.append(export_openapi)
-    try:
-        from utm.wire.schemas import export_wire_schemas
-    except ImportError:
-        pass
-    else:
-        found.append(export_wire_schemas)
-    try:
-        from utm.audit.records import export_audit_schemas
-    except ImportError:
-        pass
-    else:
-        found.append(export_audit_schemas)
-    return found
+    # Imported here, not at module level: `utm --help` need not load the API and the wire types.
+    from utm.api.openapi import export_openapi
+    from utm.audit.records import export_audit_schemas
+    from utm.wire.schemas import export_wire_schemas
+
+    return [export_openapi, export_wire_schemas, export_audit_schemas]
 
 
 def render(doc: Any) -> str:
