@@ -79,7 +79,7 @@ def _utm(*args: str) -> list[str]:
 
 
 @contextlib.contextmanager
-def _service(env: dict[str, str], port: int, log: Path, keep: Callable[[], bool]) -> Iterator[str]:
+def _service(env: dict[str, str], port: int, log: Path) -> Iterator[str]:
     """``utm serve`` as a child process; stopped with SIGINT (the recorder finishes its files)."""
     base = f"http://127.0.0.1:{port}"
     with log.open("wb") as out:
@@ -96,8 +96,6 @@ def _service(env: dict[str, str], port: int, log: Path, keep: Callable[[], bool]
                     raise RuntimeError(f"utm serve did not become healthy in 60 s; see {log}")
                 time.sleep(0.2)
             yield base
-            while keep():
-                time.sleep(0.5)
         finally:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGINT)
@@ -176,16 +174,12 @@ def run_end_to_end(
     )
     admin_key = next(line for line in made.stdout.splitlines() if line.startswith("utm_"))
 
-    interrupted = threading.Event()
     outcomes: list[CaseOutcome] = []
     current: list[CaseOutcome] = []
     t0_ns = time.time_ns()
 
-    def keep() -> bool:
-        return keep_serving and not interrupted.is_set()
-
     with (
-        _service(env, api_port, out_dir / "service.log", keep) as base,
+        _service(env, api_port, out_dir / "service.log") as base,
         _client(base, admin_key) as admin,
     ):
         echo(f"service up at {base} (Zenoh {endpoint}); live page: {base}/")
@@ -275,7 +269,6 @@ def run_end_to_end(
                     with contextlib.suppress(KeyboardInterrupt):
                         while True:
                             time.sleep(1)
-                    interrupted.set()
             finally:
                 stop_printing.set()
                 printer.join(timeout=2)
