@@ -106,3 +106,35 @@ def test_alert_stream_delivers_new_alerts(tmp_path: Path) -> None:
             got = [line for line in (next(lines) for _ in range(4)) if line]
         assert got[0] == "event: alert"
         assert json.loads(got[2].removeprefix("data: "))["kind"] == "violation"
+
+
+MONITOR_ROUTES = ["/v1/conflicts", "/v1/alerts", "/v1/alerts/stream", "/metrics"]
+
+
+def test_every_monitor_route_is_covered_by_the_401_table() -> None:
+    router_paths = sorted(r.path for r in build_router().routes)  # type: ignore[attr-defined]
+    assert router_paths == sorted(MONITOR_ROUTES)
+
+
+def test_every_monitor_route_needs_a_valid_key(tmp_path: Path) -> None:
+    with started(tmp_path) as (client, _secrets, _mon, _bus, _clock):
+        for path in MONITOR_ROUTES:
+            for headers in ({}, {"Authorization": "Bearer utm_not-a-key"}, {"Authorization": "Basic dXNlcjpwdw=="}):
+                r = client.get(path, headers=headers)
+                assert r.status_code == 401, (path, headers, r.status_code)
+                assert r.headers["content-type"].startswith("application/problem+json")
+
+
+def test_an_operator_sees_no_alert_of_pairs_it_does_not_own(tmp_path: Path) -> None:
+    """Every role may read the monitor (no 403); an operator's view is cut to its own vehicles."""
+    with started(tmp_path) as (client, secrets, mon, bus, clock):
+        for vid, east in (("uav-1", 0.0), ("balloon-1", 12.0)):
+            bus.publisher(wkeys.state_key(AIR, vid)).put(encode(state(vid, 0, clock.now, east)))
+        clock.now += S // 100
+        mon.step()
+        authority = {"Authorization": f"Bearer {secrets['authority']}"}
+        other = {"Authorization": f"Bearer {secrets['op-b']}"}
+        assert [a["kind"] for a in client.get("/v1/alerts?after=-1", headers=authority).json()["items"]] == [
+            "violation"
+        ]
+        assert client.get("/v1/alerts?after=-1", headers=other).json()["items"] == []
