@@ -41,12 +41,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from _common import machine, write_results  # bench/ is on sys.path when a script runs
 
 from utm.core import certify_pairs
 from utm.monitor import Airspace, MonitorConfig, MonitorEngine, Observations, RegistrySnapshot, VehicleParams
@@ -385,18 +385,10 @@ def main() -> None:
         "policy": "recompute",
         "repeat": args.repeat,
         "targets": {"evaluate_s_at_100000": 0.25, "speedup_at_3000": 30},
-        "machine": {
-            "python": platform.python_version(),
-            "cpus": os.cpu_count(),
-            "platform": platform.platform(),
-            "load_average_at_start": load_before,
-            "load_average_at_end": list(os.getloadavg()),
-        },
+        "machine": machine(load_before),
         "results": rows,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(doc, indent=2) + "\n")
-    print(f"wrote {args.out}")
+    write_results(args.out, doc)
 
 
 if __name__ == "__main__":

@@ -22,9 +22,7 @@ Writes bench/results/web.json.
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import statistics
 import sys
 import time
@@ -35,6 +33,7 @@ import msgspec
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import machine, write_results  # bench/ is on sys.path when a script runs
 from bench_monitor import T0, batch, fleet
 
 from utm.api.auth import Principal
@@ -131,18 +130,10 @@ def main() -> None:
         "benchmark": "live page per tick: monitor picture, binary frame vs JSON objects baseline, status",
         "density_per_km2": args.density,
         "repeat": args.repeat,
-        "machine": {
-            "python": platform.python_version(),
-            "cpus": os.cpu_count(),
-            "platform": platform.platform(),
-            "load_average_at_start": load_before,
-            "load_average_at_end": list(os.getloadavg()),
-        },
+        "machine": machine(load_before),
         "results": rows,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(doc, indent=2) + "\n")
-    print(f"wrote {args.out}")
+    write_results(args.out, doc)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import shutil
 import signal
 import subprocess
@@ -35,6 +34,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from _common import machine, write_results  # noqa: E402  (bench/ is on sys.path when a script runs)
+
 from tests.web.test_browser_e2e import NODE_DIR, _free_port  # noqa: E402  (the same helpers as the test)
 from utm.settings import Settings  # noqa: E402
 from utm.transport import Delivery, ZenohBus, open_session  # noqa: E402
@@ -165,18 +166,10 @@ def main() -> None:
     doc = {
         "benchmark": "live page in headless chromium: animation frames and long tasks while N vehicles stream at 10 Hz",
         "baseline": "n_published = 0: the same page, same run, no traffic",
-        "machine": {
-            "python": platform.python_version(),
-            "cpus": os.cpu_count(),
-            "platform": platform.platform(),
-            "load_average_at_start": load_before,
-            "load_average_at_end": list(os.getloadavg()),
-        },
+        "machine": machine(load_before),
         "results": rows,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(doc, indent=2) + "\n")
-    print(f"wrote {args.out}")
+    write_results(args.out, doc)
 
 
 if __name__ == "__main__":
