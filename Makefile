@@ -18,8 +18,10 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $@ $(VENV)/.installed
 
+# `make run RUN_ARGS=--keep-serving` keeps the service up after the flights.
+RUN_ARGS ?=
 run: $(VENV)/.installed
-	$(BIN)/utm run
+	$(BIN)/utm run $(RUN_ARGS)
 
 check: $(VENV)/.installed-test
 	$(BIN)/ruff check utm sim_agents tests bench
