@@ -61,6 +61,14 @@ class CaseOutcome:
 
 
 @dataclasses.dataclass
+class _Flight:
+    """Shared with the alert printer: the case in flight (alerts count for it) and when it took off."""
+
+    start_ns: int
+    outcome: CaseOutcome | None = None
+
+
+@dataclasses.dataclass
 class EndToEndRun:
     out_dir: Path
     outcomes: list[CaseOutcome]
@@ -175,17 +183,14 @@ def run_end_to_end(
     admin_key = next(line for line in made.stdout.splitlines() if line.startswith("utm_"))
 
     outcomes: list[CaseOutcome] = []
-    current: list[CaseOutcome] = []
-    t0_ns = time.time_ns()
+    live = _Flight(start_ns=time.time_ns())
 
     with (
         _service(env, api_port, out_dir / "service.log") as base,
         _client(base, admin_key) as admin,
     ):
         echo(f"service up at {base} (Zenoh {endpoint}); live page: {base}/")
-        r = admin.post("/v1/operators", json={"id": OPERATOR, "name": "Paper reproduction lab"})
-        if r.status_code not in (201, 409):
-            r.raise_for_status()
+        admin.post("/v1/operators", json={"id": OPERATOR, "name": "Paper reproduction lab"}).raise_for_status()
         operator_key = _create_key(admin, "operator", OPERATOR)
         authority_key = _create_key(admin, "authority")
         auditor_key = _create_key(admin, "auditor")
@@ -212,14 +217,13 @@ def run_end_to_end(
                     except WireDecodeError as exc:
                         echo(f"  (undecodable alert on {got.key}: {exc})")
                         continue
-                    echo(_format_alert(alert, case_start_ns[0] or t0_ns))
-                    if current:
-                        case = current[-1]
+                    echo(_format_alert(alert, live.start_ns))
+                    case = live.outcome
+                    if case is not None:
                         case.alerts[alert.kind] += 1
                         if alert.kind == "violation" and case.first_violation_s is None:
-                            case.first_violation_s = (alert.eval_time_ns - case_start_ns[0]) / 1e9
+                            case.first_violation_s = (alert.eval_time_ns - live.start_ns) / 1e9
 
-            case_start_ns = [0]
             printer = threading.Thread(target=print_alerts, name="alert-printer", daemon=True)
             printer.start()
             try:
@@ -236,8 +240,7 @@ def run_end_to_end(
                     for pair, rs in radii.items():
                         echo(f"   certified over REST: {pair}  r_s + r_o = {rs:.2f} m")
                     time.sleep(2.5)  # the monitor reloads certificates every UTM_MONITOR_RELOAD_S
-                    current.append(outcome)
-                    case_start_ns[0] = time.time_ns()
+                    live.start_ns, live.outcome = time.time_ns(), outcome
                     sim = subprocess.run(
                         _utm(
                             "sim",
@@ -260,7 +263,7 @@ def run_end_to_end(
                     if sim.returncode != 0:
                         raise RuntimeError(f"utm sim run failed: {sim.stderr.strip()[-2000:]}")
                     time.sleep(3.0)  # late packets (tau_d) and the last evaluation cycles
-                    current.clear()
+                    live.outcome = None
                     outcomes.append(outcome)
                     verdict = "violation raised" if outcome.alerts["violation"] else "no violation"
                     echo(f"   case {case}: {verdict}; alerts by kind: {dict(outcome.alerts) or 'none'}")
@@ -281,11 +284,11 @@ def run_end_to_end(
 def _certified_radii(authority: httpx.Client, ids: list[str]) -> dict[str, float]:
     radii: dict[str, float] = {}
     for own in ids:
-        r = authority.get("/v1/certifications", params={"vehicle_id": own, "limit": 100})
+        params: dict[str, str | int] = {"vehicle_id": own, "as_role": "ownship", "status": "valid", "limit": 100}
+        r = authority.get("/v1/certifications", params=params)
         r.raise_for_status()
         for c in r.json()["items"]:
-            if c["status"] == "valid" and c["ownship_id"] == own:
-                radii[f"{c['ownship_id']} <- {c['obstacle_id']}"] = float(c["r_s_plus_r_o"])
+            radii[f"{c['ownship_id']} <- {c['obstacle_id']}"] = float(c["r_s_plus_r_o"])
     return radii
 
 
