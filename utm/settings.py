@@ -38,6 +38,14 @@ class Settings(BaseSettings):
         default=488.0, ge=-500.0, le=100_000.0, description="ENU origin height above ellipsoid (m)."
     )
 
+    def with_overrides(self, **values: object) -> Settings:
+        """A copy with the given fields replaced (``None`` = keep), validated like the environment.
+
+        For command-line options that override ``UTM_*`` variables; raises pydantic's ValidationError.
+        """
+        given = {name: value for name, value in values.items() if value is not None}
+        return type(self).model_validate({**self.model_dump(), **given})
+
     def resolved_database_url(self) -> str:
         """The registry URL: ``database_url`` or the embedded SQLite file."""
         if self.database_url:

@@ -10,6 +10,7 @@ import numpy as np
 from tests.monitor.helpers import certify, obstacle, uav
 from tests.monitor.test_service import AIR, FRAME, Clock, state
 from utm.monitor import MonitorConfig, MonitorEngine, RegistrySnapshot
+from utm.monitor.ingest import REJECTION_KINDS
 from utm.monitor.registry_source import StaticRegistry
 from utm.monitor.service import Monitor, ServiceConfig
 from utm.transport import InMemoryBus
@@ -109,20 +110,7 @@ def test_hostile_inputs_do_not_change_the_valid_scenarios_alerts(tmp_path: Path)
     without_ghost = [a for a in dirty if "ghost" not in (a.ownship_id, a.obstacle_id)]
     assert without_ghost == clean
     c = mon.engine.counters
-    refused = sum(
-        c[k]
-        for k in (
-            "malformed",
-            "schema",
-            "non_finite",
-            "too_large",
-            "key_mismatch",
-            "out_of_airspace",
-            "future",
-            "duplicate",
-            "replayed",
-        )
-    )
+    refused = sum(c[k] for k in REJECTION_KINDS if k != "reordered")  # a reordered packet still counts for links
     assert refused > 3500, refused
     for kind in (
         "malformed",

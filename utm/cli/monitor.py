@@ -48,17 +48,9 @@ def monitor(
     from utm.transport import ZenohBus, open_session
 
     try:
-        update: dict[str, object] = {}
-        for name, value in (
-            ("database_url", registry_url),
-            ("zenoh_connect", connect),
-            ("zenoh_listen", listen),
-            ("zenoh_mode", mode),
-            ("airspace", airspace),
-        ):
-            if value is not None:
-                update[name] = value
-        settings = Settings.model_validate({**Settings().model_dump(), **update})
+        settings = Settings().with_overrides(
+            database_url=registry_url, zenoh_connect=connect, zenoh_listen=listen, zenoh_mode=mode, airspace=airspace
+        )
         mupdate: dict[str, object] = {}
         if policy is not None:
             mupdate["policy"] = policy

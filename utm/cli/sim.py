@@ -181,16 +181,9 @@ def run(
 
     spec = _load(scenario, case, seed, duration, noise, noise_option or [])
     try:
-        update: dict[str, object] = {}
-        for name, value in (
-            ("database_url", registry_url),
-            ("zenoh_connect", connect),
-            ("zenoh_listen", listen),
-            ("zenoh_mode", mode),
-        ):
-            if value is not None:
-                update[name] = value
-        settings = Settings.model_validate({**Settings().model_dump(), **update})
+        settings = Settings().with_overrides(
+            database_url=registry_url, zenoh_connect=connect, zenoh_listen=listen, zenoh_mode=mode
+        )
     except ValidationError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
