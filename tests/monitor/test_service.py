@@ -145,13 +145,14 @@ def test_slow_consumer_drops_are_counted_not_blocking(tmp_path: Path) -> None:
     clock = Clock()
     bus = InMemoryBus(clock_ns=clock)
     mon = make(bus, StaticRegistry(RegistrySnapshot((uav("uav-1"),))), clock, tmp_path)
-    feed = mon.samples.attach("slow", capacity=2)
+    feed = mon.rejections.attach("slow", capacity=2)
     mon.start(thread=False)
     pub = bus.publisher(keys.state_key(AIR, "uav-1"))
     for k in range(5):
-        pub.put(encode(state("uav-1", k, T0 + k, 0.0)))
+        pub.put(b"not json %d" % k)
     clock.now = T0 + S
     mon.step()
     assert len(feed) == 2 and feed.dropped == 3
-    assert 'utm_monitor_feed_dropped_total{kind="samples:slow"} 3' in mon.metrics_text()
+    assert [r.reason_kind for r in feed.drain()] == ["malformed", "malformed"]
+    assert 'utm_monitor_feed_dropped_total{kind="rejections:slow"} 3' in mon.metrics_text()
     mon.stop()

@@ -3,8 +3,9 @@
 One subscriber on ``utm/v1/<airspace>/**`` (states, batches, alerts, link
 reports, truth) stamps each sample with the receive time and hands the raw
 bytes to the recorder.  The callback runs on a Zenoh thread and does only
-that: a bytes copy, a time stamp, a field search for the sender's time
-(:func:`utm.audit.stamps.publish_time_ns`), a non-blocking enqueue.
+that: a bytes copy, a time stamp, a non-blocking enqueue.  The sender's
+time is read from the payload later, on the recorder's writer thread
+(:func:`utm.audit.stamps.publish_time_ns`).
 """
 
 from __future__ import annotations
@@ -17,7 +18,6 @@ from typing import Any
 import zenoh
 
 from utm.audit.recorder import RecordSink
-from utm.audit.stamps import publish_time_ns
 from utm.wire import keys
 
 __all__ = ["ZenohFeed"]
@@ -67,7 +67,7 @@ class ZenohFeed:
             now = clock()
             key = str(sample.key_expr)
             payload = sample.payload.to_bytes()
-            record(key, payload, now, publish_time_ns(key, payload, now))
+            record(key, payload, now, None)  # the writer thread reads the sender's stamp
             self.received += 1
 
         for key_expr in self.key_exprs:

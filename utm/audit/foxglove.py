@@ -17,7 +17,7 @@ only a small marker, coloured orange.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import msgspec
@@ -171,8 +171,8 @@ class SceneBuilder:
     """Keeps the latest raw state payload per topic and renders a :class:`SceneUpdate` at most every ``period_ns``.
 
     Decoding happens only when a scene is due (10 Hz by default), on the
-    latest payload of each state/batch topic, so the recorder's per-message
-    cost is one dict assignment.  A scene of a large fleet is expensive
+    latest payload of each tracked state/batch topic, so the recorder's cost
+    per batch is one dict update.  A scene of a large fleet is expensive
     (about 20 us per vehicle); the period then stretches so that rendering
     takes at most ``duty`` of the writer thread's time (2 %): 10 Hz up to
     about 100 vehicles, 1 Hz at about 1,000.
@@ -183,18 +183,23 @@ class SceneBuilder:
         self.radii = radii
         self.period_ns = period_ns
         self.duty = duty
-        self._latest: dict[str, tuple[str, bytes]] = {}
+        self._kinds: dict[str, str] = {}
+        self._latest: dict[str, bytes] = {}
         self._next_ns: int | None = None
 
-    def observe(self, kind: str, topic: str, payload: bytes) -> None:
-        """Remember ``payload`` as the latest on ``topic`` (only ``state`` and ``batch`` kinds)."""
-        self._latest[topic] = (kind, payload)
+    def track(self, topic: str, kind: str) -> None:
+        """Show what arrives on ``topic`` in the scene (``kind`` is ``state`` or ``batch``)."""
+        self._kinds[topic] = kind
+
+    def observe(self, topics: Sequence[str], payloads: Sequence[bytes]) -> None:
+        """Remember the latest payload per topic, in arrival order (untracked topics are ignored at render)."""
+        self._latest.update(zip(topics, payloads, strict=True))
 
     def due(self, log_time_ns: int) -> bool:
         """Whether a scene should be written at ``log_time_ns`` (ns, the recorder's clock)."""
         if self._next_ns is None:
             self._next_ns = log_time_ns
-        return log_time_ns >= self._next_ns and bool(self._latest)
+        return log_time_ns >= self._next_ns and bool(self._kinds)
 
     def render(self, log_time_ns: int) -> bytes:
         """Encode the scene at ``log_time_ns`` and schedule the next one."""
@@ -208,7 +213,10 @@ class SceneBuilder:
 
     def _states(self) -> dict[str, VehicleState]:
         latest: dict[str, VehicleState] = {}
-        for kind, payload in self._latest.values():
+        for topic, kind in self._kinds.items():
+            payload = self._latest.get(topic)
+            if payload is None:
+                continue
             try:
                 found: list[VehicleState] = (
                     [decode_state(payload)] if kind == "state" else list(_batch(decode_batch(payload)))

@@ -77,21 +77,23 @@ _COMPRESSION: Final = b"zstd"
 def _record(record: McapRecord) -> bytes:
     builder = RecordBuilder()
     record.write(builder)
-    return builder.end()
+    data: bytes = builder.end()  # type: ignore[no-untyped-call]
+    return data
 
 
 class BatchWriter:
     """Writes one MCAP file to ``stream``: zstd chunks of ``chunk_size`` uncompressed bytes, every index, a summary.
 
+    ``zstd_level`` 3 gives Writer's bytes; any level gives a valid file.
     Call :meth:`start` first and :meth:`finish` last (it does not close the
     stream).  :meth:`add_messages` takes a batch as arrays; sequence numbers
     are the caller's (uint32).
     """
 
-    def __init__(self, stream: IO[bytes], *, chunk_size: int = 1 << 20) -> None:
+    def __init__(self, stream: IO[bytes], *, chunk_size: int = 1 << 20, zstd_level: int = 3) -> None:
         self._stream = stream
         self._chunk_size = chunk_size
-        self._zstd = zstandard.ZstdCompressor()  # level 3, as zstandard.compress() that Writer calls
+        self._zstd = zstandard.ZstdCompressor(level=zstd_level)  # 3: zstandard.compress(), which Writer calls
         self._schemas: dict[int, Schema] = {}
         self._channels: dict[int, Channel] = {}
         self._counts = np.zeros(1, np.int64)  # messages per channel id, for the statistics
@@ -341,14 +343,11 @@ class BatchWriter:
         heads["channel"] = order
         heads["records"] = 16 * counts
         head_raw, entry_raw = heads.tobytes(), entries.tobytes()
-        entry_ends = (16 * np.cumsum(counts)).tolist()
         hs = _INDEX_HEAD.itemsize
-        parts: list[bytes] = []
-        prev = 0
-        for g, end in enumerate(entry_ends):
-            parts.append(head_raw[g * hs : (g + 1) * hs])
-            parts.append(entry_raw[prev:end])
-            prev = end
+        entry_ends = (16 * np.cumsum(counts)).tolist()
+        parts: list[bytes] = [b""] * (2 * len(order))
+        parts[0::2] = [head_raw[i : i + hs] for i in range(0, len(head_raw), hs)]
+        parts[1::2] = [entry_raw[a:b] for a, b in zip([0, *entry_ends[:-1]], entry_ends, strict=True)]
         record_starts = np.concatenate(([0], np.cumsum(hs + 16 * counts)[:-1]))
         table = np.empty(len(order), _OFFSET_ENTRY)
         table["channel"] = order

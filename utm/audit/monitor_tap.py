@@ -36,14 +36,13 @@ import msgspec
 from utm.audit import topics
 from utm.audit.recorder import Recorder
 from utm.audit.records import ClockRead, RegistryLoad
-from utm.audit.stamps import publish_time_ns
 from utm.monitor.config import Airspace, MonitorConfig
+from utm.monitor.decode import StampedBatch
 from utm.monitor.hooks import Feed
 from utm.monitor.linkcheck import LinkReportRecord
 from utm.monitor.registry_source import RegistryPort
 from utm.monitor.service import Monitor, ServiceConfig
 from utm.monitor.snapshot import CertificateRecord, RegistrySnapshot, VehicleParams
-from utm.transport import Received
 from utm.wire import Alert, LinkReport, Rejection, encode, keys
 from utm.wire.geodesy import EnuFrame
 
@@ -145,7 +144,7 @@ class MonitorTap:
         self.airspace = airspace
         self.recorder: Recorder | None = None
         self._recorder: Recorder | None = None
-        self._samples: Feed[Received] | None = None
+        self._samples: Feed[StampedBatch] | None = None
         self._alerts: Feed[Alert] | None = None
         self._rejections: Feed[Rejection] | None = None
         self._links: Feed[LinkReport] | None = None
@@ -205,12 +204,15 @@ class MonitorTap:
         rec, feed = self._recorder, self._samples
         if rec is None or feed is None:
             return
-        drained = feed.drain()
-        for s in drained:
-            rec.record(s.key, s.payload, s.received_at_ns, publish_time_ns(s.key, s.payload, s.received_at_ns))
-        dropped = feed.dropped - self._samples_dropped
-        self._samples_dropped = feed.dropped
-        marker = ClockRead(at_ns=now_ns, samples=len(drained), samples_dropped=dropped, index=self._reads)
+        samples = refused = 0
+        for batch in feed.drain():  # at most one: the cycle that just drained its subscriptions
+            # the monitor decoded each sample's send time already: the recorder does not parse it again
+            samples += len(batch.received)
+            refused += len(batch.received) - rec.record_received(batch.received, batch.send_ns)
+        if feed.dropped != self._samples_dropped:  # cannot happen while this thread drains every cycle
+            log.error("the monitor's sample feed refused %d cycle(s)", feed.dropped - self._samples_dropped)
+            self._samples_dropped = feed.dropped
+        marker = ClockRead(at_ns=now_ns, samples=samples, samples_dropped=refused, index=self._reads)
         self._reads += 1
         rec.record(self._clock_topic, msgspec.json.encode(marker), now_ns, now_ns)
 

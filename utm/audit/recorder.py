@@ -7,8 +7,10 @@ drop and returns ``False``.  Drops are reported by :meth:`Recorder.stats`,
 in every heartbeat (``audit/recorder`` channel) and in each file's
 ``utm.recording_end`` metadata.
 
-The writer thread drains the queue into the current :class:`LogFile`, and
-every ``flush_interval_s`` closes the chunk in progress, writes it and
+The writer thread wakes every ``drain_interval_s`` (or sooner when a batch
+is waiting), takes everything queued as one batch into the current
+:class:`LogFile` (which packs it with :class:`~utm.audit.mcapbatch.BatchWriter`),
+and every ``flush_interval_s`` closes the chunk in progress, writes it and
 ``fsync``\\s the file: a ``kill -9`` loses at most that interval (plus what
 was still queued).  ``utm audit recover`` makes a cut file whole again.
 Files rotate when they pass ``rotate_bytes`` or ``rotate_interval_s``; each
@@ -20,13 +22,14 @@ from __future__ import annotations
 import collections
 import datetime as dt
 import logging
+import operator
 import os
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any, Final, Protocol
+from typing import IO, Any, Final, NamedTuple, Protocol
 
 import msgspec
 
@@ -34,6 +37,7 @@ from utm.audit import topics
 from utm.audit.foxglove import RadiusBook
 from utm.audit.logfile import FileInfo, LogFile
 from utm.audit.records import CertificateEvent, RecorderStatus
+from utm.audit.stamps import publish_time_ns
 from utm.errors import DomainError
 from utm.wire import Alert, LinkReport, Rejection, encode, keys
 from utm.wire.geodesy import EnuFrame
@@ -42,9 +46,21 @@ __all__ = ["RecordSink", "Recorder", "RecorderConfig", "RecorderStats"]
 
 log = logging.getLogger(__name__)
 
-_DRAIN_BATCH: Final = 4096
+_DRAIN_BATCH: Final = 65_536  # messages per batch at most (a batch is packed with numpy: bigger is cheaper)
 
-Source = Callable[[], list[tuple[str, bytes, int, int]]]
+Item = tuple[str, bytes, int, int | None]
+"""``(topic, payload, log_time_ns, publish_time_ns)``; a ``None`` publish time is read from the payload."""
+Source = Callable[[], Iterable[Item]]
+_KEY, _PAYLOAD, _RECEIVED = operator.itemgetter(0), operator.itemgetter(1), operator.itemgetter(2)
+
+
+class _Batch(NamedTuple):
+    """Received samples queued as one item: ``(key, payload, received_at_ns)`` rows and their send times."""
+
+    received: Sequence[tuple[str, bytes, int]]
+    send_ns: Sequence[int | None]
+
+
 """A poll function the writer thread drains (see :meth:`Recorder.add_source`)."""
 
 
@@ -54,11 +70,13 @@ class RecordSink(Protocol):
     ``record(topic, payload_bytes, log_time_ns, publish_time_ns) -> bool``:
     ``topic`` is the key expression it arrived on, ``payload_bytes`` exactly
     as received, ``log_time_ns`` the receive time and ``publish_time_ns``
-    the sender's time stamp (ns since the Unix epoch, UTC).  Returns ``False``
-    when the message had to be dropped.  Never blocks.
+    the sender's time stamp (ns since the Unix epoch, UTC), or ``None`` to
+    have the writer thread read it from the payload
+    (:func:`utm.audit.stamps.publish_time_ns`).  Returns ``False`` when the
+    message had to be dropped.  Never blocks.
     """
 
-    def record(self, topic: str, payload: bytes, log_time_ns: int, publish_time_ns: int) -> bool: ...
+    def record(self, topic: str, payload: bytes, log_time_ns: int, publish_time_ns: int | None) -> bool: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,12 +85,16 @@ class RecorderConfig:
 
     ``frame`` is the airspace's ENU frame (written in the metadata and used
     by the Foxglove scene, at ``scene_rate_hz``; 0 disables the scene).
+    ``drain_interval_s`` is how long the writer thread sleeps between batches
+    when less than a full batch is waiting (it bounds nothing a crash can
+    lose: that is ``flush_interval_s``).
     """
 
     out_dir: Path
     airspace: str
     frame: EnuFrame | None = None
     flush_interval_s: float = 1.0
+    drain_interval_s: float = 0.05
     chunk_size: int = 1 << 20
     rotate_bytes: int = 512 << 20
     rotate_interval_s: float = 3600.0
@@ -86,6 +108,7 @@ class RecorderConfig:
         keys.check_chunk("file_prefix", self.file_prefix)
         for name, value in (
             ("flush_interval_s", self.flush_interval_s),
+            ("drain_interval_s", self.drain_interval_s),
             ("rotate_interval_s", self.rotate_interval_s),
         ):
             if not value > 0:
@@ -138,8 +161,11 @@ class Recorder:
         self._extra = dict(extra_metadata or {})
         self._metadata = {name: dict(values) for name, values in (metadata or {}).items()}
         self._sources: list[Source] = []
-        self._queue: collections.deque[tuple[str, bytes, int, int]] = collections.deque()
+        self._queue: collections.deque[Item | _Batch] = collections.deque()
         self._queue_max = config.queue_max
+        self._batch_lock = threading.Lock()
+        self._batched = 0  # messages inside queued _Batch items (len(queue) counts each batch as one) ...
+        self._batch_items = 0  # ... and how many such items are queued
         self._accepting = False
         self._drop_lock = threading.Lock()
         self._dropped = 0
@@ -158,14 +184,37 @@ class Recorder:
 
     # -- producer side (any thread, never blocks) ----------------------------------
 
-    def record(self, topic: str, payload: bytes, log_time_ns: int, publish_time_ns: int) -> bool:
+    def record(self, topic: str, payload: bytes, log_time_ns: int, publish_time_ns: int | None) -> bool:
         """Queue one message; ``False`` (and a counted drop) if the queue is full or the recorder stopped."""
-        if not self._accepting or len(self._queue) >= self._queue_max:
+        if not self._accepting or len(self._queue) + self._batched >= self._queue_max:
             with self._drop_lock:
                 self._dropped += 1
             return False
         self._queue.append((topic, payload, log_time_ns, publish_time_ns))
         return True
+
+    def record_received(self, received: Sequence[tuple[str, bytes, int]], send_ns: Sequence[int | None]) -> int:
+        """Queue received samples as one item: ``(key, payload, received_at_ns)`` rows and their send times.
+
+        Log time is each sample's receive time; a ``None`` send time is read
+        from the payload.  This is how the monitor hands over a cycle's
+        samples without a tuple per sample.  Returns how many fit; the rest
+        are counted drops.
+        """
+        if len(received) != len(send_ns):
+            raise ValueError("record_received: one send time per sample")
+        with self._batch_lock:
+            room = self._queue_max - len(self._queue) - self._batched if self._accepting else 0
+            n = min(len(received), max(0, room))
+            if n:
+                rows = received if n == len(received) else received[:n]
+                self._queue.append(_Batch(rows, send_ns if n == len(send_ns) else send_ns[:n]))
+                self._batched += n
+                self._batch_items += 1
+        if n < len(received):
+            with self._drop_lock:
+                self._dropped += len(received) - n
+        return n
 
     def record_alert(self, alert: Alert, log_time_ns: int | None = None) -> bool:
         """Record an alert on its own key (``.../alerts/<ownship>/<obstacle>``); publish time = ``eval_time_ns``."""
@@ -232,10 +281,14 @@ class Recorder:
         return RecorderStats(
             written=self._written,
             dropped=self._dropped,
-            queued=len(self._queue),
+            queued=self._queued(),
             files=tuple(self._files),
             failed=self._failed,
         )
+
+    def _queued(self) -> int:
+        with self._batch_lock:
+            return len(self._queue) - self._batch_items + self._batched
 
     def metrics_text(self) -> str:
         """The counters in Prometheus text format (for the service's ``/metrics``)."""
@@ -282,8 +335,8 @@ class Recorder:
                         opened = time.monotonic()
                 if self._stop.is_set() and not self._queue:
                     break
-                if n == 0:
-                    self._stop.wait(min(0.01, max(0.0, next_flush - now)))
+                if n < _DRAIN_BATCH:
+                    self._stop.wait(min(cfg.drain_interval_s, max(0.0, next_flush - now)))
             self._close(next_file="")
         except Exception as exc:  # the monitor must keep running; the failure is reported, not raised
             self._accepting = False
@@ -297,24 +350,58 @@ class Recorder:
         q = self._queue
         for poll in self._sources:
             q.extend(poll())
+        if not q:
+            return 0
         assert self._file is not None
-        f = self._file
-        write = f.write
-        n = 0
-        try:
-            while n < _DRAIN_BATCH:
-                topic, payload, log_ns, pub_ns = q.popleft()
+        topics_, payloads, log_ns, pub_or_none = self._take(q)
+        n = len(topics_)
+        pub_ns: list[int] = (
+            [
+                publish_time_ns(t, p, lt) if pt is None else pt
+                for t, p, lt, pt in zip(topics_, payloads, log_ns, pub_or_none, strict=True)
+            ]
+            if None in pub_or_none
+            else pub_or_none  # type: ignore[assignment]  # no None in it
+        )
+        if self._cert_topic in topics_:
+            for topic, payload in zip(topics_, payloads, strict=True):
                 if topic == self._cert_topic:
                     self._apply_certificate(payload)
-                write(topic, payload, log_ns, pub_ns)
-                n += 1
-        except IndexError:
-            pass
+        self._file.write_batch(topics_, payloads, log_ns, pub_ns)
         self._written += n
-        if n and f.tell() >= self.config.rotate_bytes:
+        if self._file.tell() >= self.config.rotate_bytes:
             self._flush()
             self._rotate()
         return n
+
+    def _take(self, q: collections.deque[Item | _Batch]) -> tuple[list[str], list[bytes], list[int], list[int | None]]:
+        """Up to about ``_DRAIN_BATCH`` queued messages, in queue order, as four columns."""
+        topics_: list[str] = []
+        payloads: list[bytes] = []
+        log_ns: list[int] = []
+        pub_ns: list[int | None] = []
+        taken = batches = 0
+        while q and len(topics_) < _DRAIN_BATCH:
+            item = q.popleft()
+            if isinstance(item, _Batch):
+                rows = item.received
+                topics_.extend(map(_KEY, rows))
+                payloads.extend(map(_PAYLOAD, rows))
+                log_ns.extend(map(_RECEIVED, rows))
+                pub_ns.extend(item.send_ns)
+                taken += len(rows)
+                batches += 1
+            else:
+                topic, payload, log_time, pub = item
+                topics_.append(topic)
+                payloads.append(payload)
+                log_ns.append(log_time)
+                pub_ns.append(pub)
+        if batches:
+            with self._batch_lock:
+                self._batched -= taken
+                self._batch_items -= batches
+        return topics_, payloads, log_ns, pub_ns
 
     def _apply_certificate(self, payload: bytes) -> None:
         try:
@@ -349,7 +436,7 @@ class Recorder:
             file_index=len(self._files) - 1,
             written=self._written,
             dropped=self._dropped,
-            queued=len(self._queue),
+            queued=self._queued(),
             flush_interval_s=self.config.flush_interval_s,
         )
 

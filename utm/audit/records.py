@@ -87,9 +87,9 @@ class ClockRead(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     ``at_ns`` is the value it read (the cycle's evaluation time).
     ``samples`` broadcasts were drained by the monitor in that cycle, just
     before the read; they precede this record in the file, in the order the
-    monitor ingested them.  ``samples_dropped`` counts samples the
-    monitor's recorder feed had to refuse since the previous read (an exact
-    replay is then impossible, and says so); ``index`` counts the reads
+    monitor ingested them, except the ``samples_dropped`` of them that the
+    recorder's full queue had to refuse (an exact replay is then
+    impossible, and says so); ``index`` counts the reads
     since the monitor started (a file that does not begin at 0 starts
     mid-run).  Together these let
     ``utm audit replay`` drive a fresh monitor through the very same cycles.

@@ -1,47 +1,69 @@
-"""The sender's time stamp of a raw payload, found without decoding it (the recorder's hot path).
+"""The sender's time stamp of a raw payload (the recorder's hot path, on its writer thread).
 
 The MCAP publish time of a recorded sample is the time its sender put in
 it: ``send_time_ns`` for broadcasts and truth (the first state's for a
 batch), ``eval_time_ns`` for alerts, ``measured_at_ns`` for link reports.
-Decoding every payload would cost more than the whole recording; a bytes
-search for the field costs about as much as a dict lookup.  When the field
-is absent or unreadable, the receive time is used.
+A msgspec decoder that knows only that field parses the JSON and skips the
+rest in C (about 0.3 us for a state), so the stamp is the field a JSON
+reader would see, not a byte pattern.  When the payload is not JSON, lacks
+the field or holds something other than an integer in ``[0, 2**63)``, the
+receive time is used.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Final
+
+import msgspec
 
 __all__ = ["publish_time_ns"]
 
-_FIELD: Final = {
-    "state": b'"send_time_ns"',
-    "truth": b'"send_time_ns"',
-    "batch": b'"send_time_ns"',
-    "alerts": b'"eval_time_ns"',
-    "links": b'"measured_at_ns"',
+
+class _SendTime(msgspec.Struct):
+    send_time_ns: int | None = None
+
+
+class _BatchSendTime(msgspec.Struct):
+    states: list[_SendTime] = []
+
+
+class _EvalTime(msgspec.Struct):
+    eval_time_ns: int | None = None
+
+
+class _MeasuredAt(msgspec.Struct):
+    measured_at_ns: int | None = None
+
+
+_SEND: Final = msgspec.json.Decoder(_SendTime)
+_BATCH: Final = msgspec.json.Decoder(_BatchSendTime)
+_EVAL: Final = msgspec.json.Decoder(_EvalTime)
+_MEASURED: Final = msgspec.json.Decoder(_MeasuredAt)
+
+
+def _batch_send_time(payload: bytes) -> int | None:
+    states = _BATCH.decode(payload).states
+    return states[0].send_time_ns if states else None
+
+
+_READERS: Final[dict[str, Callable[[bytes], int | None]]] = {
+    "state": lambda payload: _SEND.decode(payload).send_time_ns,
+    "truth": lambda payload: _SEND.decode(payload).send_time_ns,
+    "batch": _batch_send_time,
+    "alerts": lambda payload: _EVAL.decode(payload).eval_time_ns,
+    "links": lambda payload: _MEASURED.decode(payload).measured_at_ns,
 }
-_DIGITS: Final = frozenset(b"0123456789")
-_MAX_DIGITS: Final = 19
 
 
 def publish_time_ns(key: str, payload: bytes, default_ns: int) -> int:
     """The sender's time stamp in ``payload`` received on ``key`` (ns), or ``default_ns``."""
     parts = key.split("/", 4)
-    field = _FIELD.get(parts[3]) if len(parts) > 3 else None
-    if field is None:
+    read = _READERS.get(parts[3]) if len(parts) > 3 else None
+    if read is None:
         return default_ns
-    at = payload.find(field)
-    if at < 0:
+    try:
+        value = read(payload)
+    except (msgspec.DecodeError, msgspec.ValidationError):
         return default_ns
-    i = at + len(field)
-    n = len(payload)
-    while i < n and payload[i] in b" \t\r\n:":
-        i += 1
-    j = i
-    while j < n and j - i <= _MAX_DIGITS and payload[j] in _DIGITS:
-        j += 1
-    if j == i or j - i > _MAX_DIGITS:
-        return default_ns
-    value = int(payload[i:j])
-    return value if value < 2**63 else default_ns
+    return value if value is not None and 0 <= value < 2**63 else default_ns

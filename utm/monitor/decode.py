@@ -14,7 +14,7 @@ import logging
 import operator
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import msgspec
 import numpy as np
@@ -26,9 +26,16 @@ from utm.wire.codec import NON_FINITE, SCHEMA
 from utm.wire.geodesy import EnuFrame
 from utm.wire.keys import InvalidKeyError
 
-__all__ = ["DecodedBatch", "decode_samples"]
+__all__ = ["DecodedBatch", "StampedBatch", "decode_samples"]
 
 logger = logging.getLogger(__name__)
+
+
+class StampedBatch(NamedTuple):
+    """One cycle's received samples as the monitor hands them on, with each one's send time (ns) or ``None``."""
+
+    received: list[Received]
+    send_ns: list[int | None]
 
 
 @dataclass
@@ -37,6 +44,10 @@ class DecodedBatch:
 
     observations: Observations
     rejections: list[Rejection] = field(default_factory=list)
+    sample_send_ns: list[int | None] = field(default_factory=list)
+    """Per sample, in order: its sender's ``send_time_ns`` (a batch's first state's), ``None`` if nothing decoded.
+
+    The audit recorder's publish time, so that it need not parse the payload again."""
 
 
 def _salvage_batch(payload: bytes) -> tuple[list[VehicleState], list[str]]:
@@ -64,7 +75,9 @@ def decode_samples(samples: Iterable[Received], frame: EnuFrame, *, max_bytes: i
     states: list[VehicleState] = []
     recv: list[int] = []
     rejections: list[Rejection] = []
+    stamps: list[int | None] = []
     for s in samples:
+        stamps.append(None)
         try:
             parsed = keys.parse_key(s.key)
         except InvalidKeyError as exc:
@@ -88,6 +101,7 @@ def decode_samples(samples: Iterable[Received], frame: EnuFrame, *, max_bytes: i
                     continue
                 states.append(state)
                 recv.append(s.received_at_ns)
+                stamps[-1] = state.send_time_ns
             elif parsed.kind == "batch":
                 try:
                     batch = decode_batch(s.payload, max_bytes=max_bytes).states
@@ -103,11 +117,12 @@ def decode_samples(samples: Iterable[Received], frame: EnuFrame, *, max_bytes: i
                         )
                 states.extend(batch)
                 recv.extend([s.received_at_ns] * len(batch))
+                stamps[-1] = batch[0].send_time_ns if batch else None
         except WireDecodeError as exc:
             rejections.append(
                 Rejection(exc.reason_kind, "", -1, s.received_at_ns, str(exc)[:500], s.key, len(s.payload))
             )
-    return DecodedBatch(_to_observations(states, recv, frame), rejections)
+    return DecodedBatch(_to_observations(states, recv, frame), rejections, stamps)
 
 
 _KINEMATICS = tuple(operator.attrgetter(f) for f in ("lat", "lon", "alt", "v_east", "v_north", "v_up"))

@@ -39,13 +39,26 @@ class Feed(Generic[T]):
             self._cond.notify()
             return True
 
+    def offer_many(self, items: list[T]) -> int:
+        """Append as many of ``items`` as fit, in order, under one lock; the rest count as dropped.  How many fit."""
+        with self._cond:
+            room = max(0, self.capacity - len(self._items))
+            taken = items if len(items) <= room else items[:room]
+            self._items.extend(taken)
+            self.dropped += len(items) - len(taken)
+            if taken:
+                self._cond.notify()
+            return len(taken)
+
     def drain(self, max_items: int | None = None, timeout: float | None = None) -> list[T]:
         """Items waiting now (waiting up to ``timeout`` s for the first one)."""
         with self._cond:
             if not self._items and timeout:
                 self._cond.wait(timeout)
-            n = len(self._items) if max_items is None else min(max_items, len(self._items))
-            return [self._items.popleft() for _ in range(n)]
+            if max_items is None or max_items >= len(self._items):
+                items, self._items = self._items, collections.deque()
+                return list(items)
+            return [self._items.popleft() for _ in range(max_items)]
 
     def __len__(self) -> int:
         return len(self._items)
@@ -71,10 +84,7 @@ class FanOut(Generic[T]):
 
     def publish(self, items: list[T]) -> None:
         for feed in self._feeds:  # a copy-on-write list: safe without the lock
-            for k, item in enumerate(items):
-                if not feed.offer(item):
-                    feed.dropped += len(items) - k - 1  # the rest cannot fit either
-                    break
+            feed.offer_many(items)
 
     @property
     def feeds(self) -> list[Feed[T]]:

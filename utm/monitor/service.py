@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from utm.monitor.convert import to_wire_alert, to_wire_link_report
-from utm.monitor.decode import decode_samples
+from utm.monitor.decode import StampedBatch, decode_samples
 from utm.monitor.engine import MonitorEngine
 from utm.monitor.hooks import FanOut
 from utm.monitor.ingest import REJECTION_KINDS
@@ -98,7 +98,7 @@ class Monitor:
         self.config = config
         self.clock_ns = clock_ns
         self.alerts: FanOut[Alert] = FanOut("alerts")
-        self.samples: FanOut[Received] = FanOut("samples")
+        self.samples: FanOut[StampedBatch] = FanOut("samples")  # one item per cycle, for the recorder
         self.rejections: FanOut[Rejection] = FanOut("rejections")
         self.link_reports: FanOut[LinkReport] = FanOut("link_reports")
         self.picture = PictureTap(min_interval_s=config.period_s)  # read-only traffic picture for displays
@@ -176,9 +176,9 @@ class Monitor:
         received: list[Received] = []
         for sub in self._subs:
             received.extend(sub.drain())
-        if received:
-            self.samples.publish(received)
         decoded = decode_samples(received, cfg.frame, max_bytes=cfg.max_payload_bytes)
+        if received:
+            self.samples.publish([StampedBatch(received, decoded.sample_send_ns)])
         lap("decode")
         for r in decoded.rejections:
             eng.count_rejection(r.kind, r.vehicle_id, r.seq, r.recv_ns, r.detail, r.key, r.payload_size)
