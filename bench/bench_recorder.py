@@ -1,18 +1,27 @@
 """Benchmark: the MCAP audit recorder's throughput and what it costs the process that feeds it.
 
 Targets (issue 5): 200,000 messages/s written; under 10 % of one core at
-100,000 messages/s.  Three measurements, each with its baseline in the same
-run (real files, zstd chunks, fsync every flush, Foxglove scene on):
+100,000 messages/s.  Real files, zstd chunks, fsync every flush, the
+Foxglove scene on; each measurement has its baseline in the same run:
 
-1. ``throughput``: producers push pre-encoded VehicleState payloads of
-   1,000 vehicles as fast as they can; messages written per second of wall
-   time, from the first ``record()`` until the file is finished.
-2. ``paced_per_message``: 100,000 individual messages/s for ``--seconds``;
-   process CPU time with the recorder minus the same paced loop feeding a
-   no-op sink (the baseline), as a fraction of one core; and the writer
-   thread's own CPU time.
-3. ``paced_batched``: the same 100,000 states/s as a fleet gateway sends
-   them (StateBatch of 100 states, 1,000 messages/s).
+1. ``writers``: the file writer alone, the ``mcap`` package's ``Writer``
+   (one ``add_message`` per message, what the recorder used before) against
+   :class:`utm.audit.mcapbatch.BatchWriter` (batches of 5,000) on the same
+   messages: CPU per message and the ratio.
+2. ``throughput``: producers push pre-encoded VehicleState payloads of
+   1,000 vehicles as fast as they can, one ``record()`` call per message;
+   messages written per second of wall time, from the first call until
+   the file is finished.
+3. ``paced_monitor_cycles``: 100,000 messages/s as ``utm serve`` hands them
+   over: every 100 ms the monitor's cycle of 10,000 received samples with
+   the send times it decoded (``record_received``) and its clock marker.
+   Process CPU with the recorder minus the same loop feeding a no-op sink
+   (the baseline), as a fraction of one core over the wall time.
+4. ``paced_per_message``: 100,000 messages/s as the standalone ``utm
+   record`` gets them: one ``record()`` per Zenoh sample, in 10 ms bursts,
+   send time left to the writer thread to read from the payload.
+5. ``paced_batched``: 100,000 states/s as a fleet gateway sends them
+   (StateBatch of 100 states, 1,000 messages/s).
 
     .venv/bin/python bench/bench_recorder.py [--seconds 3] [--throughput-n 400000]
 
@@ -22,15 +31,21 @@ Writes bench/results/recorder.json.
 from __future__ import annotations
 
 import argparse
-import json
-import platform
+import io
+import os
 import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from _common import machine, write_results  # bench/ is on sys.path when a script runs
+from mcap.writer import CompressionType, IndexType, Writer
+
 from utm.audit import Recorder, RecorderConfig
+from utm.audit.mcapbatch import BatchWriter
+from utm.transport import Received
 from utm.wire import StateBatch, VehicleState, encode, keys
 from utm.wire.geodesy import EnuFrame
 
@@ -40,6 +55,8 @@ FRAME = EnuFrame(47.0, 8.0, 400.0)
 T0 = 1_800_000_000_000_000_000
 
 Item = tuple[str, bytes, int, int]
+Feeder = Callable[[Recorder | None, int, int], int]
+"""``feed(recorder_or_None, burst_index, now_ns) -> messages``: one burst; ``None`` = the no-op baseline."""
 
 
 def state_items(n_vehicles: int, ticks: int) -> list[Item]:
@@ -73,6 +90,62 @@ def config(out: Path) -> RecorderConfig:
     return RecorderConfig(out_dir=out, airspace=AIR, frame=FRAME, flush_interval_s=1.0, queue_max=2_000_000)
 
 
+def writers(items: list[Item], batch: int = 5000) -> dict[str, Any]:
+    """CPU per message of the mcap package's Writer and of BatchWriter on the same messages (no recorder)."""
+    channels = {t: i + 1 for i, t in enumerate(dict.fromkeys(t for t, _, _, _ in items))}
+
+    def reference() -> int:
+        out = io.BytesIO()
+        w = Writer(out, compression=CompressionType.ZSTD, index_types=IndexType.ALL)
+        w.start()
+        for topic in channels:
+            w.register_channel(topic, "json", 0)
+        seq = dict.fromkeys(channels.values(), 0)
+        for topic, payload, log, pub in items:
+            cid = channels[topic]
+            seq[cid] += 1
+            w.add_message(cid, log, payload, pub, seq[cid])
+        w.finish()  # type: ignore[no-untyped-call]
+        return len(out.getvalue())
+
+    def batched() -> int:
+        out = io.BytesIO()
+        w = BatchWriter(out)  # zstd level 3, as Writer
+        w.start()
+        for topic in channels:
+            w.register_channel(topic, "json", 0)
+        for i in range(0, len(items), batch):
+            rows = items[i : i + batch]
+            ids = np.fromiter((channels[t] for t, _, _, _ in rows), np.uint16, len(rows))
+            w.add_messages(
+                ids,
+                np.fromiter((r[2] for r in rows), np.uint64, len(rows)),
+                np.fromiter((r[3] for r in rows), np.uint64, len(rows)),
+                np.zeros(len(rows), np.uint32),
+                [r[1] for r in rows],
+            )
+        w.finish()
+        return len(out.getvalue())
+
+    def cpu(fn: Callable[[], int]) -> tuple[float, int]:
+        c0 = time.process_time()
+        size = fn()
+        return time.process_time() - c0, size
+
+    ref_s, ref_bytes = cpu(reference)
+    new_s, new_bytes = cpu(batched)
+    n = len(items)
+    return {
+        "messages": n,
+        "mcap_writer_us_per_message": 1e6 * ref_s / n,
+        "batch_writer_us_per_message": 1e6 * new_s / n,
+        "speedup": ref_s / new_s,
+        "mcap_writer_bytes": ref_bytes,
+        "batch_writer_bytes": new_bytes,
+        "note": "BatchWriter's input columns are built per batch inside the timed part; sequences are 0 in both",
+    }
+
+
 def throughput(items: list[Item], out: Path) -> dict[str, Any]:
     rec = Recorder(config(out))
     rec.start()
@@ -97,54 +170,81 @@ def throughput(items: list[Item], out: Path) -> dict[str, Any]:
     }
 
 
-def paced(
-    items: list[Item], rate_hz: float, seconds: float, sink: Callable[[str, bytes, int, int], bool]
-) -> dict[str, float]:
-    """Feed ``items`` (cycled) at ``rate_hz`` messages/s for ``seconds``, in 10 ms bursts; CPU and wall time.
-
-    Log times are the wall clock at each burst, as a live recorder stamps them.
-    """
-    per_burst = max(1, int(rate_hz / 100))
-    n_bursts = int(seconds * 100)
-    n = len(items)
-    i = 0
+def paced(feed: Feeder, burst_s: float, seconds: float, rec: Recorder | None) -> dict[str, float]:
+    """Call ``feed`` every ``burst_s`` for ``seconds``; messages, process CPU and wall time."""
+    n_bursts = int(seconds / burst_s)
+    sent = 0
     cpu0, wall0 = time.process_time(), time.perf_counter()
     for b in range(n_bursts):
-        now = time.time_ns()  # the receive time, as a live recorder stamps it
-        for _ in range(per_burst):
-            topic, payload, _, pub = items[i % n]
-            sink(topic, payload, now, pub)
-            i += 1
-        delay = wall0 + (b + 1) * 0.01 - time.perf_counter()
+        sent += feed(rec, b, time.time_ns())
+        delay = wall0 + (b + 1) * burst_s - time.perf_counter()
         if delay > 0:
             time.sleep(delay)
-    return {"messages": i, "cpu_s": time.process_time() - cpu0, "wall_s": time.perf_counter() - wall0}
+    return {"messages": sent, "cpu_s": time.process_time() - cpu0, "wall_s": time.perf_counter() - wall0}
 
 
-def paced_pair(items: list[Item], rate_hz: float, seconds: float, out: Path) -> dict[str, Any]:
-    def noop(topic: str, payload: bytes, log_ns: int, pub_ns: int) -> bool:
-        return True
-
-    base = paced(items, rate_hz, seconds, noop)
+def paced_pair(feed: Feeder, burst_s: float, seconds: float, out: Path) -> dict[str, Any]:
+    base = paced(feed, burst_s, seconds, None)
     rec = Recorder(config(out))
     rec.start()
     cpu0 = time.process_time()
-    run = paced(items, rate_hz, seconds, rec.record)
+    run = paced(feed, burst_s, seconds, rec)
     stats = rec.stop(timeout_s=300)
     cpu_total = time.process_time() - cpu0  # includes writing the backlog and the summary at stop
-    extra_cpu = cpu_total - base["cpu_s"]
+    size = sum(p.stat().st_size for p in stats.files)
     return {
-        "target_messages_per_s": rate_hz,
         "achieved_messages_per_s": run["messages"] / run["wall_s"],
         "baseline_cpu_s": base["cpu_s"],
         "recorder_cpu_s": cpu_total,
         "seconds": run["wall_s"],
-        "recorder_core_fraction": extra_cpu / run["wall_s"],
+        "recorder_core_fraction": (cpu_total - base["cpu_s"]) / run["wall_s"],
         "writer_thread_cpu_s": rec.writer_cpu_s,
         "writer_thread_core_fraction": rec.writer_cpu_s / run["wall_s"],
         "written": stats.written,
         "dropped": stats.dropped,
+        "bytes_per_message": size / max(1, stats.written),
     }
+
+
+def monitor_cycles(items: list[Item], per_cycle: int) -> Feeder:
+    """The in-service hand-off: a cycle's received samples (as the Zenoh bus makes them) plus its clock marker."""
+    clock_topic = f"utm/v1/{AIR}/audit/clock"
+    n = len(items)
+
+    def feed(rec: Recorder | None, b: int, now: int) -> int:
+        start = (b * per_cycle) % n
+        # what the bus delivers: a fresh bytes copy of each payload (zenoh's to_bytes()) and the receive time
+        rows = [Received(t, bytes(memoryview(p)), now) for t, p, _, _ in items[start : start + per_cycle]]
+        send = [s for _, _, _, s in items[start : start + per_cycle]]  # what the monitor's decode read
+        if rec is not None:
+            rec.record_received(rows, send)
+            rec.record(clock_topic, b'{"at_ns":%d,"samples":%d,"index":%d}' % (now, len(rows), b), now, now)
+        return len(rows) + 1
+
+    return feed
+
+
+def per_message(items: list[Item], per_burst: int) -> Feeder:
+    """The standalone recorder's Zenoh callback, one call per sample, send time left to the writer thread."""
+    n = len(items)
+
+    def feed(rec: Recorder | None, b: int, now: int) -> int:
+        start = (b * per_burst) % n
+        burst = items[start : start + per_burst]
+        if rec is None:
+            for topic, payload, _, _ in burst:
+                _noop(topic, payload, now, None)
+        else:
+            record = rec.record
+            for topic, payload, _, _ in burst:
+                record(topic, payload, now, None)
+        return len(burst)
+
+    return feed
+
+
+def _noop(topic: str, payload: bytes, log_ns: int, pub_ns: int | None) -> bool:
+    return True
 
 
 def main() -> None:
@@ -153,25 +253,30 @@ def main() -> None:
     parser.add_argument("--throughput-n", type=int, default=400_000)
     parser.add_argument("--vehicles", type=int, default=1000)
     args = parser.parse_args()
-    ticks = max(1, args.throughput_n // args.vehicles)
+    load = list(os.getloadavg())
+    ticks = max(10, args.throughput_n // args.vehicles)
     items = state_items(args.vehicles, ticks)
     batches = batch_items(10_000, 100, 3)
     with tempfile.TemporaryDirectory(prefix="bench-recorder-") as tmp:
         root = Path(tmp)
         result = {
             "benchmark": "recorder",
-            "python": platform.python_version(),
-            "machine": platform.machine(),
-            "cpus": __import__("os").cpu_count(),
+            **machine(load),
             "payload_bytes": len(items[0][1]),
+            "writers": writers(items[:200_000]),
             "throughput": throughput(items, root / "t"),
-            "paced_per_message": paced_pair(items, 100_000.0, args.seconds, root / "p"),
-            "paced_batched": paced_pair(batches, 1_000.0, args.seconds, root / "b")
-            | {"states_per_message": 100, "states_per_s": 100_000},
+            "paced_monitor_cycles": paced_pair(monitor_cycles(items, 10_000), 0.1, args.seconds, root / "m")
+            | {"target_messages_per_s": 100_000, "samples_per_cycle": 10_000, "cycle_s": 0.1},
+            "paced_per_message": paced_pair(per_message(items, 1000), 0.01, args.seconds, root / "p")
+            | {"target_messages_per_s": 100_000},
+            "paced_batched": paced_pair(per_message(batches, 10), 0.01, args.seconds, root / "b")
+            | {"target_messages_per_s": 1000, "states_per_message": 100, "states_per_s": 100_000},
         }
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
-    print(json.dumps(result, indent=2))
+    write_results(RESULTS, result)
+    for name in ("paced_monitor_cycles", "paced_per_message", "paced_batched"):
+        r = result[name]
+        print(f"{name}: {r['achieved_messages_per_s']:,.0f} msg/s, {100 * r['recorder_core_fraction']:.1f} % of a core")
+    print(f"throughput: {result['throughput']['messages_per_s']:,.0f} msg/s")
 
 
 if __name__ == "__main__":

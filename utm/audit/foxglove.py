@@ -16,7 +16,6 @@ only a small marker, coloured orange.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -173,12 +172,13 @@ class SceneBuilder:
     Decoding happens only when a scene is due (10 Hz by default), on the
     latest payload of each tracked state/batch topic, so the recorder's cost
     per batch is one dict update.  A scene of a large fleet is expensive
-    (about 20 us per vehicle); the period then stretches so that rendering
-    takes at most ``duty`` of the writer thread's time (2 %): 10 Hz up to
-    about 100 vehicles, 1 Hz at about 1,000.
+    (about 7 us per vehicle to render, 700 bytes each to compress and
+    write); the caller reports what a scene cost (:meth:`schedule`) and the
+    period stretches so that scenes take at most ``duty`` (1 %) of one
+    core: 10 Hz up to about 100 vehicles, about 1 Hz at 1,000.
     """
 
-    def __init__(self, frame: EnuFrame, radii: RadiusBook, *, period_ns: int = 100_000_000, duty: float = 0.02) -> None:
+    def __init__(self, frame: EnuFrame, radii: RadiusBook, *, period_ns: int = 100_000_000, duty: float = 0.01) -> None:
         self.frame = frame
         self.radii = radii
         self.period_ns = period_ns
@@ -202,14 +202,13 @@ class SceneBuilder:
         return log_time_ns >= self._next_ns and bool(self._kinds)
 
     def render(self, log_time_ns: int) -> bytes:
-        """Encode the scene at ``log_time_ns`` and schedule the next one."""
-        t0 = time.perf_counter()
+        """Encode the scene at ``log_time_ns`` (call :meth:`schedule` once it is written)."""
         states = self._states()
-        update = SceneUpdate(deletions=[], entities=self._entities(states, log_time_ns))
-        data = msgspec.json.encode(update)
-        spent_ns = int((time.perf_counter() - t0) * 1e9)
+        return msgspec.json.encode(SceneUpdate(deletions=[], entities=self._entities(states, log_time_ns)))
+
+    def schedule(self, log_time_ns: int, spent_ns: int) -> None:
+        """The scene at ``log_time_ns`` cost ``spent_ns`` of CPU to render and write: when the next is due."""
         self._next_ns = log_time_ns + max(self.period_ns, int(spent_ns / self.duty))
-        return data
 
     def _states(self) -> dict[str, VehicleState]:
         latest: dict[str, VehicleState] = {}

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import logging
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import IO, Any, Final
@@ -141,7 +142,7 @@ class LogFile:
         topics: Sequence[str],
         payloads: Sequence[bytes],
         log_times_ns: Sequence[int],
-        publish_times_ns: Sequence[int],
+        publish_times_ns: Sequence[int] | npt.NDArray[np.uint64],
     ) -> None:
         """Append messages in order: message ``i`` is ``payloads[i]`` on ``topics[i]``, times in ns.
 
@@ -150,24 +151,15 @@ class LogFile:
         """
         if not topics:
             return
-        n = len(topics)
-        try:
-            channel = np.fromiter(map(self._channels.__getitem__, topics), np.uint16, n)
-        except KeyError:  # a topic seen for the first time: register, in order of first appearance
-            for topic in topics:
-                if topic not in self._channels:
-                    self._register(topic)
-            channel = np.fromiter(map(self._channels.__getitem__, topics), np.uint16, n)
-        log = np.fromiter(log_times_ns, np.uint64, n)
-        publish = np.fromiter(publish_times_ns, np.uint64, n)
-        self._writer.add_messages(channel, log, publish, self._next_sequences(channel), payloads)
-        self.written += n
+        log = self._append(topics, payloads, log_times_ns, publish_times_ns)
         scene = self._scene
         if scene is not None:
             scene.observe(topics, payloads)
             now = int(log.max())
             if scene.due(now):
-                self.write(self._scene_topic, scene.render(now), now, now)
+                t0 = time.thread_time_ns()
+                self._append((self._scene_topic,), (scene.render(now),), (now,), (now,))
+                scene.schedule(now, time.thread_time_ns() - t0)
 
     def write_certificate(self, event: CertificateEvent, log_time_ns: int) -> None:
         """Record a certificate event and let the scene know the new radii."""
@@ -206,6 +198,32 @@ class LogFile:
         self._stream.flush()
 
     # -- internals ---------------------------------------------------------------
+
+    def _append(
+        self,
+        topics: Sequence[str],
+        payloads: Sequence[bytes],
+        log_times_ns: Sequence[int],
+        publish_times_ns: Sequence[int] | npt.NDArray[np.uint64],
+    ) -> npt.NDArray[np.uint64]:
+        """Hand a batch to the writer (registering new topics); returns its log times."""
+        n = len(topics)
+        try:
+            channel = np.fromiter(map(self._channels.__getitem__, topics), np.uint16, n)
+        except KeyError:  # a topic seen for the first time: register, in order of first appearance
+            for topic in topics:
+                if topic not in self._channels:
+                    self._register(topic)
+            channel = np.fromiter(map(self._channels.__getitem__, topics), np.uint16, n)
+        log = np.fromiter(log_times_ns, np.uint64, n)
+        publish = (
+            publish_times_ns
+            if isinstance(publish_times_ns, np.ndarray)
+            else np.fromiter(publish_times_ns, np.uint64, n)
+        )
+        self._writer.add_messages(channel, log, publish, self._next_sequences(channel), payloads)
+        self.written += n
+        return log
 
     def _next_sequences(self, channel: npt.NDArray[np.uint16]) -> npt.NDArray[np.uint32]:
         """Per-channel sequence numbers for a batch, in order (a per-channel running count, vectorised)."""

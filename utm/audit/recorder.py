@@ -32,6 +32,8 @@ from pathlib import Path
 from typing import IO, Any, Final, NamedTuple, Protocol
 
 import msgspec
+import numpy as np
+import numpy.typing as npt
 
 from utm.audit import topics
 from utm.audit.foxglove import RadiusBook
@@ -51,7 +53,7 @@ _DRAIN_BATCH: Final = 65_536  # messages per batch at most (a batch is packed wi
 Item = tuple[str, bytes, int, int | None]
 """``(topic, payload, log_time_ns, publish_time_ns)``; a ``None`` publish time is read from the payload."""
 Source = Callable[[], Iterable[Item]]
-_KEY, _PAYLOAD, _RECEIVED = operator.itemgetter(0), operator.itemgetter(1), operator.itemgetter(2)
+_KEY, _PAYLOAD, _RECEIVED, _PUBLISHED = map(operator.itemgetter, range(4))
 
 
 class _Batch(NamedTuple):
@@ -347,61 +349,57 @@ class Recorder:
             self._thread_cpu_s = time.thread_time()
 
     def _drain(self) -> int:
+        """Write up to about ``_DRAIN_BATCH`` queued messages, in queue order; returns how many."""
         q = self._queue
         for poll in self._sources:
             q.extend(poll())
-        if not q:
-            return 0
+        n = 0
+        singles: list[Item] = []
+        while q and n < _DRAIN_BATCH:
+            item = q.popleft()
+            if isinstance(item, _Batch):
+                if singles:
+                    self._write_items(singles)
+                    singles = []
+                n += self._write_received(item)
+            else:
+                singles.append(item)
+                n += 1
+        if singles:
+            self._write_items(singles)
         assert self._file is not None
-        topics_, payloads, log_ns, pub_or_none = self._take(q)
-        n = len(topics_)
-        pub_ns: list[int] = (
-            [
-                publish_time_ns(t, p, lt) if pt is None else pt
-                for t, p, lt, pt in zip(topics_, payloads, log_ns, pub_or_none, strict=True)
-            ]
-            if None in pub_or_none
-            else pub_or_none  # type: ignore[assignment]  # no None in it
-        )
-        if self._cert_topic in topics_:
-            for topic, payload in zip(topics_, payloads, strict=True):
-                if topic == self._cert_topic:
-                    self._apply_certificate(payload)
-        self._file.write_batch(topics_, payloads, log_ns, pub_ns)
-        self._written += n
-        if self._file.tell() >= self.config.rotate_bytes:
+        if n and self._file.tell() >= self.config.rotate_bytes:
             self._flush()
             self._rotate()
         return n
 
-    def _take(self, q: collections.deque[Item | _Batch]) -> tuple[list[str], list[bytes], list[int], list[int | None]]:
-        """Up to about ``_DRAIN_BATCH`` queued messages, in queue order, as four columns."""
-        topics_: list[str] = []
-        payloads: list[bytes] = []
-        log_ns: list[int] = []
-        pub_ns: list[int | None] = []
-        taken = batches = 0
-        while q and len(topics_) < _DRAIN_BATCH:
-            item = q.popleft()
-            if isinstance(item, _Batch):
-                rows = item.received
-                topics_.extend(map(_KEY, rows))
-                payloads.extend(map(_PAYLOAD, rows))
-                log_ns.extend(map(_RECEIVED, rows))
-                pub_ns.extend(item.send_ns)
-                taken += len(rows)
-                batches += 1
-            else:
-                topic, payload, log_time, pub = item
-                topics_.append(topic)
-                payloads.append(payload)
-                log_ns.append(log_time)
-                pub_ns.append(pub)
-        if batches:
-            with self._batch_lock:
-                self._batched -= taken
-                self._batch_items -= batches
-        return topics_, payloads, log_ns, pub_ns
+    def _write_items(self, items: list[Item]) -> int:
+        topics_ = list(map(_KEY, items))
+        payloads = list(map(_PAYLOAD, items))
+        log_ns = list(map(_RECEIVED, items))
+        if self._cert_topic in topics_:
+            for topic, payload in zip(topics_, payloads, strict=True):
+                if topic == self._cert_topic:
+                    self._apply_certificate(payload)
+        pub_ns = _publish_times(topics_, payloads, log_ns, list(map(_PUBLISHED, items)))
+        assert self._file is not None
+        self._file.write_batch(topics_, payloads, log_ns, pub_ns)
+        self._written += len(items)
+        return len(items)
+
+    def _write_received(self, batch: _Batch) -> int:
+        rows = batch.received
+        topics_ = list(map(_KEY, rows))
+        payloads = list(map(_PAYLOAD, rows))
+        log_ns = list(map(_RECEIVED, rows))
+        pub_ns = _publish_times(topics_, payloads, log_ns, batch.send_ns)
+        assert self._file is not None
+        self._file.write_batch(topics_, payloads, log_ns, pub_ns)
+        self._written += len(rows)
+        with self._batch_lock:
+            self._batched -= len(rows)
+            self._batch_items -= 1
+        return len(rows)
 
     def _apply_certificate(self, payload: bytes) -> None:
         try:
@@ -506,3 +504,21 @@ class Recorder:
                 log.exception("closing the failed audit file")
             self._stream = None
             self._file = None
+
+
+def _publish_times(
+    topics_: list[str], payloads: list[bytes], log_ns: list[int], given: Sequence[int | None]
+) -> npt.NDArray[np.uint64]:
+    """The publish times as given; where one is ``None`` (or not a time), the sender's stamp read from the payload."""
+    n = len(topics_)
+    try:
+        return np.fromiter(given, np.uint64, n)
+    except (TypeError, OverflowError):
+        return np.fromiter(
+            (
+                pt if isinstance(pt, int) and 0 <= pt < 2**63 else publish_time_ns(t, p, lt)
+                for t, p, lt, pt in zip(topics_, payloads, log_ns, given, strict=True)
+            ),
+            np.uint64,
+            n,
+        )
