@@ -326,6 +326,9 @@ class Recorder:
         opened = time.monotonic()
         try:
             while True:
+                # Read before draining: the last drain then polls the sources after stop() was called,
+                # so what the monitor handed over before it stopped is in the file.
+                stopping = self._stop.is_set()
                 n = self._drain()
                 now = time.monotonic()
                 if now >= next_flush:
@@ -335,7 +338,7 @@ class Recorder:
                     if self._file.tell() >= cfg.rotate_bytes or now - opened >= cfg.rotate_interval_s:
                         self._rotate()
                         opened = time.monotonic()
-                if self._stop.is_set() and not self._queue:
+                if stopping and not self._queue:
                     break
                 if n < _DRAIN_BATCH:
                     self._stop.wait(min(cfg.drain_interval_s, max(0.0, next_flush - now)))
