@@ -201,3 +201,100 @@ def test_metrics_text_counts(tmp_path: Path) -> None:
     text = rec.metrics_text()
     assert "utm_audit_written_total 10\n" in text and "utm_audit_dropped_total 0\n" in text
     assert "# TYPE utm_audit_queued gauge" in text
+
+
+def test_received_batches_and_single_messages_keep_queue_order(tmp_path: Path) -> None:
+    from utm.transport import Received
+
+    rec = Recorder(RecorderConfig(out_dir=tmp_path, airspace=AIRSPACE, frame=FRAME, flush_interval_s=0.05))
+    expected: list[tuple[str, bytes, int, int]] = []
+    with rec:
+        for cycle in range(20):
+            rows, send = [], []
+            for v in range(7):
+                s = state(f"v{v}", cycle, T0 + cycle * 100_000_000 + v)
+                rows.append(Received(keys.state_key(AIRSPACE, s.vehicle_id), encode(s), s.send_time_ns + 3_000_000))
+                send.append(None if v == 3 else s.send_time_ns)  # None: the writer reads it from the payload
+            assert rec.record_received(rows, send) == 7
+            expected += [
+                (k, p, r, rows_s)
+                for (k, p, r), rows_s in zip(rows, [T0 + cycle * 100_000_000 + v for v in range(7)], strict=True)
+            ]
+            marker = (
+                keys.state_key(AIRSPACE, "solo"),
+                encode(state("solo", cycle, T0 + cycle)),
+                T0 + cycle + 1,
+                T0 + cycle,
+            )
+            assert rec.record(*marker)
+            expected.append(marker)
+    stats = rec.stats()
+    assert (stats.written, stats.dropped, stats.queued, stats.failed) == (160, 0, 0, None)
+    [path] = stats.files
+    assert _messages(path) == expected  # file order is queue order
+    with open(path, "rb") as f:
+        seqs: dict[str, list[int]] = {}
+        for _, c, m in make_reader(f).iter_messages(log_time_order=False):
+            seqs.setdefault(c.topic, []).append(m.sequence)
+    assert all(s == list(range(1, len(s) + 1)) for s in seqs.values())  # per channel, from 1
+
+
+def test_a_received_batch_that_does_not_fit_is_cut_and_the_rest_counted(tmp_path: Path) -> None:
+    from utm.transport import Received
+
+    hold, inside, blocking = threading.Event(), threading.Event(), threading.Event()
+
+    def clock() -> int:
+        if blocking.is_set() and threading.current_thread().name == "utm-audit-writer":
+            inside.set()
+            hold.wait(10)
+        return time.time_ns()
+
+    cfg = RecorderConfig(out_dir=tmp_path, airspace=AIRSPACE, flush_interval_s=0.01, queue_max=10, scene_rate_hz=0)
+    rec = Recorder(cfg, clock_ns=clock)
+    rec.start()
+    blocking.set()
+    assert inside.wait(5)
+    rows = [Received(keys.state_key(AIRSPACE, "a"), b"{}", T0 + i) for i in range(8)]
+    assert rec.record_received(rows, [T0 + i for i in range(8)]) == 8
+    assert rec.record(keys.state_key(AIRSPACE, "b"), b"{}", T0, T0)
+    assert rec.record_received(rows, [T0] * 8) == 1  # one place left
+    assert rec.record(keys.state_key(AIRSPACE, "b"), b"{}", T0, T0) is False
+    assert rec.stats().queued == 10
+    with pytest.raises(ValueError, match="one send time per sample"):
+        rec.record_received(rows, [T0])
+    blocking.clear()
+    hold.set()
+    stats = rec.stop()
+    assert (stats.written, stats.dropped) == (10, 8)
+    [path] = stats.files
+    assert [m[2] for m in _messages(path, "/state/a")] == [T0 + i for i in range(8)] + [T0]
+
+
+def test_what_a_source_holds_when_stop_is_called_is_written(tmp_path: Path) -> None:
+    # The writer polls its sources, then is still writing when the monitor hands over its last
+    # alert and stop() is called: that alert must still reach the file.
+    handed_over: list[tuple[str, bytes, int, int | None]] = []
+    armed, polled, go = threading.Event(), threading.Event(), threading.Event()
+
+    def source() -> list[tuple[str, bytes, int, int | None]]:
+        out = list(handed_over)
+        handed_over.clear()
+        if armed.is_set() and not polled.is_set():
+            polled.set()
+            go.wait(5)  # the writer thread is inside a drain, after its poll
+        return out
+
+    rec = Recorder(RecorderConfig(out_dir=tmp_path, airspace=AIRSPACE, scene_rate_hz=0, drain_interval_s=0.001))
+    rec.add_source(source)
+    rec.start()
+    armed.set()
+    assert polled.wait(5)
+    handed_over.append((keys.alert_key(AIRSPACE, "a", "b"), b"{}", T0, T0))  # the monitor's last output
+    stopper = threading.Thread(target=rec.stop)
+    stopper.start()
+    time.sleep(0.05)  # stop() has set its flag and waits for the writer
+    go.set()
+    stopper.join(10)
+    [path] = rec.stats().files
+    assert len(_messages(path, "/alerts/")) == 1

@@ -188,7 +188,7 @@ class Recorder:
 
     def record(self, topic: str, payload: bytes, log_time_ns: int, publish_time_ns: int | None) -> bool:
         """Queue one message; ``False`` (and a counted drop) if the queue is full or the recorder stopped."""
-        if not self._accepting or len(self._queue) + self._batched >= self._queue_max:
+        if not self._accepting or len(self._queue) - self._batch_items + self._batched >= self._queue_max:
             with self._drop_lock:
                 self._dropped += 1
             return False
@@ -206,7 +206,7 @@ class Recorder:
         if len(received) != len(send_ns):
             raise ValueError("record_received: one send time per sample")
         with self._batch_lock:
-            room = self._queue_max - len(self._queue) - self._batched if self._accepting else 0
+            room = self._queue_max - (len(self._queue) - self._batch_items + self._batched) if self._accepting else 0
             n = min(len(received), max(0, room))
             if n:
                 rows = received if n == len(received) else received[:n]

@@ -1,0 +1,55 @@
+"""The publish time of a raw payload is its sender's time stamp, as a JSON reader sees it, or the receive time."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.audit.conftest import AIRSPACE, T0, alert, state
+from utm.audit.stamps import publish_time_ns
+from utm.wire import LinkReport, StateBatch, encode, keys
+
+RECV = T0 + 999
+
+
+def test_each_kind_gives_its_senders_field() -> None:
+    s = state("a", 3, T0 + 5)
+    assert publish_time_ns(keys.state_key(AIRSPACE, "a"), encode(s), RECV) == T0 + 5
+    assert publish_time_ns(keys.truth_key(AIRSPACE, "a"), encode(s), RECV) == T0 + 5
+    batch = StateBatch("gw", [state("a", 1, T0 + 7), state("b", 1, T0 + 3)])
+    assert publish_time_ns(keys.batch_key(AIRSPACE, "gw"), encode(batch), RECV) == T0 + 7  # the first state's
+    a = alert("violation", T0 + 11, 3.0, 4.0)
+    assert publish_time_ns(keys.alert_key(AIRSPACE, "a", "b"), encode(a), RECV) == T0 + 11
+    link = LinkReport("a", 5.0, 50, 0.1, 0.0, 0.01, 0.02, 0.03, False, 49, T0 + 13)
+    assert publish_time_ns(keys.link_key(AIRSPACE, "a"), encode(link), RECV) == T0 + 13
+
+
+def test_the_field_is_read_as_json_not_as_a_byte_pattern() -> None:
+    key = keys.state_key(AIRSPACE, "a")
+    # the same bytes inside a string value are not the field
+    assert publish_time_ns(key, b'{"note": "\\"send_time_ns\\": 5", "send_time_ns": 42}', RECV) == 42
+    assert publish_time_ns(key, b'{"note": "\\"send_time_ns\\": 5"}', RECV) == RECV
+
+
+@pytest.mark.parametrize(
+    "payload",
+    [
+        b"",
+        b"not json",
+        b"[1, 2]",
+        b'{"send_time_ns": "123"}',
+        b'{"send_time_ns": 1.5}',
+        b'{"send_time_ns": -1}',
+        b'{"send_time_ns": 9223372036854775808}',
+        b'{"send_time_ns": 123',
+        b'{"seq": 1}',
+    ],
+)
+def test_no_readable_time_falls_back_to_the_receive_time(payload: bytes) -> None:
+    assert publish_time_ns(keys.state_key(AIRSPACE, "a"), payload, RECV) == RECV
+
+
+def test_keys_without_a_senders_field_use_the_receive_time() -> None:
+    payload = b'{"send_time_ns": 5}'
+    assert publish_time_ns(f"utm/v1/{AIRSPACE}/audit/clock", payload, RECV) == RECV
+    assert publish_time_ns("elsewhere", payload, RECV) == RECV
+    assert publish_time_ns(keys.batch_key(AIRSPACE, "gw"), b'{"fleet_id": "gw", "states": []}', RECV) == RECV
