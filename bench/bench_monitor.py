@@ -34,6 +34,17 @@ apart every second; the publisher process also subscribes to the alert keys
 and measures **publish -> alert** latency per jump (publish time of the
 batch that made the conflict start or end, to the receipt of its first
 alert).  Writes bench/results/monitor_ingest.json.
+
+``--ingest --record``: the same run twice in one invocation, first without
+the audit recorder (the baseline), then with the MCAP recorder attached
+exactly as ``utm serve`` attaches it (a :class:`utm.audit.monitor_tap.MonitorTap`
+wrapping the monitor's clock and registry port, the recorder's writer
+thread draining the monitor's feeds; ``RecorderConfig`` defaults: fsync,
+Foxglove scene at 10 Hz) into a temporary directory on disk.  The file is
+then read back with ``mcap.reader.make_reader`` and its messages counted by
+kind.  Writes bench/results/monitor_ingest_recording.json.
+
+    .venv/bin/python bench/bench_monitor.py --ingest --record [--seconds 15]
 """
 
 from __future__ import annotations
@@ -283,11 +294,16 @@ AIR_BENCH = "bench"
 FRAME = (47.0, 8.0, 400.0)
 
 
-def run_ingest(vehicles: int, batch: int, rate: float, seconds: float, probes: int) -> dict[str, Any]:
+def run_ingest(
+    vehicles: int, batch: int, rate: float, seconds: float, probes: int, record_dir: Path | None = None
+) -> dict[str, Any]:
+    """One sustained-ingestion run; with ``record_dir``, the audit recorder records it there as in ``utm serve``."""
     import multiprocessing as mp
     import socket
 
-    from utm.monitor.registry_source import StaticRegistry
+    from utm.audit.monitor_tap import MonitorTap
+    from utm.audit.recorder import Recorder, RecorderConfig
+    from utm.monitor.registry_source import RegistryPort, StaticRegistry
     from utm.monitor.service import Monitor, ServiceConfig
     from utm.transport import ZenohBus, build_config, open_session
     from utm.wire.geodesy import EnuFrame
@@ -306,7 +322,23 @@ def run_ingest(vehicles: int, batch: int, rate: float, seconds: float, probes: i
     with open_session(build_config(listen=[endpoint])) as session:
         cfg = MonitorConfig(policy="recompute", min_dwell_s=0.0, airspace=Airspace(max_range_m=None))
         scfg = ServiceConfig(AIR_BENCH, EnuFrame(*FRAME), period_s=0.1, state_file=None, link_record_s=1e9)
-        monitor = Monitor(MonitorEngine(cfg), ZenohBus(session), StaticRegistry(snap), scfg)
+        registry: RegistryPort = StaticRegistry(snap)
+        clock = time.time_ns
+        tap = recorder = None
+        if record_dir is not None:  # utm.audit.component: the recorder starts before the monitor is built
+            tap = MonitorTap(AIR_BENCH)
+            recorder = Recorder(
+                RecorderConfig(record_dir, AIR_BENCH, frame=EnuFrame(*FRAME)),
+                snapshot=tap.snapshot,
+                metadata=tap.metadata(cfg, scfg),
+            )
+            tap.bind(recorder)
+            recorder.start()
+            rec_wall0 = time.monotonic()
+            registry, clock = tap.registry(registry), tap.clock(time.time_ns)  # utm.monitor.api._running_monitor
+        monitor = Monitor(MonitorEngine(cfg), ZenohBus(session), registry, scfg, clock_ns=clock)
+        if tap is not None:
+            tap.attach(monitor)
         monitor.start()
         cpu0, wall0 = time.process_time(), time.monotonic()
         proc = ctx.Process(target=_publisher, args=(endpoint, vehicles, batch, rate, seconds, probes, results))
@@ -315,10 +347,13 @@ def run_ingest(vehicles: int, batch: int, rate: float, seconds: float, probes: i
         monitor_cpu = (time.process_time() - cpu0) / (time.monotonic() - wall0)
         proc.join(timeout=30)
         monitor.stop()
+        if recorder is not None:  # stopped after the monitor, as the service's components are
+            stats = recorder.stop()
+            rec_wall = time.monotonic() - rec_wall0
     lat = np.asarray(res.pop("latencies_s"))
     hist = monitor.cycle_seconds
     c = monitor.engine.counters
-    return {
+    row = {
         "vehicles": vehicles,
         "batch": batch,
         "rate_hz": rate,
@@ -344,11 +379,114 @@ def run_ingest(vehicles: int, batch: int, rate: float, seconds: float, probes: i
         "latency_max_s": float(lat.max()) if lat.size else None,
         "load_average": list(os.getloadavg()),
     }
+    if recorder is not None and tap is not None:
+        gateways = (vehicles + batch - 1) // batch
+        sizes = [f.stat().st_size for f in stats.files]
+        read = _read_recording(stats.files)
+        row["recorder"] = {
+            "config": "RecorderConfig defaults (fsync, flush 1 s, zstd chunks of 1 MiB, Foxglove scene 10 Hz)",
+            "files": len(stats.files),
+            "failed": stats.failed,
+            "messages_written": stats.written,
+            "dropped": stats.dropped,
+            "feed_dropped": tap.dropped(),
+            "bytes_written": sum(sizes),
+            "bytes_per_state": sum(sizes) / max(read["states_in_batches"], 1),
+            "written_messages_per_s": stats.written / rec_wall,
+            "writer_cpu_s": recorder.writer_cpu_s,
+            "recorder_wall_s": rec_wall,
+            "writer_cpu_fraction_of_one_core": recorder.writer_cpu_s / rec_wall,
+            "file": read,
+            # what the file should hold: every batch the publisher sent, every state the monitor accepted
+            "published_batch_samples": res["ticks"] * (gateways + 1),
+            "batch_samples_match_published": read["by_kind"].get("batch", 0) == res["ticks"] * (gateways + 1),
+            "states_match_accepted": read["states_in_batches"] == int(c["accepted"]),
+            "note": "messages_written counts what was handed to the recorder; the file also holds the recorder's "
+            "own heartbeats (audit/recorder) and scenes (audit/scene, whose period stretches to keep them at 1 % "
+            "of a core: a scene of 10,000 vehicles every few seconds)",
+        }
+    return row
+
+
+def _read_recording(files: tuple[Path, ...]) -> dict[str, Any]:
+    """Read the recorded files back (summary and every message): messages per topic kind, states in the batches."""
+    import msgspec
+    from mcap.reader import make_reader
+
+    from utm.audit import topics
+    from utm.audit.records import ClockRead
+    from utm.wire import StateBatch
+
+    by_kind: dict[str, int] = {}
+    summary_count = 0
+    states = clock_samples = clock_refused = 0
+    batch_decoder = msgspec.json.Decoder(StateBatch)
+    clock_decoder = msgspec.json.Decoder(ClockRead)
+    for path in files:
+        with path.open("rb") as f:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            if summary is not None and summary.statistics is not None:
+                summary_count += summary.statistics.message_count
+            for _, channel, message in reader.iter_messages():
+                kind = topics.kind_of(channel.topic) or "unknown"
+                by_kind[kind] = by_kind.get(kind, 0) + 1
+                if kind == "batch":
+                    states += len(batch_decoder.decode(message.data).states)
+                elif kind == "audit/clock":
+                    marker = clock_decoder.decode(message.data)
+                    clock_samples += marker.samples
+                    clock_refused += marker.samples_dropped
+    return {
+        "by_kind": dict(sorted(by_kind.items())),
+        "messages_read": sum(by_kind.values()),
+        "summary_message_count": summary_count,
+        "states_in_batches": states,
+        "clock_markers_samples": clock_samples,
+        "clock_markers_samples_dropped": clock_refused,
+    }
+
+
+def run_recording(args: argparse.Namespace) -> None:
+    """The baseline run, then the same run with the recorder; both side by side in one results file."""
+    import tempfile
+
+    load_before = list(os.getloadavg())
+    shape = (args.vehicles, args.batch, args.rate, args.seconds, args.probes)
+    without = run_ingest(*shape)
+    print(json.dumps(without, indent=2))
+    with tempfile.TemporaryDirectory(prefix="utm-bench-rec-") as tmp:
+        with_rec = run_ingest(*shape, record_dir=Path(tmp))
+    print(json.dumps(with_rec, indent=2))
+    rec = with_rec["recorder"]
+    doc = {
+        "benchmark": "sustained ingestion over Zenoh with and without the MCAP audit recorder (as in utm serve)",
+        "command": "python bench/bench_monitor.py --ingest --record "
+        f"--vehicles {args.vehicles} --batch {args.batch} --rate {args.rate:g} --seconds {args.seconds:g}",
+        "targets": {"writer_cpu_fraction_of_one_core_at_100000_states_per_s": 0.10, "dropped": 0},
+        "machine": machine(load_before),
+        "comparison": {
+            "accepted_states_per_s": [without["accepted_states_per_s"], with_rec["accepted_states_per_s"]],
+            "monitor_process_cpu_cores": [without["monitor_process_cpu_cores"], with_rec["monitor_process_cpu_cores"]],
+            "monitor_process_cpu_cores_delta": with_rec["monitor_process_cpu_cores"]
+            - without["monitor_process_cpu_cores"],
+            "cycle_mean_s": [without["cycle_mean_s"], with_rec["cycle_mean_s"]],
+            "latency_p99_s": [without["latency_p99_s"], with_rec["latency_p99_s"]],
+            "writer_cpu_fraction_of_one_core": rec["writer_cpu_fraction_of_one_core"],
+            "dropped": rec["dropped"],
+            "bytes_per_state": rec["bytes_per_state"],
+            "order": "[without recorder, with recorder]",
+        },
+        "without_recorder": without,
+        "with_recorder": with_rec,
+    }
+    write_results(RESULTS.with_name("monitor_ingest_recording.json") if args.out == RESULTS else args.out, doc)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ingest", action="store_true", help="sustained ingestion over Zenoh instead")
+    parser.add_argument("--record", action="store_true", help="with --ingest: also a run with the audit recorder")
     parser.add_argument("--vehicles", type=int, default=10_000)
     parser.add_argument("--batch", type=int, default=1000)
     parser.add_argument("--rate", type=float, default=10.0)
@@ -360,6 +498,11 @@ def main() -> None:
     parser.add_argument("--baseline-max", type=int, default=10000)
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args()
+    if args.record and not args.ingest:
+        parser.error("--record needs --ingest")
+    if args.ingest and args.record:
+        run_recording(args)
+        return
     if args.ingest:
         row = run_ingest(args.vehicles, args.batch, args.rate, args.seconds, args.probes)
         print(json.dumps(row, indent=2))
