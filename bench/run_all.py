@@ -23,7 +23,8 @@ BENCHMARKS: dict[str, list[str]] = {
     "monitor": ["--repeat", "5"],
     "monitor-ingest": ["--ingest", "--vehicles", "10000", "--seconds", "15"],
     "sim": [],
-    "recorder": ["--seconds", "3", "--throughput-n", "300000"],
+    "monitor-recording": ["--ingest", "--record", "--vehicles", "10000", "--seconds", "15"],
+    "recorder": ["--seconds", "10", "--throughput-n", "300000"],
     "web": [],
     "registry": ["--n", "1000"],
 }

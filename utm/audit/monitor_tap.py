@@ -24,6 +24,7 @@ Use::
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import json
 import logging
@@ -151,6 +152,7 @@ class MonitorTap:
         self._samples_dropped = 0
         self._reads = 0
         self._snapshot: RegistrySnapshot | None = None
+        self._loads: collections.deque[tuple[int, RegistrySnapshot]] = collections.deque()  # for the writer thread
         self._clock_topic = topics.audit_topic(airspace, topics.CLOCK)
         self._registry_topic = topics.audit_topic(airspace, topics.REGISTRY)
         self._rejection_topic = topics.audit_topic(airspace, topics.REJECTIONS)
@@ -220,13 +222,18 @@ class MonitorTap:
         self._snapshot = snap
         if self._recorder is None:
             return
-        doc = RegistryLoad(now_ns=now_ns, snapshot=snapshot_to_doc(snap))
-        self._recorder.record(self._registry_topic, msgspec.json.encode(doc), now_ns, now_ns)
+        # Encoding a large fleet's snapshot takes long (144 ms, 2.6 MB at 10,000 vehicles): the
+        # writer thread does it at its next poll; the snapshot is immutable and the record keeps now_ns.
+        self._loads.append((now_ns, snap))
 
     # -- writer thread ------------------------------------------------------------------------
 
     def _poll_outputs(self) -> list[tuple[str, bytes, int, int]]:
         out: list[tuple[str, bytes, int, int]] = []
+        while self._loads:
+            at_ns, snap = self._loads.popleft()
+            doc = RegistryLoad(now_ns=at_ns, snapshot=snapshot_to_doc(snap))
+            out.append((self._registry_topic, msgspec.json.encode(doc), at_ns, at_ns))
         now = self._recorder.now_ns() if self._recorder is not None else time.time_ns()
         if self._alerts is not None:
             for a in self._alerts.drain():

@@ -126,7 +126,10 @@ class RecorderConfig:
 
 @dataclass(frozen=True, slots=True)
 class RecorderStats:
-    """Counters since start: messages ``written`` to a chunk, ``dropped`` (queue full or stopped), ``queued``."""
+    """Counters since start of what producers handed over: ``written`` to a chunk, ``dropped``, ``queued``.
+
+    The recorder's own heartbeats and Foxglove scenes are in the files but not in these counts.
+    """
 
     written: int
     dropped: int

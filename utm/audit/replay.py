@@ -122,7 +122,7 @@ def _read(files: Sequence[Path]) -> _Recording:
             if read.samples != len(pending):
                 notes.append(f"cycle at {read.at_ns}: monitor drained {read.samples} samples, file has {len(pending)}")
             if read.samples_dropped:
-                notes.append(f"cycle at {read.at_ns}: {read.samples_dropped} samples were not recorded (feed full)")
+                notes.append(f"cycle at {read.at_ns}: {read.samples_dropped} samples were not recorded (queue full)")
             steps.append(_Step(read.at_ns, pending))
             pending = []
         elif kind == "audit/registry":
