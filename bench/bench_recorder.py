@@ -94,24 +94,21 @@ def writers(items: list[Item], batch: int = 5000) -> dict[str, Any]:
     """CPU per message of the mcap package's Writer and of BatchWriter on the same messages (no recorder)."""
     channels = {t: i + 1 for i, t in enumerate(dict.fromkeys(t for t, _, _, _ in items))}
 
-    def reference() -> int:
+    def reference() -> bytes:
         out = io.BytesIO()
         w = Writer(out, compression=CompressionType.ZSTD, index_types=IndexType.ALL)
-        w.start()
+        w.start(library="bench")
         for topic in channels:
             w.register_channel(topic, "json", 0)
-        seq = dict.fromkeys(channels.values(), 0)
         for topic, payload, log, pub in items:
-            cid = channels[topic]
-            seq[cid] += 1
-            w.add_message(cid, log, payload, pub, seq[cid])
+            w.add_message(channels[topic], log, payload, pub, 0)
         w.finish()  # type: ignore[no-untyped-call]
-        return len(out.getvalue())
+        return out.getvalue()
 
-    def batched() -> int:
+    def batched() -> bytes:
         out = io.BytesIO()
         w = BatchWriter(out)  # zstd level 3, as Writer
-        w.start()
+        w.start(library="bench")
         for topic in channels:
             w.register_channel(topic, "json", 0)
         for i in range(0, len(items), batch):
@@ -125,24 +122,24 @@ def writers(items: list[Item], batch: int = 5000) -> dict[str, Any]:
                 [r[1] for r in rows],
             )
         w.finish()
-        return len(out.getvalue())
+        return out.getvalue()
 
-    def cpu(fn: Callable[[], int]) -> tuple[float, int]:
+    def cpu(fn: Callable[[], bytes]) -> tuple[float, bytes]:
         c0 = time.process_time()
-        size = fn()
-        return time.process_time() - c0, size
+        data = fn()
+        return time.process_time() - c0, data
 
-    ref_s, ref_bytes = cpu(reference)
-    new_s, new_bytes = cpu(batched)
+    ref_s, ref_data = cpu(reference)
+    new_s, new_data = cpu(batched)
     n = len(items)
     return {
         "messages": n,
         "mcap_writer_us_per_message": 1e6 * ref_s / n,
         "batch_writer_us_per_message": 1e6 * new_s / n,
         "speedup": ref_s / new_s,
-        "mcap_writer_bytes": ref_bytes,
-        "batch_writer_bytes": new_bytes,
-        "note": "BatchWriter's input columns are built per batch inside the timed part; sequences are 0 in both",
+        "bytes": len(new_data),
+        "identical_files": ref_data == new_data,
+        "note": "BatchWriter's input columns are built per batch inside the timed part; no scene, sequences 0",
     }
 
 
@@ -259,9 +256,8 @@ def main() -> None:
     batches = batch_items(10_000, 100, 3)
     with tempfile.TemporaryDirectory(prefix="bench-recorder-") as tmp:
         root = Path(tmp)
-        result = {
+        result: dict[str, Any] = {
             "benchmark": "recorder",
-            **machine(load),
             "payload_bytes": len(items[0][1]),
             "writers": writers(items[:200_000]),
             "throughput": throughput(items, root / "t"),
@@ -272,6 +268,7 @@ def main() -> None:
             "paced_batched": paced_pair(per_message(batches, 10), 0.01, args.seconds, root / "b")
             | {"target_messages_per_s": 1000, "states_per_message": 100, "states_per_s": 100_000},
         }
+    result.update(machine(load))  # after the runs: the load average at the end is the one after them
     write_results(RESULTS, result)
     for name in ("paced_monitor_cycles", "paced_per_message", "paced_batched"):
         r = result[name]
