@@ -29,14 +29,14 @@ def _states(vid: str, enu: np.ndarray, vel: tuple[float, float, float], t_ns: np
     ]
 
 
-def _write_scenario(path: Path) -> None:
+def _write_scenario(path: Path, delay_ns: int = DELAY_NS, metadata: dict[str, dict[str, str]] | None = None) -> None:
     """a flies east at 5 m/s past b, which hovers 4 m north of a's track; b loses every 5th packet."""
     t = np.arange(0, 121) * 100_000_000 + T0  # 12 s at 10 Hz
     x_a = -30.0 + 5.0 * (t - T0) / 1e9
     a = _states("a", np.column_stack([x_a, np.zeros_like(x_a), np.full_like(x_a, 20.0)]), (5.0, 0.0, 0.0), t)
     b = _states("b", np.tile([0.0, 4.0, 20.0], (t.size, 1)), (0.0, 0.0, 0.0), t)
     buf = io.BytesIO()
-    log = LogFile(buf, FileInfo(airspace=AIRSPACE, started_at_ns=T0, frame=FRAME), chunk_size=8192)
+    log = LogFile(buf, FileInfo(airspace=AIRSPACE, started_at_ns=T0, frame=FRAME), chunk_size=8192, metadata=metadata)
     inputs = {"l": L_OWN, "r_m": 1.0, "r_o": 1.0, "T_s": 0.1, "theta_m": 0.1, "tau_dm": 0.05}
     log.write_certificate(
         CertificateEvent("issued", "cert-1", "a", "b", 5.0, 6.0, T0, r_m=1.0, r_o=1.0, inputs=inputs), T0
@@ -47,7 +47,7 @@ def _write_scenario(path: Path) -> None:
             log.write(keys.truth_key(AIRSPACE, s.vehicle_id), encode(s), s.send_time_ns, s.send_time_ns)
             if s.vehicle_id == "b" and i % 5 == 4:
                 continue  # lost
-            log.write(keys.state_key(AIRSPACE, s.vehicle_id), encode(s), s.send_time_ns + DELAY_NS, s.send_time_ns)
+            log.write(keys.state_key(AIRSPACE, s.vehicle_id), encode(s), s.send_time_ns + delay_ns, s.send_time_ns)
         if i in alerts:
             kind, e_o = alerts[i]
             at = int(t[i]) + DELAY_NS
@@ -90,6 +90,26 @@ def test_broadcaster_link_against_the_certificate(recording: Path) -> None:
     assert b["b"].delay_max_s == pytest.approx(0.02) and b["b"].certified_tau_dm == 0.05
     assert b["a"].loss_rate == 0.0 and b["a"].exceeded == ()
     assert b["a"].certified_T_s is None  # no certificate relies on a's link (no pair b <- a)
+
+
+@pytest.mark.parametrize(
+    ("delay_ms", "recorded_tolerance_s", "flagged"),
+    [(90, None, False), (110, None, True), (90, 0.0, True), (110, 0.1, False)],
+)
+def test_a_delay_counts_against_tau_dm_beyond_the_monitors_tolerance(
+    tmp_path: Path, delay_ms: int, recorded_tolerance_s: float | None, flagged: bool
+) -> None:
+    # tau_dm = 50 ms; the monitor's default delay_tolerance_s is 50 ms, a recorded monitor's own value wins
+    meta = None
+    if recorded_tolerance_s is not None:
+        meta = {"utm.monitor": {"monitor_config": json.dumps({"delay_tolerance_s": recorded_tolerance_s})}}
+    path = tmp_path / "late.mcap"
+    _write_scenario(path, delay_ns=delay_ms * 1_000_000, metadata=meta)
+    r = report_files([path])
+    b = next(x for x in r.broadcasters if x.vehicle_id == "b")
+    assert b.delay_max_s == pytest.approx(delay_ms / 1000)
+    assert ("tau_dm" in b.exceeded) is flagged
+    assert "tau_dm" in r.method
 
 
 @pytest.mark.slow  # matplotlib import and rendering: about 2 s

@@ -22,11 +22,15 @@ import numpy.typing as npt
 from utm.audit.evidence import Evidence, Track
 from utm.audit.findings import BroadcasterReport, LinkSegment
 from utm.audit.periods import Period, overlaps
+from utm.monitor.config import MonitorConfig
 
 __all__ = ["LinkStats", "broadcaster_report", "link_stats", "pooled", "restart_points"]
 
 INTERVAL_TOLERANCE = 0.05
 """A measured interval more than 5 % above the certified ``T_s`` is flagged."""
+DELAY_TOLERANCE_S = MonitorConfig().delay_tolerance_s
+"""A delay is flagged only beyond ``tau_dm`` plus this (s), as the monitor does (``MonitorConfig.delay_tolerance_s``):
+the receiving side's own path adds delay the broadcaster's link does not have."""
 
 IntArray = npt.NDArray[np.int64]
 FloatArray = npt.NDArray[np.float64]
@@ -97,14 +101,16 @@ def pooled(parts: list[LinkStats]) -> LinkStats:
     )
 
 
-def _exceeded(st: LinkStats, T_s: float | None, theta_m: float | None, tau_dm: float | None) -> list[str]:
+def _exceeded(
+    st: LinkStats, T_s: float | None, theta_m: float | None, tau_dm: float | None, delay_tolerance_s: float
+) -> list[str]:
     out = []
     interval, loss, dmax = st.interval_s, st.loss_rate, st.delay_max_s
     if interval is not None and T_s is not None and interval > T_s * (1 + INTERVAL_TOLERANCE):
         out.append("T_s")
     if loss is not None and theta_m is not None and loss > theta_m:
         out.append("theta_m")
-    if dmax is not None and tau_dm is not None and dmax > tau_dm:
+    if dmax is not None and tau_dm is not None and dmax > tau_dm + delay_tolerance_s:
         out.append("tau_dm")
     return out
 
@@ -113,8 +119,13 @@ def _strictest(periods: Sequence[Period], name: str) -> float | None:
     return min((v for p in periods if p.certificate and (v := p.certificate.value(name)) is not None), default=None)
 
 
-def broadcaster_report(ev: Evidence, vid: str, track: Track, periods: Sequence[Period]) -> BroadcasterReport:
-    """``vid``'s link per segment, against the certificates relying on it (``periods`` of pairs ``* <- vid``)."""
+def broadcaster_report(
+    ev: Evidence, vid: str, track: Track, periods: Sequence[Period], delay_tolerance_s: float = DELAY_TOLERANCE_S
+) -> BroadcasterReport:
+    """``vid``'s link per segment, against the certificates relying on it (``periods`` of pairs ``* <- vid``).
+
+    A delay counts against ``tau_dm`` only beyond ``tau_dm + delay_tolerance_s`` (s).
+    """
     starts = restart_points(track.seq, track.send_ns)
     bounds = [*starts, len(track)]
     reports = sorted(ev.link_reports.get(vid, []), key=lambda r: r.measured_at_ns)
@@ -146,7 +157,7 @@ def broadcaster_report(ev: Evidence, vid: str, track: Track, periods: Sequence[P
                 certified_theta_m=theta_m,
                 certified_tau_dm=tau_dm,
                 monitor_max_loss_rate=max(mine, default=None),
-                exceeded=tuple(_exceeded(st, T_s, theta_m, tau_dm)),
+                exceeded=tuple(_exceeded(st, T_s, theta_m, tau_dm, delay_tolerance_s)),
             )
         )
         parts.append(st)

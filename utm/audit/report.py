@@ -31,8 +31,9 @@ certificates relying on its link during that segment.
 
 from __future__ import annotations
 
+import json
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from utm.audit.evidence import Certificate, Evidence, collect
@@ -46,7 +47,7 @@ from utm.audit.findings import (
     PairSeries,
     RadiusStep,
 )
-from utm.audit.links import broadcaster_report
+from utm.audit.links import DELAY_TOLERANCE_S, broadcaster_report
 from utm.audit.pairs import pair_report
 from utm.audit.periods import Period, pair_periods
 
@@ -105,7 +106,10 @@ def build_report(ev: Evidence) -> AuditReport:
     relying: dict[str, list[Period]] = {}
     for (_, obs), certs in by_pair.items():
         relying.setdefault(obs, []).extend(pair_periods(certs))
-    broadcasters = [broadcaster_report(ev, vid, tr, relying.get(vid, [])) for vid, tr in sorted(ev.tracks.items())]
+    tolerance = _delay_tolerance_s(ev.info.extra)
+    broadcasters = [
+        broadcaster_report(ev, vid, tr, relying.get(vid, []), tolerance) for vid, tr in sorted(ev.tracks.items())
+    ]
     certificates = [
         CertificateLine(
             c.certificate_id,
@@ -140,9 +144,22 @@ def build_report(ev: Evidence) -> AuditReport:
         rejections_by_kind=dict(sorted(ev.rejections.items())),
         undecodable_by_kind=dict(sorted(ev.undecodable.items())),
         recorder_dropped=dropped,
-        method=dict(_METHOD),
+        method={
+            **_METHOD,
+            "tau_dm": f"a delay counts against tau_dm only beyond tau_dm + {tolerance * 1000:g} ms, the monitor's "
+            "delay_tolerance_s (the receiving side's own path); the recorded monitor's value when the file has it",
+        },
         series=series,
     )
+
+
+def _delay_tolerance_s(extra: Mapping[str, Mapping[str, str]]) -> float:
+    """The recorded monitor's ``delay_tolerance_s`` (``utm.monitor`` metadata), else the default."""
+    try:
+        value = json.loads(extra.get("utm.monitor", {}).get("monitor_config", "{}")).get("delay_tolerance_s")
+    except (json.JSONDecodeError, AttributeError):
+        value = None
+    return float(value) if isinstance(value, int | float) and value >= 0 else DELAY_TOLERANCE_S
 
 
 def report_files(files: Sequence[Path]) -> AuditReport:
