@@ -53,6 +53,7 @@ _DRAIN_BATCH: Final = 65_536  # messages per batch at most (a batch is packed wi
 Item = tuple[str, bytes, int, int | None]
 """``(topic, payload, log_time_ns, publish_time_ns)``; a ``None`` publish time is read from the payload."""
 Source = Callable[[], Iterable[Item]]
+"""A poll function the writer thread drains (see :meth:`Recorder.add_source`)."""
 _KEY, _PAYLOAD, _RECEIVED, _PUBLISHED = map(operator.itemgetter, range(4))
 
 
@@ -61,9 +62,6 @@ class _Batch(NamedTuple):
 
     received: Sequence[tuple[str, bytes, int]]
     send_ns: Sequence[int | None]
-
-
-"""A poll function the writer thread drains (see :meth:`Recorder.add_source`)."""
 
 
 class RecordSink(Protocol):
@@ -365,47 +363,36 @@ class Recorder:
             item = q.popleft()
             if isinstance(item, _Batch):
                 if singles:
-                    self._write_items(singles)
+                    self._write(singles, list(map(_PUBLISHED, singles)))
                     singles = []
-                n += self._write_received(item)
+                self._write(item.received, item.send_ns)
+                with self._batch_lock:
+                    self._batched -= len(item.received)
+                    self._batch_items -= 1
+                n += len(item.received)
             else:
                 singles.append(item)
                 n += 1
         if singles:
-            self._write_items(singles)
+            self._write(singles, list(map(_PUBLISHED, singles)))
         assert self._file is not None
         if n and self._file.tell() >= self.config.rotate_bytes:
             self._flush()
             self._rotate()
         return n
 
-    def _write_items(self, items: list[Item]) -> int:
-        topics_ = list(map(_KEY, items))
-        payloads = list(map(_PAYLOAD, items))
-        log_ns = list(map(_RECEIVED, items))
+    def _write(self, rows: Sequence[Item] | Sequence[tuple[str, bytes, int]], publish: Sequence[int | None]) -> None:
+        """Write ``(topic, payload, log_time_ns, ...)`` rows with their publish times as one batch."""
+        topics_ = list(map(_KEY, rows))
+        payloads = list(map(_PAYLOAD, rows))
+        log_ns = list(map(_RECEIVED, rows))
         if self._cert_topic in topics_:
             for topic, payload in zip(topics_, payloads, strict=True):
                 if topic == self._cert_topic:
                     self._apply_certificate(payload)
-        pub_ns = _publish_times(topics_, payloads, log_ns, list(map(_PUBLISHED, items)))
         assert self._file is not None
-        self._file.write_batch(topics_, payloads, log_ns, pub_ns)
-        self._written += len(items)
-        return len(items)
-
-    def _write_received(self, batch: _Batch) -> int:
-        rows = batch.received
-        topics_ = list(map(_KEY, rows))
-        payloads = list(map(_PAYLOAD, rows))
-        log_ns = list(map(_RECEIVED, rows))
-        pub_ns = _publish_times(topics_, payloads, log_ns, batch.send_ns)
-        assert self._file is not None
-        self._file.write_batch(topics_, payloads, log_ns, pub_ns)
+        self._file.write_batch(topics_, payloads, log_ns, _publish_times(topics_, payloads, log_ns, publish))
         self._written += len(rows)
-        with self._batch_lock:
-            self._batched -= len(rows)
-            self._batch_items -= 1
-        return len(rows)
 
     def _apply_certificate(self, payload: bytes) -> None:
         try:
