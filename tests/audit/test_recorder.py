@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -53,10 +54,12 @@ def test_everything_recorded_in_order_with_no_drops(tmp_path: Path) -> None:
     assert _meta(path)["utm.recording_end"]["dropped_total"] == "0"
 
 
-def test_full_queue_drops_and_counts_without_blocking(tmp_path: Path) -> None:
-    # Hold the writer thread inside its heartbeat (it reads the clock there) while producers push.
-    hold, inside = threading.Event(), threading.Event()
-    blocking = threading.Event()
+def _held_writer(tmp_path: Path, queue_max: int) -> tuple[Recorder, Callable[[], None]]:
+    """A started recorder whose writer thread is held inside its heartbeat (it reads the clock there).
+
+    Returns the recorder and the function that lets the writer go on.
+    """
+    hold, inside, blocking = threading.Event(), threading.Event(), threading.Event()
 
     def clock() -> int:
         if blocking.is_set() and threading.current_thread().name == "utm-audit-writer":
@@ -64,17 +67,27 @@ def test_full_queue_drops_and_counts_without_blocking(tmp_path: Path) -> None:
             hold.wait(10)
         return time.time_ns()
 
-    cfg = RecorderConfig(out_dir=tmp_path, airspace=AIRSPACE, flush_interval_s=0.01, queue_max=10, scene_rate_hz=0)
+    def release() -> None:
+        blocking.clear()
+        hold.set()
+
+    cfg = RecorderConfig(
+        out_dir=tmp_path, airspace=AIRSPACE, flush_interval_s=0.01, queue_max=queue_max, scene_rate_hz=0
+    )
     rec = Recorder(cfg, clock_ns=clock)
     rec.start()
     blocking.set()
     assert inside.wait(5)
+    return rec, release
+
+
+def test_full_queue_drops_and_counts_without_blocking(tmp_path: Path) -> None:
+    rec, release = _held_writer(tmp_path, queue_max=10)  # producers push while the writer is held
     t = time.perf_counter()
     accepted = [rec.record(keys.state_key(AIRSPACE, "a"), b"{}", T0 + i, T0 + i) for i in range(100)]
     assert time.perf_counter() - t < 0.5  # never waited for the writer
     assert accepted == [True] * 10 + [False] * 90
-    blocking.clear()
-    hold.set()
+    release()
     stats = rec.stop()
     assert (stats.written, stats.dropped) == (10, 90)
     [path] = stats.files
@@ -242,19 +255,7 @@ def test_received_batches_and_single_messages_keep_queue_order(tmp_path: Path) -
 def test_a_received_batch_that_does_not_fit_is_cut_and_the_rest_counted(tmp_path: Path) -> None:
     from utm.transport import Received
 
-    hold, inside, blocking = threading.Event(), threading.Event(), threading.Event()
-
-    def clock() -> int:
-        if blocking.is_set() and threading.current_thread().name == "utm-audit-writer":
-            inside.set()
-            hold.wait(10)
-        return time.time_ns()
-
-    cfg = RecorderConfig(out_dir=tmp_path, airspace=AIRSPACE, flush_interval_s=0.01, queue_max=10, scene_rate_hz=0)
-    rec = Recorder(cfg, clock_ns=clock)
-    rec.start()
-    blocking.set()
-    assert inside.wait(5)
+    rec, release = _held_writer(tmp_path, queue_max=10)
     rows = [Received(keys.state_key(AIRSPACE, "a"), b"{}", T0 + i) for i in range(8)]
     assert rec.record_received(rows, [T0 + i for i in range(8)]) == 8
     assert rec.record(keys.state_key(AIRSPACE, "b"), b"{}", T0, T0)
@@ -263,8 +264,7 @@ def test_a_received_batch_that_does_not_fit_is_cut_and_the_rest_counted(tmp_path
     assert rec.stats().queued == 10
     with pytest.raises(ValueError, match="one send time per sample"):
         rec.record_received(rows, [T0])
-    blocking.clear()
-    hold.set()
+    release()
     stats = rec.stop()
     assert (stats.written, stats.dropped) == (10, 8)
     [path] = stats.files
