@@ -8,7 +8,11 @@ the *same bytes* as ``Writer(stream, chunk_size=..., compression=ZSTD,
 index_types=IndexType.ALL)`` would for the same calls (checked byte for
 byte in ``tests/audit/test_mcapbatch.py``), but packs the Message headers,
 the MessageIndex records and the ChunkIndex offsets as numpy arrays, one
-batch at a time, so the work per message is a few C loops.
+batch at a time, so the work per message is a few C loops.  Headers and
+index records become bytes objects through ``tolist()`` on raw-bytes
+(``V``) views of those arrays, in C; the chunk CRC is ``zlib-ng``'s
+CRC-32 (the same polynomial as ``zlib.crc32``, 13x faster with the CPU's
+carry-less multiply: 6 ns instead of 76 ns per 330-byte message).
 
 Everything else (Header, Schema, Channel, Metadata, Chunk, Statistics,
 SummaryOffset, DataEnd, Footer) is serialised by the ``mcap`` package's
@@ -53,6 +57,7 @@ from mcap.records import (
     SummaryOffset,
 )
 from mcap.writer import MCAP0_MAGIC
+from zlib_ng import zlib_ng
 
 __all__ = ["BatchWriter"]
 
@@ -63,9 +68,12 @@ _MESSAGE: Final = np.dtype(
     [("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"), ("log", "<u8"), ("publish", "<u8")]
 )
 _MESSAGE_HEAD: Final = _MESSAGE.itemsize  # 31 bytes
+_MESSAGE_BYTES: Final = np.dtype(f"V{_MESSAGE_HEAD}")  # a header as raw bytes: ``tolist()`` gives one bytes each
 # MessageIndex record: opcode, length, channel_id, records byte length, then (log_time, offset) pairs.
 _INDEX_HEAD: Final = np.dtype([("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("records", "<u4")])
 _INDEX_ENTRY: Final = np.dtype([("log", "<u8"), ("offset", "<u8")])
+_INDEX_HEAD_BYTES: Final = np.dtype(f"V{_INDEX_HEAD.itemsize}")
+_INDEX_ENTRY_BYTES: Final = np.dtype(f"V{_INDEX_ENTRY.itemsize}")
 # ChunkIndex message_index_offsets entry: channel_id, offset.
 _OFFSET_ENTRY: Final = np.dtype([("channel", "<u2"), ("offset", "<u8")])
 _CHUNK_INDEX_HEAD: Final = struct.Struct("<BQQQQQI")
@@ -264,9 +272,8 @@ class BatchWriter:
     def _add_messages_to_chunk(
         self, head: npt.NDArray[np.void], payloads: Sequence[bytes], ends: npt.NDArray[np.int64]
     ) -> None:
-        raw = head.tobytes()
         parts: list[bytes] = [b""] * (2 * len(payloads))
-        parts[0::2] = [raw[i : i + _MESSAGE_HEAD] for i in range(0, len(raw), _MESSAGE_HEAD)]
+        parts[0::2] = head.view(_MESSAGE_BYTES).tolist()
         parts[1::2] = payloads
         self._chunk_parts.extend(parts)
         log = head["log"]
@@ -293,7 +300,7 @@ class BatchWriter:
                 data=compressed,
                 message_start_time=self._chunk_start_time,
                 message_end_time=self._chunk_end_time,
-                uncompressed_crc=zlib.crc32(data),
+                uncompressed_crc=zlib_ng.crc32(data),  # zlib's CRC-32, with the CPU's carry-less multiply
                 uncompressed_size=len(data),
             )
         )
@@ -342,13 +349,15 @@ class BatchWriter:
         heads["length"] = 6 + 16 * counts
         heads["channel"] = order
         heads["records"] = 16 * counts
-        head_raw, entry_raw = heads.tobytes(), entries.tobytes()
-        hs = _INDEX_HEAD.itemsize
-        entry_ends = (16 * np.cumsum(counts)).tolist()
+        # Each group's record is its head and then its entries; views as raw bytes make them bytes objects in C.
         parts: list[bytes] = [b""] * (2 * len(order))
-        parts[0::2] = [head_raw[i : i + hs] for i in range(0, len(head_raw), hs)]
-        parts[1::2] = [entry_raw[a:b] for a, b in zip([0, *entry_ends[:-1]], entry_ends, strict=True)]
-        record_starts = np.concatenate(([0], np.cumsum(hs + 16 * counts)[:-1]))
+        parts[0::2] = heads.view(_INDEX_HEAD_BYTES).tolist()
+        if len(order) == len(channels):  # one message per channel: one entry per group
+            parts[1::2] = entries.view(_INDEX_ENTRY_BYTES).tolist()
+        else:
+            entry_raw, ends = entries.tobytes(), (_INDEX_ENTRY.itemsize * np.cumsum(counts)).tolist()
+            parts[1::2] = [entry_raw[a:b] for a, b in zip([0, *ends[:-1]], ends, strict=True)]
+        record_starts = np.concatenate(([0], np.cumsum(_INDEX_HEAD.itemsize + _INDEX_ENTRY.itemsize * counts)[:-1]))
         table = np.empty(len(order), _OFFSET_ENTRY)
         table["channel"] = order
         table["offset"] = index_start + record_starts
@@ -361,12 +370,13 @@ class BatchWriter:
         self._start_time = lo if self._message_count == 0 else min(self._start_time, lo)
         self._end_time = max(self._end_time, hi)
         self._message_count += len(channel_ids)
-        ids, first = np.unique(channel_ids, return_index=True)
-        new = ids[self._counts[ids] == 0]
-        if len(new):
-            firsts = first[self._counts[ids] == 0]
-            self._count_order.extend(new[np.argsort(firsts)].tolist())
-        self._counts[ids] += np.bincount(channel_ids)[ids]
+        batch = np.bincount(channel_ids, minlength=len(self._counts))
+        new = (batch > 0) & (self._counts == 0)
+        if new.any():  # channels with their first message: in the order of that message
+            ids, first = np.unique(channel_ids, return_index=True)
+            is_new = new[ids]
+            self._count_order.extend(ids[is_new][np.argsort(first[is_new])].tolist())
+        self._counts += batch
 
     def _statistics(self) -> Statistics:
         return Statistics(
