@@ -335,9 +335,12 @@ class BatchWriter:
         channels = np.concatenate([c for c, _, _ in self._chunk_index])
         logs = np.concatenate([t for _, t, _ in self._chunk_index])
         offsets = np.concatenate([o for _, _, o in self._chunk_index])
-        ids, first = np.unique(channels, return_index=True)
-        order = ids[np.argsort(first)]  # channels in order of first appearance in the chunk
-        rank = np.empty(int(ids.max()) + 1, np.int64)
+        n = len(channels)
+        first = np.full(int(channels.max()) + 1, n)  # each channel's first message in the chunk (n: none)
+        np.minimum.at(first, channels, np.arange(n))
+        ids = np.flatnonzero(first < n)
+        order = ids[np.argsort(first[ids])]  # channels in order of first appearance in the chunk
+        rank = np.zeros(len(first), np.uint16)  # 16-bit, so the stable argsort is a radix sort
         rank[order] = np.arange(len(order))
         by_group = np.argsort(rank[channels], kind="stable")
         counts = np.bincount(rank[channels], minlength=len(order))
