@@ -9,10 +9,12 @@ from pathlib import Path
 
 import jsonschema
 import msgspec
+import numpy as np
 from mcap.reader import NonSeekingReader, make_reader
 
-from tests.audit.conftest import AIRSPACE, T0, alert, write_states
-from utm.audit import LogFile
+from tests.audit.conftest import AIRSPACE, FRAME, T0, alert, state, write_states
+from utm.audit import LogFile, foxglove
+from utm.audit.foxglove import RadiusBook, SceneBuilder
 from utm.audit.channels import SCHEMA_FILE_OF_KIND
 from utm.audit.records import CertificateEvent
 from utm.core import FORMULA_NAME, FORMULA_VERSION
@@ -154,3 +156,30 @@ def test_certificate_event_round_trips_as_its_type(memory_log: tuple[io.BytesIO,
     log.write_certificate(ev, T0 + 1)
     [(_, _, m)] = list(make_reader(_finish(buf, log)).iter_messages(topics=[f"utm/v1/{AIRSPACE}/audit/certificates"]))
     assert msgspec.json.decode(m.data, type=CertificateEvent) == ev
+
+
+def test_scene_shows_each_vehicles_last_state_across_folds_and_keeps_no_untracked_payload() -> None:
+    """Batches are folded into the latest payloads every _FOLD messages and at render: the last one wins."""
+    scene = SceneBuilder(FRAME, RadiusBook())
+    scene.track(1, "state")
+    scene.track(2, "state")
+    total = 3 * foxglove._FOLD + 7  # crosses the fold threshold three times, the rest folds at render
+    per_batch = 1000
+    sent = 0
+    while sent < total:
+        n = min(per_batch, total - sent)
+        ids = np.array([1 + (sent + i) % 2 if (sent + i) % 5 else 3 for i in range(n)], np.uint16)
+        payloads = [
+            encode(state("a" if c == 1 else "b", sent + i, T0 + sent + i, east_m=float(sent + i)))
+            if c != 3
+            else b"not a state"
+            for i, c in enumerate(ids.tolist())
+        ]
+        scene.observe(ids, payloads)
+        sent += n
+    last = {c: max(i for i in range(total) if (1 + i % 2 if i % 5 else 3) == c) for c in (1, 2)}
+    entities = {e["id"]: e for e in json.loads(scene.render(T0 + total))["entities"]}
+    assert set(entities) == {"a", "b"}  # channel 3 is not tracked: its payloads are not shown (nor kept)
+    for channel, vid in ((1, "a"), (2, "b")):
+        x = entities[vid]["spheres"][0]["pose"]["position"]["x"]
+        assert abs(x - last[channel]) < 1e-3

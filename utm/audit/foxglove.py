@@ -17,10 +17,12 @@ only a small marker, coloured orange.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
+from itertools import chain
+from typing import Any, Final
 
 import msgspec
 import numpy as np
+import numpy.typing as npt
 
 from utm.wire import StateBatch, VehicleState, WireDecodeError, decode_batch, decode_state
 from utm.wire.geodesy import EnuFrame
@@ -167,15 +169,17 @@ class RadiusBook:
 
 
 class SceneBuilder:
-    """Keeps the latest raw state payload per topic and renders a :class:`SceneUpdate` at most every ``period_ns``.
+    """Keeps the latest raw state payload per channel and renders a :class:`SceneUpdate` at most every ``period_ns``.
 
     Decoding happens only when a scene is due (10 Hz by default), on the
-    latest payload of each tracked state/batch topic, so the recorder's cost
-    per batch is one dict update.  A scene of a large fleet is expensive
-    (about 7 us per vehicle to render, 700 bytes each to compress and
-    write); the caller reports what a scene cost (:meth:`schedule`) and the
-    period stretches so that scenes take at most ``duty`` (1 %) of one
-    core: 10 Hz up to about 100 vehicles, about 1 Hz at 1,000.
+    latest payload of each tracked state/batch channel.  The recorder's cost
+    per batch is one list append: the batches are folded into the latest
+    payloads with numpy when a scene is due, or every ``_FOLD`` messages to
+    bound what they hold.  A scene of a large fleet is expensive (about
+    7 us per vehicle to render, 700 bytes each to compress and write); the
+    caller reports what a scene cost (:meth:`schedule`) and the period
+    stretches so that scenes take at most ``duty`` (1 %) of one core: 10 Hz
+    up to about 100 vehicles, about 1 Hz at 1,000.
     """
 
     def __init__(self, frame: EnuFrame, radii: RadiusBook, *, period_ns: int = 100_000_000, duty: float = 0.01) -> None:
@@ -183,17 +187,37 @@ class SceneBuilder:
         self.radii = radii
         self.period_ns = period_ns
         self.duty = duty
-        self._kinds: dict[str, str] = {}
-        self._latest: dict[str, bytes] = {}
+        self._kinds: dict[int, str] = {}
+        self._latest: dict[int, bytes] = {}
+        self._pending: list[tuple[npt.NDArray[np.uint16], Sequence[bytes]]] = []
+        self._pending_count = 0
         self._next_ns: int | None = None
 
-    def track(self, topic: str, kind: str) -> None:
-        """Show what arrives on ``topic`` in the scene (``kind`` is ``state`` or ``batch``)."""
-        self._kinds[topic] = kind
+    def track(self, channel_id: int, kind: str) -> None:
+        """Show what arrives on channel ``channel_id`` in the scene (``kind`` is ``state`` or ``batch``)."""
+        self._kinds[channel_id] = kind
 
-    def observe(self, topics: Sequence[str], payloads: Sequence[bytes]) -> None:
-        """Remember the latest payload per topic, in arrival order (untracked topics are ignored at render)."""
-        self._latest.update(zip(topics, payloads, strict=True))
+    def observe(self, channel_ids: npt.NDArray[np.uint16], payloads: Sequence[bytes]) -> None:
+        """Remember a batch, in arrival order: message ``i`` is ``payloads[i]`` on ``channel_ids[i]``."""
+        self._pending.append((channel_ids, payloads))
+        self._pending_count += len(payloads)
+        if self._pending_count >= _FOLD:
+            self._fold()
+
+    def _fold(self) -> None:
+        """Keep the last payload of each tracked channel in the pending batches, and drop the batches."""
+        if not self._pending:
+            return
+        ids = np.concatenate([c for c, _ in self._pending])
+        payloads = list(chain.from_iterable(p for _, p in self._pending))
+        self._pending, self._pending_count = [], 0
+        last = np.full(int(ids.max()) + 1, -1, np.int64)
+        np.maximum.at(last, ids, np.arange(len(ids)))
+        present = np.flatnonzero(last >= 0)
+        kinds, latest = self._kinds, self._latest
+        for channel, i in zip(present.tolist(), last[present].tolist(), strict=True):
+            if channel in kinds:
+                latest[channel] = payloads[i]
 
     def due(self, log_time_ns: int) -> bool:
         """Whether a scene should be written at ``log_time_ns`` (ns, the recorder's clock)."""
@@ -203,6 +227,7 @@ class SceneBuilder:
 
     def render(self, log_time_ns: int) -> bytes:
         """Encode the scene at ``log_time_ns`` (call :meth:`schedule` once it is written)."""
+        self._fold()
         states = self._states()
         return msgspec.json.encode(SceneUpdate(deletions=[], entities=self._entities(states, log_time_ns)))
 
@@ -212,8 +237,8 @@ class SceneBuilder:
 
     def _states(self) -> dict[str, VehicleState]:
         latest: dict[str, VehicleState] = {}
-        for topic, kind in self._kinds.items():
-            payload = self._latest.get(topic)
+        for channel, kind in self._kinds.items():
+            payload = self._latest.get(channel)
             if payload is None:
                 continue
             try:
@@ -255,6 +280,10 @@ class SceneBuilder:
             meta = [KeyValuePair("r_s", "" if r_s is None else f"{r_s:.3f}")]
             out.append(SceneEntity(stamp, FRAME_ID, vid, lifetime, False, meta, spheres, [label]))
         return out
+
+
+_FOLD: Final = 16_384
+"""Pending messages that trigger a fold: bounds what the scene holds between scenes to a few MB."""
 
 
 def _batch(batch: StateBatch) -> list[VehicleState]:

@@ -141,7 +141,7 @@ class LogFile:
         self,
         topics: Sequence[str],
         payloads: Sequence[bytes],
-        log_times_ns: Sequence[int],
+        log_times_ns: Sequence[int] | npt.NDArray[np.uint64],
         publish_times_ns: Sequence[int] | npt.NDArray[np.uint64],
     ) -> None:
         """Append messages in order: message ``i`` is ``payloads[i]`` on ``topics[i]``, times in ns.
@@ -151,10 +151,10 @@ class LogFile:
         """
         if not topics:
             return
-        log = self._append(topics, payloads, log_times_ns, publish_times_ns)
+        channel, log = self._append(topics, payloads, log_times_ns, publish_times_ns)
         scene = self._scene
         if scene is not None:
-            scene.observe(topics, payloads)
+            scene.observe(channel, payloads)
             now = int(log.max())
             if scene.due(now):
                 t0 = time.thread_time_ns()
@@ -203,10 +203,10 @@ class LogFile:
         self,
         topics: Sequence[str],
         payloads: Sequence[bytes],
-        log_times_ns: Sequence[int],
+        log_times_ns: Sequence[int] | npt.NDArray[np.uint64],
         publish_times_ns: Sequence[int] | npt.NDArray[np.uint64],
-    ) -> npt.NDArray[np.uint64]:
-        """Hand a batch to the writer (registering new topics); returns its log times."""
+    ) -> tuple[npt.NDArray[np.uint16], npt.NDArray[np.uint64]]:
+        """Hand a batch to the writer (registering new topics); returns its channel ids and log times."""
         n = len(topics)
         try:
             channel = np.fromiter(map(self._channels.__getitem__, topics), np.uint16, n)
@@ -215,22 +215,17 @@ class LogFile:
                 if topic not in self._channels:
                     self._register(topic)
             channel = np.fromiter(map(self._channels.__getitem__, topics), np.uint16, n)
-        log = np.fromiter(log_times_ns, np.uint64, n)
-        publish = (
-            publish_times_ns
-            if isinstance(publish_times_ns, np.ndarray)
-            else np.fromiter(publish_times_ns, np.uint64, n)
-        )
+        log, publish = _u64(log_times_ns, n), _u64(publish_times_ns, n)
         self._writer.add_messages(channel, log, publish, self._next_sequences(channel), payloads)
         self.written += n
-        return log
+        return channel, log
 
     def _next_sequences(self, channel: npt.NDArray[np.uint16]) -> npt.NDArray[np.uint32]:
         """Per-channel sequence numbers for a batch, in order (a per-channel running count, vectorised)."""
         order = np.argsort(channel, kind="stable")
         grouped = channel[order]
-        first = np.flatnonzero(np.r_[True, grouped[1:] != grouped[:-1]])
-        counts = np.diff(np.r_[first, len(grouped)])
+        first = np.flatnonzero(np.concatenate(([True], grouped[1:] != grouped[:-1])))
+        counts = np.diff(np.append(first, len(grouped)))
         seq = np.empty(len(channel), np.int64)
         seq[order] = self._sequence[grouped] + np.arange(len(grouped)) - np.repeat(first, counts) + 1
         self._sequence[grouped[first]] += counts
@@ -251,9 +246,13 @@ class LogFile:
         if channel_id >= len(self._sequence):
             self._sequence = np.concatenate([self._sequence, np.zeros(len(self._sequence), np.int64)])
         if self._scene is not None and kind in _SCENE_KINDS:
-            self._scene.track(topic, kind)
+            self._scene.track(channel_id, kind)
         self._channels[topic] = channel_id
         return channel_id
+
+
+def _u64(times: Sequence[int] | npt.NDArray[np.uint64], n: int) -> npt.NDArray[np.uint64]:
+    return times if isinstance(times, np.ndarray) else np.fromiter(times, np.uint64, n)
 
 
 def _snapshot_metadata(snapshot: Mapping[str, Any]) -> dict[str, str]:

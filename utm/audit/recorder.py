@@ -385,7 +385,7 @@ class Recorder:
         """Write ``(topic, payload, log_time_ns, ...)`` rows with their publish times as one batch."""
         topics_ = list(map(_KEY, rows))
         payloads = list(map(_PAYLOAD, rows))
-        log_ns = list(map(_RECEIVED, rows))
+        log_ns = np.fromiter(map(_RECEIVED, rows), np.uint64, len(rows))
         if self._cert_topic in topics_:
             for topic, payload in zip(topics_, payloads, strict=True):
                 if topic == self._cert_topic:
@@ -500,7 +500,7 @@ class Recorder:
 
 
 def _publish_times(
-    topics_: list[str], payloads: list[bytes], log_ns: list[int], given: Sequence[int | None]
+    topics_: list[str], payloads: list[bytes], log_ns: npt.NDArray[np.uint64], given: Sequence[int | None]
 ) -> npt.NDArray[np.uint64]:
     """The publish times as given; where one is ``None`` (or not a time), the sender's stamp read from the payload."""
     n = len(topics_)
@@ -510,7 +510,7 @@ def _publish_times(
         return np.fromiter(
             (
                 pt if isinstance(pt, int) and 0 <= pt < 2**63 else publish_time_ns(t, p, lt)
-                for t, p, lt, pt in zip(topics_, payloads, log_ns, given, strict=True)
+                for t, p, lt, pt in zip(topics_, payloads, log_ns.tolist(), given, strict=True)
             ),
             np.uint64,
             n,
