@@ -16,14 +16,15 @@ Foxglove scene on; each measurement has its baseline in the same run:
    over: every 100 ms the monitor's cycle of 10,000 received samples with
    the send times it decoded (``record_received``) and its clock marker.
    Process CPU with the recorder minus the same loop feeding a no-op sink
-   (the baseline), as a fraction of one core over the wall time.
+   (the baseline), as a fraction of one core over the wall time; the
+   median over ``--rounds`` baseline/recorder pairs run back to back.
 4. ``paced_per_message``: 100,000 messages/s as the standalone ``utm
    record`` gets them: one ``record()`` per Zenoh sample, in 10 ms bursts,
    send time left to the writer thread to read from the payload.
 5. ``paced_batched``: 100,000 states/s as a fleet gateway sends them
    (StateBatch of 100 states, 1,000 messages/s).
 
-    .venv/bin/python bench/bench_recorder.py [--seconds 3] [--throughput-n 400000]
+    .venv/bin/python bench/bench_recorder.py [--seconds 3] [--rounds 3] [--throughput-n 400000]
 
 Writes bench/results/recorder.json.
 """
@@ -180,26 +181,45 @@ def paced(feed: Feeder, burst_s: float, seconds: float, rec: Recorder | None) ->
     return {"messages": sent, "cpu_s": time.process_time() - cpu0, "wall_s": time.perf_counter() - wall0}
 
 
-def paced_pair(feed: Feeder, burst_s: float, seconds: float, out: Path) -> dict[str, Any]:
-    base = paced(feed, burst_s, seconds, None)
-    rec = Recorder(config(out))
-    rec.start()
-    cpu0 = time.process_time()
-    run = paced(feed, burst_s, seconds, rec)
-    stats = rec.stop(timeout_s=300)
-    cpu_total = time.process_time() - cpu0  # includes writing the backlog and the summary at stop
-    size = sum(p.stat().st_size for p in stats.files)
-    return {
-        "achieved_messages_per_s": run["messages"] / run["wall_s"],
-        "baseline_cpu_s": base["cpu_s"],
-        "recorder_cpu_s": cpu_total,
-        "seconds": run["wall_s"],
-        "recorder_core_fraction": (cpu_total - base["cpu_s"]) / run["wall_s"],
-        "writer_thread_cpu_s": rec.writer_cpu_s,
-        "writer_thread_core_fraction": rec.writer_cpu_s / run["wall_s"],
-        "written": stats.written,
-        "dropped": stats.dropped,
-        "bytes_per_message": size / max(1, stats.written),
+def paced_pair(feed: Feeder, burst_s: float, seconds: float, out: Path, rounds: int) -> dict[str, Any]:
+    """``rounds`` pairs of runs, each the no-op baseline then the recorder, back to back; medians over the pairs.
+
+    The machine is shared: one pair can land on a busy second and a single
+    difference of two process CPU times swings by several points.  Pairing
+    each recorder run with a baseline just before it, and taking the median
+    over the pairs, is what holds.
+    """
+    pairs = []
+    for k in range(rounds):
+        base = paced(feed, burst_s, seconds, None)
+        rec = Recorder(config(out / str(k)))
+        rec.start()
+        cpu0 = time.process_time()
+        run = paced(feed, burst_s, seconds, rec)
+        stats = rec.stop(timeout_s=300)
+        cpu_total = time.process_time() - cpu0  # includes writing the backlog and the summary at stop
+        size = sum(p.stat().st_size for p in stats.files)
+        pairs.append(
+            {
+                "achieved_messages_per_s": run["messages"] / run["wall_s"],
+                "baseline_cpu_s": base["cpu_s"],
+                "recorder_cpu_s": cpu_total,
+                "seconds": run["wall_s"],
+                "recorder_core_fraction": (cpu_total - base["cpu_s"]) / run["wall_s"],
+                "writer_thread_cpu_s": rec.writer_cpu_s,
+                "writer_thread_core_fraction": rec.writer_cpu_s / run["wall_s"],
+                "written": stats.written,
+                "dropped": stats.dropped,
+                "bytes_per_message": size / max(1, stats.written),
+            }
+        )
+    median = {key: float(np.median([p[key] for p in pairs])) for key in pairs[0]}
+    return median | {
+        "rounds": rounds,
+        "recorder_core_fractions": [p["recorder_core_fraction"] for p in pairs],
+        "writer_thread_core_fractions": [p["writer_thread_core_fraction"] for p in pairs],
+        "dropped": sum(p["dropped"] for p in pairs),
+        "note": "medians over the rounds; each round is a baseline run then a recorder run, back to back",
     }
 
 
@@ -247,6 +267,7 @@ def _noop(topic: str, payload: bytes, log_ns: int, pub_ns: int | None) -> bool:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=3.0)
+    parser.add_argument("--rounds", type=int, default=3, help="baseline/recorder pairs per paced arm")
     parser.add_argument("--throughput-n", type=int, default=400_000)
     parser.add_argument("--vehicles", type=int, default=1000)
     args = parser.parse_args()
@@ -261,18 +282,23 @@ def main() -> None:
             "payload_bytes": len(items[0][1]),
             "writers": writers(items[:200_000]),
             "throughput": throughput(items, root / "t"),
-            "paced_monitor_cycles": paced_pair(monitor_cycles(items, 10_000), 0.1, args.seconds, root / "m")
+            "paced_monitor_cycles": paced_pair(
+                monitor_cycles(items, 10_000), 0.1, args.seconds, root / "m", args.rounds
+            )
             | {"target_messages_per_s": 100_000, "samples_per_cycle": 10_000, "cycle_s": 0.1},
-            "paced_per_message": paced_pair(per_message(items, 1000), 0.01, args.seconds, root / "p")
+            "paced_per_message": paced_pair(per_message(items, 1000), 0.01, args.seconds, root / "p", args.rounds)
             | {"target_messages_per_s": 100_000},
-            "paced_batched": paced_pair(per_message(batches, 10), 0.01, args.seconds, root / "b")
+            "paced_batched": paced_pair(per_message(batches, 10), 0.01, args.seconds, root / "b", args.rounds)
             | {"target_messages_per_s": 1000, "states_per_message": 100, "states_per_s": 100_000},
         }
     result.update(machine(load))  # after the runs: the load average at the end is the one after them
     write_results(RESULTS, result)
     for name in ("paced_monitor_cycles", "paced_per_message", "paced_batched"):
         r = result[name]
-        print(f"{name}: {r['achieved_messages_per_s']:,.0f} msg/s, {100 * r['recorder_core_fraction']:.1f} % of a core")
+        print(
+            f"{name}: {r['achieved_messages_per_s']:,.0f} msg/s, {100 * r['recorder_core_fraction']:.1f} % of a core"
+            f" (writer thread {100 * r['writer_thread_core_fraction']:.1f} %), median of {r['rounds']}"
+        )
     print(f"throughput: {result['throughput']['messages_per_s']:,.0f} msg/s")
 
 

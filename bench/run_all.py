@@ -24,7 +24,7 @@ BENCHMARKS: dict[str, list[str]] = {
     "monitor-ingest": ["--ingest", "--vehicles", "10000", "--seconds", "15"],
     "sim": [],
     "monitor-recording": ["--ingest", "--record", "--vehicles", "10000", "--seconds", "15"],
-    "recorder": ["--seconds", "10", "--throughput-n", "300000"],
+    "recorder": ["--seconds", "6", "--rounds", "5", "--throughput-n", "300000"],
     "web": [],
     "registry": ["--n", "1000"],
 }
