@@ -183,3 +183,16 @@ def test_scene_shows_each_vehicles_last_state_across_folds_and_keeps_no_untracke
     for channel, vid in ((1, "a"), (2, "b")):
         x = entities[vid]["spheres"][0]["pose"]["position"]["x"]
         assert abs(x - last[channel]) < 1e-3
+
+
+def test_scene_entities_outlive_a_stretched_scene_period() -> None:
+    """A fleet whose scene costs 50 ms of CPU gets one scene every 5 s (1 % duty): entities must last past it."""
+    scene = SceneBuilder(FRAME, RadiusBook())
+    scene.track(1, "state")
+    scene.observe(np.array([1], np.uint16), [encode(state("a", 0, T0))])
+    first = json.loads(scene.render(T0))["entities"][0]["lifetime"]
+    assert first == {"sec": 1, "nsec": 0}  # 10 periods of 100 ms
+    scene.schedule(T0, spent_ns=50_000_000)
+    assert not scene.due(T0 + 4_999_999_999) and scene.due(T0 + 5_000_000_000)
+    later = json.loads(scene.render(T0 + 5_000_000_000))["entities"][0]["lifetime"]
+    assert later["sec"] + later["nsec"] / 1e9 >= 2 * 5.0  # lasts well past the next scene

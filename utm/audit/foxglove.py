@@ -179,7 +179,9 @@ class SceneBuilder:
     7 us per vehicle to render, 700 bytes each to compress and write); the
     caller reports what a scene cost (:meth:`schedule`) and the period
     stretches so that scenes take at most ``duty`` (1 %) of one core: 10 Hz
-    up to about 100 vehicles, about 1 Hz at 1,000.
+    up to about 100 vehicles, about 1 Hz at 1,000.  Entities live 10 nominal
+    periods or 3 actual ones, whichever is longer, so a replay shows no
+    blank frames between stretched scenes.
     """
 
     def __init__(self, frame: EnuFrame, radii: RadiusBook, *, period_ns: int = 100_000_000, duty: float = 0.01) -> None:
@@ -192,6 +194,7 @@ class SceneBuilder:
         self._pending: list[tuple[npt.NDArray[np.uint16], Sequence[bytes]]] = []
         self._pending_count = 0
         self._next_ns: int | None = None
+        self._interval_ns = period_ns  # from the last scene to the next
 
     def track(self, channel_id: int, kind: str) -> None:
         """Show what arrives on channel ``channel_id`` in the scene (``kind`` is ``state`` or ``batch``)."""
@@ -233,7 +236,8 @@ class SceneBuilder:
 
     def schedule(self, log_time_ns: int, spent_ns: int) -> None:
         """The scene at ``log_time_ns`` cost ``spent_ns`` of CPU to render and write: when the next is due."""
-        self._next_ns = log_time_ns + max(self.period_ns, int(spent_ns / self.duty))
+        self._interval_ns = max(self.period_ns, int(spent_ns / self.duty))
+        self._next_ns = log_time_ns + self._interval_ns
 
     def _states(self) -> dict[str, VehicleState]:
         latest: dict[str, VehicleState] = {}
@@ -262,7 +266,8 @@ class SceneBuilder:
         alt = np.array([states[i].alt for i in ids])
         enu = self.frame.to_enu(lat, lon, alt)
         stamp = _time(log_time_ns)
-        lifetime = _time(10 * self.period_ns)
+        # Until well after the next scene, whose period stretches with the fleet: no blank frames in between.
+        lifetime = _time(max(10 * self.period_ns, 3 * self._interval_ns))
         out = []
         for vid, (e, n, u) in zip(ids, enu.tolist(), strict=True):
             pose = Pose(Vector3(e, n, u))
