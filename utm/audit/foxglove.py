@@ -17,7 +17,6 @@ only a small marker, coloured orange.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from itertools import chain
 from typing import Any, Final
 
 import msgspec
@@ -208,19 +207,25 @@ class SceneBuilder:
             self._fold()
 
     def _fold(self) -> None:
-        """Keep the last payload of each tracked channel in the pending batches, and drop the batches."""
+        """Keep the last payload of each tracked channel in the pending batches, and drop the batches.
+
+        Only the chosen payloads are touched: a per-message pass over the
+        payload objects would cost a cache miss each.
+        """
         if not self._pending:
             return
-        ids = np.concatenate([c for c, _ in self._pending])
-        payloads = list(chain.from_iterable(p for _, p in self._pending))
-        self._pending, self._pending_count = [], 0
+        pending, self._pending, self._pending_count = self._pending, [], 0
+        ids = np.concatenate([c for c, _ in pending])
+        starts = np.cumsum([0] + [len(c) for c, _ in pending])
         last = np.full(int(ids.max()) + 1, -1, np.int64)
         np.maximum.at(last, ids, np.arange(len(ids)))
         present = np.flatnonzero(last >= 0)
+        where = last[present]
+        batch = np.searchsorted(starts, where, side="right") - 1
         kinds, latest = self._kinds, self._latest
-        for channel, i in zip(present.tolist(), last[present].tolist(), strict=True):
+        for channel, b, i in zip(present.tolist(), batch.tolist(), (where - starts[batch]).tolist(), strict=True):
             if channel in kinds:
-                latest[channel] = payloads[i]
+                latest[channel] = pending[b][1][i]
 
     def due(self, log_time_ns: int) -> bool:
         """Whether a scene should be written at ``log_time_ns`` (ns, the recorder's clock)."""
