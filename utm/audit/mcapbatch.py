@@ -33,6 +33,7 @@ given.  Not thread-safe: one writer thread owns it.
 
 from __future__ import annotations
 
+import io
 import struct
 import zlib
 from collections.abc import Mapping, Sequence
@@ -114,6 +115,9 @@ class BatchWriter:
         self._chunk_indexes: list[bytes] = []
         self._metadata_indexes: list[MetadataIndex] = []
         self._finished = False
+        # The chunk in progress, uncompressed: one buffer reused for every chunk (no per-chunk join and allocation).
+        self._chunk = io.BytesIO()
+        self._chunk_bytes = 0
         self._reset_chunk()
 
     # -- the calls of mcap.writer.Writer ------------------------------------------------
@@ -256,7 +260,9 @@ class BatchWriter:
     # -- chunks ------------------------------------------------------------------------
 
     def _reset_chunk(self) -> None:
-        self._chunk_parts: list[bytes] = []
+        if self._chunk_bytes > 4 * self._chunk_size:  # a huge message grew the buffer: do not keep that much
+            self._chunk = io.BytesIO()
+        self._chunk.seek(0)
         self._chunk_bytes = 0
         self._chunk_messages = 0
         self._chunk_start_time = 0
@@ -264,7 +270,7 @@ class BatchWriter:
         self._chunk_index: list[tuple[npt.NDArray[np.uint16], U64, npt.NDArray[np.int64]]] = []
 
     def _add_to_chunk(self, record: bytes) -> None:
-        self._chunk_parts.append(record)
+        self._chunk.write(record)
         self._chunk_bytes += len(record)
         if self._chunk_bytes > self._chunk_size:
             self._finish_chunk()
@@ -275,7 +281,7 @@ class BatchWriter:
         parts: list[bytes] = [b""] * (2 * len(payloads))
         parts[0::2] = head.view(_MESSAGE_BYTES).tolist()
         parts[1::2] = payloads
-        self._chunk_parts.extend(parts)
+        self._chunk.writelines(parts)  # copied now, while the payloads are in cache
         log = head["log"]
         lo, hi = int(log.min()), int(log.max())
         if self._chunk_messages == 0:
@@ -291,8 +297,9 @@ class BatchWriter:
     def _finish_chunk(self) -> None:
         if self._chunk_messages == 0:
             return  # as Writer: a chunk without messages is not written (its records wait for the next)
-        data = b"".join(self._chunk_parts)
-        compressed = self._zstd.compress(data)
+        with self._chunk.getbuffer() as buffer, buffer[: self._chunk_bytes] as data:
+            compressed = self._zstd.compress(data)
+            crc = zlib_ng.crc32(data)  # zlib's CRC-32, with the CPU's carry-less multiply
         chunk_start = self._stream.tell()
         chunk = _record(
             Chunk(
@@ -300,8 +307,8 @@ class BatchWriter:
                 data=compressed,
                 message_start_time=self._chunk_start_time,
                 message_end_time=self._chunk_end_time,
-                uncompressed_crc=zlib_ng.crc32(data),  # zlib's CRC-32, with the CPU's carry-less multiply
-                uncompressed_size=len(data),
+                uncompressed_crc=crc,
+                uncompressed_size=self._chunk_bytes,
             )
         )
         self._stream.write(chunk)
@@ -323,7 +330,7 @@ class BatchWriter:
                     offsets,
                     _CHUNK_INDEX_TAIL.pack(len(index), len(_COMPRESSION)),
                     _COMPRESSION,
-                    _SIZES.pack(len(compressed), len(data)),
+                    _SIZES.pack(len(compressed), self._chunk_bytes),
                 )
             )
         )
