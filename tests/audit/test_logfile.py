@@ -10,12 +10,13 @@ from pathlib import Path
 import jsonschema
 import msgspec
 import numpy as np
+import pytest
 from mcap.reader import NonSeekingReader, make_reader
 
 from tests.audit.conftest import AIRSPACE, FRAME, T0, alert, state, write_states
 from utm.audit import LogFile, foxglove
-from utm.audit.foxglove import RadiusBook, SceneBuilder
 from utm.audit.channels import SCHEMA_FILE_OF_KIND
+from utm.audit.foxglove import RadiusBook, SceneBuilder
 from utm.audit.records import CertificateEvent
 from utm.core import FORMULA_NAME, FORMULA_VERSION
 from utm.wire import encode, keys
@@ -158,13 +159,16 @@ def test_certificate_event_round_trips_as_its_type(memory_log: tuple[io.BytesIO,
     assert msgspec.json.decode(m.data, type=CertificateEvent) == ev
 
 
-def test_scene_shows_each_vehicles_last_state_across_folds_and_keeps_no_untracked_payload() -> None:
+def test_scene_shows_each_vehicles_last_state_across_folds_and_keeps_no_untracked_payload(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     """Batches are folded into the latest payloads every _FOLD messages and at render: the last one wins."""
+    monkeypatch.setattr(foxglove, "_FOLD", 1500)
     scene = SceneBuilder(FRAME, RadiusBook())
     scene.track(1, "state")
     scene.track(2, "state")
     total = 3 * foxglove._FOLD + 7  # crosses the fold threshold three times, the rest folds at render
-    per_batch = 1000
+    per_batch = 700  # folds fall inside batches and between them
     sent = 0
     while sent < total:
         n = min(per_batch, total - sent)

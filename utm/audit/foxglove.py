@@ -17,6 +17,7 @@ only a small marker, coloured orange.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from operator import itemgetter
 from typing import Any, Final
 
 import msgspec
@@ -174,11 +175,12 @@ class SceneBuilder:
     latest payload of each tracked state/batch channel.  The recorder's cost
     per batch is one list append: the batches are folded into the latest
     payloads with numpy when a scene is due, or every ``_FOLD`` messages to
-    bound what they hold.  A scene of a large fleet is expensive (about
-    7 us per vehicle to render, 700 bytes each to compress and write); the
-    caller reports what a scene cost (:meth:`schedule`) and the period
-    stretches so that scenes take at most ``duty`` (1 %) of one core: 10 Hz
-    up to about 100 vehicles, about 1 Hz at 1,000.  Entities live 10 nominal
+    bound what they hold (about 12 ns per message).  A scene of a large
+    fleet is expensive (7 to 15 us per vehicle to render, 700 bytes each
+    to compress and write); the caller reports what a scene cost
+    (:meth:`schedule`) and the period stretches so that scenes take at most
+    ``duty`` (1 %) of one core: 10 Hz up to about 100 vehicles, one every
+    1 to 2 s at 1,000 next to 100,000 messages/s.  Entities live 10 nominal
     periods or 3 actual ones, whichever is longer, so a replay shows no
     blank frames between stretched scenes.
     """
@@ -189,6 +191,7 @@ class SceneBuilder:
         self.period_ns = period_ns
         self.duty = duty
         self._kinds: dict[int, str] = {}
+        self._tracked = np.zeros(1 << 16, bool)  # by channel id (MCAP ids are 16-bit)
         self._latest: dict[int, bytes] = {}
         self._pending: list[tuple[npt.NDArray[np.uint16], Sequence[bytes]]] = []
         self._pending_count = 0
@@ -198,6 +201,7 @@ class SceneBuilder:
     def track(self, channel_id: int, kind: str) -> None:
         """Show what arrives on channel ``channel_id`` in the scene (``kind`` is ``state`` or ``batch``)."""
         self._kinds[channel_id] = kind
+        self._tracked[channel_id] = True
 
     def observe(self, channel_ids: npt.NDArray[np.uint16], payloads: Sequence[bytes]) -> None:
         """Remember a batch, in arrival order: message ``i`` is ``payloads[i]`` on ``channel_ids[i]``."""
@@ -217,15 +221,18 @@ class SceneBuilder:
         pending, self._pending, self._pending_count = self._pending, [], 0
         ids = np.concatenate([c for c, _ in pending])
         starts = np.cumsum([0] + [len(c) for c, _ in pending])
-        last = np.full(int(ids.max()) + 1, -1, np.int64)
-        np.maximum.at(last, ids, np.arange(len(ids)))
-        present = np.flatnonzero(last >= 0)
-        where = last[present]
+        order = np.argsort(ids, kind="stable")  # 16-bit ids: a radix sort; each channel's messages stay in order
+        grouped = ids[order]
+        ends = np.flatnonzero(np.append(grouped[1:] != grouped[:-1], True))  # each channel's last message
+        present, where = grouped[ends], order[ends]
+        tracked = self._tracked[present]
+        present, where = present[tracked], where[tracked]
         batch = np.searchsorted(starts, where, side="right") - 1
-        kinds, latest = self._kinds, self._latest
-        for channel, b, i in zip(present.tolist(), batch.tolist(), (where - starts[batch]).tolist(), strict=True):
-            if channel in kinds:
-                latest[channel] = pending[b][1][i]
+        for b in np.flatnonzero(np.bincount(batch, minlength=len(pending))).tolist():
+            mine = batch == b  # the channels whose last message is in batch b: gathered in C
+            channels, local = present[mine].tolist(), (where[mine] - starts[b]).tolist()
+            chosen = itemgetter(*local)(pending[b][1]) if len(local) > 1 else (pending[b][1][local[0]],)
+            self._latest.update(zip(channels, chosen, strict=True))
 
     def due(self, log_time_ns: int) -> bool:
         """Whether a scene should be written at ``log_time_ns`` (ns, the recorder's clock)."""
@@ -292,8 +299,8 @@ class SceneBuilder:
         return out
 
 
-_FOLD: Final = 16_384
-"""Pending messages that trigger a fold: bounds what the scene holds between scenes to a few MB."""
+_FOLD: Final = 65_536
+"""Pending messages that trigger a fold: bounds what the scene holds between scenes (about 16 MB of payloads)."""
 
 
 def _batch(batch: StateBatch) -> list[VehicleState]:
