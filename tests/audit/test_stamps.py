@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from tests.audit.conftest import AIRSPACE, T0, alert, state
-from utm.audit.stamps import publish_time_ns
+from utm.audit.stamps import publish_time_ns, publish_times_ns
 from utm.wire import LinkReport, StateBatch, encode, keys
 
 RECV = T0 + 999
@@ -53,3 +54,29 @@ def test_keys_without_a_senders_field_use_the_receive_time() -> None:
     assert publish_time_ns(f"utm/v1/{AIRSPACE}/audit/clock", payload, RECV) == RECV
     assert publish_time_ns("elsewhere", payload, RECV) == RECV
     assert publish_time_ns(keys.batch_key(AIRSPACE, "gw"), b'{"fleet_id": "gw", "states": []}', RECV) == RECV
+
+
+_BAD_STATE_PAYLOADS = [
+    b"not json",
+    b'{"send_time_ns": "123"}',
+    b'{"send_time_ns": -1}',
+    b'{"send_time_ns": 9223372036854775808}',
+    b'{"seq": 1}',
+]
+
+
+@pytest.mark.parametrize("bad", [None, *_BAD_STATE_PAYLOADS])
+@pytest.mark.parametrize("mixed_kinds", [False, True])
+def test_a_batch_reads_the_same_stamps_as_one_message_at_a_time(bad: bytes | None, mixed_kinds: bool) -> None:
+    """publish_times_ns (one decode per kind-uniform batch, in C) agrees with publish_time_ns on every message."""
+    rows = [(keys.state_key(AIRSPACE, f"v{i}"), encode(state(f"v{i}", i, T0 + i))) for i in range(20)]
+    if bad is not None:
+        rows.insert(7, (keys.state_key(AIRSPACE, "x"), bad))
+    if mixed_kinds:
+        rows.append((keys.alert_key(AIRSPACE, "a", "b"), encode(alert("violation", T0 + 11, 3.0, 4.0))))
+        rows.append((f"utm/v1/{AIRSPACE}/audit/clock", b'{"send_time_ns": 5}'))
+    defaults = np.arange(len(rows), dtype=np.uint64) + np.uint64(RECV)
+    got = publish_times_ns([k for k, _ in rows], [p for _, p in rows], defaults)
+    one_by_one = [publish_time_ns(k, p, int(d)) for (k, p), d in zip(rows, defaults.tolist(), strict=True)]
+    assert got.dtype == np.uint64 and got.tolist() == one_by_one
+    assert got[0] == T0  # and the stamps are the senders' (not all defaults)

@@ -39,7 +39,7 @@ from utm.audit import topics
 from utm.audit.foxglove import RadiusBook
 from utm.audit.logfile import FileInfo, LogFile
 from utm.audit.records import CertificateEvent, RecorderStatus
-from utm.audit.stamps import publish_time_ns
+from utm.audit.stamps import publish_time_ns, publish_times_ns
 from utm.errors import DomainError
 from utm.wire import Alert, LinkReport, Rejection, encode, keys
 from utm.wire.geodesy import EnuFrame
@@ -507,11 +507,14 @@ def _publish_times(
     try:
         return np.fromiter(given, np.uint64, n)
     except (TypeError, OverflowError):
-        return np.fromiter(
-            (
-                pt if isinstance(pt, int) and 0 <= pt < 2**63 else publish_time_ns(t, p, lt)
-                for t, p, lt, pt in zip(topics_, payloads, log_ns.tolist(), given, strict=True)
-            ),
-            np.uint64,
-            n,
-        )
+        pass
+    if list(given).count(None) == n:  # as `utm record` hands them over: read them all, a batch at a time
+        return publish_times_ns(topics_, payloads, log_ns)
+    return np.fromiter(
+        (
+            pt if isinstance(pt, int) and 0 <= pt < 2**63 else publish_time_ns(t, p, lt)
+            for t, p, lt, pt in zip(topics_, payloads, log_ns.tolist(), given, strict=True)
+        ),
+        np.uint64,
+        n,
+    )
