@@ -508,7 +508,7 @@ def _publish_times(
         return np.fromiter(given, np.uint64, n)
     except (TypeError, OverflowError):
         pass
-    if list(given).count(None) == n:  # as `utm record` hands them over: read them all, a batch at a time
+    if given.count(None) == n:  # as `utm record` hands them over: read them all, a batch at a time
         return publish_times_ns(topics_, payloads, log_ns)
     return np.fromiter(
         (
