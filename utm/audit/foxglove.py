@@ -175,7 +175,7 @@ class SceneBuilder:
     latest payload of each tracked state/batch channel.  The recorder's cost
     per batch is one list append: the batches are folded into the latest
     payloads with numpy when a scene is due, or every ``_FOLD`` messages to
-    bound what they hold (about 12 ns per message).  A scene of a large
+    bound what they hold (under 15 ns per message at 1,000 channels).  A scene of a large
     fleet is expensive (7 to 15 us per vehicle to render, 700 bytes each
     to compress and write); the caller reports what a scene cost
     (:meth:`schedule`) and the period stretches so that scenes take at most
