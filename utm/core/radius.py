@@ -17,8 +17,12 @@ Theorems 3 and 5 (flight phase, one and many obstacles) give the practical
 radius ``r_s'`` by the same bound, so :func:`r_s` serves both phases; the
 certificate records which phase it was issued for.
 
-Guarantee: ``||e_o(t)|| >= r_s + r_o`` for all t implies
-``||p - p_o|| >= r_m + r_o`` (no collision).
+Guarantee (the paper's): ``||e_o(t)|| >= r_s + r_o`` for all t implies
+``||p - p_o|| >= r_m + r_o`` (no collision) -- under the averaged loss model of
+Remark 2 only.  On a hold-last-value link it does not hold (runs of lost
+packets; ``docs/formula2.md``, ``docs/montecarlo.md``): that is formula 2's
+job (:mod:`utm.core.formula2`).  This module is formula 1 and stays as it is,
+so that every number of the paper is reproduced.
 """
 
 from __future__ import annotations
@@ -101,7 +105,9 @@ def r_e(
     ----------
     theta_m : bound on the packet-loss probability, ``0 <= theta_m < 1``.
     T_s : interval between received packets (s), ``> 0``.
-    tau_dm : bound on the broadcast delay (s), ``>= 0``.
+    tau_dm : bound on the transport delay (s), ``>= 0``: receive minus send time of a packet that counts
+        as received (:data:`utm.core.TAU_DM_MEANING`).  Formula 1 covers neither the wait for the next
+        packet nor runs of lost packets (``docs/formula2.md``); formula 2 does.
     v_o : bound on ``||xi_o'||`` (m/s), ``>= 0``.
     b : ownship estimate-noise bound ``||eps|| <= b`` (m), ``>= 0``.
     b_o : obstacle estimate-noise bound ``||eps_o|| <= b_o`` (m), ``>= 0``.
@@ -211,6 +217,7 @@ class RadiusInputs:
     v_bo: npt.ArrayLike
     T_s: npt.ArrayLike
     tau_dm: npt.ArrayLike
+    """Bound on the transport delay (s) of the obstacle's received packets (:data:`utm.core.TAU_DM_MEANING`)."""
     theta_m: npt.ArrayLike
 
 

@@ -66,8 +66,11 @@ PUBLISHED: tuple[PublishedRadius, ...] = (
             **_EXPERIMENT, b=0.012, v_b=0.012, r_o=0.23, v_o=0.1, b_o=0.01, v_bo=0.01, tau_dm=0.1, theta_m=0.01
         ),
         0.23,
-        "The formula gives 0.24. The printed r_s equals the printed r_o (0.23): most likely a transcription "
-        "slip, or a rounding down where the bound requires rounding up.",
+        "The formula gives 0.2435, which rounds to 0.24, not 0.23. Dropping one of its two 0.01 m terms "
+        "(v_o tau_dm = 0.1 x 0.1, or b_o) gives 0.2335, which rounds to 0.23; the printed inputs cannot tell "
+        "which. The other explanation is that r_s was copied from the printed r_o (also 0.23). The dropped term "
+        "is the more plausible: it reproduces the printed value from the printed inputs by one slip in the "
+        "sum, while the copy needs r_s to equal r_o by accident.",
     ),
 )
 

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from utm.core import certify_held_age, n_max_for_risk
+
 if TYPE_CHECKING:
     from utm.paper.reproduce import Reproduction
 
@@ -49,7 +51,27 @@ def _radii(rep: Reproduction) -> list[str]:
     for r in rep.radii:
         if r.matches and r.published.note:
             lines += [f"*{r.published.name}*: {r.published.note}", ""]
-    return lines
+    return lines + _formula2(rep)
+
+
+def _formula2(rep: Reproduction) -> list[str]:
+    risk = 1e-6
+    lines = [
+        "The paper's numbers are formula 1's (`quan-fu-cai-2022/theorem-2`), and stay so. On a hold-last-value",
+        "link formula 1 is not a bound ([formula2.md](formula2.md)); the same cases under formula 2",
+        f"(`utm/held-age-bound`, `n_max` from a risk of {risk:g} per flight hour at the printed `theta_m`, `T_s`):",
+        "",
+        "| case | formula 1 r_s (m) | n_max | age bound (s) | formula 2 r_s (m) |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for r in rep.radii:
+        i = r.published.inputs
+        n, _ = n_max_for_risk(float(i.theta_m), float(i.T_s), risk)
+        f2 = certify_held_age(i, n)
+        lines.append(
+            f"| {r.published.name} | {r.computed:.4f} | {n} | {float(f2.age_bound):.3f} | {float(f2.r_s):.4f} |"
+        )
+    return [*lines, ""]
 
 
 def _flights(rep: Reproduction) -> list[str]:
