@@ -26,12 +26,23 @@ from utm.registry.certification import (
 )
 from utm.registry.db import unit_of_work
 from utm.registry.models import Base, Certificate
+from utm.registry.radius_policy import DEFAULT_CHOICE, FORMULA_1_CHOICE, FormulaChoice
 
 CASE_B = RadiusInputs(**UAV_B, **BALLOON_B, **LINK_B)
 
 
-def _issue(s: Session, own: str, obs: str, now: dt.datetime = T0, validity: dt.timedelta = DAY) -> Certificate:
-    return certify_pair(s, ownship_id=own, obstacle_id=obs, issued_by="key_test", validity=validity, now=now)
+def _issue(
+    s: Session,
+    own: str,
+    obs: str,
+    now: dt.datetime = T0,
+    validity: dt.timedelta = DAY,
+    formula: FormulaChoice = FORMULA_1_CHOICE,
+) -> Certificate:
+    # formula 1 unless asked: these tests compare with the paper's Theorem 2 (formula 2: test_formula2.py)
+    return certify_pair(
+        s, ownship_id=own, obstacle_id=obs, issued_by="key_test", validity=validity, now=now, formula=formula
+    )
 
 
 def test_pair_certificate_matches_the_core_and_the_paper(factory: sessionmaker[Session]) -> None:
@@ -174,15 +185,16 @@ def test_revoke_rules(factory: sessionmaker[Session]) -> None:
         certificates.revoke_certificate(s, certificate_id=second.id, reason="again", revoked_by="k")
 
 
-def test_stored_radius_equals_recomputation_bit_for_bit(factory: sessionmaker[Session]) -> None:
+@pytest.mark.parametrize("formula", [FORMULA_1_CHOICE, DEFAULT_CHOICE], ids=["formula1", "formula2"])
+def test_stored_radius_equals_recomputation_bit_for_bit(factory: sessionmaker[Session], formula: FormulaChoice) -> None:
     with unit_of_work(factory) as s:
         seed_operator(s)
         seed_uav(s, "a", b=0.1 + 0.2, l=3.3)
         seed_uav(s, "b", l=7.1, v_m=2.0 / 3.0)
-        ids = [_issue(s, "a", "b").id, _issue(s, "b", "a").id]
+        ids = [_issue(s, "a", "b", formula=formula).id, _issue(s, "b", "a", formula=formula).id]
     with factory() as s:
         stored = [certificates.get_certificate(s, certificate_id=i) for i in ids]
-        again = recompute(s, pairs=[("a", "b"), ("b", "a")])
+        again = recompute(s, pairs=[("a", "b"), ("b", "a")], formula=formula)
     for cert, rec in zip(stored, again, strict=True):
         assert (cert.ownship_id, cert.obstacle_id) == (rec.ownship_id, rec.obstacle_id)
         assert (cert.r_v, cert.r_e, cert.r_s, cert.r_s_plus_r_o) == (rec.r_v, rec.r_e, rec.r_s, rec.r_s_plus_r_o)
@@ -196,6 +208,7 @@ def test_stored_radius_equals_recomputation_bit_for_bit(factory: sessionmaker[Se
 bounds = st.floats(min_value=0.0, max_value=50.0, allow_subnormal=False)
 
 
+@pytest.mark.parametrize("formula", [FORMULA_1_CHOICE, DEFAULT_CHOICE], ids=["formula1", "formula2"])
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(
     r_m=bounds,
@@ -207,7 +220,9 @@ bounds = st.floats(min_value=0.0, max_value=50.0, allow_subnormal=False)
     tau_dm=bounds,
     theta_m=st.floats(min_value=0.0, max_value=0.99),
 )
-def test_round_trip_through_the_database_is_exact(engine: Engine, factory: sessionmaker[Session], **p: float) -> None:
+def test_round_trip_through_the_database_is_exact(
+    engine: Engine, factory: sessionmaker[Session], formula: FormulaChoice, **p: float
+) -> None:
     link = {**LINK_B, "T_s": p["T_s"], "tau_dm": p["tau_dm"], "theta_m": p["theta_m"]}
     try:
         with unit_of_work(factory) as s:
@@ -215,10 +230,10 @@ def test_round_trip_through_the_database_is_exact(engine: Engine, factory: sessi
             seed_uav(s, "a", r_m=p["r_m"], l=p["l"], v_m=p["v_m"], b=p["b"])
             vehicles.create_vehicle(s, id="o", operator_id="op1", kind="uav", **{**UAV_B, "l": p["l_o"]})
             links.declare_link(s, vehicle_id="o", source="t", now=T0, **link)
-            cid = _issue(s, "a", "o").id
+            cid = _issue(s, "a", "o", formula=formula).id
         with factory() as s:
             cert = certificates.get_certificate(s, certificate_id=cid)
-            (rec,) = recompute(s, pairs=[("a", "o")])
+            (rec,) = recompute(s, pairs=[("a", "o")], formula=formula)
             assert cert.r_s == rec.r_s and cert.r_e == rec.r_e and cert.inputs_hash == rec.inputs_hash
             assert verify_certificate(cert)
     finally:
@@ -237,20 +252,22 @@ def _fleet(s: Session) -> list[str]:
     return ["u1", "u2", "bal", "u3"]
 
 
-def test_fleet_certification_equals_pairwise(factory: sessionmaker[Session]) -> None:
+@pytest.mark.parametrize("formula", [FORMULA_1_CHOICE, DEFAULT_CHOICE], ids=["formula1", "formula2"])
+def test_fleet_certification_equals_pairwise(factory: sessionmaker[Session], formula: FormulaChoice) -> None:
     with unit_of_work(factory) as s:
         ids = _fleet(s)
-        fleet_certs = certify_fleet(s, vehicle_ids=ids, issued_by="k", validity=DAY, now=T0)
+        fleet_certs = certify_fleet(s, vehicle_ids=ids, issued_by="k", validity=DAY, now=T0, formula=formula)
     assert len(fleet_certs) == 3 * 3  # 3 UAV ownships x 3 others; the balloon is never an ownship
     assert [(c.ownship_id, c.obstacle_id) for c in fleet_certs[:3]] == [("u1", "u2"), ("u1", "bal"), ("u1", "u3")]
     with factory() as s:
         fleet, fleet_ids = fleet_from_registry(s, ids)
         assert fleet_ids == ids and len(fleet) == 4
         for c in fleet_certs:
-            (rec,) = recompute(s, pairs=[(c.ownship_id, c.obstacle_id)])
+            (rec,) = recompute(s, pairs=[(c.ownship_id, c.obstacle_id)], formula=formula)
             assert (c.r_s, c.r_e, c.r_v, c.inputs_hash) == (rec.r_s, rec.r_e, rec.r_v, rec.inputs_hash)
+            assert (c.formula_name, c.n_max, c.age_bound) == (rec.formula_name, rec.n_max, rec.age_bound)
     with unit_of_work(factory) as s:
-        pair = _issue(s, "u2", "u3", now=T0 + HOUR)
+        pair = _issue(s, "u2", "u3", now=T0 + HOUR, formula=formula)
     assert pair.r_s == next(c.r_s for c in fleet_certs if (c.ownship_id, c.obstacle_id) == ("u2", "u3"))
 
 

@@ -21,7 +21,7 @@ from sqlalchemy import Connection, Table, insert
 from utm.registry.models import Certificate
 
 if TYPE_CHECKING:
-    from utm.registry.certification import PairRadius
+    from utm.registry.pair_records import PairRadius
 
 __all__ = ["COLUMNS", "insert_certificates"]
 
@@ -42,6 +42,11 @@ COLUMNS = (
     "cooperative",
     "formula_name",
     "formula_version",
+    "tau_dm_meaning",
+    "n_max",
+    "age_bound",
+    "risk_per_hour",
+    "run_probability",
     "issued_at",
     "expires_at",
     "issued_by",
@@ -116,7 +121,6 @@ def certificate_row(
     issued_by: str,
     issued_at: Any,
     expires_at: Any,
-    formula: tuple[str, str],
 ) -> tuple[Any, ...]:
     """One tuple in :data:`COLUMNS` order for :func:`insert_certificates`."""
     return (
@@ -134,8 +138,13 @@ def certificate_row(
         rec.condition_iii,
         rec.speed_margin,
         rec.cooperative,
-        formula[0],
-        formula[1],
+        rec.formula_name,
+        rec.formula_version,
+        rec.tau_dm_meaning,
+        rec.n_max,
+        rec.age_bound,
+        rec.risk_per_hour,
+        rec.run_probability,
         issued_at,
         expires_at,
         issued_by,

@@ -17,8 +17,6 @@ rate bound ``v_o`` comes from :func:`utm.core.filtered_rate_bound` (its own
 from __future__ import annotations
 
 import datetime as dt
-import hashlib
-import json
 import uuid
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -28,20 +26,22 @@ import numpy as np
 import numpy.typing as npt
 from sqlalchemy.orm import Session
 
-from utm.core import FORMULA_NAME, FORMULA_VERSION, PairRadii, RadiusInputs, certify, certify_pairs
+from utm.core import FORMULA_1, FORMULA_2, RadiusInputs, certify, certify_held_age
 from utm.core import certify_fleet as core_certify_fleet
-from utm.core.radius import pair_inputs
 from utm.errors import DomainError
 from utm.registry._bulk import certificate_row, insert_certificates
 from utm.registry._common import now_utc
 from utm.registry.certificates import supersede_exact_pairs, supersede_pairs
 from utm.registry.models import PHASES, Certificate
+from utm.registry.pair_records import RADIUS_INPUT_FIELDS, PairRadius, canonical_json, inputs_hash, pair_records
+from utm.registry.radius_policy import DEFAULT_CHOICE, FormulaChoice
 from utm.registry.snapshot import FleetSnapshot, fleet_from_registry, load_fleet
 
 __all__ = [
     "RADIUS_INPUT_FIELDS",
     "FleetCertification",
     "FleetSnapshot",
+    "FormulaChoice",
     "PairRadius",
     "canonical_json",
     "certify_fleet",
@@ -56,100 +56,14 @@ __all__ = [
     "verify_certificate",
 ]
 
-RADIUS_INPUT_FIELDS = ("r_m", "l", "v_m", "b", "v_b", "r_o", "v_o", "b_o", "v_bo", "T_s", "tau_dm", "theta_m")
-"""Every field of :class:`utm.core.RadiusInputs`, in its order."""
 
-
-def canonical_json(doc: Mapping[str, Any]) -> str:
-    """Sorted keys, no spaces, no NaN: the text whose SHA-256 is a certificate's ``inputs_hash``."""
-    return json.dumps(doc, sort_keys=True, separators=(",", ":"), allow_nan=False)
-
-
-def inputs_hash(inputs: Mapping[str, Any]) -> str:
-    """SHA-256 hex of :func:`canonical_json` of ``inputs``."""
-    return hashlib.sha256(canonical_json(inputs).encode("utf-8")).hexdigest()
-
-
-@dataclass(frozen=True)
-class PairRadius:
-    """The radius of one directed pair recomputed from registry data (m, m/s).
-
-    ``inputs`` / ``inputs_hash`` are what a certificate issued now would store.
-    """
-
-    ownship_id: str
-    obstacle_id: str
-    r_v: float
-    r_e: float
-    r_s: float
-    r_s_plus_r_o: float
-    v_o: float
-    condition_iii: bool
-    speed_margin: float
-    cooperative: bool
-    inputs: dict[str, Any]
-    inputs_hash: str
-    inputs_json: str
-    """:func:`canonical_json` of ``inputs`` (the text ``inputs_hash`` is the SHA-256 of)."""
-
-
-_SLICE = 50_000
-"""Pairs converted to Python objects at a time (bounds memory for large fleets)."""
-
-
-def _pair_records(snap: FleetSnapshot, radii: PairRadii) -> Iterator[PairRadius]:
-    """One :class:`PairRadius` per pair, converting the arrays to Python floats a slice at a time."""
-    inputs = pair_inputs(snap.fleet, radii.ownship, radii.obstacle)
-    n = int(radii.ownship.shape[0])
-    full = {f: np.broadcast_to(np.asarray(getattr(inputs, f), dtype=np.float64), (n,)) for f in RADIUS_INPUT_FIELDS}
-    res = radii.result
-    full_out = {
-        k: np.broadcast_to(np.asarray(getattr(res, k)), (n,))
-        for k in ("r_v", "r_e", "r_s", "r_s_plus_r_o", "condition_iii", "speed_margin")
-    }
-    l_all = snap.fleet.l.tolist()
-    v_m_all = snap.fleet.v_m.tolist()
-    for start in range(0, n, _SLICE):
-        sl = slice(start, start + _SLICE)
-        cols = {f: a[sl].tolist() for f, a in full.items()}
-        out = {k: a[sl].tolist() for k, a in full_out.items()}
-        own = radii.ownship[sl].tolist()
-        obs = radii.obstacle[sl].tolist()
-        coop = radii.cooperative[sl].tolist()
-        for k in range(len(own)):
-            i, j = own[k], obs[k]
-            uav_obstacle = snap.kinds[j] == "uav"
-            doc: dict[str, Any] = {f: cols[f][k] for f in RADIUS_INPUT_FIELDS}
-            doc.update(
-                ownship_version=snap.versions[i],
-                obstacle_version=snap.versions[j],
-                obstacle_kind=snap.kinds[j],
-                obstacle_l=l_all[j] if uav_obstacle else None,
-                obstacle_v_m=v_m_all[j] if uav_obstacle else None,
-                link_id=snap.link_ids[j],
-            )
-            text = canonical_json(doc)
-            yield PairRadius(
-                ownship_id=snap.ids[i],
-                obstacle_id=snap.ids[j],
-                r_v=out["r_v"][k],
-                r_e=out["r_e"][k],
-                r_s=out["r_s"][k],
-                r_s_plus_r_o=out["r_s_plus_r_o"][k],
-                v_o=doc["v_o"],
-                condition_iii=bool(out["condition_iii"][k]),
-                speed_margin=out["speed_margin"][k],
-                cooperative=bool(coop[k]),
-                inputs=doc,
-                inputs_hash=hashlib.sha256(text.encode("utf-8")).hexdigest(),
-                inputs_json=text,
-            )
-
-
-def recompute(session: Session, *, pairs: Sequence[tuple[str, str]]) -> list[PairRadius]:
+def recompute(
+    session: Session, *, pairs: Sequence[tuple[str, str]], formula: FormulaChoice = DEFAULT_CHOICE
+) -> list[PairRadius]:
     """Radii of directed pairs ``(ownship_id, obstacle_id)`` from current registry data, in one core call.
 
-    The monitor uses this (or :func:`load_fleet` then
+    ``formula`` is formula 2 with the default risk unless the caller chooses
+    otherwise.  The monitor uses this (or :func:`load_fleet` then
     :func:`utm.core.certify_pairs` on index arrays) instead of stored rows.
     """
     if not pairs:
@@ -159,7 +73,8 @@ def recompute(session: Session, *, pairs: Sequence[tuple[str, str]]) -> list[Pai
     own = np.asarray([snap.index[p[0]] for p in pairs], dtype=np.intp)
     obs = np.asarray([snap.index[p[1]] for p in pairs], dtype=np.intp)
     _check_ownships(snap, own)
-    return list(_pair_records(snap, certify_pairs(snap.fleet, own, obs)))
+    records, _ = pair_records(snap, own, obs, formula)
+    return list(records)
 
 
 def _check_ownships(snap: FleetSnapshot, own: npt.NDArray[np.intp]) -> None:
@@ -195,8 +110,13 @@ def _row(
         "condition_iii": rec.condition_iii,
         "speed_margin": rec.speed_margin,
         "cooperative": rec.cooperative,
-        "formula_name": FORMULA_NAME,
-        "formula_version": FORMULA_VERSION,
+        "formula_name": rec.formula_name,
+        "formula_version": rec.formula_version,
+        "tau_dm_meaning": rec.tau_dm_meaning,
+        "n_max": rec.n_max,
+        "age_bound": rec.age_bound,
+        "risk_per_hour": rec.risk_per_hour,
+        "run_probability": rec.run_probability,
         "issued_at": issued_at,
         "expires_at": expires_at,
         "issued_by": issued_by,
@@ -213,6 +133,7 @@ def certify_pair(
     validity: dt.timedelta,
     now: dt.datetime | None = None,
     phase: str = "design",
+    formula: FormulaChoice = DEFAULT_CHOICE,
 ) -> Certificate:
     """Issue the certificate of ``ownship_id <- obstacle_id``, valid from ``now`` for ``validity``.
 
@@ -220,7 +141,13 @@ def certify_pair(
     (reason ``reissued``), so one certificate per directed pair is in force.
     """
     (cert,) = certify_many(
-        session, pairs=[(ownship_id, obstacle_id)], issued_by=issued_by, validity=validity, now=now, phase=phase
+        session,
+        pairs=[(ownship_id, obstacle_id)],
+        issued_by=issued_by,
+        validity=validity,
+        now=now,
+        phase=phase,
+        formula=formula,
     )
     return cert
 
@@ -233,6 +160,7 @@ def certify_many(
     validity: dt.timedelta,
     now: dt.datetime | None = None,
     phase: str = "design",
+    formula: FormulaChoice = DEFAULT_CHOICE,
 ) -> list[Certificate]:
     """Issue certificates for several directed pairs in one go (e.g. both directions of a pair).
 
@@ -250,7 +178,7 @@ def certify_many(
         if own == obs:
             raise DomainError("obstacle_id", f"vehicle {own!r} is not its own obstacle")
     t = now_utc(now)
-    records = recompute(session, pairs=pair_list)
+    records = recompute(session, pairs=pair_list, formula=formula)
     supersede_exact_pairs(session, pairs=pair_list, now=t, reason="reissued")
     certs = [
         Certificate(**_row(r, phase=phase, issued_by=issued_by, issued_at=t, expires_at=t + validity)) for r in records
@@ -260,10 +188,13 @@ def certify_many(
     return certs
 
 
-def _fleet_records(session: Session, vehicle_ids: Sequence[str]) -> tuple[FleetSnapshot, Iterator[PairRadius], int]:
+def _fleet_records(
+    session: Session, vehicle_ids: Sequence[str], formula: FormulaChoice
+) -> tuple[FleetSnapshot, Iterator[PairRadius], int]:
     snap = load_fleet(session, vehicle_ids)
-    radii = core_certify_fleet(snap.fleet)
-    return snap, _pair_records(snap, radii), int(radii.ownship.shape[0])
+    pairs = core_certify_fleet(snap.fleet)  # the pair order (and formula 1's radii, unused here)
+    records, n = pair_records(snap, pairs.ownship, pairs.obstacle, formula)
+    return snap, records, n
 
 
 def certify_fleet(
@@ -274,6 +205,7 @@ def certify_fleet(
     validity: dt.timedelta,
     now: dt.datetime | None = None,
     phase: str = "design",
+    formula: FormulaChoice = DEFAULT_CHOICE,
 ) -> list[Certificate]:
     """Certify every directed pair among ``vehicle_ids`` (each UAV as ownship) with one core call.
 
@@ -284,7 +216,7 @@ def certify_fleet(
     """
     _check_issue(issued_by, validity, phase)
     t = now_utc(now)
-    snap, records, _ = _fleet_records(session, vehicle_ids)
+    snap, records, _ = _fleet_records(session, vehicle_ids, formula)
     uavs = [vid for vid, kind in zip(snap.ids, snap.kinds, strict=True) if kind == "uav"]
     supersede_pairs(session, ownship_ids=uavs, obstacle_ids=snap.ids, now=t, reason="reissued")
     certs = [
@@ -314,6 +246,7 @@ def certify_fleet_bulk(
     now: dt.datetime | None = None,
     phase: str = "design",
     chunk_size: int = 20_000,
+    formula: FormulaChoice = DEFAULT_CHOICE,
 ) -> FleetCertification:
     """:func:`certify_fleet` for large fleets: the same rows, written by :mod:`utm.registry._bulk`.
 
@@ -326,10 +259,9 @@ def certify_fleet_bulk(
         raise DomainError("chunk_size", "must be >= 1")
     t = now_utc(now)
     expires = t + validity
-    snap, records, n = _fleet_records(session, vehicle_ids)
+    snap, records, n = _fleet_records(session, vehicle_ids, formula)
     uavs = [vid for vid, kind in zip(snap.ids, snap.kinds, strict=True) if kind == "uav"]
     superseded = supersede_pairs(session, ownship_ids=uavs, obstacle_ids=snap.ids, now=t, reason="reissued")
-    formula = (FORMULA_NAME, FORMULA_VERSION)
     rows = (
         certificate_row(
             rec,
@@ -338,7 +270,6 @@ def certify_fleet_bulk(
             issued_by=issued_by,
             issued_at=t,
             expires_at=expires,
-            formula=formula,
         )
         for rec in records
     )
@@ -355,10 +286,27 @@ def radius_inputs_from_snapshot(inputs: Mapping[str, Any]) -> RadiusInputs:
 
 
 def verify_certificate(cert: Certificate) -> bool:
-    """Recompute a stored certificate from its own snapshot: same hash and bit-identical radii."""
-    res = certify(radius_inputs_from_snapshot(cert.inputs))
+    """Recompute a stored certificate from its own snapshot: same hash and bit-identical radii.
+
+    A formula 1 row is recomputed with :func:`utm.core.certify`, a formula 2
+    row with :func:`utm.core.certify_held_age` at the ``n_max`` its snapshot
+    records; a row of an unknown formula (or version) does not verify.
+    """
+    inputs = radius_inputs_from_snapshot(cert.inputs)
+    if cert.formula_name == FORMULA_1.name and cert.formula_version == FORMULA_1.version:
+        res: Any = certify(inputs)
+        extra = cert.n_max is None and cert.age_bound is None
+    elif cert.formula_name == FORMULA_2.name and cert.formula_version == FORMULA_2.version:
+        n_max = cert.inputs.get("n_max")
+        if not isinstance(n_max, int) or n_max != cert.n_max:
+            return False
+        res = certify_held_age(inputs, n_max)
+        extra = float(res.age_bound) == cert.age_bound
+    else:
+        return False
     return (
-        inputs_hash(cert.inputs) == cert.inputs_hash
+        extra
+        and inputs_hash(cert.inputs) == cert.inputs_hash
         and float(res.r_v) == cert.r_v
         and float(res.r_e) == cert.r_e
         and float(res.r_s) == cert.r_s

@@ -37,6 +37,8 @@ from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 from sqlalchemy.types import TypeDecorator
 
+from utm.core.formula2 import FORMULA2_NAME
+
 __all__ = [
     "CERTIFICATE_STATUSES",
     "LINK_ORIGINS",
@@ -260,8 +262,16 @@ class Certificate(Base):
     vehicle versions and the link-statistics row used; ``inputs_hash`` is
     the SHA-256 of its canonical JSON.  ``r_v``, ``r_e``, ``r_s``,
     ``r_s_plus_r_o`` (m), ``v_o`` (m/s, the obstacle rate used),
-    ``condition_iii`` and ``speed_margin`` (m/s) are what
-    :func:`utm.core.certify` returned.
+    ``condition_iii`` and ``speed_margin`` (m/s) are what the formula
+    (``formula_name`` / ``formula_version``) returned.  ``tau_dm_meaning`` is
+    how that formula read ``tau_dm`` (:data:`utm.core.TAU_DM_MEANING`; NULL on
+    rows issued before one meaning was pinned).  A formula 2 row
+    (``utm/held-age-bound``) also holds ``n_max`` (packets lost in a row it
+    was built for; also in ``inputs``), ``age_bound`` (s, ``tau_dm + (n_max +
+    1) T_s``: the certificate holds while the held obstacle data is younger),
+    ``risk_per_hour`` (the target ``n_max`` was derived from, NULL when
+    ``n_max`` was given) and ``run_probability`` (the i.i.d. union bound on a
+    longer run in one flight hour); a formula 1 row has them NULL.
 
     ``status`` is stored: ``valid`` until the certificate is ``superseded``
     (its inputs changed, or it was reissued) or ``revoked``.  Expiry is not
@@ -277,6 +287,16 @@ class Certificate(Base):
         CheckConstraint("expires_at > issued_at", name="expiry_after_issue"),
         CheckConstraint("status <> 'superseded' OR superseded_at IS NOT NULL", name="superseded_at"),
         CheckConstraint("status <> 'revoked' OR revoked_at IS NOT NULL", name="revoked_at"),
+        CheckConstraint(
+            f"formula_name <> '{FORMULA2_NAME}' OR (n_max IS NOT NULL AND age_bound IS NOT NULL"
+            " AND run_probability IS NOT NULL)",
+            name="held_age_fields",
+        ),
+        CheckConstraint("risk_per_hour IS NULL OR (risk_per_hour > 0 AND risk_per_hour < 1)", name="risk_range"),
+        CheckConstraint(
+            "run_probability IS NULL OR (run_probability >= 0 AND run_probability <= 1)", name="run_probability_range"
+        ),
+        *_nonneg("n_max", "age_bound"),
         Index("ix_certificates_pair", "ownship_id", "obstacle_id", "issued_at"),
         Index("ix_certificates_ownship_status", "ownship_id", "status"),
         Index("ix_certificates_obstacle_status", "obstacle_id", "status"),
@@ -298,6 +318,11 @@ class Certificate(Base):
     cooperative: Mapped[bool] = mapped_column(Boolean)
     formula_name: Mapped[str] = mapped_column(String(100))
     formula_version: Mapped[str] = mapped_column(String(32))
+    tau_dm_meaning: Mapped[str | None] = mapped_column(Text)
+    n_max: Mapped[int | None] = mapped_column(Integer)
+    age_bound: Mapped[float | None]
+    risk_per_hour: Mapped[float | None]
+    run_probability: Mapped[float | None]
     issued_at: Mapped[dt.datetime]
     expires_at: Mapped[dt.datetime]
     issued_by: Mapped[str] = mapped_column(String(64))
