@@ -6,8 +6,9 @@ Each step ``k`` (``t = k h``, integer nanoseconds underneath):
    is steered toward the nearest other vehicle's true position — nature is
    omniscient, the vehicles are not);
 2. every scheduled broadcaster sends ``(p + eps, v)`` into the link: loss
-   drawn once per packet, delay line of ``tau_d`` (:mod:`sim_agents.link`);
-3. packets due now are delivered and held (hold-last-value, Remark 2);
+   drawn once per packet (Bernoulli or Gilbert-Elliott, :mod:`sim_agents.loss`),
+   delay line of ``tau_d`` plus per-packet jitter (:mod:`sim_agents.link`);
+3. packets due now are delivered and the newest is held (hold-last-value, Remark 2);
 4. each controlled vehicle forms ``xi_hat = p + v / l + eps`` (its own
    estimate) and ``xi_hat_o = p_hat_o + v_o / l`` from each obstacle's *held*
    packet, and runs :func:`sim_agents.controller.command` on
@@ -21,14 +22,14 @@ filtered-position error a receiver sees is ``eps`` whatever its own ``l``:
 ``b_o = b`` and ``v_bo = v_b`` of the broadcaster, as :mod:`sim_agents.radii`
 certifies.
 
-Before ``t = 0`` the engine runs a pre-history of ``max tau_d + 20 T_s``
+Before ``t = 0`` the engine runs a pre-history of ``max (tau_d + jitter) + 20 T_s``
 during which every vehicle flies its initial velocity and broadcasts, so at
 ``t = 0`` receivers already hold a delayed estimate (the paper's
 ``xi_bar_o(0) = xi_o(-tau_d)``) instead of nothing.  Pre-history packets are
 in the packet log with negative send times; they are not recorded steps.
 
 Same scenario and seed give bit-identical output: every random draw comes
-from streams spawned from the scenario seed (noise per model group, loss).
+from streams spawned from the scenario seed (noise per model group, loss, jitter).
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ from scipy.spatial import cKDTree
 from sim_agents.controller import command
 from sim_agents.dynamics import FloatArray, norm, propagate
 from sim_agents.link import BroadcastLink, Packets
+from sim_agents.loss import GilbertElliottLoss, LossModel
 from sim_agents.noise import NoiseGenerator, make_noise
 from sim_agents.radii import FleetArrays, RadiusTable
 from sim_agents.result import PairLog, SimResult
@@ -77,6 +79,18 @@ def _ns(name: str, seconds: float) -> int:
     return ns
 
 
+def _loss_model(spec: ScenarioSpec) -> LossModel | None:
+    """The link's loss model: ``None`` (Bernoulli ``theta``, the link's default) unless a vehicle is bursty.
+
+    One Gilbert-Elliott model then serves the whole fleet, Bernoulli links as
+    channels that never leave good (same law, other draws).
+    """
+    if all(v.link.loss == "bernoulli" for v in spec.vehicles):
+        return None
+    p_gb, p_bg, loss_good, loss_bad = zip(*(v.link.gilbert_elliott for v in spec.vehicles), strict=True)
+    return GilbertElliottLoss(p_gb, p_bg, loss_good, loss_bad)
+
+
 class Engine:
     """Fly ``spec`` (see the module docstring).  ``radii`` overrides the certified table (e.g. smaller radii).
 
@@ -94,8 +108,8 @@ class Engine:
         self.h = spec.step
         self.tick_ns = _ns("step", spec.step)
         self.K = spec.n_steps
-        seeds = np.random.SeedSequence(spec.seed).spawn(2)
-        noise_seed, loss_seed = seeds
+        # spawn(3)'s first two children are spawn(2)'s: adding the jitter stream kept every old realisation.
+        noise_seed, loss_seed, jitter_seed = np.random.SeedSequence(spec.seed).spawn(3)
         self.period = np.array([round(v.link.T_s / spec.step) for v in vs], dtype=np.int64)
         phase = np.array([round(v.link.phase / spec.step) for v in vs], dtype=np.int64)
         delay_ns = np.array([round(v.link.tau_d * 1e9) for v in vs], dtype=np.int64)
@@ -106,8 +120,11 @@ class Engine:
             theta=[v.link.theta for v in vs],
             tick_ns=self.tick_ns,
             rng=np.random.default_rng(loss_seed),
+            jitter_ns=[_ns(f"{v.id}.link.jitter", v.link.jitter) for v in vs],
+            jitter_rng=np.random.default_rng(jitter_seed),
+            loss=_loss_model(spec),
         )
-        self.k0 = -int(self.link.delay_ticks.max(initial=0) + PREHISTORY_PERIODS * self.period.max(initial=1))
+        self.k0 = -int(self.link.max_delay_ticks.max(initial=0) + PREHISTORY_PERIODS * self.period.max(initial=1))
         self.p0 = np.array([v.p0 for v in vs], dtype=np.float64)
         self.v0 = np.array([v.v0 for v in vs], dtype=np.float64)
         self.goal = np.array([v.target for v in vs], dtype=np.float64)

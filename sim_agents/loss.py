@@ -129,7 +129,8 @@ class GilbertElliottLoss:
         bad = u[0] < p_bad_now
         self.bad[idx] = bad
         self.started[idx] = True
-        return u[1] < np.where(bad, self.loss_bad[idx], self.loss_good[idx])
+        lost: BoolArray = u[1] < np.where(bad, self.loss_bad[idx], self.loss_good[idx])
+        return lost
 
     @property
     def mean_loss(self) -> FloatArray:

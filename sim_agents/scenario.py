@@ -7,7 +7,9 @@ File layout (every key is documented in ``docs/scenarios.md``)::
     [controller]          k_p, band, k_t (sim_agents.controller.ControllerGains)
     [defaults.<kind>]     vehicle fields every vehicle of that kind inherits
     [[vehicles]]          id, kind, p0, v0, radius, l, v_m, motion, goal, avoids, v_o, fleet,
-                          noise = {model, b, v_b, <options>}, link = {T_s, tau_d, theta, phase, tau_dm, theta_m}
+                          noise = {model, b, v_b, <options>},
+                          link = {T_s, tau_d, jitter, phase, tau_dm, theta_m,
+                                  loss = "bernoulli" (theta) | "gilbert-elliott" (p_gb, p_bg, loss_good, loss_bad)}
                           (link.T_s defaults to the step: a broadcast every step)
     [cases.<X>.<kind>]    overrides for every vehicle of that kind in case X
     [cases.<X>.vehicle.<id>]  overrides for one vehicle in case X
@@ -38,7 +40,20 @@ _TOP = {"name", "description", "seed", "step", "duration", "radius_policy", "def
 _TOP_TABLES = {"airspace", "controller", "defaults", "vehicles", "cases"}
 _VEHICLE = {"id", "kind", "p0", "v0", "radius", "l", "v_m", "motion", "goal", "avoids", "v_o", "fleet", "noise", "link"}
 _NOISE = {"model", "b", "v_b"}
-_LINK = {"T_s", "tau_d", "theta", "phase", "tau_dm", "theta_m"}
+_LINK = {
+    "T_s",
+    "tau_d",
+    "theta",
+    "phase",
+    "tau_dm",
+    "theta_m",
+    "jitter",
+    "loss",
+    "p_gb",
+    "p_bg",
+    "loss_good",
+    "loss_bad",
+}
 _AIRSPACE = {"name", "lat0", "lon0", "alt0"}
 _CONTROLLER = {"k_p", "band", "k_t"}
 
@@ -76,7 +91,11 @@ def _vehicle(table: dict[str, Any], where: str, step: float) -> VehicleSpec:
         options=options,
     )
     link_raw.setdefault("T_s", step)  # broadcast every step unless the file says otherwise
-    link = LinkSpec(**{k: float(v) for k, v in link_raw.items()})
+    loss = link_raw.pop("loss", "bernoulli")
+    for key, value in link_raw.items():
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise DomainError(f"{where}.link.{key}", f"must be a number, got {value!r}")
+    link = LinkSpec(loss=loss, **{k: float(v) for k, v in link_raw.items()})
     for key in ("p0", "v0", "goal"):
         if key in raw:
             value = raw[key]

@@ -19,6 +19,7 @@ from utm.errors import DomainError
 __all__ = [
     "AVOIDS",
     "KINDS",
+    "LOSS_MODELS",
     "MOTIONS",
     "RADIUS_POLICIES",
     "AirspaceSpec",
@@ -32,10 +33,12 @@ Kind = Literal["uav", "obstacle"]
 Motion = Literal["controlled", "constant_velocity"]
 Avoids = Literal["all", "none", "uav", "obstacle"]
 RadiusPolicy = Literal["pair", "uniform"]
+LossKind = Literal["bernoulli", "gilbert-elliott"]
 KINDS: tuple[str, ...] = ("uav", "obstacle")
 MOTIONS: tuple[str, ...] = ("controlled", "constant_velocity")
 AVOIDS: tuple[str, ...] = ("all", "none", "uav", "obstacle")
 RADIUS_POLICIES: tuple[str, ...] = ("pair", "uniform")
+LOSS_MODELS: tuple[str, ...] = ("bernoulli", "gilbert-elliott")
 
 Vec3 = tuple[float, float, float]
 
@@ -57,6 +60,13 @@ def _vec3(name: str, value: object) -> Vec3:
         raise DomainError(name, f"must be a list of 3 numbers, got {value!r}")
     x, y, z = (_finite(name, float(c)) for c in value)
     return (x, y, z)
+
+
+def _probability(name: str, value: float) -> float:
+    x = _finite(name, value, lo=0.0)
+    if x > 1:
+        raise DomainError(name, f"must be <= 1, got {x!r}")
+    return x
 
 
 def _choice(name: str, value: object, allowed: tuple[str, ...]) -> str:
@@ -88,10 +98,15 @@ class NoiseSpec:
 class LinkSpec:
     """The vehicle's broadcast link (Assumption 2), as injected and as declared for certification.
 
-    ``T_s`` (s) interval, ``tau_d`` (s) delay, ``theta`` loss probability,
-    ``phase`` (s) offset of the schedule in ``[0, T_s)``.  ``tau_dm`` and
-    ``theta_m`` are the declared bounds the radius is certified with
-    (default: the injected values).
+    ``T_s`` (s) interval, ``tau_d`` (s) smallest transport delay, ``jitter``
+    (s): each packet's delay is uniform in ``[tau_d, tau_d + jitter]``;
+    ``phase`` (s) offset of the schedule in ``[0, T_s)``.  Loss:
+    ``loss = "bernoulli"`` loses each packet with ``theta``, independently;
+    ``loss = "gilbert-elliott"`` is the burst channel of
+    :func:`utm.core.run_probability_gilbert_elliott` with ``p_gb``, ``p_bg``,
+    ``loss_good``, ``loss_bad`` (all four required, ``theta`` must stay 0).
+    ``tau_dm`` and ``theta_m`` are the declared bounds the radius is
+    certified with (default: ``tau_d + jitter`` and :attr:`worst_loss`).
     """
 
     T_s: float = 0.01
@@ -100,13 +115,18 @@ class LinkSpec:
     phase: float = 0.0
     tau_dm: float | None = None
     theta_m: float | None = None
+    jitter: float = 0.0
+    loss: LossKind = "bernoulli"
+    p_gb: float | None = None
+    p_bg: float | None = None
+    loss_good: float | None = None
+    loss_bad: float | None = None
 
     def __post_init__(self) -> None:
         _finite("link.T_s", self.T_s, lo=0.0, strict=True)
         _finite("link.tau_d", self.tau_d, lo=0.0)
-        theta = _finite("link.theta", self.theta, lo=0.0)
-        if theta > 1:
-            raise DomainError("link.theta", f"must be <= 1, got {theta!r}")
+        _finite("link.jitter", self.jitter, lo=0.0)
+        _probability("link.theta", self.theta)
         phase = _finite("link.phase", self.phase, lo=0.0)
         if phase >= self.T_s:
             raise DomainError("link.phase", f"must be < T_s = {self.T_s}, got {phase!r}")
@@ -114,16 +134,62 @@ class LinkSpec:
             _finite("link.tau_dm", self.tau_dm, lo=0.0)
         if self.theta_m is not None and not (0 <= _finite("link.theta_m", self.theta_m) < 1):
             raise DomainError("link.theta_m", f"must be in [0, 1), got {self.theta_m!r}")
+        _choice("link.loss", self.loss, LOSS_MODELS)
+        ge = {"p_gb": self.p_gb, "p_bg": self.p_bg, "loss_good": self.loss_good, "loss_bad": self.loss_bad}
+        if self.loss == "bernoulli":
+            given = sorted(k for k, v in ge.items() if v is not None)
+            if given:
+                raise DomainError(f"link.{given[0]}", 'is a gilbert-elliott parameter; set loss = "gilbert-elliott"')
+            return
+        if self.theta != 0:
+            raise DomainError(
+                "link.theta", "is the bernoulli loss; a gilbert-elliott link has p_gb, p_bg, loss_good, loss_bad"
+            )
+        for name, value in ge.items():
+            if value is None:
+                raise DomainError(f"link.{name}", "is required for a gilbert-elliott link")
+            _probability(f"link.{name}", value)
+        if (self.p_gb or 0.0) + (self.p_bg or 0.0) == 0:
+            raise DomainError("link.p_bg", "p_gb + p_bg must be > 0 (the channel needs a stationary distribution)")
+
+    @property
+    def gilbert_elliott(self) -> tuple[float, float, float, float]:
+        """``(p_gb, p_bg, loss_good, loss_bad)``; a Bernoulli link as a channel that never leaves good."""
+        if self.loss == "bernoulli":
+            return (0.0, 1.0, self.theta, self.theta)
+        return (
+            float(self.p_gb or 0.0),
+            float(self.p_bg or 0.0),
+            float(self.loss_good or 0.0),
+            float(self.loss_bad or 0.0),
+        )
+
+    @property
+    def mean_loss(self) -> float:
+        """Long-run fraction of packets lost."""
+        p_gb, p_bg, lg, lb = self.gilbert_elliott
+        pi_bad = p_gb / (p_gb + p_bg)
+        return pi_bad * lb + (1.0 - pi_bad) * lg
+
+    @property
+    def worst_loss(self) -> float:
+        """Largest loss probability of a packet given any past: ``theta``, or ``max(loss_good, loss_bad)``.
+
+        An i.i.d. loss at this rate bounds every loss-run probability of the
+        link, so it is a valid (if, for bursts, loose) ``theta_m``.
+        """
+        _, _, lg, lb = self.gilbert_elliott
+        return max(lg, lb)
 
     @property
     def declared_tau_dm(self) -> float:
-        """Delay bound used for the radius (s)."""
-        return self.tau_d if self.tau_dm is None else self.tau_dm
+        """Transport-delay bound used for the radius (s): ``tau_dm``, or ``tau_d + jitter``."""
+        return self.tau_d + self.jitter if self.tau_dm is None else self.tau_dm
 
     @property
     def declared_theta_m(self) -> float:
-        """Loss bound used for the radius."""
-        return self.theta if self.theta_m is None else self.theta_m
+        """Loss bound used for the radius: ``theta_m``, or :attr:`worst_loss`."""
+        return self.worst_loss if self.theta_m is None else self.theta_m
 
 
 @dataclass(frozen=True)

@@ -5,6 +5,8 @@ import tomllib
 import numpy as np
 import pytest
 
+from sim_agents.engine import Engine
+from sim_agents.link import Packets
 from sim_agents.radii import RadiusTable
 from sim_agents.scenario import available_scenarios, load_scenario, parse_scenario, random_swarm, scenario_cases
 from utm.errors import DomainError
@@ -57,6 +59,13 @@ def test_case_overrides_kind_defaults_and_vehicle_fields():
     assert load_scenario("paper_one_obstacle").case == "B"  # default_case
 
 
+_GE = {"loss": "gilbert-elliott", "p_gb": 0.05, "p_bg": 0.3, "loss_good": 0.02, "loss_bad": 0.8}
+
+
+def _uav(link, id="a"):
+    return {"id": id, "kind": "uav", "p0": [0, 0, 0], "link": link}
+
+
 def _doc(**changes):
     base = {
         "name": "t",
@@ -91,6 +100,20 @@ def _doc(**changes):
         (_doc(cases={"X": {}}), "case"),
         (_doc(cases={"X": {"vehicle": {"zz": {"v_m": 3}}}}, default_case="X"), "cases.X.vehicle"),
         (_doc(vehicles=[]), "vehicles"),
+        (_doc(vehicles=[{"id": "a", "kind": "uav", "p0": [0, 0, 0], "link": {"jitter": -0.1}}]), "link.jitter"),
+        (_doc(vehicles=[{"id": "a", "kind": "uav", "p0": [0, 0, 0], "link": {"loss": "pink"}}]), "link.loss"),
+        (_doc(vehicles=[{"id": "a", "kind": "uav", "p0": [0, 0, 0], "link": {"p_gb": 0.1}}]), "link.p_gb"),
+        (
+            _doc(vehicles=[{"id": "a", "kind": "uav", "p0": [0, 0, 0], "link": {"theta": "0.1"}}]),
+            "vehicles[0].link.theta",
+        ),
+        (
+            _doc(vehicles=[_uav({"loss": "gilbert-elliott", "p_gb": 0.1, "p_bg": 0.2, "loss_good": 0.0})]),
+            "link.loss_bad",
+        ),
+        (_doc(vehicles=[_uav({**_GE, "loss_bad": 1.5})]), "link.loss_bad"),
+        (_doc(vehicles=[_uav({**_GE, "theta": 0.1})]), "link.theta"),
+        (_doc(vehicles=[_uav({**_GE, "p_gb": 0.0, "p_bg": 0.0})]), "link.p_bg"),
     ],
 )
 def test_bad_scenarios_are_refused_naming_the_field(doc, field):
@@ -133,3 +156,36 @@ def test_random_swarm_is_seeded_and_inside_its_box():
     }
     with pytest.raises(DomainError):
         random_swarm(0, box, 1)
+
+
+def test_jitter_and_a_gilbert_elliott_link_in_a_file_fly():
+    doc = _doc(
+        step=0.01,
+        duration=5.0,
+        vehicles=[
+            _uav({"tau_d": 0.05, "jitter": 0.073, "T_s": 0.03}),
+            {"id": "b", "kind": "obstacle", "p0": [50, 0, 0], "motion": "constant_velocity", "link": _GE},
+        ],
+    )
+    spec = parse_scenario(doc)
+    a, b = spec.vehicles
+    assert a.link.declared_tau_dm == pytest.approx(0.123)  # the transport-delay bound: tau_d + jitter
+    assert a.link.declared_theta_m == 0.0 and a.link.loss == "bernoulli"
+    assert b.link.declared_theta_m == 0.8  # max(loss_good, loss_bad): a valid i.i.d. bound
+    assert b.link.mean_loss == pytest.approx((0.05 * 0.8 + 0.3 * 0.02) / 0.35)
+    engine = Engine(spec)
+    assert engine.link.jitter_ns.tolist() == [73_000_000, 0]
+    sent, prev = [], engine.link.held_seq.copy()
+    for out in engine.stream():
+        sent.append(out.sent)
+        assert np.all(engine.link.held_seq >= prev)
+        prev = engine.link.held_seq.copy()
+    log = Packets.concatenate(sent)
+    d = (log.arrival_ns - log.send_ns)[log.sender == 0]
+    assert d.min() >= 50_000_000 and d.max() <= 123_000_000 and d.max() - d.min() > 60_000_000
+    lost_b = log.lost[log.sender == 1]
+    assert 0 < lost_b.mean() < 0.5 and engine.link.run_max[1] >= 2
+    assert not log.lost[log.sender == 0].any()
+    # Same spec, same seed: the same flight.
+    again = Packets.concatenate([out.sent for out in Engine(spec).stream()])
+    assert again.to_bytes() == log.to_bytes()
