@@ -22,6 +22,7 @@ from sim_agents.scenario import load_scenario
 from utm.audit import Recorder, RecorderConfig
 from utm.audit.monitor_tap import MonitorTap
 from utm.monitor import CertificateRecord, MonitorConfig, MonitorEngine, RegistrySnapshot, VehicleParams
+from utm.monitor.config import ThresholdMode
 from utm.monitor.registry_source import StaticRegistry
 from utm.monitor.service import Monitor, ServiceConfig
 from utm.transport import InMemoryBus, PayloadPublisher
@@ -74,7 +75,13 @@ def _registry(engine: Engine) -> RegistrySnapshot:
 
 
 def record_paper_case(
-    out_dir: Path, scenario: str, case: str, *, ownship_link: str = "same", duration_s: float | None = None
+    out_dir: Path,
+    scenario: str,
+    case: str,
+    *,
+    ownship_link: str = "same",
+    duration_s: float | None = None,
+    threshold: ThresholdMode = "fixed",
 ) -> tuple[list[Alert], Path, Engine]:
     """Fly ``scenario`` ``case`` under a recorded monitor; the live alerts, the MCAP file, the engine.
 
@@ -84,6 +91,10 @@ def record_paper_case(
     delayed, lossy packet), which is what the certificate is about.
     ``"same"``: they go through the scenario's link like the obstacle's
     (what a ground monitor receives); its ``e_o`` then lags by ``tau_d``.
+
+    ``threshold``: the monitor's violation threshold.  ``fixed`` by default:
+    these are the paper's formula 1 cases, judged against ``r_s + r_o`` as
+    the paper does; ``held_age`` judges them with Theorem A' and the ages.
     """
     spec = load_scenario(scenario, case=case)
     if duration_s is not None:
@@ -95,8 +106,8 @@ def record_paper_case(
     now = [EPOCH_NS]
     bus = InMemoryBus(clock_ns=lambda: now[0])
     tap = MonitorTap(air.name)
-    mon_engine = MonitorEngine(MonitorConfig())
     scfg = ServiceConfig(airspace=air.name, frame=frame, period_s=0.1)
+    mon_engine = MonitorEngine(MonitorConfig(threshold=threshold, age_margin_s=scfg.period_s))
     monitor = Monitor(
         mon_engine, bus, tap.registry(StaticRegistry(_registry(engine))), scfg, clock_ns=tap.clock(lambda: now[0])
     )

@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from utm.core import Fleet, certify_pairs
+from utm.core import Fleet, certify_pairs, separation_core
 from utm.monitor import CertificateRecord, Observations, VehicleParams
 
 T0 = 1_700_000_000_000_000_000  # ns since the epoch, an arbitrary start
@@ -92,7 +92,8 @@ def certify(
     ids = [v.vehicle_id for v in vehicles]
     i, j = ids.index(own), ids.index(obs)
     radii = certify_pairs(fleet_of(vehicles), [i], [j])
-    o = vehicles[j]
+    o, u = vehicles[j], vehicles[i]
+    S = float(separation_core(u.radius or 0.0, radii.r_o[0], radii.result.r_v[0]))
     return CertificateRecord(
         certificate_id=cert_id or f"cert-{own}-{obs}",
         ownship_id=own,
@@ -105,6 +106,11 @@ def certify(
         valid_from_ns=valid_from_ns,
         valid_until_ns=valid_until_ns,
         revoked=revoked,
+        S=S,
+        b=float(u.b or 0.0),
+        b_o=float(o.b_o or 0.0),
+        v_m=float(u.v_m or 0.0),
+        v_o=float(radii.v_o[0]),
     )
 
 

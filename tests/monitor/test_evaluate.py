@@ -1,4 +1,7 @@
-"""Both directions with different l, candidate search against brute force, both radius policies."""
+"""Both directions with different l, candidate search against brute force, both radius policies.
+
+Radii are pinned under ``threshold="fixed"`` (``r_s + r_o``); the held-age threshold is tested in test_held_age.py.
+"""
 
 from __future__ import annotations
 
@@ -13,7 +16,7 @@ from utm.monitor.candidates import candidate_pairs, inverse_l, query_radius, tre
 def test_both_directions_use_the_ownship_l() -> None:
     vs = [uav("fast", l=5.0), uav("slow", l=0.5)]
     certs = (certify(vs, "fast", "slow"), certify(vs, "slow", "fast"))
-    eng = MonitorEngine(MonitorConfig(min_dwell_s=0.0), RegistrySnapshot(tuple(vs), certs))
+    eng = MonitorEngine(MonitorConfig(threshold="fixed", min_dwell_s=0.0), RegistrySnapshot(tuple(vs), certs))
     p1, v1 = np.array([0.0, 0.0, 100.0]), np.array([2.0, 0.0, 0.0])
     p2, v2 = np.array([30.0, 0.0, 100.0]), np.array([-2.0, 0.0, 0.0])
     eng.ingest(obs([("fast", 0, T0, p1, v1), ("slow", 0, T0, p2, v2)], delay_ns=1000))
@@ -63,7 +66,7 @@ def test_candidates_match_brute_force_with_heterogeneous_l() -> None:
 
 def test_recompute_policy_uses_certify_pairs_on_current_inputs() -> None:
     vs = [uav("a", b=1.0), uav("b", l=2.0, v_m=6.0)]
-    eng = MonitorEngine(MonitorConfig(policy="recompute"), RegistrySnapshot(tuple(vs), ()))
+    eng = MonitorEngine(MonitorConfig(policy="recompute", threshold="fixed"), RegistrySnapshot(tuple(vs), ()))
     eng.ingest(obs([("a", 0, T0, (0, 0, 100), (0, 0, 0)), ("b", 0, T0, (40, 0, 100), (0, 0, 0))], delay_ns=1))
     eng.evaluate(T0 + S)
     ev = eng._last_eval

@@ -1,4 +1,7 @@
-"""Ownship-time alignment: the monitor reproduces the on-board e_o when both estimates reach it late."""
+"""Ownship-time alignment: the monitor reproduces the on-board e_o when both estimates reach it late.
+
+Alignment belongs to ``threshold="fixed"``; under ``held_age`` the ownship's age term covers the delay.
+"""
 
 from __future__ import annotations
 
@@ -15,8 +18,8 @@ TAU = S  # both broadcasts reach the monitor 1 s after sending; the obstacle's r
 
 def test_aligned_e_o_is_the_on_board_one() -> None:
     """Obstacle at 5 m/s toward a hovering ownship; packets every 0.1 s, delayed by 1 s."""
-    eng = MonitorEngine(MonitorConfig(history_step_s=0.05), RegistrySnapshot(VS, (CERT,)))
-    plain = MonitorEngine(MonitorConfig(align_ownship_time=False), RegistrySnapshot(VS, (CERT,)))
+    eng = MonitorEngine(MonitorConfig(threshold="fixed", history_step_s=0.05), RegistrySnapshot(VS, (CERT,)))
+    plain = MonitorEngine(MonitorConfig(threshold="fixed", align_ownship_time=False), RegistrySnapshot(VS, (CERT,)))
     x = lambda t_s: 100.0 - 5.0 * t_s  # noqa: E731
     for k in range(60):
         t = T0 + k * S // 10

@@ -85,7 +85,9 @@ def register_case(client: TestClient, auth: dict[str, str], case: str) -> dict[s
         link_body = {"T_s": 0.01, "tau_dm": p["tau_d"], "theta_m": p["theta"], **link}
         r = client.post(f"/v1/vehicles/{vid}/links", json=link_body, headers=auth)
         assert r.status_code == 201, r.text
-    r = client.post("/v1/certifications", json={"ownship_id": uav, "obstacle_id": obs}, headers=auth)
+    # the paper's Theorem 2 (formula 1), judged by the monitor against its fixed r_s + r_o (see the fixture)
+    body = {"ownship_id": uav, "obstacle_id": obs, "formula": "quan-fu-cai-2022/theorem-2"}
+    r = client.post("/v1/certifications", json=body, headers=auth)
     assert r.status_code == 201, r.text
     cert: dict[str, object] = r.json()["certificates"][0]
     return cert
@@ -146,7 +148,9 @@ def service(tmp_path: Path) -> Iterator[tuple[TestClient, dict[str, str], Settin
         airspace_alt0=spec.airspace.alt0,
     )
     secret = seed_admin(settings)
-    msettings = MonitorSettings(period_s=0.05, link_check_s=0.5, reload_s=0.5, state_file=tmp_path / "open.json")
+    msettings = MonitorSettings(
+        threshold="fixed", period_s=0.05, link_check_s=0.5, reload_s=0.5, state_file=tmp_path / "open.json"
+    )
     app = create_app(settings, components=[monitor_component(settings, msettings)])
     with TestClient(app) as client:
         yield client, {"Authorization": f"Bearer {secret}"}, settings, endpoint

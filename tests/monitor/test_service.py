@@ -9,11 +9,13 @@ import jsonschema
 import numpy as np
 from sqlalchemy.orm import Session, sessionmaker
 
+from utm.core import monitor_threshold, separation_core
 from utm.monitor import MonitorConfig, MonitorEngine
 from utm.monitor.registry_source import SqlRegistry, StaticRegistry
 from utm.monitor.service import Monitor, ServiceConfig
 from utm.registry import links
 from utm.registry.db import unit_of_work
+from utm.registry.models import Certificate
 from utm.transport import InMemoryBus
 from utm.wire import StateBatch, VehicleState, decode_alert, encode, keys
 from utm.wire.geodesy import EnuFrame
@@ -68,7 +70,16 @@ def test_payloads_in_schema_valid_alerts_out_and_links_recorded(
     v = next(a for a in received if a.kind == "violation")
     assert v.ownship_id == "uav-1" and v.obstacle_id == "balloon-1" and v.certificate_id
     assert v.radius is not None and v.e_o_norm is not None and v.e_o_norm < v.radius
-    assert abs(v.radius - (14.352614096333909 + 10.0)) < 1e-9  # Theorem 2 with T_s = 0.1
+    with unit_of_work(registry_sessions) as s:
+        cert = s.get(Certificate, v.certificate_id)
+        assert cert is not None
+        r_s, r_v, v_o = cert.r_s, cert.r_v, cert.v_o
+    assert v.r_s == r_s  # the certificate's radius, reported beside the threshold used
+    # judged against Theorem A': S + b + b_o + v_m a_own + v_o a_o, both broadcasts 0.01 s old (case B: r_m 5,
+    # r_o 10, b 3, b_o 1, v_m 10)
+    S_core = float(separation_core(5.0, 10.0, r_v))
+    expected = float(monitor_threshold(S_core, 3.0, 1.0, 10.0, 0.01, v_o, 0.01))
+    assert abs(v.radius - expected) < 1e-9 and v_o == 5.0
     page, nxt = mon.alert_page(after=-1, limit=1000)
     assert [a for _, a in page] == received and nxt == len(received)
     assert [c.kind for c in mon.open_conflicts()] == ["violation"]

@@ -59,6 +59,8 @@ class Page:
     bus: InMemoryBus
     clock: Clock
     settings: Settings
+    cert_r_s: float = float("nan")
+    """r_s of the seeded certificate uav-1 <- balloon-1 (the registry's default formula)."""
 
     def auth(self, role: str) -> dict[str, str]:
         return {"Authorization": f"Bearer {self.secrets[role]}"}
@@ -72,7 +74,7 @@ class Page:
         self.monitor.step()
 
 
-def _seed(app: FastAPI, secrets: dict[str, str]) -> None:
+def _seed(app: FastAPI, secrets: dict[str, str]) -> float:
     with unit_of_work(app.state.services.sessions) as s:
         for op in ("op-a", "op-b"):
             operators.create_operator(s, id=op, name=op)
@@ -84,9 +86,10 @@ def _seed(app: FastAPI, secrets: dict[str, str]) -> None:
         vehicles.create_vehicle(s, id="balloon-1", operator_id="op-a", kind="obstacle", r_o=10, v_o=5)
         for vid in ("uav-1", "balloon-1"):
             links.declare_link(s, vehicle_id=vid, source="t", T_s=0.1, tau_dm=1, theta_m=0.1, b_o=1, v_bo=1)
-        certification.certify_pair(
+        cert = certification.certify_pair(
             s, ownship_id="uav-1", obstacle_id="balloon-1", issued_by="t", validity=dt.timedelta(days=1)
         )
+        return float(cert.r_s)
 
 
 @contextlib.contextmanager
@@ -95,17 +98,18 @@ def started(tmp_path: Path, *, with_monitor: bool = True, principal_cache_ttl: f
     bus = InMemoryBus(clock_ns=clock)
     holder: dict[str, Monitor] = {}
     secrets: dict[str, str] = {}
+    seeded: dict[str, float] = {}
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        _seed(app, secrets)
+        seeded["r_s"] = _seed(app, secrets)
         clock.now = time.time_ns()  # after the certificate was issued, so it is in force
         if not with_monitor:
             yield
             return
         cfg = ServiceConfig(AIR, FRAME, state_file=tmp_path / "open.json")
         mon = Monitor(
-            MonitorEngine(MonitorConfig(min_dwell_s=0)),
+            MonitorEngine(MonitorConfig(min_dwell_s=0, threshold="fixed")),  # the page shows radius = r_s + r_o
             bus,
             SqlRegistry(app.state.services.sessions),
             cfg,
@@ -123,7 +127,7 @@ def started(tmp_path: Path, *, with_monitor: bool = True, principal_cache_ttl: f
         principal_cache_ttl=principal_cache_ttl,
     )
     with TestClient(app) as client:
-        yield Page(client, secrets, holder.get("m"), bus, clock, settings)
+        yield Page(client, secrets, holder.get("m"), bus, clock, settings, seeded.get("r_s", float("nan")))
 
 
 @pytest.fixture

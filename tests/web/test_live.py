@@ -105,7 +105,7 @@ def test_auditor_sees_tracks_radii_conflict_and_violation_alert(page: Page) -> N
     uav, balloon = by_row[row["uav-1"]], by_row[row["balloon-1"]]
     assert frame["pos"][balloon, 0] == pytest.approx(12.0, abs=0.01)
     assert frame["radius"][uav] == 5.0 and frame["radius"][balloon] == 10.0
-    assert frame["r_s"][uav] == pytest.approx(14.3526, abs=1e-3)  # Theorem 2, case B with T_s = 0.1 s
+    assert frame["r_s"][uav] == pytest.approx(page.cert_r_s, abs=1e-3)  # the certificate's, case B with T_s = 0.1 s
     assert np.isnan(frame["r_s"][balloon])  # an obstacle is never an ownship
     assert not frame["flags"][uav] & FLAG_OWN
     status = of_type(got, "status")[-1]
@@ -133,7 +133,8 @@ def test_watched_pair_gets_e_o_and_radius(page: Page) -> None:
     finally:
         ws.__exit__(None, None, None)
     assert watch["kind"] == "clear" and watch["e_o"] == pytest.approx(80.0 - k, abs=0.01)
-    assert watch["radius"] == pytest.approx(24.3526, abs=1e-3) and watch["certificate_id"]
+    # the page's monitor judges with the fixed r_s + r_o (conftest), r_o = 10 m
+    assert watch["radius"] == pytest.approx(page.cert_r_s + 10.0, abs=1e-3) and watch["certificate_id"]
 
 
 def test_operator_sees_all_tracks_but_only_its_pairs(tmp_path: Path) -> None:

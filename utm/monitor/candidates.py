@@ -15,6 +15,14 @@ is the largest threshold in force, ``s_max`` the largest speed and
 ``delta = max |1/l_i - 1/l_j|`` over ownships ``i`` and all ``j``, therefore
 finds every pair with ``||e_o|| < D`` in either direction.  With one ``l``
 for the whole fleet ``delta = 0`` and the query is exact.
+
+Under the held-age threshold a pair's ``D`` grows with the ages of its two
+broadcasts: ``D_ab <= D + w_a + w_b`` with a per-vehicle reach ``w_k`` (m)
+(speed bound times age).  :func:`candidate_pairs` with ``extra = w`` finds
+every pair with ``||q_a - q_b|| < D + w_a + w_b``: one fixed-radius query
+at ``D + 2 w_thr`` (``w_thr`` the 99th percentile of ``w``) finds all pairs
+of two vehicles at or below ``w_thr``, and a ball query per vehicle above it
+(a few stale tracks) finds the rest.
 """
 
 from __future__ import annotations
@@ -51,13 +59,46 @@ def query_radius(max_threshold_m: float, speed: FloatArray, inv_l: FloatArray, o
     return max_threshold_m + s_max * delta
 
 
-def candidate_pairs(points: FloatArray, radius_m: float) -> npt.NDArray[np.intp]:
-    """Unordered pairs ``(a, b)``, ``a < b``, of rows of ``points`` closer than ``radius_m``; shape ``(m, 2)``.
+_FEW = 0.99
+"""Quantile of the per-vehicle reach that the fixed-radius query covers; the vehicles above it get ball queries."""
 
-    Uses :meth:`scipy.spatial.cKDTree.query_pairs` (``O(n log n + m)``).
+
+def candidate_pairs(points: FloatArray, radius_m: float, extra: FloatArray | None = None) -> npt.NDArray[np.intp]:
+    """Unordered pairs ``(a, b)``, ``a < b``, of rows of ``points`` closer than ``radius_m + extra[a] + extra[b]``.
+
+    Shape ``(m, 2)``; ``extra`` (m, ``>= 0``, one per point) defaults to 0.
+    Pairs a little farther apart may be returned too (the caller judges
+    them and finds them clear).  Uses
+    :meth:`scipy.spatial.cKDTree.query_pairs` (``O(n log n + m)``).
     """
-    if points.shape[0] < 2 or radius_m <= 0:
-        return np.zeros((0, 2), dtype=np.intp)
+    n = points.shape[0]
+    empty = np.zeros((0, 2), dtype=np.intp)
+    if n < 2:
+        return empty
+    if extra is None or extra.size == 0 or not extra.any():
+        if radius_m <= 0:
+            return empty
+        tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
+        return np.asarray(tree.query_pairs(radius_m, output_type="ndarray"), dtype=np.intp).reshape(-1, 2)
+    w_thr = float(np.quantile(extra, _FEW)) if n > 100 else float(extra.max())
+    base = radius_m + 2.0 * w_thr
     tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
-    pairs = tree.query_pairs(radius_m, output_type="ndarray")
-    return np.asarray(pairs, dtype=np.intp).reshape(-1, 2)
+    pairs = empty
+    if base > 0:
+        pairs = np.asarray(tree.query_pairs(base, output_type="ndarray"), dtype=np.intp).reshape(-1, 2)
+    far = np.flatnonzero(extra > w_thr)
+    if far.size == 0:
+        return pairs
+    w_max = float(extra.max())
+    hits = tree.query_ball_point(points[far], radius_m + extra[far] + w_max, return_sorted=False)
+    counts = np.fromiter((len(h) for h in hits), dtype=np.intp, count=far.size)
+    if counts.sum() == 0:
+        return pairs
+    a = np.repeat(far, counts)
+    b = np.concatenate([np.asarray(h, dtype=np.intp) for h in hits if h])
+    d = np.linalg.norm(points[a] - points[b], axis=1)
+    # new pairs only: not itself, within its own reach, not already found by the fixed-radius query
+    keep = (a != b) & (d < radius_m + extra[a] + extra[b]) & (d >= base)
+    lo, hi = np.minimum(a[keep], b[keep]), np.maximum(a[keep], b[keep])
+    more = np.unique(np.column_stack([lo, hi]), axis=0) if lo.size else empty
+    return np.concatenate([pairs, more]).astype(np.intp) if more.size else pairs

@@ -14,7 +14,21 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["Airspace", "MonitorConfig", "RadiusPolicy", "stale_after_array", "stale_after_s"]
+__all__ = [
+    "Airspace",
+    "MonitorConfig",
+    "RadiusPolicy",
+    "ThresholdMode",
+    "stale_after_array",
+    "stale_after_s",
+    "stale_false_alarm_per_hour",
+]
+
+ThresholdMode = Literal["held_age", "fixed"]
+"""``held_age`` (default): judge each directed pair against Theorem A' of ``docs/formula2.md``,
+``R = S + b + b_o + v_m a_own + v_o a_o`` with the two held ages at evaluation time (plus
+``age_margin_s``), which needs no assumption on loss.  ``fixed``: against ``r_s + r_o`` of the
+radius in force (the behaviour before formula 2; sound only if the link keeps its assumptions)."""
 
 RadiusPolicy = Literal["certificate", "recompute"]
 """``certificate``: judge each directed pair against ``r_s + r_o`` of the
@@ -41,9 +55,18 @@ class Airspace:
 class MonitorConfig:
     """Thresholds of classification, hysteresis, validation and link health.
 
-    Classification of a directed pair with ``R = r_s + r_o`` (m):
+    Classification of a directed pair against its violation threshold ``R`` (m):
+    under ``threshold="held_age"`` Theorem A' (``docs/formula2.md``)
 
-    - violation when ``||e_o|| < R`` (the certificate's guarantee no longer holds);
+        R = S + b + b_o + v_m (a_own + age_margin_s) + v_o (a_o + age_margin_s),
+
+    ``S = sqrt((r_m + r_o)^2 + r_v^2)``, with ``a_own``/``a_o`` the ages (s) of
+    the held ownship and obstacle broadcasts at evaluation time (evaluation
+    time minus send time); under ``threshold="fixed"`` ``R = r_s + r_o``.
+
+    - violation when ``||e_o|| < R`` (held_age: the true filtered distance may be
+      below ``S``, so Proposition 2 no longer proves the pair apart; fixed: the
+      certificate's guarantee no longer holds);
     - advisory when ``||e_o|| < R (1 + advisory_frac) + advisory_m``;
     - clear otherwise.
 
@@ -55,6 +78,10 @@ class MonitorConfig:
     """
 
     policy: RadiusPolicy = "certificate"
+    threshold: ThresholdMode = "held_age"
+    age_margin_s: float = 0.0
+    """Added to both held ages under ``held_age`` (s): the time until the next evaluation, so that a
+    quiet cycle also covers the time between two evaluations.  The service sets it to its period."""
     advisory_frac: float = 0.5
     advisory_m: float = 0.0
     hysteresis_frac: float = 0.05
@@ -84,7 +111,8 @@ class MonitorConfig:
     default_stale_s: float = 5.0
     """Silence (s) after which a broadcaster with no declared link is reported stale."""
     align_ownship_time: bool = True
-    """Judge an ownship estimate against the obstacle estimate held at its send time (see utm.monitor.history)."""
+    """Under ``threshold="fixed"``: judge an ownship estimate against the obstacle estimate held at its send
+    time (see utm.monitor.history).  Not used under ``held_age``, whose ownship age term covers the delay."""
     history_depth: int = 32
     """Slots of track history per vehicle (memory: 40 B each); with ``history_step_s`` it spans the longest delay."""
     history_step_s: float = 0.1
@@ -105,12 +133,15 @@ class MonitorConfig:
             "track_expiry_s",
             "stale_tolerance_s",
             "default_stale_s",
+            "age_margin_s",
         ):
             value = getattr(self, name)
             if not math.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
         if self.policy not in ("certificate", "recompute"):
             raise ValueError(f"policy must be 'certificate' or 'recompute', got {self.policy!r}")
+        if self.threshold not in ("held_age", "fixed"):
+            raise ValueError(f"threshold must be 'held_age' or 'fixed', got {self.threshold!r}")
         if not 1 <= self.replay_window <= 64:
             raise ValueError("replay_window must be in [1, 64]")
         if self.link_window < 4:
@@ -154,3 +185,16 @@ def stale_after_array(
     bound = (np.maximum(k, 0.0) + 1.0) * T_s + tau_dm
     mean_hold = T_s / (1.0 - theta) + tau_dm
     return np.asarray(np.maximum(bound, mean_hold) + tolerance_s, dtype=np.float64)
+
+
+def stale_false_alarm_per_hour(alpha: npt.ArrayLike, T_s: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """Probability that the stale bound of :func:`stale_after_s` fires at least once in a flight hour.
+
+    ``alpha`` bounds the chance that one gap between two deliveries exceeds
+    the bound; a flight hour holds ``N = 3600 / T_s`` gaps (at most), so
+    ``1 - (1 - alpha)^N`` (union of independent gaps; computed with log1p so
+    small ``alpha`` keeps its digits).
+    """
+    a = np.asarray(alpha, dtype=np.float64)
+    n = 3600.0 / np.asarray(T_s, dtype=np.float64)
+    return np.asarray(-np.expm1(n * np.log1p(-a)), dtype=np.float64)

@@ -11,8 +11,10 @@ Cycle (:meth:`MonitorEngine.evaluate`):
 1. active tracks (received within ``track_expiry_s``);
 2. candidate pairs from a k-d tree over filtered positions
    (:mod:`utm.monitor.candidates`), plus every pair still open;
-3. both directions judged (:mod:`utm.monitor.evaluate`), each ownship estimate against the
-   obstacle estimate held when it was sent (:mod:`utm.monitor.history`);
+3. both directions judged (:mod:`utm.monitor.evaluate`): under ``threshold="held_age"``
+   (default) the latest estimates against Theorem A' with both held ages; under ``fixed``
+   each ownship estimate against the obstacle estimate held when it was sent
+   (:mod:`utm.monitor.history`) and ``r_s + r_o``;
 4. hysteretic state machine (:mod:`utm.monitor.alerts`), one alert per transition.
 
 Link assumptions are checked by :meth:`MonitorEngine.check_links`
@@ -44,8 +46,10 @@ from utm.monitor.evaluate import (
     PairEvaluation,
     directed_pairs,
     evaluate_pairs,
+    max_recomputed_core,
     max_recomputed_radius,
     possible_ownship,
+    recomputed_row_speed,
 )
 from utm.monitor.history import StateHistory
 from utm.monitor.ingest import AcceptResult, Observations, Rejection, validate_and_apply
@@ -161,18 +165,42 @@ class MonitorEngine:
 
     def _refresh_certs(self) -> None:
         if self._certs_dirty:
-            self.certs.build(self.snapshot.certificates, self.tracks)
+            self.certs.build(self.snapshot.certificates, self.tracks, self.params)
             self._certs_dirty = False
 
     def _max_threshold(self, active: npt.NDArray[np.intp], now_ns: int) -> float:
+        """Largest exit threshold (m) of any pair among ``active``; under held_age without the age terms."""
         cfg = self.config
+        held = cfg.threshold == "held_age"
         if cfg.policy == "certificate":
             idx = self.certs.in_force(now_ns)
-            r_max = float((self.certs.r_s[idx] + self.certs.r_o[idx]).max()) if idx.size else 0.0
+            if held:
+                r_max = self.certs.held_age_core(idx)
+            else:
+                r_max = float((self.certs.r_s[idx] + self.certs.r_o[idx]).max()) if idx.size else 0.0
         else:
-            r_max = max_recomputed_radius(self.params, active)
+            r_max = max_recomputed_core(self.params, active) if held else max_recomputed_radius(self.params, active)
         a_exit = float(thresholds(np.asarray([r_max]), cfg)[3][0])
         return max(a_exit, proximity_exit(cfg))
+
+    def _age_reach(self, active: npt.NDArray[np.intp], now_ns: int) -> npt.NDArray[np.float64]:
+        """Per active track, how far (m) its age terms can raise an exit threshold under held_age.
+
+        Theorem A' adds ``v_m a_own + v_o a_o``; every exit threshold grows at
+        most ``(1 + advisory_frac)(1 + hysteresis_frac)`` times as fast as
+        ``R`` (:func:`utm.monitor.alerts.thresholds`), so with ``s_k`` bounding
+        track ``k``'s ``v_m`` as ownship and ``v_o`` as obstacle, a pair's exit
+        threshold is below the age-free bound plus ``w_a + w_b``,
+        ``w_k = c s_k (a_k + age_margin_s)``.
+        """
+        cfg = self.config
+        if cfg.policy == "certificate":
+            speed = self.certs.row_speed[active] if self.certs.row_speed.size else np.zeros(active.size)
+        else:
+            speed = recomputed_row_speed(self.params, active)
+        age = np.maximum((now_ns - self.tracks.send_ns[active]) * 1e-9, 0.0) + cfg.age_margin_s
+        c = (1.0 + cfg.advisory_frac) * (1.0 + cfg.hysteresis_frac)
+        return np.asarray(c * speed * age, dtype=np.float64)
 
     def evaluate(self, now_ns: int) -> CycleResult:
         """One evaluation cycle at ``now_ns``: alerts for every state transition."""
@@ -189,8 +217,12 @@ class MonitorEngine:
         owners = possible_ownship(params, active)
         max_threshold = self._max_threshold(active, now_ns)
         radius = query_radius(max_threshold, speed, inv_l, owners)
+        held = cfg.threshold == "held_age"
+        # under held_age the ages cover the ownship's delay, so no alignment (and no shift for it)
+        align = cfg.align_ownship_time and not held
+        reach = self._age_reach(active, now_ns) if held else None
         shift = 0.0
-        if cfg.align_ownship_time and owners.any() and speed.size:
+        if align and owners.any() and speed.size:
             # An aligned obstacle estimate is older than the current one: its position by at most
             # s_max * (ownship age), its velocity term v / l_i by at most 2 s_max / l_i.
             span_s = cfg.history_depth * cfg.history_step_s
@@ -198,7 +230,7 @@ class MonitorEngine:
             s_max = float(speed.max())
             shift = s_max * age_s + 2.0 * s_max * float(inv_l.max(initial=0.0))
             radius += shift
-        local = candidate_pairs(points, radius)
+        local = candidate_pairs(points, radius, reach)
         own, obs = directed_pairs(active[local], params)
         # every open pair whose tracks are still active is evaluated too, so it can clear
         is_active = np.zeros(n, dtype=bool)
@@ -223,7 +255,7 @@ class MonitorEngine:
                 order = np.argsort(pair_key(own, obs), kind="stable")
                 own, obs = own[order], obs[order]
         obs_pos, obs_vel, obs_send = pos[obs], vel[obs], tracks.send_ns[obs]
-        if cfg.align_ownship_time and own.size:
+        if align and own.size:
             obs_pos, obs_vel, obs_send = self._aligned(own, obs, obs_pos, obs_vel, obs_send, max_threshold + shift)
         ev = evaluate_pairs(
             own,
@@ -238,6 +270,9 @@ class MonitorEngine:
             obs_pos=obs_pos,
             obs_vel=obs_vel,
             obs_send_ns=obs_send,
+            threshold=cfg.threshold,
+            send_ns=tracks.send_ns[:n],
+            age_margin_s=cfg.age_margin_s,
         )
         tr = self.states.step(ev, now_ns, cfg)
         alerts = [
@@ -258,7 +293,7 @@ class MonitorEngine:
             active=int(active.size),
             candidates=int(local.shape[0]),
             directed_pairs=len(ev),
-            query_radius_m=radius,
+            query_radius_m=radius + (2.0 * float(reach.max()) if reach is not None and reach.size else 0.0),
         )
 
     def _aligned(
@@ -298,7 +333,7 @@ class MonitorEngine:
             return None
         return (now_ns - int(self.tracks.send_ns[row])) * 1e-9
 
-    def _why_unjudged(self, own: int, obs: int) -> str:
+    def _why_unjudged(self, own: int, obs: int, cert: int = -1) -> str:
         p = self.params
         ids = self.tracks.ids
         for row, role in ((own, "ownship"), (obs, "obstacle")):
@@ -307,6 +342,8 @@ class MonitorEngine:
         for row, role in ((own, "ownship"), (obs, "obstacle")):
             if not p.complete[row]:
                 return f"{role} {ids[row]} has incomplete parameters"
+        if cert >= 0:
+            return "the certificate in force lacks the held-age threshold's inputs (S, b, b_o, v_m, v_o)"
         return "no certificate in force for this pair (none issued, expired or revoked)"
 
     def pair_alert(
@@ -337,12 +374,14 @@ class MonitorEngine:
 
     def _transition_alert(self, ev: PairEvaluation, k: int, old: int, new: int, now_ns: int) -> AlertEvent:
         if new == UNCERTIFIED:
-            detail = self._why_unjudged(int(ev.own[k]), int(ev.obs[k]))
+            detail = self._why_unjudged(int(ev.own[k]), int(ev.obs[k]), int(ev.cert[k]))
             detail += f"; distance below {self.config.uncertified_proximity_m:g} m"
         elif new == CLEAR:
             detail = f"{KIND_NAMES[old]} ended"
         else:
             detail = f"was {KIND_NAMES[old]}"
+            if self.config.threshold == "held_age":
+                detail += "; held-age threshold (Theorem A')"
             if self.config.policy == "recompute":
                 detail += "; radius recomputed from current registry inputs"
         return self.pair_alert(ev, k, KIND_NAMES[new], now_ns, detail)

@@ -1,4 +1,4 @@
-"""Evaluation of directed pairs: ``||e_o||`` against ``r_s + r_o``, vectorised over candidates.
+"""Evaluation of directed pairs: ``||e_o||`` against the violation threshold, vectorised over candidates.
 
 For ownship ``i`` (a registered UAV with maneuver constant ``l_i``) and
 obstacle ``j``, both filtered positions are built with ``l_i`` (paper,
@@ -14,6 +14,19 @@ registry inputs.  Every other pair with a possible ownship (a registered
 UAV or an unregistered vehicle) is **unjudged** and may raise
 ``uncertified``; for an ownship without ``l`` its ``||e_o||`` is the plain
 position distance.
+
+The violation threshold ``R`` of a judged pair (``threshold`` mode):
+
+- ``held_age``: Theorem A' of ``docs/formula2.md``
+  (:func:`utm.core.monitor_threshold`),
+  ``R = S + b + b_o + v_m (a_own + margin) + v_o (a_o + margin)``, with the
+  pair's ``S``, ``b``, ``b_o``, ``v_m``, ``v_o`` from the certificate in force
+  (or, under ``recompute``, from the current registry inputs) and the held
+  ages ``a = now - send time`` of the two broadcasts.  ``||e_o|| >= R`` proves
+  the true filtered distance ``>= S`` at ``now`` without any assumption on
+  loss; the margin (the evaluation period) extends that to the next
+  evaluation.  A pair whose inputs are unknown is not judged.
+- ``fixed``: ``R = r_s + r_o`` of the radius in force.
 """
 
 from __future__ import annotations
@@ -23,11 +36,18 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from utm.core import certify_pairs, filtered_rate_bound
-from utm.monitor.config import RadiusPolicy
+from utm.core import certify_pairs, filtered_rate_bound, monitor_threshold, separation_core
+from utm.monitor.config import RadiusPolicy, ThresholdMode
 from utm.monitor.snapshot import CertIndex, ParamTable, pair_key
 
-__all__ = ["PairEvaluation", "directed_pairs", "evaluate_pairs", "max_recomputed_radius"]
+__all__ = [
+    "PairEvaluation",
+    "directed_pairs",
+    "evaluate_pairs",
+    "max_recomputed_core",
+    "max_recomputed_radius",
+    "recomputed_row_speed",
+]
 
 FloatArray = npt.NDArray[np.float64]
 IntpArray = npt.NDArray[np.intp]
@@ -37,8 +57,11 @@ IntpArray = npt.NDArray[np.intp]
 class PairEvaluation:
     """Directed pairs ``own[k] <- obs[k]`` (track rows), arrays of shape ``(m,)``.
 
-    ``radius`` is ``r_s + r_o`` (m, NaN when unjudged); ``cert`` the index
-    into :attr:`CertIndex.records` of the certificate in force (``-1`` if none).
+    ``radius`` is the violation threshold ``R`` judged against (m, NaN when
+    unjudged): Theorem A' under ``held_age``, ``r_s + r_o`` under ``fixed``;
+    ``r_s`` is the radius of the certificate (or recomputation) in force;
+    ``cert`` the index into :attr:`CertIndex.records` of the certificate in
+    force (``-1`` if none).
     """
 
     own: IntpArray
@@ -92,11 +115,17 @@ def evaluate_pairs(
     obs_pos: FloatArray | None = None,
     obs_vel: FloatArray | None = None,
     obs_send_ns: npt.NDArray[np.int64] | None = None,
+    threshold: ThresholdMode = "fixed",
+    send_ns: npt.NDArray[np.int64] | None = None,
+    age_margin_s: float = 0.0,
 ) -> PairEvaluation:
-    """``||e_o||`` and the applicable radius of each directed pair (``pos``/``vel`` indexed by track row).
+    """``||e_o||`` and the violation threshold of each directed pair (``pos``/``vel`` indexed by track row).
 
     ``obs_pos``/``obs_vel`` (one row per pair) replace the obstacles' current
     estimates, e.g. by those held at the ownship estimate's send time.
+    Under ``threshold="held_age"`` ``send_ns`` (per track row, ns) gives the
+    ownship's send time, ``obs_send_ns`` (per pair) the obstacle's, and the
+    ages are ``now_ns`` minus them plus ``age_margin_s``.
     """
     if own.size == 0:
         return PairEvaluation.empty()
@@ -109,30 +138,102 @@ def evaluate_pairs(
     e_norm = np.sqrt(np.einsum("ij,ij->i", e, e))
     cert = certs.lookup(key, now_ns)
     nan = np.full(own.size, np.nan)
+    held = threshold == "held_age"
     if policy == "certificate":
         judged = (cert >= 0) & has_l
         safe = np.where(judged, cert, 0)
         r_s = np.where(judged, certs.r_s[safe], np.nan) if certs.r_s.size else nan
         r_o = np.where(judged, certs.r_o[safe], np.nan) if certs.r_o.size else nan
+        if held:
+            if certs.S.size:
+                S, b, b_o = certs.S[safe], certs.b[safe], certs.b_o[safe]
+                v_m, v_o = certs.v_m[safe], certs.v_o[safe]
+            else:
+                S = b = b_o = v_m = v_o = nan
+            known = np.isfinite(S) & np.isfinite(b) & np.isfinite(b_o) & np.isfinite(v_m) & np.isfinite(v_o)
+            judged &= known
     else:
         judged = has_l & params.registered[obs] & params.complete[obs]
         r_s, r_o = nan.copy(), nan.copy()
+        S, b, b_o, v_m, v_o = nan.copy(), nan.copy(), nan.copy(), nan.copy(), nan.copy()
         if judged.any():
-            radii = certify_pairs(params.fleet(n_rows), own[judged], obs[judged])
+            i, j = own[judged], obs[judged]
+            radii = certify_pairs(params.fleet(n_rows), i, j)
             r_s[judged] = radii.result.r_s
             r_o[judged] = radii.r_o
+            if held:
+                S[judged] = separation_core(params.values["radius"][i], radii.r_o, radii.result.r_v)
+                b[judged] = params.values["b"][i]
+                b_o[judged] = params.values["b_o"][j]
+                v_m[judged] = params.values["v_m"][i]
+                v_o[judged] = radii.v_o
+    o_send = tracks_send(send_ns, obs) if obs_send_ns is None else obs_send_ns
+    if held:
+        if send_ns is None:
+            raise ValueError("threshold='held_age' needs the tracks' send times")
+        a_own = (now_ns - send_ns[own]) * 1e-9 + age_margin_s
+        a_obs = (now_ns - o_send) * 1e-9 + age_margin_s
+        radius = np.where(judged, monitor_threshold(S, b, b_o, v_m, a_own, v_o, a_obs), np.nan)
+    else:
+        radius = r_s + r_o
     return PairEvaluation(
         own=own,
         obs=obs,
         key=key,
         e_norm=e_norm,
-        radius=r_s + r_o,
+        radius=radius,
         r_s=r_s,
         r_o=r_o,
         cert=cert,
         judged=judged,
-        obs_send_ns=np.zeros(own.size, np.int64) if obs_send_ns is None else obs_send_ns,
+        obs_send_ns=o_send,
     )
+
+
+def tracks_send(send_ns: npt.NDArray[np.int64] | None, obs: IntpArray) -> npt.NDArray[np.int64]:
+    """Send time of each pair's obstacle estimate (0 where the caller gave none)."""
+    return np.zeros(obs.size, np.int64) if send_ns is None else send_ns[obs]
+
+
+def max_recomputed_core(params: ParamTable, rows: IntpArray) -> float:
+    """An upper bound (m) on ``S + b + b_o`` of Theorem A' over every pair among ``rows`` under ``recompute``.
+
+    ``S = sqrt((r_m + r_o)^2 + r_v^2)`` with ``r_v = (v_m + v_o) / l``: each
+    input at its extreme over the complete registered vehicles, as
+    :func:`max_recomputed_radius` does.
+    """
+    ok = rows[params.complete[rows]]
+    uav = params.is_uav[ok]
+    if not uav.any():
+        return 0.0
+    v = {name: params.values[name][ok] for name in ("radius", "v_m", "v_o", "l", "b", "b_o")}
+    l_u, vm = v["l"][uav], float(v["v_m"][uav].max())
+    vo = float(filtered_rate_bound(vm, l_u.max(), l_u.min()))
+    vo = max(vo, float(v["v_o"][~uav].max())) if (~uav).any() else vo
+    s = float(np.hypot(2 * float(v["radius"].max()), (vm + vo) / float(l_u.min())))
+    return s + float(v["b"][uav].max()) + float(v["b_o"].max())
+
+
+def recomputed_row_speed(params: ParamTable, rows: IntpArray) -> FloatArray:
+    """Per row of ``rows``, a bound (m/s) on its ``v_m`` as ownship and on its ``v_o`` as obstacle under ``recompute``.
+
+    A UAV obstacle's filtered rate seen with an ownship's ``l_own`` is at most
+    ``v_m max(1, 2 l / l_min - 1)`` (:func:`utm.core.filtered_rate_bound`)
+    with ``l_min`` the smallest ``l`` among the complete UAVs of ``rows``; a
+    non-cooperative obstacle's is its declared ``v_o``.  Rows that cannot be
+    judged get 0.
+    """
+    ok = params.complete[rows]
+    uav = params.is_uav[rows] & ok
+    out = np.zeros(rows.size)
+    if uav.any():
+        l = params.values["l"][rows]
+        l_min = float(l[uav].min())
+        vm = params.values["v_m"][rows]
+        out[uav] = vm[uav] * np.maximum(1.0, 2.0 * l[uav] / l_min - 1.0)
+    other = ok & ~params.is_uav[rows]
+    out[other] = params.values["v_o"][rows][other]
+    return out
 
 
 def max_recomputed_radius(params: ParamTable, rows: IntpArray) -> float:

@@ -19,6 +19,7 @@ from typing import Protocol
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
+from utm.core import separation_core
 from utm.errors import NotFoundError, UtmError
 from utm.monitor.linkcheck import LinkReportRecord
 from utm.monitor.snapshot import CertificateRecord, RegistrySnapshot, VehicleParams
@@ -141,8 +142,21 @@ def _vehicle(v: Vehicle, link: LinkStatistics | None) -> VehicleParams:
     )
 
 
+def _opt(value: float | None) -> float | None:
+    return None if value is None else float(value)
+
+
 def _certificate(c: Certificate) -> CertificateRecord:
+    """The monitor's record of a certificate row, with the inputs of Theorem A' and formula 2's bounds.
+
+    ``S`` comes from the inputs' ``r_m``, ``r_o`` and the row's ``r_v``;
+    ``v_o`` is the row's ``v_o`` (the filtered-rate bound the certificate
+    used).  ``n_max``, ``age_bound_s`` and ``run_probability_per_hour`` are
+    the row's ``n_max``, ``age_bound`` and ``run_probability`` (NULL for formula 1).
+    """
     inputs = c.inputs
+    have = all(k in inputs for k in ("r_m", "r_o", "v_m", "b", "b_o"))
+    S = float(separation_core(float(inputs["r_m"]), float(inputs["r_o"]), float(c.r_v))) if have else None
     return CertificateRecord(
         certificate_id=c.id,
         ownship_id=c.ownship_id,
@@ -155,4 +169,13 @@ def _certificate(c: Certificate) -> CertificateRecord:
         valid_from_ns=ns_of(c.issued_at),
         valid_until_ns=ns_of(c.expires_at),
         revoked=False,
+        formula_name=str(c.formula_name),
+        S=S,
+        b=_opt(inputs.get("b")),
+        b_o=_opt(inputs.get("b_o")),
+        v_m=_opt(inputs.get("v_m")),
+        v_o=_opt(c.v_o),
+        n_max=None if c.n_max is None else int(c.n_max),
+        age_bound_s=_opt(c.age_bound),
+        run_probability_per_hour=_opt(c.run_probability),
     )

@@ -28,6 +28,9 @@ class MonitorSettings(BaseSettings):
 
     enabled: bool = Field(True, description="Run the monitor inside `utm serve`.")
     policy: Literal["certificate", "recompute"] = "certificate"
+    threshold: Literal["held_age", "fixed"] = Field(
+        "held_age", description="Violation threshold: Theorem A' with held ages (held_age) or r_s + r_o (fixed)."
+    )
     period_s: float = Field(0.1, gt=0, le=10, description="Evaluation period (s).")
     reload_s: float = Field(5.0, gt=0, description="Registry reload period (s).")
     link_check_s: float = Field(1.0, gt=0)
@@ -53,6 +56,9 @@ class MonitorSettings(BaseSettings):
         r = self.airspace_range_m
         return MonitorConfig(
             policy=self.policy,
+            threshold=self.threshold,
+            # a quiet evaluation must also cover the time until the next one (docs/monitor.md)
+            age_margin_s=self.period_s,
             advisory_frac=self.advisory_frac,
             advisory_m=self.advisory_m,
             hysteresis_frac=self.hysteresis_frac,

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 import numpy.typing as npt
 
-from utm.core import Fleet
+from utm.core import FORMULA_NAME, Fleet, filtered_rate_bound, separation_core
 from utm.monitor.tracks import TrackTable
 
 __all__ = ["CertIndex", "CertificateRecord", "ParamTable", "RegistrySnapshot", "VehicleParams", "pair_key"]
@@ -77,7 +77,23 @@ class CertificateRecord:
 
     ``valid_until_ns = None`` means no expiry.  The link assumptions
     (``T_s``, ``tau_dm``, ``theta_m``) are those of the obstacle's broadcast
-    as written in the certificate's inputs snapshot.
+    as written in the certificate's inputs snapshot; ``tau_dm`` bounds the
+    transport delay (receive minus send time) of every packet that counts as
+    received (:data:`utm.core.TAU_DM_MEANING`).
+
+    Inputs of Theorem A' (``docs/formula2.md``), the monitor's held-age
+    threshold: ``S = sqrt((r_m + r_o)^2 + r_v^2)`` (m), the ownship's noise
+    bound ``b`` and speed bound ``v_m`` (m, m/s), the obstacle's noise bound
+    ``b_o`` (m) and the filtered-rate bound ``v_o`` the certificate used
+    (m/s).  ``None`` where the record does not carry them (records built
+    before formula 2): the engine then takes them from the registry's
+    current parameters of the two vehicles.
+
+    Formula 2 certificates (``formula_name`` ``utm/held-age-bound``) also
+    state the loss run ``n_max`` they were built for, the held-age bound
+    ``age_bound_s = tau_dm + (n_max + 1) T_s`` (s) within which they hold and
+    ``run_probability_per_hour``, the stated probability of a longer run in
+    a flight hour; ``None`` for formula 1.
     """
 
     certificate_id: str
@@ -91,6 +107,35 @@ class CertificateRecord:
     valid_from_ns: int = 0
     valid_until_ns: int | None = None
     revoked: bool = False
+    formula_name: str = FORMULA_NAME
+    S: float | None = None
+    b: float | None = None
+    b_o: float | None = None
+    v_m: float | None = None
+    v_o: float | None = None
+    n_max: int | None = None
+    age_bound_s: float | None = None
+    run_probability_per_hour: float | None = None
+
+
+_CERT_FLOATS = (
+    "r_s",
+    "r_o",
+    "T_s",
+    "tau_dm",
+    "theta_m",
+    "S",
+    "b",
+    "b_o",
+    "v_m",
+    "v_o",
+    "n_max",
+    "age_bound_s",
+    "run_probability_per_hour",
+)
+"""Columns of :class:`CertIndex` (``None`` becomes NaN)."""
+
+_HELD_AGE_INPUTS = ("S", "b", "b_o", "v_m", "v_o")
 
 
 @dataclass(frozen=True)
@@ -164,7 +209,16 @@ class _CertArrays:
 
 
 class CertIndex:
-    """Certificates keyed by directed pair of track rows; lookup of the one in force at a time."""
+    """Certificates keyed by directed pair of track rows; lookup of the one in force at a time.
+
+    Every :data:`_CERT_FLOATS` field is a float array aligned with
+    :attr:`records` (NaN where the record has ``None``: ``n_max``,
+    ``age_bound_s`` and ``run_probability_per_hour`` of formula 1, Theorem
+    A' inputs that neither the record nor the registry provide).
+    ``row_speed`` is, per track row, the largest ``v_m`` (as ownship) or
+    ``v_o`` (as obstacle) of any indexed certificate (m/s, 0 if none): what
+    bounds the age terms of the held-age threshold in the candidate search.
+    """
 
     def __init__(self) -> None:
         self.records: list[CertificateRecord] = []
@@ -177,14 +231,31 @@ class CertIndex:
         self.T_s: FloatArray = np.zeros(0)
         self.tau_dm: FloatArray = np.zeros(0)
         self.theta_m: FloatArray = np.zeros(0)
+        self.S: FloatArray = np.zeros(0)
+        self.b: FloatArray = np.zeros(0)
+        self.b_o: FloatArray = np.zeros(0)
+        self.v_m: FloatArray = np.zeros(0)
+        self.v_o: FloatArray = np.zeros(0)
+        self.n_max: FloatArray = np.zeros(0)
+        self.age_bound_s: FloatArray = np.zeros(0)
+        self.run_probability_per_hour: FloatArray = np.zeros(0)
+        self.row_speed: FloatArray = np.zeros(0)
         self.obs_row: npt.NDArray[np.intp] = np.zeros(0, dtype=np.intp)
         self.own_row: npt.NDArray[np.intp] = np.zeros(0, dtype=np.intp)
         self._active: _CertArrays | None = None
         self._valid_until_ns = 0
         self._valid_since = 0
 
-    def build(self, certificates: tuple[CertificateRecord, ...], tracks: TrackTable) -> None:
-        """Index the certificates whose two vehicles both have a track."""
+    def build(
+        self, certificates: tuple[CertificateRecord, ...], tracks: TrackTable, params: ParamTable | None = None
+    ) -> None:
+        """Index the certificates whose two vehicles both have a track.
+
+        Theorem A' inputs a record lacks are taken from ``params`` (the
+        registry's current parameters of the two vehicles) when both are
+        complete; otherwise they stay NaN and the pair is not judged under
+        the held-age threshold.
+        """
         keep = []
         own, obs = [], []
         for cert in certificates:
@@ -203,9 +274,46 @@ class CertIndex:
         self._until = np.asarray([never if c.valid_until_ns is None else c.valid_until_ns for c in keep], np.int64)
         self._revoked = np.asarray([c.revoked for c in keep], dtype=bool)
         for f in fields(CertificateRecord):
-            if f.name in ("r_s", "r_o", "T_s", "tau_dm", "theta_m"):
-                setattr(self, f.name, np.asarray([getattr(c, f.name) for c in keep], dtype=np.float64))
+            if f.name in _CERT_FLOATS:
+                col = [getattr(c, f.name) for c in keep]
+                setattr(self, f.name, np.asarray([np.nan if x is None else x for x in col], dtype=np.float64))
+        if params is not None and keep:
+            self._fill_from_params(params)
+        self.row_speed = np.zeros(len(tracks))
+        if keep:
+            np.maximum.at(self.row_speed, self.own_row, np.nan_to_num(self.v_m))
+            np.maximum.at(self.row_speed, self.obs_row, np.nan_to_num(self.v_o))
         self._active = None
+
+    def _fill_from_params(self, params: ParamTable) -> None:
+        """Theorem A' inputs from the registry's parameters where the records lack them."""
+        i, j = self.own_row, self.obs_row
+        missing = np.zeros(i.size, dtype=bool)
+        for name in _HELD_AGE_INPUTS:
+            missing |= ~np.isfinite(getattr(self, name))
+        ok = missing & params.is_uav[i] & params.complete[i] & params.complete[j]
+        if not ok.any():
+            return
+        k = np.flatnonzero(ok)  # only complete rows: the others may hold values outside the domain
+        i, j = i[k], j[k]
+        v = params.values
+        l_i = v["l"][i]
+        v_o = np.where(params.is_uav[j], filtered_rate_bound(v["v_m"][j], v["l"][j], l_i), v["v_o"][j])
+        S = separation_core(v["radius"][i], self.r_o[k], (v["v_m"][i] + v_o) / l_i)
+        found = {"S": S, "b": v["b"][i], "b_o": v["b_o"][j], "v_m": v["v_m"][i], "v_o": v_o}
+        for name in _HELD_AGE_INPUTS:
+            arr = getattr(self, name).copy()
+            take = ~np.isfinite(arr[k])
+            arr[k[take]] = found[name][take]
+            setattr(self, name, arr)
+
+    def held_age_core(self, idx: npt.NDArray[np.intp]) -> float:
+        """Largest ``S + b + b_o`` (m) among records ``idx`` (0 if none is judgeable)."""
+        if idx.size == 0:
+            return 0.0
+        core = self.S[idx] + self.b[idx] + self.b_o[idx]
+        core = core[np.isfinite(core)]
+        return float(core.max()) if core.size else 0.0
 
     def in_force(self, now_ns: int) -> npt.NDArray[np.intp]:
         """Rows of :attr:`records` in force at ``now_ns`` (one per pair: the latest issued)."""
