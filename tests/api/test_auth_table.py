@@ -25,6 +25,7 @@ RADIUS = {
 ROUTES: list[tuple[str, str, dict[str, Any] | None, tuple[str, ...]]] = [
     ("POST", "/v1/radius", RADIUS, ()),
     ("POST", "/v1/radius/inverse", RADIUS | {"budget": 20.0}, ()),
+    ("GET", "/v1/formulas", None, ()),
     ("POST", "/v1/operators", {"id": "op-c", "name": "C"}, ("authority", "auditor", "operator")),
     ("GET", "/v1/operators", None, ("operator",)),
     ("GET", "/v1/operators/{op_b}", None, ("operator",)),

@@ -7,7 +7,7 @@ import datetime as dt
 import pytest
 
 from tests.api.conftest import LINK_B, UAV_A, World
-from utm.core import RadiusInputs, certify
+from utm.core import FORMULA2_NAME, TAU_DM_MEANING, RadiusInputs, certify, certify_held_age, n_max_for_risk
 from utm.registry import links
 from utm.registry.certification import verify_certificate
 from utm.registry.db import unit_of_work
@@ -18,8 +18,12 @@ def test_pair_certificate_matches_table_i_case_b(world: World) -> None:
     """a1 <- b1 is Table I case B with a UAV obstacle of the same model (v_o = v_m = 10)."""
     api = world.api
     cert = api.client.get(f"/v1/certifications/{world.ids['cert_a1_b1']}", headers=api.auth("operator")).json()
-    expected = certify(RadiusInputs(**UAV_A, r_o=5.0, v_o=10.0, **LINK_B))
-    assert cert["r_s"] == float(expected.r_s)
+    inputs = RadiusInputs(**UAV_A, r_o=5.0, v_o=10.0, **LINK_B)
+    expected = certify_held_age(inputs, n_max_for_risk(inputs.theta_m, inputs.T_s, 1e-6)[0])  # type: ignore[arg-type]
+    assert cert["r_s"] == float(expected.r_s)  # issued by the default, formula 2
+    assert cert["formula"]["name"] == FORMULA2_NAME and cert["formula"]["tau_dm_meaning"] == TAU_DM_MEANING
+    assert cert["held_age"]["age_bound"] == float(expected.age_bound) == pytest.approx(1.12)
+    assert cert["r_s"] > float(certify(inputs).r_s)
     assert cert["inputs"]["v_o"] == 10.0
     assert cert["cooperative"] is True
     assert cert["issued_by"].startswith("key_")

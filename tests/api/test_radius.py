@@ -7,12 +7,24 @@ from typing import Any
 import pytest
 
 from tests.api.conftest import Api
-from utm.core import FORMULA_NAME, FORMULA_VERSION, RadiusInputs, certify, filtered_rate_bound
+from utm.core import (
+    FORMULA2_NAME,
+    FORMULA_NAME,
+    FORMULA_VERSION,
+    TAU_DM_MEANING,
+    RadiusInputs,
+    certify,
+    certify_held_age,
+    filtered_rate_bound,
+    n_max_for_risk,
+)
 
 
 def table_i_body(b: float, b_o: float, v_b: float, v_bo: float, tau: float, theta: float) -> dict[str, Any]:
-    # Section IV.A.1: r_m = 5, l = 5, v_m = 10, r_o = 10, ||v_o|| = 5, T_s = 0.01.
+    # Section IV.A.1: r_m = 5, l = 5, v_m = 10, r_o = 10, ||v_o|| = 5, T_s = 0.01.  Formula 1 by name:
+    # these tests check the paper's numbers (formula 2, the default: tests/api/test_formula2.py).
     return {
+        "formula": FORMULA_NAME,
         "ownship": {"r_m": 5, "l": 5, "v_m": 10, "b": b, "v_b": v_b},
         "obstacle": {"r_o": 10, "v_o": 5, "b_o": b_o, "v_bo": v_bo},
         "link": {"T_s": 0.01, "tau_dm": tau, "theta_m": theta},
@@ -36,16 +48,24 @@ def test_table_i_radii_through_the_api(
     assert round(out["r_s"], 2) == paper, case
     assert out["r_s_plus_r_o"] == pytest.approx(out["r_s"] + 10)
     assert out["condition_iii"]["holds"] is condition_iii
-    assert out["formula"] == {"name": FORMULA_NAME, "version": FORMULA_VERSION}
+    assert (out["formula"]["name"], out["formula"]["version"]) == (FORMULA_NAME, FORMULA_VERSION)
+    assert out["formula"]["tau_dm_meaning"] == TAU_DM_MEANING and out["held_age"] is None
     assert out["v_o_source"] == "given"
 
 
 def test_response_equals_core_bit_for_bit(api: Api) -> None:
     body = table_i_body(3, 1, 3, 1, 1, 0.10)
+    out1 = api.client.post("/v1/radius", json=body, headers=api.auth("operator")).json()
+    body.pop("formula")
     out = api.client.post("/v1/radius", json=body, headers=api.auth("operator")).json()
     core = certify(RadiusInputs(**body["ownship"], **body["obstacle"], **body["link"]))
-    assert (out["r_v"], out["r_e"], out["r_s"]) == (float(core.r_v), float(core.r_e), float(core.r_s))
-    assert out["condition_iii"]["speed_margin"] == float(core.speed_margin) == 1.0
+    assert (out1["r_v"], out1["r_e"], out1["r_s"]) == (float(core.r_v), float(core.r_e), float(core.r_s))
+    assert out1["condition_iii"]["speed_margin"] == float(core.speed_margin) == 1.0
+    # the same body without a formula is formula 2 at the default risk, bit for bit the core's
+    inputs = RadiusInputs(**body["ownship"], **body["obstacle"], **body["link"])
+    held = certify_held_age(inputs, n_max_for_risk(0.1, 0.01, 1e-6)[0])
+    assert (out["r_v"], out["r_e"], out["r_s"]) == (float(held.r_v), float(held.r_e), float(held.r_s))
+    assert out["formula"]["name"] == FORMULA2_NAME and out["held_age"]["age_bound"] == float(held.age_bound)
 
 
 def test_obstacle_given_as_uav_uses_filtered_rate_bound(api: Api) -> None:
@@ -81,7 +101,7 @@ def test_inverse_answers_every_parameter_and_round_trips(api: Api) -> None:
     for name, answer in answers.items():
         assert answer["status"] == "bounded", name
         # Flying with exactly the tolerable bound gives the budget back.
-        again = table_i_body(3, 1, 3, 1, 1, 0.10)
+        again = table_i_body(3, 1, 3, 1, 1, 0.10)  # formula 1, as the inverse body
         section = "ownship" if name == "b" else "obstacle" if name == "b_o" else "link"
         again[section][name] = answer["max_value"]
         r_s = api.client.post("/v1/radius", json=again, headers=api.auth("auditor")).json()["r_s"]

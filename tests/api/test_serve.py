@@ -51,7 +51,15 @@ def test_utm_serve_answers_and_stops_cleanly(tmp_path: Path) -> None:
         }
         r = httpx.post(f"{base}/v1/radius", json=body, headers={"Authorization": f"Bearer {secret}"}, timeout=5)
         assert r.status_code == 200, r.text
-        assert round(r.json()["r_s"], 2) == 22.31  # Table I case C
+        assert round(r.json()["r_s"], 2) == 34.00  # Table I case C by formula 2 (the default): n_max = 16
+        assert r.json()["held_age"]["n_max"] == 16
+        r = httpx.post(
+            f"{base}/v1/radius",
+            json={**body, "formula": "quan-fu-cai-2022/theorem-2"},
+            headers={"Authorization": f"Bearer {secret}"},
+            timeout=5,
+        )
+        assert round(r.json()["r_s"], 2) == 22.31  # Table I case C by the paper's formula
         assert httpx.post(f"{base}/v1/radius", json=body, timeout=5).status_code == 401
     finally:
         proc.send_signal(signal.SIGINT)

@@ -6,7 +6,8 @@ Build the app with :func:`utm.api.app.create_app` (the embedded service:
 ======================================================  =========================================
 endpoint                                                who (bearer API key; ``/healthz`` needs none)
 ======================================================  =========================================
-``POST /v1/radius``, ``POST /v1/radius/inverse``        any key
+``POST /v1/radius``, ``POST /v1/radius/inverse``        any key (formula 2 unless formula 1 is
+``GET /v1/formulas``                                    named)
 ``POST/GET /v1/operators``, ``GET /v1/operators/{id}``  admin creates; read-all roles list; an
                                                         operator reads its own
 ``/v1/keys`` (create, list, get, revoke)                admin

@@ -1,4 +1,4 @@
-"""Coalescing of concurrent ``/v1/radius`` requests into one vectorised :func:`utm.core.certify` call.
+"""Coalescing of concurrent ``/v1/radius`` requests into one vectorised core call per formula choice.
 
 The core is vectorised: one call on arrays costs about what one call on
 scalars costs (tens of microseconds of checks), so requests that arrive in
@@ -7,8 +7,12 @@ until the end of the current loop turn; nothing is delayed by a timer.  The
 core's own tests show the vectorised call equals the scalar call pair by pair,
 bit for bit, so a batched answer is the answer.
 
-If the batch raises a domain error (one request's inputs outside the domain),
-each request is recomputed alone so that only the offending one gets the error.
+Requests are grouped by :class:`~utm.registry.radius_policy.FormulaChoice`
+(formula 2 with the default risk, for most) and each group goes through
+:func:`utm.registry.radius_policy.policy_radii`, the function stored
+certificates use.  If a group raises a domain error (one request's inputs
+outside the domain), each of its requests is recomputed alone so that only
+the offending one gets the error.
 """
 
 from __future__ import annotations
@@ -19,8 +23,9 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from utm.core import RadiusInputs, certify
+from utm.core import RadiusInputs
 from utm.errors import UtmError
+from utm.registry.radius_policy import DEFAULT_CHOICE, FormulaChoice, policy_radii
 
 __all__ = ["BatchedCalculator", "PairResult"]
 
@@ -28,10 +33,12 @@ logger = logging.getLogger(__name__)
 
 _FIELDS = tuple(f.name for f in fields(RadiusInputs))
 
+_Pending = tuple[tuple[float, ...], FormulaChoice, "asyncio.Future[PairResult]"]
+
 
 @dataclass(frozen=True, slots=True)
 class PairResult:
-    """Theorem 2 for one directed pair, as Python floats (m, m/s)."""
+    """The radius of one directed pair, as Python values (m, m/s, s); the last three are formula 2's only."""
 
     r_v: float
     r_e: float
@@ -39,17 +46,35 @@ class PairResult:
     r_s_plus_r_o: float
     condition_iii: bool
     speed_margin: float
+    n_max: int | None = None
+    age_bound: float | None = None
+    run_probability: float | None = None
 
 
-def _certify_rows(rows: np.ndarray) -> list[PairResult]:
-    """Certify ``rows`` (shape ``(n, 12)``, columns in :class:`RadiusInputs` order)."""
+def _certify_rows(rows: np.ndarray, choice: FormulaChoice) -> list[PairResult]:
+    """Certify ``rows`` (shape ``(n, 12)``, columns in :class:`RadiusInputs` order) under ``choice``."""
     inputs = RadiusInputs(**{name: rows[:, k] for k, name in enumerate(_FIELDS)})
     with np.errstate(over="ignore", invalid="ignore"):  # the route refuses non-finite results itself
-        res = certify(inputs)
-    cols = (res.r_v, res.r_e, res.r_s, res.r_s_plus_r_o, res.condition_iii, res.speed_margin)
+        res = policy_radii(inputs, choice)
+    cols = [res.r_v, res.r_e, res.r_s, res.r_s_plus_r_o, res.condition_iii, res.speed_margin]
+    lists = [np.asarray(c).tolist() for c in cols]
+    n = len(lists[0])
+    held = [
+        [None] * n if c is None else np.asarray(c).tolist() for c in (res.n_max, res.age_bound, res.run_probability)
+    ]
     return [
-        PairResult(r_v=a, r_e=b, r_s=c, r_s_plus_r_o=d, condition_iii=bool(e), speed_margin=f)
-        for a, b, c, d, e, f in zip(*(np.asarray(c).tolist() for c in cols), strict=True)
+        PairResult(
+            r_v=a,
+            r_e=b,
+            r_s=c,
+            r_s_plus_r_o=d,
+            condition_iii=bool(e),
+            speed_margin=f,
+            n_max=g,
+            age_bound=h,
+            run_probability=i,
+        )
+        for a, b, c, d, e, f, g, h, i in zip(*lists, *held, strict=True)
     ]
 
 
@@ -63,14 +88,14 @@ class BatchedCalculator:
         self.max_batch = max_batch
         self.batches = 0
         """Core calls made so far (for tests and metrics)."""
-        self._pending: list[tuple[tuple[float, ...], asyncio.Future[PairResult]]] = []
+        self._pending: list[_Pending] = []
         self._scheduled = False
 
-    async def certify(self, inputs: RadiusInputs) -> PairResult:
-        """Theorem 2 for scalar ``inputs``; raises what :func:`utm.core.certify` would raise for them."""
+    async def certify(self, inputs: RadiusInputs, choice: FormulaChoice = DEFAULT_CHOICE) -> PairResult:
+        """The radius of scalar ``inputs`` under ``choice``; raises what :func:`policy_radii` would raise for them."""
         loop = asyncio.get_running_loop()
         future: asyncio.Future[PairResult] = loop.create_future()
-        self._pending.append((tuple(float(getattr(inputs, name)) for name in _FIELDS), future))
+        self._pending.append((tuple(float(getattr(inputs, name)) for name in _FIELDS), choice, future))
         if len(self._pending) >= self.max_batch:
             self._flush()
         elif not self._scheduled:
@@ -80,16 +105,21 @@ class BatchedCalculator:
 
     def _flush(self) -> None:
         self._scheduled = False
-        batch, self._pending = self._pending, []
-        batch = [(row, fut) for row, fut in batch if not fut.done()]  # cancelled requests drop out
-        if not batch:
-            return
+        pending, self._pending = self._pending, []
+        groups: dict[FormulaChoice, list[tuple[tuple[float, ...], asyncio.Future[PairResult]]]] = {}
+        for row, choice, fut in pending:
+            if not fut.done():  # cancelled requests drop out
+                groups.setdefault(choice, []).append((row, fut))
+        for choice, batch in groups.items():
+            self._run(batch, choice)
+
+    def _run(self, batch: list[tuple[tuple[float, ...], asyncio.Future[PairResult]]], choice: FormulaChoice) -> None:
         self.batches += 1
         rows = np.asarray([row for row, _ in batch], dtype=np.float64)
         try:
-            results = _certify_rows(rows)
+            results = _certify_rows(rows, choice)
         except UtmError:
-            self._one_by_one(batch)
+            self._one_by_one(batch, choice)
             return
         except Exception as exc:  # a bug: every waiting request must hear of it, not hang
             logger.exception("radius batch of %d failed", len(batch))
@@ -99,10 +129,12 @@ class BatchedCalculator:
         for (_, fut), result in zip(batch, results, strict=True):
             fut.set_result(result)
 
-    def _one_by_one(self, batch: list[tuple[tuple[float, ...], asyncio.Future[PairResult]]]) -> None:
+    def _one_by_one(
+        self, batch: list[tuple[tuple[float, ...], asyncio.Future[PairResult]]], choice: FormulaChoice
+    ) -> None:
         for row, fut in batch:
             try:
-                (result,) = _certify_rows(np.asarray([row], dtype=np.float64))
+                (result,) = _certify_rows(np.asarray([row], dtype=np.float64), choice)
             except Exception as exc:
                 fut.set_exception(exc)
             else:

@@ -29,6 +29,7 @@ from utm.api.models import CertificateOut
 from utm.errors import UtmError
 from utm.registry import certification
 from utm.registry.db import unit_of_work
+from utm.registry.radius_policy import DEFAULT_CHOICE, FormulaChoice
 
 __all__ = ["CertificationOrder", "GroupCommitCertifier"]
 
@@ -43,6 +44,7 @@ class CertificationOrder:
     issued_by: str
     validity: dt.timedelta
     phase: str
+    formula: FormulaChoice = DEFAULT_CHOICE
 
 
 @dataclass
@@ -71,14 +73,14 @@ def _rounds(waiting: list[_Waiting]) -> list[list[_Waiting]]:
 
 def _issue(session: Session, members: Sequence[_Waiting], now: dt.datetime) -> list[list[CertificateOut]]:
     """Issue every member's pairs in ``session``; returns each member's certificates in order."""
-    groups: dict[tuple[str, dt.timedelta, str], list[_Waiting]] = {}
+    groups: dict[tuple[str, dt.timedelta, str, FormulaChoice], list[_Waiting]] = {}
     for w in members:
-        groups.setdefault((w.order.issued_by, w.order.validity, w.order.phase), []).append(w)
+        groups.setdefault((w.order.issued_by, w.order.validity, w.order.phase, w.order.formula), []).append(w)
     issued: dict[int, list[CertificateOut]] = {}
-    for (issued_by, validity, phase), group in groups.items():
+    for (issued_by, validity, phase, formula), group in groups.items():
         pairs = [p for w in group for p in w.order.pairs]
         rows = certification.certify_many(
-            session, pairs=pairs, issued_by=issued_by, validity=validity, now=now, phase=phase
+            session, pairs=pairs, issued_by=issued_by, validity=validity, now=now, phase=phase, formula=formula
         )
         k = 0
         for w in group:

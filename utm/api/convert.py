@@ -4,11 +4,19 @@ from __future__ import annotations
 
 import datetime as dt
 
-from utm.api.models import CertificateOut, ConditionIII, Formula
+from utm.api.models import CertificateOut, ConditionIII, Formula, HeldAge
 from utm.registry import certificates
 from utm.registry.models import Certificate
 
 __all__ = ["certificate_out"]
+
+
+def _held_age(row: Certificate) -> HeldAge | None:
+    if row.n_max is None or row.age_bound is None or row.run_probability is None:
+        return None
+    return HeldAge(
+        n_max=row.n_max, age_bound=row.age_bound, risk_per_hour=row.risk_per_hour, run_probability=row.run_probability
+    )
 
 
 def certificate_out(row: Certificate, *, now: dt.datetime | None = None) -> CertificateOut:
@@ -26,7 +34,8 @@ def certificate_out(row: Certificate, *, now: dt.datetime | None = None) -> Cert
         v_o=row.v_o,
         condition_iii=ConditionIII(holds=row.condition_iii, speed_margin=row.speed_margin),
         cooperative=row.cooperative,
-        formula=Formula(name=row.formula_name, version=row.formula_version),
+        formula=Formula.stored(row.formula_name, row.formula_version, row.tau_dm_meaning),
+        held_age=_held_age(row),
         inputs=row.inputs,
         inputs_hash=row.inputs_hash,
         issued_at=row.issued_at,

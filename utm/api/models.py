@@ -10,11 +10,24 @@ Bounds are validated here so that a 422 names the exact field (``link.theta_m``)
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated, Any, Generic, Literal, Self, TypeVar
+from typing import Annotated, Any, Generic, Literal, TypeVar
 
-from pydantic import AwareDatetime, BaseModel, ConfigDict, Field, model_validator
+from pydantic import AwareDatetime, BaseModel, ConfigDict, Field
 
-from utm.core import FORMULA_NAME, FORMULA_VERSION, INVERSE_PARAMETERS
+from utm.api.formula import Formula, FormulaChoiceIn, FormulaList, FormulaName, HeldAge
+from utm.api.models_base import TAU_DM_DESCRIPTION, ApiModel, Bound, Positive, Probability
+from utm.api.models_radius import (
+    ConditionIII,
+    InverseAnswer,
+    InverseParameterName,
+    InverseRequest,
+    InverseResponse,
+    LinkIn,
+    ObstacleIn,
+    OwnshipIn,
+    RadiusRequest,
+    RadiusResponse,
+)
 
 __all__ = [
     "ApiModel",
@@ -26,6 +39,10 @@ __all__ = [
     "FleetCertificationOut",
     "FleetCertificationRequest",
     "Formula",
+    "FormulaChoiceIn",
+    "FormulaList",
+    "FormulaName",
+    "HeldAge",
     "Ident",
     "InForce",
     "InverseAnswer",
@@ -59,131 +76,7 @@ __all__ = [
     "VehicleUpdate",
 ]
 
-# strict: a JSON string "5" is not a number; allow_inf_nan=False: no "Infinity" either.
-Bound = Annotated[float, Field(ge=0, allow_inf_nan=False, strict=True)]
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False, strict=True)]
-Probability = Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False, strict=True)]
-
 T = TypeVar("T")
-
-
-class ApiModel(BaseModel):
-    """Base of every request model: unknown fields are refused, so a misspelt bound is not ignored."""
-
-    model_config = ConfigDict(extra="forbid")
-
-
-class OwnshipIn(ApiModel):
-    """The ownship UAV (Assumption 1 for its navigation noise)."""
-
-    r_m: Bound = Field(description="Physical radius (m).")
-    l: Positive = Field(description="Maneuver constant of the velocity autopilot (1/s).")
-    v_m: Bound = Field(description="Speed bound ||v_c|| <= v_m (m/s).")
-    b: Bound = Field(description="Bound on the ownship's estimate noise ||eps|| (m).")
-    v_b: Bound = Field(description="Bound on its rate ||eps'|| (m/s).")
-
-
-class ObstacleIn(ApiModel):
-    """The obstacle: either ``v_o`` directly, or as a UAV with ``v_m_o`` and ``l_o``.
-
-    For a UAV obstacle ``v_o = v_m_o * max(1, 2 l_o / l - 1)`` (``utm.core.filtered_rate_bound``):
-    the ownship builds the obstacle's filtered position with its own ``l``.
-    """
-
-    r_o: Bound = Field(description="Obstacle radius (m).")
-    v_o: Bound | None = Field(None, description="Bound on the obstacle's filtered-position rate ||xi_o'|| (m/s).")
-    v_m_o: Bound | None = Field(None, description="Speed bound of an obstacle UAV (m/s); give with l_o, not v_o.")
-    l_o: Positive | None = Field(None, description="Maneuver constant of an obstacle UAV (1/s); give with v_m_o.")
-    b_o: Bound = Field(description="Bound on the obstacle estimate's noise ||eps_o|| (m).")
-    v_bo: Bound = Field(description="Bound on its rate ||eps_o'|| (m/s).")
-
-    @model_validator(mode="after")
-    def _one_way_to_give_v_o(self) -> Self:
-        as_uav = self.v_m_o is not None or self.l_o is not None
-        if self.v_o is not None and as_uav:
-            raise ValueError("give either v_o, or v_m_o and l_o (an obstacle UAV), not both")
-        if self.v_o is None and (self.v_m_o is None or self.l_o is None):
-            raise ValueError("give v_o, or both v_m_o and l_o (an obstacle UAV)")
-        return self
-
-
-class LinkIn(ApiModel):
-    """The broadcast link from obstacle to ownship (Assumption 2)."""
-
-    T_s: Positive = Field(description="Interval between packets (s).")
-    tau_dm: Bound = Field(description="Bound on the broadcast delay (s).")
-    theta_m: Probability = Field(description="Bound on the packet-loss probability, 0 <= theta_m < 1.")
-
-
-class RadiusRequest(ApiModel):
-    """One directed pair: the radius the ownship must keep from the obstacle."""
-
-    ownship: OwnshipIn
-    obstacle: ObstacleIn
-    link: LinkIn
-
-
-class Formula(BaseModel):
-    """Which formula produced a number; bumped whenever the number could change."""
-
-    name: str = Field(FORMULA_NAME, examples=[FORMULA_NAME])
-    version: str = Field(FORMULA_VERSION, examples=[FORMULA_VERSION])
-
-
-class ConditionIII(BaseModel):
-    """Theorem 1 (iii) for a non-cooperative obstacle: ``v_m >= v_o + v_b + v_bo``."""
-
-    holds: bool
-    speed_margin: float = Field(description="v_m - (v_o + v_b + v_bo) (m/s); negative when it fails.")
-
-
-class RadiusResponse(BaseModel):
-    """Theorem 2's radius of one directed pair; keep ``||e_o|| >= r_s_plus_r_o``."""
-
-    r_v: float = Field(description="(v_m + v_o) / l (m).")
-    r_e: float = Field(description="theta_m T_s / (1 - theta_m) v_o + v_o tau_dm + b + b_o (m).")
-    r_s: float = Field(description="sqrt((r_m + r_o)^2 + r_v^2) + r_e - r_o (m).")
-    r_s_plus_r_o: float = Field(description="Threshold on the estimated filtered-position distance ||e_o|| (m).")
-    v_o: float = Field(description="The obstacle rate bound used (m/s): given, or from v_m_o and l_o.")
-    v_o_source: Literal["given", "filtered_rate_bound"]
-    condition_iii: ConditionIII
-    formula: Formula
-
-
-InverseParameterName = Literal["tau_dm", "theta_m", "b", "b_o", "T_s"]
-assert set(INVERSE_PARAMETERS) == set(InverseParameterName.__args__)  # type: ignore[attr-defined]
-
-
-class InverseRequest(RadiusRequest):
-    """How large may each asked bound be, everything else fixed, for ``r_s <= budget``?
-
-    The value given for an asked parameter is ignored for its own question and
-    used as fixed for the others.
-    """
-
-    budget: Bound = Field(description="Largest acceptable r_s (m); compare r_s, not r_s + r_o.")
-    parameters: list[InverseParameterName] = Field(
-        default_factory=lambda: list(INVERSE_PARAMETERS),
-        min_length=1,
-        description="Which bounds to solve for (default: all).",
-    )
-
-
-class InverseAnswer(BaseModel):
-    """One answer: ``bounded`` (``max_value`` set), ``unbounded`` (no limit) or ``infeasible``."""
-
-    parameter: InverseParameterName
-    status: Literal["bounded", "unbounded", "infeasible"]
-    max_value: float | None = Field(description="Largest tolerable value (SI), when bounded.")
-    r_s_at_zero: float = Field(description="r_s with this parameter at its most favourable value (m).")
-
-
-class InverseResponse(BaseModel):
-    """Answers in the order asked."""
-
-    budget: float
-    answers: list[InverseAnswer]
-    formula: Formula
 
 
 class Page(BaseModel, Generic[T]):
@@ -303,7 +196,7 @@ class LinkDeclare(ApiModel):
     """An operator's declaration of a broadcaster's link, as the receivers get it (Assumption 2)."""
 
     T_s: Positive = Field(description="Interval between packets (s).")
-    tau_dm: Bound = Field(description="Bound on the broadcast delay (s).")
+    tau_dm: Bound = Field(description=TAU_DM_DESCRIPTION)
     theta_m: Probability = Field(description="Bound on the packet-loss probability, 0 <= theta_m < 1.")
     b_o: Bound = Field(description="Bound on the broadcast estimate's noise (m).")
     v_bo: Bound = Field(description="Bound on its rate (m/s).")
@@ -346,7 +239,7 @@ ValiditySeconds = Annotated[
 ]
 
 
-class CertificationRequest(ApiModel):
+class CertificationRequest(FormulaChoiceIn):
     """Certify ``ownship_id <- obstacle_id`` (and the reverse pair with ``both_directions``)."""
 
     ownship_id: Ident
@@ -356,7 +249,7 @@ class CertificationRequest(ApiModel):
     phase: Phase = "design"
 
 
-class FleetCertificationRequest(ApiModel):
+class FleetCertificationRequest(FormulaChoiceIn):
     """Certify every directed pair among ``vehicle_ids`` (each UAV as ownship against every other vehicle)."""
 
     vehicle_ids: list[Ident] = Field(
@@ -388,6 +281,7 @@ class CertificateOut(BaseModel):
     condition_iii: ConditionIII
     cooperative: bool
     formula: Formula
+    held_age: HeldAge | None = Field(description="Formula 2's loss-run bound and age bound; null for formula 1.")
     inputs: dict[str, Any] = Field(description="Snapshot of every input, vehicle versions and the link row used.")
     inputs_hash: str = Field(description="SHA-256 of the canonical JSON of inputs.")
     issued_at: datetime
@@ -415,6 +309,7 @@ class FleetCertificationOut(BaseModel):
     issued_at: datetime
     expires_at: datetime
     phase: Phase
+    formula: Formula
     details: str = Field(description="Where to read the certificates, e.g. `/v1/certifications?vehicle_id=<id>`.")
 
 

@@ -11,6 +11,7 @@ __all__ = ["ROUTERS"]
 ROUTERS: tuple[APIRouter, ...] = (
     health.router,
     radius.router,
+    radius.formulas_router,
     operators.router,
     keys.router,
     vehicles.router,

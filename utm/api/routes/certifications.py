@@ -1,5 +1,8 @@
 """``/v1/certifications``: issue, read, list, "in force at t", revoke.
 
+Issued by formula 2 (``n_max`` from a risk of 1e-6 per flight hour) unless
+the body names formula 1, another risk or ``n_max``.
+
 Authority and admin issue and revoke; every role reads (an operator key only
 certificates that concern one of its vehicles).  Issuing supersedes the pair's
 previous certificate; nothing is ever overwritten, so "what radius was in
@@ -25,6 +28,7 @@ from utm.api.models import (
     CertificationRequest,
     FleetCertificationOut,
     FleetCertificationRequest,
+    Formula,
     InForce,
     Page,
     RevokeRequest,
@@ -59,7 +63,11 @@ async def certify_pair(
     if body.ownship_id == body.obstacle_id:
         raise DomainError("obstacle_id", "a vehicle is not its own obstacle")
     order = CertificationOrder(
-        pairs=tuple(pairs), issued_by=principal.key_id, validity=dt.timedelta(seconds=body.validity_s), phase=body.phase
+        pairs=tuple(pairs),
+        issued_by=principal.key_id,
+        validity=dt.timedelta(seconds=body.validity_s),
+        phase=body.phase,
+        formula=body.formula_choice(),
     )
     return CertificationIssued(certificates=await services.certifier.issue(order))
 
@@ -70,12 +78,14 @@ def certify_fleet(
 ) -> FleetCertificationOut:
     """Each UAV against every other listed vehicle, in one core call; the answer is a summary, not the rows."""
     _issuer(principal)
+    choice = body.formula_choice()
     done = certification.certify_fleet_bulk(
         session,
         vehicle_ids=body.vehicle_ids,
         issued_by=principal.key_id,
         validity=dt.timedelta(seconds=body.validity_s),
         phase=body.phase,
+        formula=choice,
     )
     return FleetCertificationOut(
         vehicles=len(body.vehicle_ids),
@@ -84,6 +94,7 @@ def certify_fleet(
         issued_at=done.issued_at,
         expires_at=done.expires_at,
         phase=body.phase,
+        formula=Formula.of(choice.info),
         details="/v1/certifications?vehicle_id=<id>&as_role=ownship",
     )
 
