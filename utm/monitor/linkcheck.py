@@ -6,14 +6,36 @@ broadcasts the ownships do, so it uses its own reception of ``j`` as the
 measurement of that link (an approximation: an ownship's radio may fare
 worse than the monitor's network path, and it may fare better).
 
-A certificate enters ``assumption_violated`` when the loss (late packets
-counted as lost) is above ``theta_m`` with confidence (Wilson bound, see
+``tau_dm`` is a bound on the transport delay (receive minus send time) of
+every packet that counts as received (:data:`utm.core.TAU_DM_MEANING`).
+
+**Formula 1 certificates** (statistical checks).  A certificate enters
+``assumption_violated`` when the loss (late packets counted as lost) is
+above ``theta_m`` with confidence (Wilson bound, see
 :mod:`utm.monitor.linkhealth`), or when the track has been silent longer
 than :func:`utm.monitor.config.stale_after_s` allows.  It leaves once the
 point estimate of the loss is back at or below ``theta_m`` and the track is
-not stale — the gap between the two criteria is the hysteresis.  An alert
-is emitted on entry, again when a new reason appears, and a ``clear`` on
-leaving (or when the certificate stops being in force).
+not stale — the gap between the two criteria is the hysteresis.  The stale
+bound errs on a link within its assumptions with probability ``alpha`` per
+gap between deliveries, so ``1 - (1 - alpha)^(3600 / T_s)`` per flight hour
+(:func:`utm.monitor.config.stale_false_alarm_per_hour`, in every report).
+
+**Formula 2 certificates** (``n_max`` stated; deterministic checks, at once):
+
+- ``run``: more than ``n_max`` consecutive sequence numbers of the obstacle
+  went missing between two accepted packets since the previous check;
+- ``age``: the held obstacle data is older than the certificate's
+  ``age_bound_s`` plus ``delay_tolerance_s`` (it holds only below that).
+
+On a link within its assumptions (independent loss ``<= theta_m``) ``run``
+fires exactly when a run longer than ``n_max`` happens: its false-alarm rate
+per flight hour is the certificate's ``run_probability_per_hour``.  ``age``
+does not fire at all on such a link (Theorem B's age bound; the tolerance
+covers the monitor's own path).  Each rule leaves at the first check at
+which it no longer holds.
+
+An alert is emitted on entry, again when a new reason appears, and a
+``clear`` on leaving (or when the certificate stops being in force).
 """
 
 from __future__ import annotations
@@ -27,7 +49,7 @@ import numpy as np
 import numpy.typing as npt
 
 from utm.monitor.alerts import AlertEvent, alert_id
-from utm.monitor.config import stale_after_array
+from utm.monitor.config import stale_after_array, stale_false_alarm_per_hour
 
 if TYPE_CHECKING:
     from utm.monitor.engine import MonitorEngine
@@ -50,6 +72,11 @@ class LinkReportRecord:
     stale: bool
     last_seq: int
     measured_at_ns: int
+    longest_run: int = 0
+    """Longest run of missing sequence numbers since the previous check."""
+    stale_false_alarm_per_hour: float | None = None
+    """Probability that the stale bound of the declared link fires in a flight hour on a link within its
+    assumptions (``None`` without a declared link); formula 2 certificates state theirs per certificate."""
 
 
 @dataclass
@@ -68,6 +95,10 @@ class LinkCheck:
         return self._reports
 
 
+_WIRE_ASSUMPTION = {"run": "loss", "age": "stale"}
+"""Formula 2's rules as the wire's assumption kinds (the detail names the rule: ``run: ...``, ``age: ...``)."""
+
+
 def _nones(a: npt.NDArray[np.float64]) -> list[float | None]:
     """Floats, with NaN and infinities as ``None``."""
     return [x if math.isfinite(x) else None for x in a.tolist()]
@@ -79,11 +110,14 @@ class LinkChecker:
     def __init__(self, engine: MonitorEngine) -> None:
         self.engine = engine
         self.state: dict[str, frozenset[str]] = {}
+        self.runs: npt.NDArray[np.int64] = np.zeros(0, dtype=np.int64)
+        """Longest run of missing sequence numbers per track row in the interval before the last check."""
 
     def check(self, now_ns: int) -> LinkCheck:
         eng = self.engine
         cfg, tracks, params, links = eng.config, eng.tracks, eng.params, eng.links
         n = len(tracks)
+        self.runs = links.take_runs()
         rows = np.flatnonzero(tracks.has_state[:n] & (links.count[:n] > 0))
         declared = params.complete[rows]
         v = params.values
@@ -97,6 +131,7 @@ class LinkChecker:
         silent = (now_ns - tracks.recv_ns[rows]) * 1e-9
         stale = silent > stale_after
         ids = tracks.ids
+        runs = self.runs
 
         def build() -> list[LinkReportRecord]:
             stats = links.stats(rows)
@@ -112,6 +147,9 @@ class LinkChecker:
             ]
             window = np.nan_to_num(stats.window_s).tolist()
             samples, last_seq, stale_l = stats.samples.tolist(), stats.last_seq.tolist(), stale.tolist()
+            run_l = runs[rows].tolist() if runs.size else [0] * rows.size
+            fa = np.where(declared, stale_false_alarm_per_hour(cfg.stale_alpha, v["T_s"][rows]), np.nan)
+            fa_l = _nones(fa)
             return [
                 LinkReportRecord(
                     vehicle_id=ids[r],
@@ -125,6 +163,8 @@ class LinkChecker:
                     stale=stale_l[k],
                     last_seq=last_seq[k],
                     measured_at_ns=now_ns,
+                    longest_run=run_l[k],
+                    stale_false_alarm_per_hour=fa_l[k],
                 )
                 for k, r in enumerate(rows.tolist())
             ]
@@ -138,6 +178,9 @@ class LinkChecker:
         idx = idx[tracks.has_state[certs.obs_row[idx]]] if idx.size else idx
         alerts: list[AlertEvent] = []
         current: dict[str, tuple[int, frozenset[str], str, dict[str, tuple[float, float]]]] = {}
+        formula2 = np.isfinite(certs.n_max[idx]) if idx.size else np.zeros(0, dtype=bool)
+        self._held_age_reasons(idx[formula2], now_ns, current)
+        idx = idx[~formula2]
         if idx.size:
             combo = np.column_stack([certs.obs_row[idx], certs.T_s[idx], certs.tau_dm[idx], certs.theta_m[idx]])
             uniq, inverse = np.unique(combo, axis=0, return_inverse=True)
@@ -183,8 +226,9 @@ class LinkChecker:
             held = self.state.get(cert_id)
             for reason in sorted(now_reasons - (held or frozenset())):
                 measured, certified = values[reason]
+                kind = _WIRE_ASSUMPTION.get(reason, reason)
                 alerts.append(
-                    self._alert(c, "assumption_violated", now_ns, f"{reason}: {detail}", reason, measured, certified)
+                    self._alert(c, "assumption_violated", now_ns, f"{reason}: {detail}", kind, measured, certified)
                 )
             if now_reasons:
                 self.state[cert_id] = now_reasons
@@ -199,6 +243,40 @@ class LinkChecker:
                     self._alert(c, "clear", now_ns, "assumption alert closed: certificate no longer in force")
                 )
         return alerts
+
+    def _held_age_reasons(
+        self,
+        idx: npt.NDArray[np.intp],
+        now_ns: int,
+        current: dict[str, tuple[int, frozenset[str], str, dict[str, tuple[float, float]]]],
+    ) -> None:
+        """Reasons of formula 2 certificates ``idx``: a loss run beyond ``n_max``, a held age beyond the bound."""
+        if idx.size == 0:
+            return
+        eng = self.engine
+        certs, cfg = eng.certs, eng.config
+        obs = certs.obs_row[idx]
+        run = self.runs[obs] if self.runs.size else np.zeros(idx.size, dtype=np.int64)
+        n_max = certs.n_max[idx]
+        age = (now_ns - eng.tracks.send_ns[obs]) * 1e-9
+        bound = certs.age_bound_s[idx]
+        run_bad = run > n_max
+        # a formula 2 record without its age bound is judged on runs only
+        age_bad = np.isfinite(bound) & (age > bound + cfg.delay_tolerance_s)
+        p_run = certs.run_probability_per_hour[idx]
+        for k, c in enumerate(idx.tolist()):
+            reasons = {"run"} if run_bad[k] else set()
+            if age_bad[k]:
+                reasons.add("age")
+            p = f"{p_run[k]:.3g}" if np.isfinite(p_run[k]) else "unstated"
+            detail = (
+                f"{int(run[k])} sequence numbers missing in a row vs n_max {int(n_max[k])}; "
+                f"held age {age[k]:.3f} s vs age bound {bound[k]:.3f} s (+ tolerance {cfg.delay_tolerance_s:g} s); "
+                f"T_s {certs.T_s[c]:g} s, tau_dm {certs.tau_dm[c]:g} s; false alarms on a link within its "
+                f"assumptions: run probability {p} per flight hour"
+            )
+            values = {"run": (float(run[k]), float(n_max[k])), "age": (float(age[k]), float(bound[k]))}
+            current[certs.records[c].certificate_id] = (c, frozenset(reasons), detail, values)
 
     def _alert(
         self,

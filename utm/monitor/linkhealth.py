@@ -18,6 +18,19 @@ the two clocks' agreement.  The service assumes both are disciplined to UTC
 shows up as a constant bias in every measured delay, and a broadcaster whose
 clock runs ahead by more than the tolerance is rejected as ``future``.
 
+``tau_dm`` has one meaning here as everywhere (:data:`utm.core.TAU_DM_MEANING`):
+a bound on the **transport delay** (receive minus send time) of every packet
+that counts as received; a later packet counts as lost.
+
+**Loss runs** (for formula 2 certificates): beside the ring, each row keeps
+the highest sequence number accepted so far and the longest run of missing
+sequence numbers between two accepted packets since the last
+:meth:`LinkHealth.take_runs` (``seq - highest - 1`` when a packet newer than
+every earlier one arrives).  A packet that arrives after a newer one does
+not shorten a run already counted: the receiver held the newer one.  Late
+packets (delay beyond ``tau_dm``) are not counted as missing here; the held
+age check of :mod:`utm.monitor.linkcheck` covers what they do to the age.
+
 Loss above ``theta_m`` is declared only when it is statistically clear: the
 Wilson score lower bound (one-sided ``z``) of the loss proportion exceeds
 ``theta_m``, and at least ``min_span`` sequence numbers are spanned — so a
@@ -96,6 +109,8 @@ class LinkHealth:
         self.seq: IntArray = np.zeros((0, self.window), dtype=np.int64)
         self.send_ns: IntArray = np.zeros((0, self.window), dtype=np.int64)
         self.recv_ns: IntArray = np.zeros((0, self.window), dtype=np.int64)
+        self.top_seq: IntArray = np.zeros(0, dtype=np.int64)  # highest sequence number accepted; -1 = none
+        self.max_run: IntArray = np.zeros(0, dtype=np.int64)  # longest run of missing numbers since take_runs
 
     def grow(self, capacity: int) -> None:
         """Extend the rings to ``capacity`` broadcasters (listener of :class:`TrackTable`)."""
@@ -111,10 +126,21 @@ class LinkHealth:
         count = np.zeros(capacity, dtype=np.int64)
         count[:old] = self.count
         self.count = count
+        for name, fill in (("top_seq", -1), ("max_run", 0)):
+            arr = np.full(capacity, fill, dtype=np.int64)
+            arr[:old] = getattr(self, name)
+            setattr(self, name, arr)
 
     def reset(self, rows: npt.NDArray[np.intp]) -> None:
         """Forget the history of ``rows`` (a broadcaster restarted its sequence numbers)."""
         self.count[rows] = 0
+        self.top_seq[rows] = -1
+
+    def take_runs(self) -> IntArray:
+        """Longest run of missing sequence numbers per row since the previous call (then reset to 0)."""
+        out = self.max_run.copy()
+        self.max_run[:] = 0
+        return out
 
     def record(self, rows: npt.NDArray[np.intp], seq: IntArray, send_ns: IntArray, recv_ns: IntArray) -> None:
         """Append accepted packets (several per row allowed, kept in the given order)."""
@@ -132,6 +158,22 @@ class LinkHealth:
         self.send_ns[r, slot] = send_ns[order]
         self.recv_ns[r, slot] = recv_ns[order]
         np.add.at(self.count, r, 1)
+        self._record_runs(r, seq[order], start)
+
+    def _record_runs(self, r: npt.NDArray[np.intp], seq: IntArray, start: npt.NDArray[np.intp]) -> None:
+        """Runs of missing sequence numbers of packets grouped by row (``start``: first index of each group)."""
+        # the highest number before each packet: the row's previous top, or an earlier packet of this call
+        group = np.repeat(np.arange(start.size), np.diff(np.r_[start, r.size]))
+        lo = int(seq.min()) if seq.size else 0
+        span = int(seq.max()) - lo + 2 if seq.size else 1
+        shifted = seq - lo + group.astype(np.int64) * span  # later groups above earlier ones: one global cummax
+        run_max = np.maximum.accumulate(shifted) - group.astype(np.int64) * span + lo
+        before = np.r_[np.int64(-1), run_max[:-1]]
+        before[start] = -1  # the first packet of a row has no earlier one in this call
+        before = np.maximum(before, self.top_seq[r])
+        gap = np.where(before >= 0, seq - before - 1, 0)
+        np.maximum.at(self.max_run, r, np.maximum(gap, 0))
+        np.maximum.at(self.top_seq, r, seq)
 
     def stats(self, rows: npt.NDArray[np.intp]) -> LinkStats:
         """Statistics of ``rows`` over their current windows."""
