@@ -50,26 +50,39 @@ def radii(as_json: Annotated[bool, typer.Option("--json", help="JSON instead of 
 
 @app.command("montecarlo")
 def montecarlo(
-    encounters: Annotated[int, typer.Option("--encounters", "-n", min=1, help="Encounters per arm.")] = 2000,
+    encounters: Annotated[int, typer.Option("--encounters", "-n", min=1, help="Encounters per arm.")] = 10000,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of every random draw.")] = 2022,
     out: Annotated[Path, typer.Option("--out", help="Docs folder: montecarlo.md, img/, results/.")] = Path("docs"),
-    duration: Annotated[float, typer.Option("--duration", min=1.0, help="Simulated seconds per encounter.")] = 45.0,
+    duration: Annotated[float, typer.Option("--duration", min=1.0, help="Simulated seconds per encounter.")] = 40.0,
+    risk: Annotated[
+        float, typer.Option("--risk", min=1e-15, max=0.5, help="Formula 2 run-bound risk target per flight hour.")
+    ] = 1e-6,
+    arms: Annotated[str | None, typer.Option("--arms", help="Comma-separated subset of arms (default: all).")] = None,
 ) -> None:
-    """Monte Carlo safety study of Theorem 2's radius (writes docs/montecarlo.md, figures and tables)."""
+    """Monte Carlo study: formula 1's gap, formula 2's guarantees, the monitor (writes docs/montecarlo.md)."""
     from utm.paper.mc_report import write_montecarlo
-    from utm.paper.montecarlo import run_study
+    from utm.paper.montecarlo import ARMS, run_study
 
-    result = run_study(encounters, seed, duration=duration, progress=typer.echo)
+    names = None if arms is None else tuple(a.strip() for a in arms.split(",") if a.strip())
+    known = {a.name for a in ARMS}
+    if names is not None and (not names or set(names) - known):
+        raise typer.BadParameter(f"arms must be among {', '.join(sorted(known))}", param_hint="--arms")
+    result = run_study(encounters, seed, duration=duration, risk_per_hour=risk, names=names, progress=typer.echo)
     command = f"utm paper montecarlo --encounters {encounters} --seed {seed} --out {out}"
-    if duration != 45.0:
+    if duration != 40.0:
         command += f" --duration {duration:g}"
+    if risk != 1e-6:
+        command += f" --risk {risk:g}"
+    if names is not None:
+        command += f" --arms {','.join(names)}"
     for path in write_montecarlo(result, out, command):
         typer.echo(f"wrote {path}")
-    c = result.arm("certified")
-    typer.echo(
-        f"certified r_s, condition (iii): {c.collisions.k}/{c.n} collisions "
-        f"(95 % CI {100 * c.collisions.low:.2f}-{100 * c.collisions.high:.2f} %); wall {result.wall_s:.0f} s"
-    )
+    for a in result.arms:
+        typer.echo(
+            f"{a.arm}: {a.collisions.k}/{a.n} collisions "
+            f"(95 % CI {100 * a.collisions.low:.2f}-{100 * a.collisions.high:.2f} %), {a.silent.k} silent"
+        )
+    typer.echo(f"wall {result.wall_s:.0f} s")
 
 
 @app.command("reproduce")

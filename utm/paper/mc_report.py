@@ -1,343 +1,312 @@
-"""Write the Monte Carlo study's tables, figures and ``docs/montecarlo.md``."""
+"""Write the Monte Carlo study's ``docs/montecarlo.md``, ``docs/results/montecarlo*`` and figures."""
 
 from __future__ import annotations
 
-import csv
 import json
 from pathlib import Path
 
-import numpy as np
-
-from utm.paper.figures import new_figure, save
-from utm.paper.montecarlo import FRACTIONS, StudyResult
+from utm.paper.mc_figures import collision_csv, figures
+from utm.paper.mc_summary import ENGAGED_BAND, NEAR_MARGIN, ArmResult
+from utm.paper.montecarlo import StudyResult
 from utm.paper.stats import Proportion
 
 __all__ = ["write_montecarlo"]
 
-ARM_TITLES = {
-    "certified": "certified r_s, condition (iii) holds",
-    "certified_lossless": "same encounters, no packet loss",
-    "violated": "certified r_s, condition (iii) fails",
-    "cooperative": "cooperative pair (both avoid), certified r_s each way",
-}
-
 
 def _ci(p: Proportion) -> str:
-    return f"{p.k} / {p.n} ({100 * p.rate:.2f} %, 95 % CI {100 * p.low:.2f}-{100 * p.high:.2f} %)"
+    return f"{p.k} / {p.n} ({100 * p.rate:.2f} %, {100 * p.low:.2f}-{100 * p.high:.2f} %)"
 
 
-def _figures(res: StudyResult, img: Path) -> list[Path]:
-    paths = []
-    fig, axes = new_figure(9.0, 3.4, ncols=2)
-    for ax, what in zip(axes, ("collisions", "violations"), strict=True):
-        for arm, color in (("certified", "tab:red"), ("certified_lossless", "tab:blue")):
-            rows = [res.arm(arm, f) for f in FRACTIONS]
-            props = [getattr(r, what) for r in rows]
-            rate = np.array([p.rate for p in props]) * 100
-            lo = rate - np.array([p.low for p in props]) * 100
-            hi = np.array([p.high for p in props]) * 100 - rate
-            ax.errorbar(FRACTIONS, rate, yerr=[lo, hi], marker="o", ms=3, capsize=2, color=color, label=ARM_TITLES[arm])
-        ax.set_xlabel("radius flown / certified r_s")
-        ax.set_ylabel("% of encounters")
-        ax.set_title("true collisions" if what == "collisions" else "||e_o|| < r_s + r_o at some step", fontsize=10)
-        ax.invert_xaxis()
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-    paths.append(save(fig, img / "mc-radius-fraction.png"))
-    fig, axes = new_figure(9.5, 3.6, ncols=2)
-    grid = sorted(FRACTIONS)
-    x = np.arange(len(grid))
-    series = (
-        ("certified", False, "tab:red"),
-        ("certified", True, "darkred"),
-        ("certified_lossless", False, "tab:blue"),
-        ("certified_lossless", True, "navy"),
-    )
-    for n, (arm, engaged_only, color) in enumerate(series):
-        pe_arm = res.per_encounter[arm]
-        sel = pe_arm["engaged"].astype(bool) if engaged_only else pe_arm["premise"].astype(bool)
-        sf = pe_arm["smallest_safe_fraction"][sel]
-        share = [100 * np.mean(sf == f) for f in grid]
-        label = ARM_TITLES[arm].split(",")[0] if arm == "certified" else "no packet loss"
-        label += " (engaged only)" if engaged_only else ""
-        axes[0].bar(x + (n - 1.5) * 0.2, share, width=0.2, color=color, label=label)
-        if not engaged_only:
-            slack = pe_arm["min_true"] / pe_arm["r_s"]
-            axes[1].hist(np.clip(slack[sel], -0.5, 3.0), bins=70, alpha=0.55, color=color, label=label)
-    axes[0].set_xticks(x, [f"{f:g}" for f in grid])
-    axes[0].set_xlabel("smallest collision-free fraction of r_s")
-    axes[0].set_ylabel("% of encounters")
-    axes[0].set_title("how far r_s could have shrunk", fontsize=10)
-    axes[1].set_xlabel("slack / r_s at r_s (clipped to [-0.5, 3])")
-    axes[1].set_title("(min true distance - (r_m + r_o)) / r_s", fontsize=10)
-    for ax in axes:
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-    paths.append(save(fig, img / "mc-conservatism.png"))
-    fig, (ax,) = new_figure(6.5, 3.6)
-    pe = res.per_encounter["certified"]
-    ok = pe["premise"].astype(bool)
-    ratio = pe["max_age"] / pe["allowed_age"]
-    col = pe["min_true"] < 0
-    ax.scatter(ratio[ok & ~col], pe["min_true"][ok & ~col], s=4, alpha=0.4, color="tab:blue", label="no collision")
-    ax.scatter(ratio[ok & col], pe["min_true"][ok & col], s=14, color="tab:red", marker="x", label="collision")
-    ax.axvline(1.0, color="k", lw=0.8, ls="--")
-    ax.axhline(0.0, color="k", lw=0.8)
-    ax.set_xscale("log")
-    ax.set_xlabel("largest held-packet age / (tau_dm + theta_m T_s / (1 - theta_m))")
-    ax.set_ylabel("min true distance - (r_m + r_o) (m)")
-    ax.set_title("certified arm: collisions only where loss streaks outlast the budget", fontsize=10)
-    ax.set_ylim(-15, 40)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    paths.append(save(fig, img / "mc-held-age.png"))
-    return paths
-
-
-def _csv(res: StudyResult, path: Path) -> Path:
-    pe = res.per_encounter["certified"]
-    cols = [
-        "engaged",
-        "r_s",
-        "T_s",
-        "behaviour",
-        "premise",
-        "max_age",
-        "allowed_age",
-        "min_true",
-        "min_e",
-        "smallest_safe_fraction",
-    ]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["encounter", *cols])
-        for i in range(pe["r_s"].shape[0]):
-            w.writerow([i, *(f"{pe[c][i]:.6g}" for c in cols)])
-    return path
+def _short(p: Proportion) -> str:
+    return f"{p.k} ({100 * p.low:.2f}-{100 * p.high:.2f} %)"
 
 
 def write_montecarlo(res: StudyResult, out: Path, command: str) -> list[Path]:
-    """Write ``out/montecarlo.md``, ``out/results/montecarlo.json|csv`` and ``out/img/mc-*.png``."""
-    paths = _figures(res, out / "img")
-    data = res.as_dict()
-    pe = res.per_encounter["certified"]
-    ok = pe["premise"].astype(bool)
-    col = ok & (pe["min_true"] < 0)
-    over = pe["max_age"] > pe["allowed_age"] + 1e-9
-    data["certified_collisions_with_loss_streak"] = {
-        "collisions": int(col.sum()),
-        "with_age_over": int((col & over).sum()),
-    }
-    data["certified_collision_encounters"] = [int(i) for i in np.flatnonzero(col)]
+    """Write ``out/montecarlo.md``, ``out/results/montecarlo.json``, ``-collisions.csv`` and ``out/img/mc-*.png``."""
+    paths = figures(res, out / "img")
     (out / "results").mkdir(parents=True, exist_ok=True)
     jpath = out / "results" / "montecarlo.json"
-    jpath.write_text(json.dumps(data, indent=2) + "\n")
-    paths += [jpath, _csv(res, out / "results" / "montecarlo-certified.csv")]
-    first = int(np.flatnonzero(col)[0]) if col.any() else None
-    paths.append(_markdown(res, out / "montecarlo.md", command, int(col.sum()), int((col & over).sum()), first))
+    jpath.write_text(json.dumps(res.as_dict(), indent=2) + "\n")
+    paths += [jpath, collision_csv(res, out / "results" / "montecarlo-collisions.csv")]
+    paths.append(_markdown(res, out / "montecarlo.md", command))
     return paths
 
 
-def _step_sentence(res: StudyResult) -> str:
-    sc = res.step_check
-    if not sc.get("collisions"):
-        return ""
-    return (
-        f"Flown again with the step halved (h = {sc['h_fine_s']:g} s; same packets and losses, the deterministic "
-        f"noise generators unchanged, random walks redrawn), {sc['persist_at_fine_step']} of the {sc['collisions']} "
-        f"collisions persist ({sc['persist_excluding_random_walk']} of the {sc['excluding_random_walk']} without "
-        "random-walk noise): they are not an integration artefact."
-        if sc["persist_excluding_random_walk"] == sc["excluding_random_walk"]
-        else f"Flown again with the step halved (h = {sc['h_fine_s']:g} s), {sc['persist_at_fine_step']} of the "
-        f"{sc['collisions']} collisions persist ({sc['persist_excluding_random_walk']} of the "
-        f"{sc['excluding_random_walk']} with deterministic noise): the others depend on the step and are "
-        "flagged for investigation."
-    )
+def _get(res: StudyResult, name: str) -> ArmResult | None:
+    try:
+        return res.arm(name)
+    except KeyError:
+        return None
 
 
-def _markdown(res: StudyResult, path: Path, command: str, n_col: int, n_col_over: int, first: int | None) -> Path:
-    c1, cl = res.arm("certified"), res.arm("certified_lossless")
+def _drawn() -> list[str]:
+    return [
+        "## What is drawn",
+        "",
+        "Each encounter is an ownship (a UAV behind a velocity autopilot, Lemma 1 controller of `sim_agents` with a",
+        f"{ENGAGED_BAND:g} m switching band, hovering or flying to a goal 100 m away) and one obstacle, flown with",
+        "sim_agents' exact ZOH dynamics, noise generators and broadcast link, many encounters at once",
+        "(`utm/paper/batch.py`). Per encounter, independently (`utm/paper/encounters.py`):",
+        "",
+        "- `l` in [2, 6] 1/s per vehicle; `v_m` in [4, 15] m/s; `r_m` in [0.5, 5] m, `r_o` in [0.5, 10] m;",
+        "- noise `b` in [0, 3] m, `v_b` in [0, 0.25 v_m] per vehicle; generator: random walk, rotating (on both",
+        "  bounds at every instant), adversarial *swing* and adversarial *away* (both at their bounds);",
+        "- link per broadcaster: `T_s` in {0.01, 0.02, 0.05, 0.1, 0.2, 0.5} s; declared `tau_dm` in [0.02, 1] s and",
+        "  `theta_m` in [0, 0.5]. **`tau_dm` bounds the transport delay** (receive minus send time) of every",
+        "  received packet, `utm.core.TAU_DM_MEANING`: each packet's delay is drawn uniformly in",
+        "  `[tau_d, tau_d + jitter]` with `tau_d + jitter <= tau_dm` (jitter up to half of `tau_dm`, half the draws",
+        "  with `tau_d + jitter = tau_dm`); the receiver keeps the newest packet. The wait for the next packet is",
+        "  *not* part of `tau_dm` (the previous version of this study drew delay + wait <= `tau_dm`);",
+        "- loss: i.i.d. with `theta <= theta_m` (half the draws at `theta_m`), or Gilbert-Elliott of the same mean",
+        "  `theta` (`with_gilbert_elliott`: `loss_good = theta / 4`, `loss_bad = 0.95`, bad spells of 5-50 packets",
+        "  on average, `p_gb` set so the stationary loss is `theta`); the certificate still declares `theta_m`;",
+        "- geometry: obstacle 2-30 m outside `R + r_v + b + b_o` (`R` the arm's design `r_s + r_o`), in a random",
+        "  direction (elevation within +-20 deg), aimed at the ownship's start with a miss distance up to `R`;",
+        "  formula 1 and formula 2 sets use the *same random draws*, only the start distance follows the radius;",
+        "- obstacle: *straight* (constant velocity) or *pursuit* (a UAV commanding `v_m,o` toward the ownship's",
+        "  true filtered position, Remark 4's chaser); `v_o = f (v_m - v_b - v_bo)`, f in [0.3, 1] (a fifth exactly",
+        "  1: condition (iii) on its boundary); cooperative: a UAV with the same controller, `v_m,o` in",
+        "  [0.5, 1.5] v_m (so (iii) often fails), half of the pairs exchanging places head-on;",
+        "- formula 2: `n_max = utm.core.n_max_for_risk(theta_m, T_s, risk)` (the i.i.d. union bound per flight",
+        "  hour), `a_max = tau_dm + (n_max + 1) T_s`, `r_e = (v_o + v_bo) a_max + b + b_o`",
+        "  (`utm.core.certify_held_age`); Theorem C's controller uses",
+        "  `R(t) = S + b + b_o + (v_o + v_bo) a(t)` with `a(t)` the ownship's held age of the obstacle.",
+        "",
+    ]
+
+
+def _judges() -> list[str]:
+    return [
+        "Three judges watch every step of every flight:",
+        "",
+        "- truth: a *collision* is `||p - p_o|| < r_m + r_o` at a step;",
+        "- formula 1's fixed-radius check `||e_o|| < r_s + r_o` (formula 1's `r_s`, the ownship's `e_o`);",
+        "- the age-aware **monitor** of Theorem A' (`utm.core.monitor_threshold`), from the monitor's point of",
+        "  view: it holds the ownship's broadcast (age `a_own`) and the obstacle's (age `a_o`) *as received over",
+        "  the link*, forms `e_mon` from the two held filtered estimates and alerts when",
+        "  `||e_mon|| < S + b + b_o + v_m a_own + v_o a_o`, evaluated at every step (h = 0.01 s).",
+        "",
+        "A *silent* collision has no alert at or before its first contact step. *Precision* is the share of",
+        f"alerted encounters whose true distance came within `r_m + r_o + {NEAR_MARGIN:g} m`; a *false alarm* is an",
+        "alerted encounter that never came that close (as % of all encounters). Counts are over the encounters",
+        "whose start meets the controller's premise `||e_o(0)|| >= R(0)`; intervals are exact Clopper-Pearson 95 %.",
+        "",
+    ]
+
+
+def _headline(res: StudyResult) -> list[str]:
     lines = [
-        "# Monte Carlo safety study of the certified radius",
+        "## Results",
+        "",
+        "| arm | n | collisions (95 % CI) | silent (monitor) | monitor precision | monitor false alarms "
+        "| F1-check false alarms | F1-check missed collisions |",
+        "|---|---:|---|---|---|---|---|---|",
+    ]
+    for a in res.arms:
+        lines.append(
+            f"| `{a.arm}`: {a.title} | {a.n} | {_ci(a.collisions)} | {_short(a.silent)} | "
+            f"{a.monitor_precision.k} / {a.monitor_precision.n} ({100 * a.monitor_precision.rate:.1f} %) | "
+            f"{_short(a.monitor_false_alarms)} | {_short(a.f1_false_alarms)} | {a.f1_silent.k} |"
+        )
+    lines += ["", "![collisions per arm](img/mc-arms.png)", ""]
+    return lines
+
+
+def _formula1(res: StudyResult) -> list[str]:
+    f1, fl, fg = _get(res, "f1_iid"), _get(res, "f1_lossless"), _get(res, "f1_ge")
+    if f1 is None or fl is None:
+        return []
+    missed = f1.f1_silent.k
+    lines = [
+        "## Formula 1's gap",
+        "",
+        f"At formula 1's radius, with condition (iii) holding, {f1.collisions.k} of {f1.n} encounters collide",
+        f"({100 * f1.collisions.rate:.2f} %); on the **same encounters without loss** there are {fl.collisions.k}"
+        + (f" and with bursty loss of the same mean {fg.collisions.k}." if fg is not None else "."),
+        "The lossless control is the decisive evidence: same draws, same noise, same integrator, same controller,",
+        "only the loss realisation differs"
+        + (
+            ", and the collisions are gone."
+            if fl.collisions.k == 0
+            else f"; the {fl.collisions.k} lossless collisions come from the wait for the next packet, which"
+            " formula 1 with `tau_dm` read as transport delay does not budget (its `v_o tau_dm` covers only the"
+            " delay; the previous version of this study folded the wait into `tau_dm`)."
+        ),
+        "",
+        "What fails is Remark 2's replacement of the hold-last-value receiver, eq. (packetloss), by its",
+        "*averaged* model (eq. differentialequation): the loss term `theta_m T_s / (1 - theta_m) v_o` is the",
+        "*mean* extra age of the held value, not a bound. After `n` consecutive losses the held value is `n T_s`",
+        "older and the obstacle up to `n T_s v_o` closer than believed; at `T_s` of 0.2-0.5 s and `theta_m` of",
+        "0.3-0.5 that is metres to tens of metres.",
+        "",
+        "Every formula 1 collision should also have breached `||e_o|| < r_s + r_o` before contact: "
+        + (
+            f"all {f1.collisions.k} did."
+            if missed == 0
+            else f"{f1.collisions.k - missed} of {f1.collisions.k} did; {missed} did not (the held estimate was"
+            " stale enough that `||e_o||` stayed above the radius while the true distance closed: formula 1's check"
+            " is blind exactly where its loss budget is wrong)."
+        ),
+        f"The monitor (Theorem A') alerted before contact in {f1.collisions.k - f1.silent.k} of {f1.collisions.k}.",
+        "",
+        'The earlier attribution "every collision had a held age over the budget `tau_dm + theta_m T_s /'
+        ' (1 - theta_m)`" was weak evidence: '
+        f"{f1.collisions_age_over_f1_budget} of {f1.collisions.k} collisions exceed it here, but so do "
+        f"{f1.age_over_f1_budget.k} of {f1.n} encounters ({100 * f1.age_over_f1_budget.rate:.0f} %) at some point"
+        " of their flight, collision or not (figure below).",
+        "",
+        "![formula 1: margin against held-value age](img/mc-held-age.png)",
+        "",
+    ]
+    return lines
+
+
+def _formula2(res: StudyResult) -> list[str]:
+    lines = ["## Formula 2", "", "### Theorem B: the fixed radius with a run bound", ""]
+    lines += [
+        "| arm | n | runs > n_max (observed) | expected (exact DP for the arm's loss) | collisions, runs <= n_max "
+        "| collisions, runs > n_max | age > a_max with runs <= n_max |",
+        "|---|---:|---|---:|---|---|---:|",
+    ]
+    for a in res.arms:
+        if not a.arm.startswith(("f2", "coop")):
+            continue
+        exp = "-" if a.run_over_expected is None else f"{a.run_over_expected:.1f}"
+        lines.append(
+            f"| `{a.arm}` | {a.n} | {_ci(a.run_over)} | {exp} | {_ci(a.collisions_run_within)} | "
+            f"{_ci(a.collisions_run_over)} | {a.age_over_bound_within_runs} |"
+        )
+    fi, fg = _get(res, "f2_fixed_iid"), _get(res, "f2_fixed_ge")
+    if fi is not None and fg is not None:
+        lines += [
+            "",
+            f"With i.i.d. loss the certificate's run bound held in {fi.n - fi.run_over.k} of {fi.n} flights and"
+            f" there were {fi.collisions_run_within.k} collisions among them. With Gilbert-Elliott loss of the"
+            f" same mean, {fg.run_over.k} flights ({100 * fg.run_over.rate:.1f} %) had a run longer than `n_max`"
+            f" (expected {fg.run_over_expected or 0:.1f} from `utm.core.run_probability_gilbert_elliott` over the"
+            f" flight's packets; the i.i.d. formula that chose `n_max` promises about 1e-6 per hour):"
+            f" {fg.collisions_run_over.k} of them collided, against {fg.collisions_run_within.k} of the"
+            f" {fg.collisions_run_within.n} flights within the bound.",
+            "",
+            "So the i.i.d. risk formula does not hold for bursts. What does: the Gilbert-Elliott dynamic programme",
+            "(`run_probability_gilbert_elliott`, the expected column above) for a link known to be such a channel,",
+            "or the run distribution measured on the link itself (the monitor records the longest gap per",
+            "broadcaster); an i.i.d. bound is valid only at the channel's *worst-case* loss per packet",
+            "(`sim_agents.loss.GilbertElliottLoss.worst_loss`), not at its mean.",
+        ]
+    lines += ["", "![formula 2: margin against the longest loss run](img/mc-runs.png)", ""]
+    ag, ai = _get(res, "f2_age_ge"), _get(res, "f2_age_iid")
+    lines += ["### Theorem C and Theorem A': age-aware controller and monitor", ""]
+    if ag is not None and ai is not None:
+        lines += [
+            f"The age-aware controller had {ai.collisions.k} collisions in {ai.n} flights with i.i.d. loss and"
+            f" {ag.collisions.k} in {ag.n} with bursts ({ag.run_over.k} of them with runs over `n_max`): it needs no"
+            " run bound. "
+            + "Silent collisions (contact without a monitor alert at or before it) over all arms: "
+            + f"{sum(a.silent.k for a in res.arms)} of {sum(a.collisions.k for a in res.arms)} collisions.",
+            "",
+        ]
+    return lines
+
+
+def _judges_section(res: StudyResult) -> list[str]:
+    lines = [
+        "## The monitor against formula 1's check",
+        "",
+        "| arm | monitor alerts | precision | false alarms | F1-check alerts | precision | false alarms |",
+        "|---|---:|---|---|---:|---|---|",
+    ]
+    for a in res.arms:
+        lines.append(
+            f"| `{a.arm}` | {a.monitor_alerts} | {100 * a.monitor_precision.rate:.1f} % | "
+            f"{_ci(a.monitor_false_alarms)} | {a.f1_alerts} | {100 * a.f1_precision.rate:.1f} % | "
+            f"{_ci(a.f1_false_alarms)} |"
+        )
+    lines += [
+        "",
+        "The monitor pays for soundness with alerts: its threshold adds `v_m a_own + v_o a_o` to `S + b + b_o`, so",
+        "it alerts on most encounters the controller has to avoid, and its precision is low; formula 1's check is",
+        "quieter but can miss collisions (last column of the results table). Neither is tuned here.",
+        "",
+        "![monitor and formula 1 check](img/mc-judges.png)",
+        "",
+    ]
+    return lines
+
+
+def _by_period(res: StudyResult) -> list[str]:
+    names = [a.arm for a in res.arms]
+    lines = [
+        "## By broadcast interval",
+        "",
+        "Collisions (and, for formula 2, runs over `n_max`) by the obstacle's `T_s`:",
+        "",
+        "| T_s (s) | " + " | ".join(f"`{n}`" for n in names) + " |",
+        "|---:|" + "---|" * len(names),
+    ]
+    Ts = sorted({r["T_s"] for a in res.arms for r in a.by_T_s})
+    for T in Ts:
+        cells = []
+        for a in res.arms:
+            row = next((r for r in a.by_T_s if r["T_s"] == T), None)
+            cells.append("-" if row is None else f"{row['collisions']['k']}/{row['n']} (runs> {row['run_over']['k']})")
+        lines.append(f"| {T:g} | " + " | ".join(cells) + " |")
+    lines += ["", "![collisions by T_s](img/mc-ts.png)", ""]
+    return lines
+
+
+def _conservatism(res: StudyResult) -> list[str]:
+    lines = [
+        "## Conservatism",
+        "",
+        "True-distance slack `min ||p - p_o|| - (r_m + r_o)` at the arm's design radius, in m and over the design",
+        f"`r_s`; *engaged* encounters are those where `||e_o||` came within the {ENGAGED_BAND:g} m band of `R`:",
+        "",
+        "| arm | engaged | slack (m) 5 % / 50 % | slack / r_s 1 % / 5 % / 50 % (engaged) |",
+        "|---|---:|---|---|",
+    ]
+    for a in res.arms:
+        s, e = a.slack_m, a.engaged_slack_over_r_s
+        lines.append(
+            f"| `{a.arm}` | {a.engaged} | {s.get('q05', float('nan')):.2f} / {s.get('q50', float('nan')):.2f} | "
+            f"{e.get('q01', float('nan')):.2f} / {e.get('q05', float('nan')):.2f} / {e.get('q50', float('nan')):.2f} |"
+        )
+    lines += ["", "![slack at the design radius](img/mc-conservatism.png)", ""]
+    return lines
+
+
+def _markdown(res: StudyResult, path: Path, command: str) -> Path:
+    lines = [
+        "# Monte Carlo study: formula 1's gap and formula 2's guarantees",
         "",
         "Generated by `utm paper montecarlo` (`utm/paper/montecarlo.py`); do not edit by hand — rerun:",
         "",
         f"    {command}",
         "",
-        f"Seed {res.seed}, {res.encounters} encounters per arm, step h = {res.h} s, {res.duration:g} s per encounter, "
-        f"wall time {res.wall_s / 60:.1f} min on this machine (2 cores, shared). "
-        "Numbers: `docs/results/montecarlo.json`; per-encounter rows of the certified arm: "
-        "`docs/results/montecarlo-certified.csv`.",
+        f"Seed {res.seed}, {res.encounters} encounters per arm, step h = {res.h:g} s, {res.duration:g} s per"
+        f" encounter, risk target {res.risk_per_hour:g} per flight hour for formula 2's `n_max`; wall time"
+        f" {res.wall_s / 60:.1f} min on this machine (2 cores, shared). Numbers: `docs/results/montecarlo.json`;"
+        " every collision with what each judge saw: `docs/results/montecarlo-collisions.csv` (encounter indices"
+        " replay with the seed: `utm.paper.montecarlo.build_arms(n, seed)` then `utm.paper.batch.fly`, the whole"
+        " set since encounters share random streams).",
         "",
-        "## What is drawn",
-        "",
-        "Each encounter is an ownship (a UAV behind a velocity autopilot, Lemma 1 controller of `sim_agents`,",
-        "hovering or flying to a goal 100 m away) and one obstacle, flown with sim_agents' exact ZOH dynamics, noise",
-        "generators and broadcast link (per-packet Bernoulli loss, delay line, hold-last-value), many encounters at",
-        "once (`utm/paper/batch.py`). Per encounter, independently (`utm/paper/encounters.py`):",
-        "",
-        "- `l` in [2, 6] 1/s for each vehicle (different per vehicle; an obstacle UAV's `v_o` is",
-        "  `utm.core.filtered_rate_bound(v_m,o, l_o, l_own)`); `v_m` in [4, 15] m/s; `r_m` in [0.5, 5] m,",
-        "  `r_o` in [0.5, 10] m;",
-        "- navigation/broadcast noise `b` in [0, 3] m, `v_b` in [0, 0.25 v_m] for each vehicle, generator drawn from",
-        "  random walk, rotating (on both bounds at every instant), adversarial *swing* (charges to the far bound,",
-        "  then attacks at full rate when the pair is close) and adversarial *away* (hides up to `b` of closeness);",
-        "- link per broadcaster: `T_s` in {0.02, 0.04, 0.1, 0.2, 0.5} s, declared `tau_dm` in [T_s, 2] s, declared",
-        "  `theta_m` in [0, 0.5]; injected loss `theta <= theta_m` (half the draws at `theta_m`), injected delay such",
-        "  that the age of a held value without loss (delay + wait for the next packet: Assumption 2's delay",
-        '  "including the broadcast period") is at most `tau_dm` (half the draws exactly at it);',
-        "- geometry: obstacle 2-30 m outside `r_s + r_o + r_v + b + b_o`, in a random direction (elevation within",
-        "  ±20°), aimed at the ownship's start with a miss distance up to `r_s + r_o`; ownship starts at a random",
-        "  velocity up to `v_m`;",
-        "- obstacle behaviour: *straight* (constant velocity `v_o`) or *pursuit* (a UAV with its own `l_o` commanding",
-        "  `v_m,o` toward the ownship's true filtered position: Remark 4's chaser) in the non-cooperative arms;",
-        "  cooperative: a UAV with the same controller and its own certified radius against the ownship,",
-        "  `v_m,o` in [0.5, 1.5] v_m, half of the pairs exchanging places head-on.",
-        "- `v_o`: certified arm `v_o = f (v_m - v_b - v_bo)`, f in [0.3, 1] (a fifth exactly 1: condition (iii) on",
-        "  its boundary); violated arm f in [1.1, 2].",
-        "",
-        "Counted over the encounters whose start meets the theorems' premise `||e_o(0)|| >= r_s + r_o`: a *collision*",
-        "is `||p - p_o|| < r_m + r_o` at a step, an *e_o violation* `||e_o|| < r_s + r_o` at a step (either direction",
-        "for cooperative pairs). Intervals are exact Clopper-Pearson 95 %.",
-        "",
-        "## Results at the certified radius",
-        "",
-        "| arm | encounters | true collisions | `||e_o||` violations |",
-        "|---|---:|---|---|",
-    ]
-    for name in ("certified", "certified_lossless", "violated", "cooperative"):
-        a = res.arm(name)
-        lines.append(f"| {ARM_TITLES[name]} | {a.n} | {_ci(a.collisions)} | {_ci(a.violations)} |")
-    lines += [
-        "",
-        "## Finding: collisions under the certified radius with condition (iii) satisfied"
-        if c1.collisions.k
-        else "## No collision under the certified radius with condition (iii) satisfied",
-        "",
-        f"The certified arm has {c1.collisions.k} true collisions in {c1.n} encounters; the same encounters without",
-        f"packet loss have {cl.collisions.k}. Of the {n_col} collisions, {n_col_over} happened in encounters where the",
-        "held obstacle packet got older than what the radius budgets for, `tau_dm + theta_m T_s / (1 - theta_m)`",
-        "(figure below; the encounter indices are in `docs/results/montecarlo.json`, reproducible with the seed).",
-        "",
-        "This is a gap in the theorem, not in the simulation: Proposition 3's loss term",
-        "`theta_m T_s / (1 - theta_m) v_o` comes from the *averaged* model of Assumption 2 (eq. differentialequation),",
-        "i.e. from the *expected* staleness of a hold-last-value estimate. A real hold-last-value receiver",
-        "(eq. packetloss) with independent losses sees streaks: after `n` consecutive losses the held value is",
-        "`n T_s` older, and the obstacle up to `n T_s v_o` closer than believed. At the paper's `T_s = 0.01` s that",
-        "is centimetres and disappears inside `b_o`; at `T_s` of 0.2-0.5 s (common for network Remote ID) and",
-        "`theta_m` of 0.3-0.5 it is metres to tens of metres. "
-        + (
-            "Without loss the collisions vanish, which also clears the integration step, the ZOH controller and "
-            "the noise generators."
-            if cl.collisions.k == 0
-            else f"Without loss there are still {cl.collisions.k} collisions: these are NOT explained by loss "
-            "streaks and need their own investigation."
-        ),
-        _step_sentence(res),
-        "A worst-case radius needs a bound on the streak, e.g. the monitor's measured longest gap `n_max`:",
-        "`r_e = v_o (tau_dm + n_max T_s) + b + b_o`.",
-        "",
-        "The `||e_o||` violations (also without loss) are the staircase of hold-last-value: each fresh packet moves",
-        "the held value by up to `v_o T_s` at once, so `||e_o||` can drop below `r_s + r_o` by about `v_o T_s`",
-        "without the controller having had a chance to react; Theorem 1 (iii) is proved for the smooth averaged",
-        "model. These dips are paid for by `r_e` (no collisions without loss).",
-        "",
-        *(
-            [
-                f"To replay one of them (encounter {first} of seed {res.seed}) and look at it:",
-                "",
-                "    from utm.paper.batch import fly",
-                "    from utm.paper.encounters import sample_encounters",
-                f"    enc = sample_encounters('certified', {res.encounters}, {res.seed}, duration={res.duration:g})",
-                f"    out = fly(enc)  # out.min_true[{first}] < 0; out.max_age[{first}] vs enc.tau_dm[{first}, 1]",
-                "",
-                "(the whole set, since every encounter shares the random streams).",
-                "",
-            ]
-            if first is not None
-            else []
-        ),
-        "![certified arm: margin against held-value age](img/mc-held-age.png)",
-        "",
-        "### Certified arm by factor",
-        "",
-        "| factor | value | encounters | collisions | `||e_o||` violations |",
-        "|---|---|---:|---|---|",
-    ]
-    for row in res.breakdown:
-        cc, vv = row["collisions"], row["e_o_violations"]
-        lines.append(
-            f"| {row['group']} | {row['value']} | {row['n']} | "
-            f"{cc['k']} ({100 * cc['low']:.2f}-{100 * cc['high']:.2f} %) | "
-            f"{vv['k']} ({100 * vv['low']:.2f}-{100 * vv['high']:.2f} %) |"
-        )
-    lines += [
-        "",
-        "## Smaller radii and conservatism",
-        "",
-        "The same encounters (same random streams) flown with `f r_s`, `r_s` the certified radius:",
-        "",
-        "| f | collisions (with loss) | collisions (no loss) | `||e_o||` violations (with loss) |",
-        "|---:|---|---|---|",
-    ]
-    for f in FRACTIONS:
-        a, b = res.arm("certified", f), res.arm("certified_lossless", f)
-        lines.append(f"| {f:g} | {_ci(a.collisions)} | {_ci(b.collisions)} | {_ci(a.violations)} |")
-    lines += ["", "![collisions and violations against the radius fraction](img/mc-radius-fraction.png)", ""]
-    lines += [
-        "Per encounter, the smallest grid fraction `f` such that `f r_s` and every larger grid fraction were",
-        "collision-free (the grid is " + ", ".join(f"{f:g}" for f in FRACTIONS) + "),",
-        "and the true-distance slack `(min ||p - p_o|| - (r_m + r_o)) / r_s` at `r_s`:",
-        "",
-        "| arm | quantity | 1 % | 5 % | 25 % | 50 % | 75 % | 95 % |",
-        "|---|---|---:|---:|---:|---:|---:|---:|",
-    ]
-    for arm in ("certified", "certified_lossless"):
-        cons = res.conservatism[arm]
-        for key, label in (
-            ("smallest_safe_fraction", "smallest safe f, all"),
-            ("engaged_smallest_safe_fraction", f"smallest safe f, engaged ({cons['engaged']})"),
-            ("slack_over_r_s", "slack / r_s, all"),
-            ("engaged_slack_over_r_s", "slack / r_s, engaged"),
-        ):
-            q = cons[key]
-            lines.append(
-                f"| {arm} | {label} | "
-                + " | ".join(f"{q.get(k, float('nan')):.2f}" for k in ("q01", "q05", "q25", "q50", "q75", "q95"))
-                + " |"
-            )
-    lines += [
-        "",
-        "Share of encounters (certified arm, with loss) still collision-free down to each fraction: "
-        + ", ".join(f"f <= {k}: {100 * v:.1f} %" for k, v in res.conservatism["certified"]["share_safe_at"].items()),
-        "",
-        "![conservatism](img/mc-conservatism.png)",
-        "",
-        "*Engaged* encounters are those where `||e_o||` came within the controller's 3 m switching band of",
-        "`r_s + r_o` at the certified radius, i.e. the ownship actually had to avoid; the others (a miss, or an",
-        "ownship flying away) would be collision-free with almost any radius and say little about the bound.",
-        "",
-        "Reading: the typical encounter would have been collision-free with a much smaller radius — most",
-        "encounters never bring the worst case together (full-rate adversarial noise, a chaser at the speed bound,",
-        "the longest delay, a loss streak at the closest moment) — but the upper quantiles of the smallest safe",
-        "fraction show encounters that need nearly all of `r_s`: "
-        + (
-            f"without loss, already `0.9 r_s` gives {res.arm('certified_lossless', 0.9).collisions.k} collisions, "
-            "so in its worst case the bound is close to tight, and shrinking it uniformly trades directly for "
-            "collisions (table above)."
-            if 0.9 in FRACTIONS
-            else "shrinking it uniformly trades directly for collisions (table above)."
-        ),
-        "The slack is measured with this controller (Lemma 1 with a 3 m switching band and keep-right term);",
-        "a controller that starts avoiding later would use more of it.",
-        "",
+        *_drawn(),
+        *_judges(),
+        *_headline(res),
+        *_formula1(res),
+        *_formula2(res),
+        *_judges_section(res),
+        *_by_period(res),
+        *_conservatism(res),
         "## Limits of this study",
         "",
-        "- Distances are checked at the steps (h = 0.02 s); between steps the true distance can dip by at most",
-        "  `(v_m + v_o) h / 2`-order amounts (centimetres here).",
+        "- Distances are checked at the steps (h = 0.01 s); between steps the true distance can dip by",
+        "  `(v_m + v_o) h / 2`-order amounts (centimetres).",
         "- One obstacle per encounter; multi-obstacle traps (the set F of Assumption 3') are not drawn.",
-        "- Losses are independent per packet; bursty (Gilbert-Elliott) loss would make the streak gap worse.",
+        "- The study no longer flies a grid of radius fractions nor re-flies collisions at a halved step (the",
+        "  previous version's tables); the lossless control arm plays the role of the step check.",
+        "- The Gilbert-Elliott parameters are one family (bad spells of 5-50 packets, 95 % loss in the bad state);",
+        "  real links need their own measured run distribution.",
         "",
     ]
     path.write_text("\n".join(lines))
