@@ -13,7 +13,7 @@ injected) lives in the modules below; the service layer
 """
 
 from utm.monitor.alerts import AlertEvent
-from utm.monitor.config import Airspace, MonitorConfig, stale_after_s
+from utm.monitor.config import Airspace, MonitorConfig, ThresholdMode, stale_after_s, stale_false_alarm_per_hour
 from utm.monitor.engine import CycleResult, MonitorEngine
 from utm.monitor.ingest import REJECTION_KINDS, Observations, Rejection
 from utm.monitor.linkcheck import LinkCheck, LinkReportRecord
@@ -32,6 +32,8 @@ __all__ = [
     "Observations",
     "RegistrySnapshot",
     "Rejection",
+    "ThresholdMode",
     "VehicleParams",
     "stale_after_s",
+    "stale_false_alarm_per_hour",
 ]
