@@ -16,31 +16,37 @@ stale bound of 4.1 s) while the bodies overlap from 0.7 s to 2.1 s.  Theorem A' 
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from tests.monitor.helpers import T0, S, certify, obs, obstacle, uav
-from utm.monitor import AlertEvent, MonitorConfig, MonitorEngine, RegistrySnapshot, ThresholdMode
+from utm.monitor import AlertEvent, MonitorConfig, MonitorEngine, RegistrySnapshot, ThresholdMode, VehicleParams
 
 DELAY = 0.05
 STEP = 0.1
 
 
 def _run(
-    vs: tuple, x: object, y: float, lost: set[int], t_obs: float, t_end: float, threshold: ThresholdMode
+    vs: tuple[VehicleParams, ...],
+    pos: Callable[[float], float],
+    y: float,
+    lost: set[int],
+    t_obs: float,
+    t_end: float,
+    threshold: ThresholdMode,
 ) -> tuple[list[tuple[float, AlertEvent]], list[tuple[float, float]]]:
     """Alerts with their times, and the true centre distance at each evaluation."""
     cert = certify(vs, "u", "o")
     eng = MonitorEngine(
         MonitorConfig(threshold=threshold, age_margin_s=STEP, min_dwell_s=0.0), RegistrySnapshot(vs, (cert,))
     )
-    pos = x if callable(x) else None
-    assert pos is not None
     v_obs = (pos(1.0) - pos(0.0), 0.0, 0.0)
     out: list[tuple[float, AlertEvent]] = []
     truth: list[tuple[float, float]] = []
     t0 = -3.0
-    n = int(round((t_end - t0) / STEP))
-    k_obs = {int(round(t / t_obs)) for t in np.arange(t0, t_end, t_obs)}
+    n = round((t_end - t0) / STEP)
+    k_obs = {round(float(t) / t_obs) for t in np.arange(t0, t_end, t_obs)}
     for i in range(n):
         t = t0 + i * STEP
         rows = [("u", i, T0 + int(t * S), (0, 0, 100), (0, 0, 0))]
