@@ -117,6 +117,11 @@ def _formula1(res: StudyResult) -> list[str]:
     if f1 is None or fl is None:
         return []
     missed = f1.f1_silent.k
+    pe = res.per_encounter["f1_iid"]
+    breached_any = sum(bool(pe["min_e1"][i] < 0) for i in f1.collision_encounters)
+    pl = res.per_encounter["f1_lossless"]
+    lossless_over = sum(bool(pl["max_age"][i] > pl["allowed_age_f1"][i] + 1e-9) for i in fl.collision_encounters)
+    lossless_T = ", ".join(f"{t:g} s" for t in sorted({float(pl["T_s"][i]) for i in fl.collision_encounters}))
     lines = [
         "## Formula 1's gap",
         "",
@@ -128,7 +133,8 @@ def _formula1(res: StudyResult) -> list[str]:
         + (
             ", and the collisions are gone."
             if fl.collisions.k == 0
-            else f"; the {fl.collisions.k} lossless collisions come from the wait for the next packet, which"
+            else f"; the {fl.collisions.k} lossless collisions ({lossless_over} of them with a held age over formula"
+            " 1's budget, at obstacle T_s " + lossless_T + ") come from the wait for the next packet, which"
             " formula 1 with `tau_dm` read as transport delay does not budget (its `v_o tau_dm` covers only the"
             " delay; the previous version of this study folded the wait into `tau_dm`)."
         ),
@@ -147,6 +153,7 @@ def _formula1(res: StudyResult) -> list[str]:
             " stale enough that `||e_o||` stayed above the radius while the true distance closed: formula 1's check"
             " is blind exactly where its loss budget is wrong)."
         ),
+        f"At any time of the flight (before or after contact) {breached_any} of {f1.collisions.k} breached it.",
         f"The monitor (Theorem A') alerted before contact in {f1.collisions.k - f1.silent.k} of {f1.collisions.k}.",
         "",
         'The earlier attribution "every collision had a held age over the budget `tau_dm + theta_m T_s /'
@@ -184,14 +191,15 @@ def _formula2(res: StudyResult) -> list[str]:
             f" there were {fi.collisions_run_within.k} collisions among them. With Gilbert-Elliott loss of the"
             f" same mean, {fg.run_over.k} flights ({100 * fg.run_over.rate:.1f} %) had a run longer than `n_max`"
             f" (expected {fg.run_over_expected or 0:.1f} from `utm.core.run_probability_gilbert_elliott` over the"
-            f" flight's packets; the i.i.d. formula that chose `n_max` promises about 1e-6 per hour):"
+            f" flight's packets; the i.i.d. formula at the same mean loss predicts {fi.run_over_expected or 0:.2g}"
+            " for the same flights, the `f2_fixed_iid` row, and chose `n_max` for about 1e-6 per flight hour):"
             f" {fg.collisions_run_over.k} of them collided, against {fg.collisions_run_within.k} of the"
             f" {fg.collisions_run_within.n} flights within the bound.",
             "",
             "So the i.i.d. risk formula does not hold for bursts. What does: the Gilbert-Elliott dynamic programme",
             "(`run_probability_gilbert_elliott`, the expected column above) for a link known to be such a channel,",
-            "or the run distribution measured on the link itself (the monitor records the longest gap per",
-            "broadcaster); an i.i.d. bound is valid only at the channel's *worst-case* loss per packet",
+            "or a run distribution measured on the link itself (longest gap per broadcaster over enough flight",
+            "hours); an i.i.d. bound is valid only at the channel's *worst-case* loss per packet",
             "(`sim_agents.loss.GilbertElliottLoss.worst_loss`), not at its mean.",
         ]
     lines += ["", "![formula 2: margin against the longest loss run](img/mc-runs.png)", ""]
@@ -260,7 +268,9 @@ def _conservatism(res: StudyResult) -> list[str]:
         "## Conservatism",
         "",
         "True-distance slack `min ||p - p_o|| - (r_m + r_o)` at the arm's design radius, in m and over the design",
-        f"`r_s`; *engaged* encounters are those where `||e_o||` came within the {ENGAGED_BAND:g} m band of `R`:",
+        "`r_s` (formula 2's fixed `r_s` for the age-aware arms, whose controller radius starts near",
+        f"`S + b + b_o - r_o` and grows with the age); *engaged* encounters are those where `||e_o||` came within the"
+        f" {ENGAGED_BAND:g} m band of the controller's `R`:",
         "",
         "| arm | engaged | slack (m) 5 % / 50 % | slack / r_s 1 % / 5 % / 50 % (engaged) |",
         "|---|---:|---|---|",
@@ -303,6 +313,10 @@ def _markdown(res: StudyResult, path: Path, command: str) -> Path:
         "- Distances are checked at the steps (h = 0.01 s); between steps the true distance can dip by",
         "  `(v_m + v_o) h / 2`-order amounts (centimetres).",
         "- One obstacle per encounter; multi-obstacle traps (the set F of Assumption 3') are not drawn.",
+        f"- Each flight lasts {res.duration:g} s at h = {res.h:g} s (the previous version: 45 s at 0.02 s, too coarse",
+        "  for `T_s` of 0.01 and 0.05 s); an encounter that has not closed by then counts as collision-free.",
+        "- Loss runs are counted from `t = -tau_dm` (a run that ended earlier was followed by a packet that",
+        "  arrived before `t = 0`), so a run over `n_max` is one that could age what the ownship held in flight.",
         "- The study no longer flies a grid of radius fractions nor re-flies collisions at a halved step (the",
         "  previous version's tables); the lossless control arm plays the role of the step check.",
         "- The Gilbert-Elliott parameters are one family (bad spells of 5-50 packets, 95 % loss in the bad state);",
