@@ -45,6 +45,17 @@ then read back with ``mcap.reader.make_reader`` and its messages counted by
 kind.  Writes bench/results/monitor_ingest_recording.json.
 
     .venv/bin/python bench/bench_monitor.py --ingest --record [--seconds 15]
+
+``--thresholds``: the evaluation cycle under ``threshold="fixed"`` (``r_s + r_o``)
+against ``threshold="held_age"`` (Theorem A' with both held ages, the
+default; ``age_margin_s`` 0.1 s as the service sets it), same fleet and
+same states, engines stepped in turn (the order rotated every repeat so
+that none always runs on a warm cache), medians and their ratio.  A third
+arm, ``fixed_unaligned``, is fixed without the ownship-time alignment
+(which held_age does not need): the threshold's own cost.  N = ``--n`` (default 100,000 here).  Writes
+bench/results/monitor_threshold.json.
+
+    .venv/bin/python bench/bench_monitor.py --thresholds --repeat 15
 """
 
 from __future__ import annotations
@@ -172,6 +183,69 @@ def run(n: int, repeat: int, density: float, baseline_max: int) -> dict[str, obj
         out["baseline_s"] = None
         out["baseline_note"] = f"not run: N x N float64 matrices need ~{4 * 8 * n * n / 1e9:.0f} GB"
     return out
+
+
+def run_thresholds(n: int, repeat: int, density: float) -> dict[str, Any]:
+    """Same-run comparison of the evaluation cycle, threshold fixed vs held_age, alternating."""
+    snap, pos, vel, side = fleet(n, density)
+    half = side / 2 + 1000
+    air = Airspace((-half, half), (-half, half), (0, 1000))
+
+    def config(mode: str, align: bool = True) -> MonitorConfig:
+        return MonitorConfig(
+            policy="recompute",
+            min_dwell_s=0.0,
+            airspace=air,
+            threshold=mode,  # type: ignore[arg-type]
+            age_margin_s=0.1,
+            align_ownship_time=align,
+        )
+
+    # fixed is today's default (ownship-time alignment on); fixed_unaligned isolates the threshold's own cost
+    engines = {
+        "fixed": MonitorEngine(config("fixed"), snap),
+        "held_age": MonitorEngine(config("held_age"), snap),
+        "fixed_unaligned": MonitorEngine(config("fixed", align=False), snap),
+    }
+    ids = [v.vehicle_id for v in snap.vehicles]
+    wall: dict[str, list[float]] = {m: [] for m in engines}
+    cpu: dict[str, list[float]] = {m: [] for m in engines}
+    sizes: dict[str, dict[str, Any]] = {}
+    for k in range(repeat + 1):
+        obs = batch(ids, k, pos + vel * 0.1 * k, vel)
+        names = list(engines)
+        order = names[k % 3 :] + names[: k % 3]  # each engine first, second and third in turn
+        for mode in order:
+            eng = engines[mode]
+            eng.ingest(obs)
+            t1, c1 = time.perf_counter(), time.process_time()
+            res = eng.evaluate(T0 + k * S // 10 + S // 10)
+            t2, c2 = time.perf_counter(), time.process_time()
+            if k:  # the first cycle builds the tables
+                wall[mode].append(t2 - t1)
+                cpu[mode].append(c2 - c1)
+                sizes[mode] = {
+                    "candidates": res.candidates,
+                    "directed_pairs": res.directed_pairs,
+                    "query_radius_m": res.query_radius_m,
+                    "alerts_last_cycle": len(res.alerts),
+                    "open_conflicts": len(eng.states),
+                }
+    med = {m: float(np.median(wall[m])) for m in engines}
+    med_cpu = {m: float(np.median(cpu[m])) for m in engines}
+    return {
+        "n": n,
+        "side_km": side / 1000,
+        "repeat": repeat,
+        "policy": "recompute",
+        "evaluate_s_median": med,
+        "evaluate_cpu_s_median": med_cpu,
+        "evaluate_s_all": wall,
+        "ratio_held_age_over_fixed": med["held_age"] / med["fixed"],
+        "ratio_cpu_held_age_over_fixed": med_cpu["held_age"] / med_cpu["fixed"],
+        "ratio_held_age_over_fixed_unaligned": med["held_age"] / med["fixed_unaligned"],
+        "sizes": sizes,
+    }
 
 
 def _publisher(endpoint: str, n: int, batch: int, rate: float, seconds: float, probes: int, out: Any) -> None:
@@ -487,12 +561,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ingest", action="store_true", help="sustained ingestion over Zenoh instead")
     parser.add_argument("--record", action="store_true", help="with --ingest: also a run with the audit recorder")
+    parser.add_argument("--thresholds", action="store_true", help="threshold fixed vs held_age, same run")
     parser.add_argument("--vehicles", type=int, default=10_000)
     parser.add_argument("--batch", type=int, default=1000)
     parser.add_argument("--rate", type=float, default=10.0)
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--probes", type=int, default=20)
-    parser.add_argument("--n", type=int, nargs="+", default=[1000, 3000, 10000, 100000])
+    parser.add_argument("--n", type=int, nargs="+", default=None, help="default 1000 3000 10000 100000")
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--density", type=float, default=25.0, help="vehicles per km^2")
     parser.add_argument("--baseline-max", type=int, default=10000)
@@ -502,6 +577,27 @@ def main() -> None:
         parser.error("--record needs --ingest")
     if args.ingest and args.record:
         run_recording(args)
+        return
+    if args.thresholds:
+        load_before = list(os.getloadavg())
+        rows_t = [run_thresholds(n, args.repeat, args.density) for n in (args.n or [100_000])]
+        for r in rows_t:
+            m = r["evaluate_s_median"]
+            print(
+                f"N={r['n']:>7}: fixed {m['fixed'] * 1000:8.2f} ms  held_age {m['held_age'] * 1000:8.2f} ms  "
+                f"fixed_unaligned {m['fixed_unaligned'] * 1000:8.2f} ms  "
+                f"ratio {r['ratio_held_age_over_fixed']:.3f} (cpu {r['ratio_cpu_held_age_over_fixed']:.3f}), "
+                f"vs unaligned {r['ratio_held_age_over_fixed_unaligned']:.3f}"
+            )
+        doc_t = {
+            "benchmark": "monitor evaluation cycle: threshold fixed (r_s + r_o) vs held_age (Theorem A'), same run",
+            "command": f"python bench/bench_monitor.py --thresholds --repeat {args.repeat}",
+            "density_per_km2": args.density,
+            "targets": {"ratio_held_age_over_fixed_at_100000": 1.1},
+            "machine": machine(load_before),
+            "results": rows_t,
+        }
+        write_results(RESULTS.with_name("monitor_threshold.json") if args.out == RESULTS else args.out, doc_t)
         return
     if args.ingest:
         row = run_ingest(args.vehicles, args.batch, args.rate, args.seconds, args.probes)
@@ -514,7 +610,7 @@ def main() -> None:
         return
     load_before = list(os.getloadavg())
     rows = []
-    for n in args.n:
+    for n in args.n or [1000, 3000, 10000, 100000]:
         row = run(n, args.repeat, args.density, args.baseline_max)
         rows.append(row)
         base = f"{row['baseline_s']:.4f} s, x{row['speedup']:.0f}" if row.get("baseline_s") else "not run"

@@ -65,14 +65,15 @@ def test_weighted_candidates_match_brute_force() -> None:
     extra = rng.uniform(0, 2.0, size=n)
     extra[rng.choice(n, 20, replace=False)] = rng.uniform(20, 300, size=20)  # a few stale tracks reach far
     base = 25.0
-    got = {tuple(p) for p in candidate_pairs(pts, base, extra).tolist()}
     d = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=2)
-    need = d < base + extra[:, None] + extra[None, :]
-    np.fill_diagonal(need, False)
-    want = {(i, j) for i, j in np.argwhere(need).tolist() if i < j}
-    assert not want - got
-    assert all(i < j for i, j in got) and len(got) == len(set(got))
-    assert len(got) < 3 * len(want)  # not a blanket radius of base + 2 max(extra)
+    for floor in (0.0, 40.0):  # the uncertified proximity: a floor the ages do not raise
+        got = {tuple(p) for p in candidate_pairs(pts, base, extra, floor_m=floor).tolist()}
+        need = d < np.maximum(floor, base + extra[:, None] + extra[None, :])
+        np.fill_diagonal(need, False)
+        want = {(i, j) for i, j in np.argwhere(need).tolist() if i < j}
+        assert not want - got
+        assert all(i < j for i, j in got) and len(got) == len(set(got))
+        assert len(got) < 3 * len(want)  # not a blanket radius of base + 2 max(extra)
 
 
 def test_engine_search_finds_a_pair_only_the_age_terms_bring_under_r() -> None:

@@ -18,9 +18,10 @@ for the whole fleet ``delta = 0`` and the query is exact.
 
 Under the held-age threshold a pair's ``D`` grows with the ages of its two
 broadcasts: ``D_ab <= D + w_a + w_b`` with a per-vehicle reach ``w_k`` (m)
-(speed bound times age).  :func:`candidate_pairs` with ``extra = w`` finds
-every pair with ``||q_a - q_b|| < D + w_a + w_b``: one fixed-radius query
-at ``D + 2 w_thr`` (``w_thr`` the 99th percentile of ``w``) finds all pairs
+(speed bound times age), while the uncertified proximity ``P`` does not
+grow.  :func:`candidate_pairs` with ``extra = w`` and ``floor_m = P`` finds
+every pair with ``||q_a - q_b|| < max(P, D + w_a + w_b)``: one fixed-radius query
+at ``max(P, D + 2 w_thr)`` (``w_thr`` the 99th percentile of ``w``) finds all pairs
 of two vehicles at or below ``w_thr``, and a ball query per vehicle above it
 (a few stale tracks) finds the rest.
 """
@@ -63,8 +64,11 @@ _FEW = 0.99
 """Quantile of the per-vehicle reach that the fixed-radius query covers; the vehicles above it get ball queries."""
 
 
-def candidate_pairs(points: FloatArray, radius_m: float, extra: FloatArray | None = None) -> npt.NDArray[np.intp]:
-    """Unordered pairs ``(a, b)``, ``a < b``, of rows of ``points`` closer than ``radius_m + extra[a] + extra[b]``.
+def candidate_pairs(
+    points: FloatArray, radius_m: float, extra: FloatArray | None = None, floor_m: float = 0.0
+) -> npt.NDArray[np.intp]:
+    """Unordered pairs ``(a, b)``, ``a < b``, of rows of ``points`` closer than
+    ``max(floor_m, radius_m + extra[a] + extra[b])``.
 
     Shape ``(m, 2)``; ``extra`` (m, ``>= 0``, one per point) defaults to 0.
     Pairs a little farther apart may be returned too (the caller judges
@@ -76,12 +80,13 @@ def candidate_pairs(points: FloatArray, radius_m: float, extra: FloatArray | Non
     if n < 2:
         return empty
     if extra is None or extra.size == 0 or not extra.any():
-        if radius_m <= 0:
+        r = max(radius_m, floor_m)
+        if r <= 0:
             return empty
         tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
-        return np.asarray(tree.query_pairs(radius_m, output_type="ndarray"), dtype=np.intp).reshape(-1, 2)
+        return np.asarray(tree.query_pairs(r, output_type="ndarray"), dtype=np.intp).reshape(-1, 2)
     w_thr = float(np.quantile(extra, _FEW)) if n > 100 else float(extra.max())
-    base = radius_m + 2.0 * w_thr
+    base = max(floor_m, radius_m + 2.0 * w_thr)
     tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
     pairs = empty
     if base > 0:
@@ -98,7 +103,7 @@ def candidate_pairs(points: FloatArray, radius_m: float, extra: FloatArray | Non
     b = np.concatenate([np.asarray(h, dtype=np.intp) for h in hits if h])
     d = np.linalg.norm(points[a] - points[b], axis=1)
     # new pairs only: not itself, within its own reach, not already found by the fixed-radius query
-    keep = (a != b) & (d < radius_m + extra[a] + extra[b]) & (d >= base)
+    keep = (a != b) & (d < np.maximum(floor_m, radius_m + extra[a] + extra[b])) & (d >= base)
     lo, hi = np.minimum(a[keep], b[keep]), np.maximum(a[keep], b[keep])
     more = np.unique(np.column_stack([lo, hi]), axis=0) if lo.size else empty
     return np.concatenate([pairs, more]).astype(np.intp) if more.size else pairs

@@ -168,8 +168,9 @@ class MonitorEngine:
             self.certs.build(self.snapshot.certificates, self.tracks, self.params)
             self._certs_dirty = False
 
-    def _max_threshold(self, active: npt.NDArray[np.intp], now_ns: int) -> float:
-        """Largest exit threshold (m) of any pair among ``active``; under held_age without the age terms."""
+    def _max_threshold(self, active: npt.NDArray[np.intp], now_ns: int) -> tuple[float, float]:
+        """Largest exit threshold (m) of a judged pair among ``active`` (under held_age without the age
+        terms), and the exit threshold of the uncertified proximity."""
         cfg = self.config
         held = cfg.threshold == "held_age"
         if cfg.policy == "certificate":
@@ -181,7 +182,7 @@ class MonitorEngine:
         else:
             r_max = max_recomputed_core(self.params, active) if held else max_recomputed_radius(self.params, active)
         a_exit = float(thresholds(np.asarray([r_max]), cfg)[3][0])
-        return max(a_exit, proximity_exit(cfg))
+        return a_exit, proximity_exit(cfg)
 
     def _age_reach(self, active: npt.NDArray[np.intp], now_ns: int) -> npt.NDArray[np.float64]:
         """Per active track, how far (m) its age terms can raise an exit threshold under held_age.
@@ -215,7 +216,8 @@ class MonitorEngine:
         points = tree_points(pos[active], vel[active], inv_l)
         speed = np.linalg.norm(vel[active], axis=1)
         owners = possible_ownship(params, active)
-        max_threshold = self._max_threshold(active, now_ns)
+        judged_exit, prox_exit = self._max_threshold(active, now_ns)
+        max_threshold = max(judged_exit, prox_exit)
         radius = query_radius(max_threshold, speed, inv_l, owners)
         held = cfg.threshold == "held_age"
         # under held_age the ages cover the ownship's delay, so no alignment (and no shift for it)
@@ -230,7 +232,13 @@ class MonitorEngine:
             s_max = float(speed.max())
             shift = s_max * age_s + 2.0 * s_max * float(inv_l.max(initial=0.0))
             radius += shift
-        local = candidate_pairs(points, radius, reach)
+        if reach is None:
+            local = candidate_pairs(points, radius)
+        else:
+            # the age terms raise only judged thresholds; the uncertified proximity is a floor without them
+            radius = query_radius(judged_exit, speed, inv_l, owners)
+            floor = query_radius(prox_exit, speed, inv_l, owners)
+            local = candidate_pairs(points, radius, reach, floor_m=floor)
         own, obs = directed_pairs(active[local], params)
         # every open pair whose tracks are still active is evaluated too, so it can clear
         is_active = np.zeros(n, dtype=bool)
@@ -293,7 +301,7 @@ class MonitorEngine:
             active=int(active.size),
             candidates=int(local.shape[0]),
             directed_pairs=len(ev),
-            query_radius_m=radius + (2.0 * float(reach.max()) if reach is not None and reach.size else 0.0),
+            query_radius_m=max(floor, radius + 2.0 * float(reach.max(initial=0.0))) if reach is not None else radius,
         )
 
     def _aligned(
