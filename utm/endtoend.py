@@ -7,7 +7,10 @@ process on loopback, and then plays the three users against it:
 1. the administrator gets the first key with ``utm keys create --role admin``
    and creates an operator, an operator key and an authority key over REST;
 2. the operator registers the scenario's vehicles and link declarations over
-   REST; the authority certifies every directed pair over REST;
+   REST; the authority certifies every directed pair over REST, by formula 2
+   (``utm/held-age-bound``, ``n_max`` from a risk of 1e-6 per flight hour)
+   unless ``formula`` names formula 1; each pair's radius by the paper's
+   formula 1 is asked of ``POST /v1/radius`` beside it, for comparison;
 3. ``utm sim run`` flies the scenario in real time and publishes the
    broadcasts (after delay and loss) over Zenoh; this process subscribes to
    the alert keys and prints every alert as the monitor raises it;
@@ -46,18 +49,39 @@ from utm.wire import Alert, WireDecodeError, decode_alert, keys
 __all__ = ["CaseOutcome", "EndToEndRun", "run_end_to_end"]
 
 OPERATOR = "paper-lab"
+FORMULA_1_NAME = "quan-fu-cai-2022/theorem-2"
+TRACK_EXPIRY_S = 2.0
+"""The monitor forgets a track this long after its last packet arrived (longer than any loss run flown here)."""
 Echo = Callable[[str], None]
+
+
+@dataclasses.dataclass(frozen=True)
+class CertifiedPair:
+    """One directed pair's certificate as the service issued it (m, s), and the paper's radius beside it."""
+
+    pair: str
+    r_s_plus_r_o: float
+    formula: str
+    """``name version`` of the formula the certificate states."""
+    tau_dm_meaning: str | None
+    n_max: int | None
+    age_bound_s: float | None
+    run_probability: float | None
+    paper_r_s_plus_r_o: float
+    """Formula 1 (the paper's Theorem 2) on the certificate's own inputs, from ``POST /v1/radius``."""
 
 
 @dataclasses.dataclass
 class CaseOutcome:
-    """What the monitor said while one case flew."""
+    """What the service certified for one case and what the monitor said while it flew."""
 
     scenario: str
     case: str
     radii: dict[str, float]
+    """``r_s + r_o`` (m) per directed pair ``"own <- obs"``, as certified."""
     alerts: Counter[str] = dataclasses.field(default_factory=Counter)
     first_violation_s: float | None = None
+    certified: list[CertifiedPair] = dataclasses.field(default_factory=list)
 
 
 @dataclasses.dataclass
@@ -147,9 +171,13 @@ def run_end_to_end(
     cases: tuple[str, ...] = ("B", "C"),
     keep_serving: bool = False,
     echo: Echo = print,
+    formula: str | None = None,
+    risk_per_hour: float | None = None,
 ) -> EndToEndRun:
     """Start ``utm serve``, certify and fly ``cases`` of ``scenario``, print live alerts, then audit.
 
+    ``formula`` / ``risk_per_hour`` go into the certification request as given
+    (``None``: the service's default, formula 2 at 1e-6 per flight hour).
     An alert counts for a case when it arrives during its flight or the few seconds after; alerts
     between flights (e.g. tracks going stale) are printed but counted for none.
     """
@@ -171,6 +199,10 @@ def run_end_to_end(
         "UTM_AIRSPACE_LON0": str(spec0.airspace.lon0),
         "UTM_AIRSPACE_ALT0": str(spec0.airspace.alt0),
         "UTM_MONITOR_RELOAD_S": "1",
+        # A flight's tracks expire soon after it ends: under the held-age threshold (Theorem A') a silent
+        # track's radius grows with its age, so kept for the default 60 s it turns into a violation that
+        # is still open when the next case takes off and is then counted for no one.
+        "UTM_MONITOR_TRACK_EXPIRY_S": str(TRACK_EXPIRY_S),
     }
     echo(f"utm run: output in {out_dir}")
     made = subprocess.run(
@@ -232,13 +264,20 @@ def run_end_to_end(
                     records = registry_records(spec)
                     register_through_api(records, operator, operator_id=None)
                     ids = [rec.vehicle_id for rec in records]
-                    cert = authority.post("/v1/certifications/fleet", json={"vehicle_ids": ids, "validity_s": 3600})
+                    order: dict[str, object] = {"vehicle_ids": ids, "validity_s": 3600}
+                    if formula is not None:
+                        order["formula"] = formula
+                    if risk_per_hour is not None:
+                        order["risk_per_hour"] = risk_per_hour
+                    cert = authority.post("/v1/certifications/fleet", json=order)
                     cert.raise_for_status()
-                    radii = _certified_radii(authority, ids)
-                    outcome = CaseOutcome(scenario, case, radii)
+                    certified = _certified(authority, ids)
+                    outcome = CaseOutcome(
+                        scenario, case, {c.pair: c.r_s_plus_r_o for c in certified}, certified=certified
+                    )
                     echo(f"\n== {scenario} case {case}: {spec.description}")
-                    for pair, rs in radii.items():
-                        echo(f"   certified over REST: {pair}  r_s + r_o = {rs:.2f} m")
+                    for c in certified:
+                        echo(_format_certified(c))
                     time.sleep(2.5)  # the monitor reloads certificates every UTM_MONITOR_RELOAD_S
                     live.start_ns, live.outcome = time.time_ns(), outcome
                     sim = subprocess.run(
@@ -281,15 +320,52 @@ def run_end_to_end(
     return EndToEndRun(out_dir, outcomes, recordings, report_html)
 
 
-def _certified_radii(authority: httpx.Client, ids: list[str]) -> dict[str, float]:
-    radii: dict[str, float] = {}
+_OWNSHIP_FIELDS = ("r_m", "l", "v_m", "b", "v_b")
+_OBSTACLE_FIELDS = ("r_o", "v_o", "b_o", "v_bo")
+_LINK_FIELDS = ("T_s", "tau_dm", "theta_m")
+
+
+def _certified(authority: httpx.Client, ids: list[str]) -> list[CertifiedPair]:
+    """The valid certificates of every ownship among ``ids``, each with formula 1 on its inputs beside it."""
+    out: list[CertifiedPair] = []
     for own in ids:
         params: dict[str, str | int] = {"vehicle_id": own, "as_role": "ownship", "status": "valid", "limit": 100}
         r = authority.get("/v1/certifications", params=params)
         r.raise_for_status()
         for c in r.json()["items"]:
-            radii[f"{c['ownship_id']} <- {c['obstacle_id']}"] = float(c["r_s_plus_r_o"])
-    return radii
+            inputs = c["inputs"]
+            paper = authority.post(
+                "/v1/radius",
+                json={
+                    "formula": FORMULA_1_NAME,
+                    "ownship": {k: inputs[k] for k in _OWNSHIP_FIELDS},
+                    "obstacle": {k: inputs[k] for k in _OBSTACLE_FIELDS},
+                    "link": {k: inputs[k] for k in _LINK_FIELDS},
+                },
+            )
+            paper.raise_for_status()
+            held = c.get("held_age") or {}
+            out.append(
+                CertifiedPair(
+                    pair=f"{c['ownship_id']} <- {c['obstacle_id']}",
+                    r_s_plus_r_o=float(c["r_s_plus_r_o"]),
+                    formula=f"{c['formula']['name']} {c['formula']['version']}",
+                    tau_dm_meaning=c["formula"].get("tau_dm_meaning"),
+                    n_max=held.get("n_max"),
+                    age_bound_s=held.get("age_bound"),
+                    run_probability=held.get("run_probability"),
+                    paper_r_s_plus_r_o=float(paper.json()["r_s_plus_r_o"]),
+                )
+            )
+    return out
+
+
+def _format_certified(c: CertifiedPair) -> str:
+    text = f"   certified over REST: {c.pair}  r_s + r_o = {c.r_s_plus_r_o:.2f} m  ({c.formula}"
+    if c.n_max is not None and c.age_bound_s is not None and c.run_probability is not None:
+        text += f": n_max = {c.n_max}, age bound {c.age_bound_s:.3f} s, P(longer run) <= {c.run_probability:.1e}/h"
+    text += f")\n      the paper's formula 1 on the same inputs: r_s + r_o = {c.paper_r_s_plus_r_o:.2f} m"
+    return text
 
 
 def _audit(recordings: list[Path], html_dir: Path, echo: Echo) -> Path | None:

@@ -16,6 +16,13 @@ def run(
     scenario: Annotated[str, typer.Option(help="Scenario to fly.")] = "paper_one_obstacle",
     cases: Annotated[str, typer.Option(help="Comma-separated cases, flown one after the other.")] = "B,C",
     keep_serving: Annotated[bool, typer.Option(help="Keep the service running after the flights (Ctrl-C).")] = False,
+    formula: Annotated[
+        str | None,
+        typer.Option(help="Certify by this formula (default: the service's, utm/held-age-bound = formula 2)."),
+    ] = None,
+    risk_per_hour: Annotated[
+        float | None, typer.Option(help="Formula 2: risk per flight hour of a longer loss run (default 1e-6).")
+    ] = None,
 ) -> None:
     """Start utm serve, certify the paper's vehicles over REST, fly them over Zenoh, print live alerts, audit."""
     logging.getLogger("httpx").setLevel(logging.WARNING)  # one line per request would bury the alerts
@@ -25,11 +32,14 @@ def run(
         cases=tuple(c.strip() for c in cases.split(",") if c.strip()),
         keep_serving=keep_serving,
         echo=typer.echo,
+        formula=formula,
+        risk_per_hour=risk_per_hour,
     )
     typer.echo("\n== summary")
     for o in result.outcomes:
         first = f", first at {o.first_violation_s:.2f} s after take-off" if o.first_violation_s is not None else ""
-        typer.echo(f"  {o.scenario} case {o.case}: {o.alerts['violation']} violation alert(s){first}")
+        formulas = ", ".join(sorted({c.formula for c in o.certified})) or "?"
+        typer.echo(f"  {o.scenario} case {o.case} ({formulas}): {o.alerts['violation']} violation alert(s){first}")
     typer.echo(f"  recordings: {', '.join(str(p) for p in result.recordings) or 'none'}")
     if result.report_html:
         typer.echo(f"  report: {result.report_html}")
