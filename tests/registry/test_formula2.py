@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import datetime as dt
+from pathlib import Path
 
 import pytest
-from sqlalchemy import update
+from sqlalchemy import text, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from tests.registry.data import BALLOON_B, DAY, LINK_B, T0, UAV_B, seed_balloon, seed_operator, seed_uav
@@ -23,7 +24,7 @@ from utm.core import (
 from utm.errors import ConflictError, DomainError
 from utm.registry import certificates, links
 from utm.registry.certification import certify_fleet_bulk, certify_pair, recompute, verify_certificate
-from utm.registry.db import unit_of_work
+from utm.registry.db import alembic_config, create_engine_for, session_factory, unit_of_work, upgrade_to_head
 from utm.registry.models import Certificate
 from utm.registry.radius_policy import DEFAULT_RISK_PER_HOUR, FORMULA_1_CHOICE, FormulaChoice
 
@@ -156,3 +157,55 @@ def test_formula_2_survives_a_reissue_with_a_different_choice(factory: sessionma
         assert first.status == "superseded" and second.status == "valid"
         assert second.n_max is not None and first.n_max is not None and second.n_max > first.n_max
         assert second.r_s > first.r_s
+
+
+def test_migration_0002_keeps_older_rows_and_says_their_tau_dm_meaning_was_not_stated(tmp_path: Path) -> None:
+    from alembic import command
+
+    engine = create_engine_for(f"sqlite:///{tmp_path / 'old.sqlite3'}")
+    try:
+        command.upgrade(alembic_config(engine), "0001")
+        row = {
+            "id": "c-old",
+            "ownship_id": "a",
+            "obstacle_id": "balloon",
+            "phase": "design",
+            "inputs": "{}",
+            "inputs_hash": "0" * 64,
+            "issued_at": "2026-05-01 12:00:00.000000",
+            "expires_at": "2026-05-02 12:00:00.000000",
+        }
+        with engine.begin() as conn:
+            conn.execute(text("INSERT INTO operators VALUES ('op1', 'Op', '2026-05-01 12:00:00.000000')"))
+            for vid in ("a", "balloon"):
+                conn.execute(
+                    text(
+                        "INSERT INTO vehicles (id, operator_id, kind, created_at, updated_at, version)"
+                        " VALUES (:id, 'op1', 'obstacle', :t, :t, 1)"
+                    ),
+                    {"id": vid, "t": row["issued_at"]},
+                )
+            conn.execute(
+                text(
+                    "INSERT INTO certificates (id, ownship_id, obstacle_id, phase, inputs, inputs_hash, r_v, r_e, r_s,"
+                    " r_s_plus_r_o, v_o, condition_iii, speed_margin, cooperative, formula_name, formula_version,"
+                    " issued_at, expires_at, issued_by, status) VALUES (:id, :ownship_id, :obstacle_id, :phase,"
+                    " :inputs, :inputs_hash, 3, 9, 14.3, 24.3, 5, 1, 1, 0, 'quan-fu-cai-2022/theorem-2', '1.0.0',"
+                    " :issued_at, :expires_at, 'k', 'valid')"
+                ),
+                row,
+            )
+        upgrade_to_head(engine)
+        with session_factory(engine)() as s:
+            old = certificates.get_certificate(s, certificate_id="c-old")
+            assert (old.r_s, old.formula_name, old.tau_dm_meaning, old.n_max, old.age_bound) == (
+                14.3,
+                FORMULA_1.name,
+                None,
+                None,
+                None,
+            )
+        command.downgrade(alembic_config(engine), "0001")  # and back: the revision is reversible
+        upgrade_to_head(engine)
+    finally:
+        engine.dispose()
