@@ -143,10 +143,14 @@ def _loss_runs(choice: FormulaChoice, theta_m: FloatArray, T_s: FloatArray) -> t
     """``n_max`` and the stated probability per flight hour for each pair (computed once per distinct link)."""
     if theta_m.size == 0:
         return np.zeros(theta_m.shape, dtype=np.int64), np.zeros(theta_m.shape)
-    links, where = np.unique(np.stack([theta_m.ravel(), T_s.ravel()]), axis=1, return_inverse=True)
-    n = np.empty(links.shape[1], dtype=np.int64)
-    p = np.empty(links.shape[1])
-    for k, (theta, T) in enumerate(links.T.tolist()):
+    # distinct (theta_m, T_s) links by integer codes: np.unique(axis=1) on floats sorts void views, 20x slower
+    thetas, i_theta = np.unique(theta_m.ravel(), return_inverse=True)
+    intervals, i_T = np.unique(T_s.ravel(), return_inverse=True)
+    codes, where = np.unique(i_theta.astype(np.int64) * intervals.size + i_T, return_inverse=True)
+    n = np.empty(codes.size, dtype=np.int64)
+    p = np.empty(codes.size)
+    for k, code in enumerate(codes.tolist()):
+        theta, T = float(thetas[code // intervals.size]), float(intervals[code % intervals.size])
         if choice.n_max is not None:
             n[k], p[k] = choice.n_max, run_probability_per_hour(theta, T, choice.n_max)
         else:
