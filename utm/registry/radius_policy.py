@@ -139,10 +139,28 @@ class PolicyRadii:
     run_probability: FloatArray | None = None
 
 
+_SMALL = 256
+"""Up to this many pairs, distinct links are found with a dict instead of numpy sorts."""
+
+
+def _loss_run(choice: FormulaChoice, theta_m: float, T_s: float) -> tuple[int, float]:
+    if choice.n_max is not None:
+        return choice.n_max, run_probability_per_hour(theta_m, T_s, choice.n_max)
+    assert choice.risk_per_hour is not None  # FormulaChoice.of guarantees one of the two
+    return loss_run_for_risk(theta_m, T_s, choice.risk_per_hour)
+
+
 def _loss_runs(choice: FormulaChoice, theta_m: FloatArray, T_s: FloatArray) -> tuple[npt.NDArray[np.int64], FloatArray]:
     """``n_max`` and the stated probability per flight hour for each pair (computed once per distinct link)."""
-    if theta_m.size == 0:
-        return np.zeros(theta_m.shape, dtype=np.int64), np.zeros(theta_m.shape)
+    if theta_m.size <= _SMALL:  # a request or a small fleet: a dict is cheaper than three sorts
+        links: dict[tuple[float, float], tuple[int, float]] = {}
+        flat = list(zip(theta_m.ravel().tolist(), T_s.ravel().tolist(), strict=True))
+        for link in flat:
+            if link not in links:
+                links[link] = _loss_run(choice, *link)
+        n_small = np.asarray([links[link][0] for link in flat], dtype=np.int64).reshape(theta_m.shape)
+        p_small = np.asarray([links[link][1] for link in flat], dtype=np.float64).reshape(theta_m.shape)
+        return n_small, p_small
     # distinct (theta_m, T_s) links by integer codes: np.unique(axis=1) on floats sorts void views, 20x slower
     thetas, i_theta = np.unique(theta_m.ravel(), return_inverse=True)
     intervals, i_T = np.unique(T_s.ravel(), return_inverse=True)
@@ -150,12 +168,7 @@ def _loss_runs(choice: FormulaChoice, theta_m: FloatArray, T_s: FloatArray) -> t
     n = np.empty(codes.size, dtype=np.int64)
     p = np.empty(codes.size)
     for k, code in enumerate(codes.tolist()):
-        theta, T = float(thetas[code // intervals.size]), float(intervals[code % intervals.size])
-        if choice.n_max is not None:
-            n[k], p[k] = choice.n_max, run_probability_per_hour(theta, T, choice.n_max)
-        else:
-            assert choice.risk_per_hour is not None  # FormulaChoice.of guarantees one of the two
-            n[k], p[k] = loss_run_for_risk(theta, T, choice.risk_per_hour)
+        n[k], p[k] = _loss_run(choice, float(thetas[code // intervals.size]), float(intervals[code % intervals.size]))
     where = np.asarray(where).ravel()
     return n[where].reshape(theta_m.shape), p[where].reshape(theta_m.shape)
 
@@ -169,10 +182,10 @@ def policy_radii(inputs: RadiusInputs, choice: FormulaChoice = DEFAULT_CHOICE) -
     if not choice.held_age:
         res = certify(inputs)
         return PolicyRadii(choice, res.r_v, res.r_e, res.r_s, res.r_s_plus_r_o, res.condition_iii, res.speed_margin)
-    base = certify(inputs)  # every domain check before the loss-run search reads theta_m and T_s
-    shape = np.broadcast(*(np.asarray(getattr(inputs, f)) for f in inputs.__dataclass_fields__)).shape
-    theta = np.broadcast_to(np.asarray(inputs.theta_m, dtype=np.float64), shape)
-    T_s = np.broadcast_to(np.asarray(inputs.T_s, dtype=np.float64), shape)
+    # the loss-run search checks theta_m and T_s itself; certify_held_age checks every field
+    theta, T_s = np.broadcast_arrays(
+        np.asarray(inputs.theta_m, dtype=np.float64), np.asarray(inputs.T_s, dtype=np.float64)
+    )
     n, p = _loss_runs(choice, theta, T_s)
     held = certify_held_age(inputs, n)
     return PolicyRadii(
@@ -181,8 +194,8 @@ def policy_radii(inputs: RadiusInputs, choice: FormulaChoice = DEFAULT_CHOICE) -
         held.r_e,
         held.r_s,
         held.r_s_plus_r_o,
-        base.condition_iii,
-        base.speed_margin,
+        held.condition_iii,
+        held.speed_margin,
         n_max=n,
         age_bound=held.age_bound,
         run_probability=p,
