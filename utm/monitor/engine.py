@@ -37,8 +37,6 @@ from utm.monitor.alerts import (
     AlertEvent,
     ConflictStates,
     alert_id,
-    proximity_exit,
-    thresholds,
 )
 from utm.monitor.candidates import candidate_pairs, inverse_l, query_radius, tree_points
 from utm.monitor.config import MonitorConfig
@@ -46,15 +44,13 @@ from utm.monitor.evaluate import (
     PairEvaluation,
     directed_pairs,
     evaluate_pairs,
-    max_recomputed_core,
-    max_recomputed_radius,
     possible_ownship,
-    recomputed_row_speed,
 )
 from utm.monitor.history import StateHistory
 from utm.monitor.ingest import AcceptResult, Observations, Rejection, validate_and_apply
 from utm.monitor.linkcheck import LinkCheck, LinkChecker
 from utm.monitor.linkhealth import LinkHealth
+from utm.monitor.reach import age_reach, exit_bounds
 from utm.monitor.snapshot import CertIndex, ParamTable, RegistrySnapshot, pair_key
 from utm.monitor.tracks import TrackTable
 
@@ -168,41 +164,6 @@ class MonitorEngine:
             self.certs.build(self.snapshot.certificates, self.tracks, self.params)
             self._certs_dirty = False
 
-    def _max_threshold(self, active: npt.NDArray[np.intp], now_ns: int) -> tuple[float, float]:
-        """Largest exit threshold (m) of a judged pair among ``active`` (under held_age without the age
-        terms), and the exit threshold of the uncertified proximity."""
-        cfg = self.config
-        held = cfg.threshold == "held_age"
-        if cfg.policy == "certificate":
-            idx = self.certs.in_force(now_ns)
-            if held:
-                r_max = self.certs.held_age_core(idx)
-            else:
-                r_max = float((self.certs.r_s[idx] + self.certs.r_o[idx]).max()) if idx.size else 0.0
-        else:
-            r_max = max_recomputed_core(self.params, active) if held else max_recomputed_radius(self.params, active)
-        a_exit = float(thresholds(np.asarray([r_max]), cfg)[3][0])
-        return a_exit, proximity_exit(cfg)
-
-    def _age_reach(self, active: npt.NDArray[np.intp], now_ns: int) -> npt.NDArray[np.float64]:
-        """Per active track, how far (m) its age terms can raise an exit threshold under held_age.
-
-        Theorem A' adds ``v_m a_own + v_o a_o``; every exit threshold grows at
-        most ``(1 + advisory_frac)(1 + hysteresis_frac)`` times as fast as
-        ``R`` (:func:`utm.monitor.alerts.thresholds`), so with ``s_k`` bounding
-        track ``k``'s ``v_m`` as ownship and ``v_o`` as obstacle, a pair's exit
-        threshold is below the age-free bound plus ``w_a + w_b``,
-        ``w_k = c s_k (a_k + age_margin_s)``.
-        """
-        cfg = self.config
-        if cfg.policy == "certificate":
-            speed = self.certs.row_speed[active] if self.certs.row_speed.size else np.zeros(active.size)
-        else:
-            speed = recomputed_row_speed(self.params, active)
-        age = np.maximum((now_ns - self.tracks.send_ns[active]) * 1e-9, 0.0) + cfg.age_margin_s
-        c = (1.0 + cfg.advisory_frac) * (1.0 + cfg.hysteresis_frac)
-        return np.asarray(c * speed * age, dtype=np.float64)
-
     def evaluate(self, now_ns: int) -> CycleResult:
         """One evaluation cycle at ``now_ns``: alerts for every state transition."""
         cfg = self.config
@@ -216,13 +177,13 @@ class MonitorEngine:
         points = tree_points(pos[active], vel[active], inv_l)
         speed = np.linalg.norm(vel[active], axis=1)
         owners = possible_ownship(params, active)
-        judged_exit, prox_exit = self._max_threshold(active, now_ns)
+        judged_exit, prox_exit = exit_bounds(cfg, self.certs, params, active, now_ns)
         max_threshold = max(judged_exit, prox_exit)
         radius = query_radius(max_threshold, speed, inv_l, owners)
         held = cfg.threshold == "held_age"
         # under held_age the ages cover the ownship's delay, so no alignment (and no shift for it)
         align = cfg.align_ownship_time and not held
-        reach = self._age_reach(active, now_ns) if held else None
+        reach = age_reach(cfg, self.certs, params, tracks, active, now_ns) if held else None
         shift = 0.0
         if align and owners.any() and speed.size:
             # An aligned obstacle estimate is older than the current one: its position by at most
