@@ -84,7 +84,9 @@ class MonitorEngine:
         self.params = ParamTable()
         self.tracks.on_grow(self.links)
         self.tracks.on_grow(self.params)
-        self.history = StateHistory(self.config.history_depth, self.config.history_step_s)
+        # only ownship-time alignment (threshold "fixed") reads the history: none kept otherwise (1.3 kB a track)
+        aligned = self.config.align_ownship_time and self.config.threshold == "fixed"
+        self.history = StateHistory(self.config.history_depth if aligned else 0, self.config.history_step_s)
         self.tracks.on_grow(self.history)
         self.certs = CertIndex()
         self.states = ConflictStates()
