@@ -107,6 +107,8 @@ def monitor_config_from(doc: Mapping[str, Any]) -> MonitorConfig:
     if isinstance(air, Mapping):
         air_args: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in air.items()}
         d["airspace"] = Airspace(**air_args)
+    # recordings made before the held-age threshold existed judged with the fixed radius: replay them so
+    d.setdefault("threshold", "fixed")
     names = {f.name for f in dataclasses.fields(MonitorConfig)}
     return MonitorConfig(**{k: v for k, v in d.items() if k in names})
 
