@@ -178,10 +178,11 @@ def _formula2(res: StudyResult) -> list[str]:
     for a in res.arms:
         if not a.arm.startswith(("f2", "coop")):
             continue
-        exp = "-" if a.run_over_expected is None else f"{a.run_over_expected:.1f}"
+        exp = "-" if a.run_over_expected is None else f"{a.run_over_expected:.3g}"
+        over = _ci(a.collisions_run_over) if a.run_over.k else "- (no such flight)"
         lines.append(
             f"| `{a.arm}` | {a.n} | {_ci(a.run_over)} | {exp} | {_ci(a.collisions_run_within)} | "
-            f"{_ci(a.collisions_run_over)} | {a.age_over_bound_within_runs} |"
+            f"{over} | {a.age_over_bound_within_runs} |"
         )
     fi, fg = _get(res, "f2_fixed_iid"), _get(res, "f2_fixed_ge")
     if fi is not None and fg is not None:
@@ -318,7 +319,8 @@ def _markdown(res: StudyResult, path: Path, command: str) -> Path:
         "- Loss runs are counted from `t = -tau_dm` (a run that ended earlier was followed by a packet that",
         "  arrived before `t = 0`), so a run over `n_max` is one that could age what the ownship held in flight.",
         "- The study no longer flies a grid of radius fractions nor re-flies collisions at a halved step (the",
-        "  previous version's tables); the lossless control arm plays the role of the step check.",
+        "  previous version's tables); the formula 2 arms, with no collision under the same integrator, controller",
+        "  and noise generators, stand in for the step check.",
         "- The Gilbert-Elliott parameters are one family (bad spells of 5-50 packets, 95 % loss in the bad state);",
         "  real links need their own measured run distribution.",
         "",
