@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from utm.core import certify_held_age, n_max_for_risk
 
 if TYPE_CHECKING:
@@ -66,7 +68,7 @@ def _formula2(rep: Reproduction) -> list[str]:
     ]
     for r in rep.radii:
         i = r.published.inputs
-        n, _ = n_max_for_risk(float(i.theta_m), float(i.T_s), risk)
+        n, _ = n_max_for_risk(np.asarray(i.theta_m).item(), np.asarray(i.T_s).item(), risk)
         f2 = certify_held_age(i, n)
         lines.append(
             f"| {r.published.name} | {r.computed:.4f} | {n} | {float(f2.age_bound):.3f} | {float(f2.r_s):.4f} |"
