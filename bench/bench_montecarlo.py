@@ -41,8 +41,9 @@ def main(batch_sizes: tuple[int, ...], baseline: int, duration: float, out: Path
         row["engine_one_at_a_time_s_extrapolated"] = per_encounter * int(row["encounters"])
         row["speedup"] = row["engine_one_at_a_time_s_extrapolated"] / row["batched_s"]
     result: dict[str, object] = {
-        "what": "seconds to fly N two-body encounters of simulated duration_s at step 0.02 s",
+        "what": "seconds to fly N two-body encounters of simulated duration_s at step step_s",
         "duration_s": duration,
+        "step_s": enc.h,
         "engine_per_encounter_s": per_encounter,
         "engine_baseline_encounters": baseline,
         "rows": rows,

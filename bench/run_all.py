@@ -21,6 +21,7 @@ BENCHMARKS: dict[str, list[str]] = {
     "wire": [],
     "api": ["--duration", "6"],
     "monitor": ["--repeat", "5"],
+    "monitor-thresholds": ["--thresholds", "--repeat", "15"],
     "monitor-ingest": ["--ingest", "--vehicles", "10000", "--seconds", "15"],
     "sim": [],
     "monitor-recording": ["--ingest", "--record", "--vehicles", "10000", "--seconds", "15"],
