@@ -270,7 +270,8 @@ def run_end_to_end(
                     if risk_per_hour is not None:
                         order["risk_per_hour"] = risk_per_hour
                     cert = authority.post("/v1/certifications/fleet", json=order)
-                    cert.raise_for_status()
+                    if cert.status_code != 201:  # e.g. an unknown --formula: say what the service said
+                        raise RuntimeError(f"certification refused ({cert.status_code}): {cert.text}")
                     certified = _certified(authority, ids)
                     outcome = CaseOutcome(
                         scenario, case, {c.pair: c.r_s_plus_r_o for c in certified}, certified=certified

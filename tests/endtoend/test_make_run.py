@@ -37,7 +37,8 @@ def test_make_run_certifies_by_formula_2_and_flags_case_c(tmp_path: Path) -> Non
     assert "VIOLATION" in text  # printed live as it arrived
     # Case B's verdict is not asserted: its UAV's controller escapes on the paper's sphere (sim_agents.radii,
     # formula 1: 24.30 m), inside formula 2's 26.02 m, and the monitor's held-age threshold (Theorem A')
-    # adds v_m a_own + v_o a_o to it, so case B is flagged although the vehicles stay 3.7 m apart.
+    # adds v_m a_own + v_o a_o to it (about 36 m here; enough alone: formula 1 certificates are flagged too),
+    # so case B is flagged although the vehicles stay 3.7 m more than r_m + r_o apart.
 
     assert result.recordings and all(p.stat().st_size > 0 for p in result.recordings)
     assert result.report_html is not None and result.report_html.is_file()
