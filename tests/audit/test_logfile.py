@@ -18,7 +18,7 @@ from utm.audit import LogFile, foxglove
 from utm.audit.channels import SCHEMA_FILE_OF_KIND
 from utm.audit.foxglove import RadiusBook, SceneBuilder
 from utm.audit.records import CertificateEvent
-from utm.core import FORMULA_NAME, FORMULA_VERSION
+from utm.core import FORMULA2_NAME, FORMULA2_VERSION, FORMULA_NAME, FORMULA_VERSION
 from utm.wire import encode, keys
 
 SCHEMAS_DIR = Path(__file__).resolve().parents[2] / "schemas"
@@ -85,7 +85,8 @@ def test_metadata_records_service_airspace_formula_and_registry(memory_log: tupl
     rec = meta["utm.recording"]
     assert rec["airspace"] == AIRSPACE
     assert json.loads(rec["enu_origin"]) == {"lat0": 47.4, "lon0": 8.5, "alt0": 400.0}
-    assert (rec["formula_name"], rec["formula_version"]) == (FORMULA_NAME, FORMULA_VERSION)
+    assert (rec["formula_name"], rec["formula_version"]) == (FORMULA2_NAME, FORMULA2_VERSION)
+    assert json.loads(rec["formulas"]) == {FORMULA_NAME: FORMULA_VERSION, FORMULA2_NAME: FORMULA2_VERSION}
     assert rec["service_version"]
     reg = meta["utm.registry"]
     assert json.loads(reg["vehicles"]) == [{"id": "a", "r_m": 1.0}]

@@ -34,7 +34,7 @@ from utm.audit.channels import RAW_ENCODING, schema_for_kind
 from utm.audit.foxglove import RadiusBook, SceneBuilder
 from utm.audit.mcapbatch import BatchWriter
 from utm.audit.records import CertificateEvent, RecorderStatus
-from utm.core import FORMULA_NAME, FORMULA_VERSION
+from utm.core import FORMULA_2, FORMULAS
 from utm.wire.geodesy import EnuFrame
 
 __all__ = ["META_END", "META_RECORDING", "META_REGISTRY", "PROFILE", "FileInfo", "LogFile"]
@@ -78,8 +78,11 @@ class FileInfo:
             "airspace": self.airspace,
             "enu_origin": json.dumps(origin),
             "scene_frame_id": "enu",
-            "formula_name": FORMULA_NAME,
-            "formula_version": FORMULA_VERSION,
+            # the service's default for new certificates; each certificate record names its own formula
+            "formula_name": FORMULA_2.name,
+            "formula_version": FORMULA_2.version,
+            "formulas": json.dumps({f.name: f.version for f in FORMULAS.values()}),
+            "tau_dm_meaning": FORMULA_2.tau_dm_meaning,
             "started_at_ns": str(self.started_at_ns),
             "file_index": str(self.file_index),
             "previous_file": self.previous_file,
