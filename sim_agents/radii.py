@@ -1,4 +1,10 @@
-"""Certified radii of a scenario's directed pairs, from :mod:`utm.core` (Theorem 2), never hard-coded.
+"""Certified radii of a scenario's directed pairs, from :mod:`utm.core`, never hard-coded.
+
+The formula is the scenario's ``radius_formula``: formula 1 (the paper's
+Theorem 2, :func:`utm.core.certify`) or formula 2 (:func:`utm.core.certify_held_age`
+with ``n_max`` from :func:`utm.core.n_max_for_risk` on the obstacle's declared
+``theta_m``, ``T_s`` and the scenario's ``risk_per_hour``), as the registry
+certifies them.
 
 For ownship ``i`` against obstacle ``j`` the inputs are ``i``'s own
 ``r_m, l, v_m, b, v_b`` and ``j``'s ``r_o``, broadcast noise
@@ -21,7 +27,7 @@ import numpy.typing as npt
 
 from sim_agents.dynamics import FloatArray
 from sim_agents.spec import ScenarioSpec
-from utm.core import RadiusInputs, certify, filtered_rate_bound
+from utm.core import FORMULA2_NAME, RadiusInputs, certify, certify_held_age, filtered_rate_bound, n_max_for_risk
 from utm.errors import DomainError
 
 __all__ = ["DENSE_MAX", "FleetArrays", "RadiusTable"]
@@ -105,12 +111,24 @@ class FleetArrays:
         )
 
 
+def n_max_of(theta_m: FloatArray, T_s: FloatArray, risk_per_hour: float) -> FloatArray:
+    """Formula 2's ``n_max`` per link, one :func:`utm.core.n_max_for_risk` call per distinct ``(theta_m, T_s)``."""
+    theta = np.asarray(theta_m, dtype=np.float64)
+    period = np.asarray(T_s, dtype=np.float64)
+    links = np.stack([theta.ravel(), period.ravel()], axis=1)
+    distinct, back = np.unique(links, axis=0, return_inverse=True)
+    n = np.array([n_max_for_risk(float(t), float(T), risk_per_hour)[0] for t, T in distinct], dtype=np.float64)
+    return np.asarray(n[back.ravel()].reshape(theta.shape), dtype=np.float64)
+
+
 class RadiusTable:
-    """``r_s`` of directed pairs under the scenario's radius policy (see :class:`~sim_agents.spec.ScenarioSpec`)."""
+    """``r_s`` of directed pairs under the scenario's radius policy and formula (see ``ScenarioSpec``)."""
 
     def __init__(self, spec: ScenarioSpec, fleet: FleetArrays | None = None) -> None:
         self.fleet = FleetArrays.from_spec(spec) if fleet is None else fleet
         self.policy = spec.radius_policy
+        self.formula = spec.radius_formula
+        self.risk_per_hour = spec.risk_per_hour
         n = self.fleet.l.shape[0]
         self.n = n
         self._dense: FloatArray | None = None
@@ -119,7 +137,7 @@ class RadiusTable:
             own, obs = own_grid.ravel(), obs_grid.ravel()
             off = own != obs
             r_s = np.full(n * n, np.nan)
-            r_s[off] = certify(self.fleet.inputs(own[off], obs[off])).r_s
+            r_s[off] = self._certify(self.fleet.inputs(own[off], obs[off]))
             table = r_s.reshape(n, n)
             if self.policy == "uniform":
                 mask = self.fleet.avoids(own, obs).reshape(n, n)
@@ -138,7 +156,13 @@ class RadiusTable:
         """Safety radius ``r_s(own[k] <- obs[k])`` (m)."""
         if self._dense is not None:
             return np.asarray(self._dense[own, obs], dtype=np.float64)
-        return np.asarray(certify(self.fleet.inputs(own, obs)).r_s, dtype=np.float64)
+        return self._certify(self.fleet.inputs(own, obs))
+
+    def _certify(self, inputs: RadiusInputs) -> FloatArray:
+        if self.formula == FORMULA2_NAME:
+            n = n_max_of(np.asarray(inputs.theta_m), np.asarray(inputs.T_s), self.risk_per_hour)
+            return np.asarray(certify_held_age(inputs, n).r_s, dtype=np.float64)
+        return np.asarray(certify(inputs).r_s, dtype=np.float64)
 
     def r_s_plus_r_o(self, own: npt.NDArray[np.intp], obs: npt.NDArray[np.intp]) -> FloatArray:
         """``r_s + r_o``: what ``||e_o||`` must stay above (m)."""
@@ -173,4 +197,11 @@ class RadiusTable:
             tau_dm=f.tau_dm.max(),
             theta_m=f.theta_m.max(),
         )
+        if self.formula == FORMULA2_NAME:
+            # the longest age bound of any link, then the worst of every other input
+            n = n_max_of(f.theta_m, f.T_s, self.risk_per_hour)
+            a_max = f.tau_dm + (n + 1.0) * f.T_s
+            longest = int(np.argmax(a_max))
+            worst_link = RadiusInputs(**{**vars(worst), "T_s": f.T_s[longest], "tau_dm": f.tau_dm[longest]})
+            return float(certify_held_age(worst_link, n[longest]).r_s) + float(f.radius.max())
         return float(certify(worst).r_s) + float(f.radius.max())

@@ -113,10 +113,17 @@ def register_in_database(
     operator_id: str = "sim",
     certify: bool = False,
     validity: dt.timedelta = dt.timedelta(days=1),
+    formula: str | None = None,
+    risk_per_hour: float | None = None,
 ) -> RegistrationReport:
-    """Register ``records`` in the registry at ``database_url`` (migrated to head first), in one transaction."""
+    """Register ``records`` in the registry at ``database_url`` (migrated to head first), in one transaction.
+
+    ``formula`` / ``risk_per_hour`` choose how ``certify`` certifies (``None``: the registry's default,
+    formula 2 at 1e-6 per flight hour); pass the scenario's, so certificates and controllers agree.
+    """
     from utm.registry import certification, links, operators, vehicles
     from utm.registry.db import create_engine_for, session_factory, unit_of_work, upgrade_to_head
+    from utm.registry.radius_policy import FormulaChoice
 
     report = RegistrationReport()
     engine = create_engine_for(database_url)
@@ -164,7 +171,11 @@ def register_in_database(
                     report.links_declared.append(rec.vehicle_id)
             if certify:
                 certs = certification.certify_fleet(
-                    session, vehicle_ids=[r.vehicle_id for r in records], issued_by=SOURCE, validity=validity
+                    session,
+                    vehicle_ids=[r.vehicle_id for r in records],
+                    issued_by=SOURCE,
+                    validity=validity,
+                    formula=FormulaChoice.of(formula, risk_per_hour=risk_per_hour),
                 )
                 report.certificates = len(certs)
     finally:
@@ -199,14 +210,17 @@ def register_through_api(
     operator_id: str | None = "sim",
     certify: bool = False,
     validity_s: float = 86400.0,
+    formula: str | None = None,
+    risk_per_hour: float | None = None,
 ) -> RegistrationReport:
     """Register ``records`` through the REST API with ``client`` (base URL and bearer key set on it).
 
     With an admin key the operator ``operator_id`` is created if missing; an
     operator key registers under its own operator (pass ``operator_id=None``
     or its id).  ``certify`` (authority or admin key) certifies every directed
-    pair among the vehicles.  Raises :class:`RegistrationError` with the
-    API's problem detail on any refusal.
+    pair among the vehicles, by ``formula`` / ``risk_per_hour`` (``None``: the
+    service's default).  Raises :class:`RegistrationError` with the API's
+    problem detail on any refusal.
     """
     report = RegistrationReport()
     if operator_id is not None:
@@ -240,13 +254,12 @@ def register_through_api(
             _check(client.post(f"/v1/vehicles/{rec.vehicle_id}/links", json={**rec.link, "source": SOURCE}), 201)
             report.links_declared.append(rec.vehicle_id)
     if certify:
-        r = _check(
-            client.post(
-                "/v1/certifications/fleet",
-                json={"vehicle_ids": [rec.vehicle_id for rec in records], "validity_s": validity_s},
-            ),
-            201,
-        )
+        order: dict[str, Any] = {"vehicle_ids": [rec.vehicle_id for rec in records], "validity_s": validity_s}
+        if formula is not None:
+            order["formula"] = formula
+        if risk_per_hour is not None:
+            order["risk_per_hour"] = risk_per_hour
+        r = _check(client.post("/v1/certifications/fleet", json=order), 201)
         doc = r.json()
         report.certificates = int(doc["issued"])
     return report

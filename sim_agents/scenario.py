@@ -2,7 +2,7 @@
 
 File layout (every key is documented in ``docs/scenarios.md``)::
 
-    name, description, seed, step, duration, radius_policy, default_case
+    name, description, seed, step, duration, radius_policy, radius_formula, risk_per_hour, default_case
     [airspace]            name, lat0, lon0, alt0 (ENU origin, WGS84)
     [controller]          k_p, band, k_t (sim_agents.controller.ControllerGains)
     [defaults.<kind>]     vehicle fields every vehicle of that kind inherits
@@ -30,13 +30,24 @@ import numpy as np
 
 from sim_agents.controller import ControllerGains
 from sim_agents.spec import AirspaceSpec, LinkSpec, NoiseSpec, ScenarioSpec, VehicleSpec
+from utm.core import FORMULA_NAME
 from utm.errors import DomainError
 
 __all__ = ["available_scenarios", "load_scenario", "parse_scenario", "random_swarm", "scenario_cases"]
 
 _SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
-_TOP = {"name", "description", "seed", "step", "duration", "radius_policy", "default_case"}
+_TOP = {
+    "name",
+    "description",
+    "seed",
+    "step",
+    "duration",
+    "radius_policy",
+    "radius_formula",
+    "risk_per_hour",
+    "default_case",
+}
 _TOP_TABLES = {"airspace", "controller", "defaults", "vehicles", "cases"}
 _VEHICLE = {"id", "kind", "p0", "v0", "radius", "l", "v_m", "motion", "goal", "avoids", "v_o", "fleet", "noise", "link"}
 _NOISE = {"model", "b", "v_b"}
@@ -153,6 +164,8 @@ def parse_scenario(doc: dict[str, Any], *, case: str | None = None, source: str 
             airspace=AirspaceSpec(**airspace),
             controller=ControllerGains(**{k: float(v) for k, v in controller.items()}),
             radius_policy=doc.get("radius_policy", "pair"),
+            radius_formula=doc.get("radius_formula", FORMULA_NAME),
+            risk_per_hour=doc.get("risk_per_hour", 1e-6),
             case=case,
         )
     except TypeError as exc:

@@ -14,6 +14,7 @@ from typing import Literal
 
 from sim_agents.controller import ControllerGains
 from sim_agents.noise import NOISE_MODELS
+from utm.core import FORMULA_NAME, FORMULAS
 from utm.errors import DomainError
 
 __all__ = [
@@ -258,6 +259,11 @@ class ScenarioSpec:
     ``radius_policy``: ``"pair"`` gives each directed pair its own Theorem 2
     radius; ``"uniform"`` gives each ownship one radius, the largest over the
     vehicles it avoids (Theorem 4's single ``r_s`` with a common bound ``v_o``).
+
+    ``radius_formula``: the formula of the radii the controllers avoid with,
+    formula 1 (the paper's, the default: the scenario files reproduce the
+    paper) or formula 2 (``utm/held-age-bound``, ``n_max`` per obstacle link
+    from ``risk_per_hour``; ``docs/formula2.md``).
     """
 
     name: str
@@ -268,6 +274,8 @@ class ScenarioSpec:
     airspace: AirspaceSpec = field(default_factory=AirspaceSpec)
     controller: ControllerGains = field(default_factory=ControllerGains)
     radius_policy: RadiusPolicy = "pair"
+    radius_formula: str = FORMULA_NAME
+    risk_per_hour: float = 1e-6
     description: str = ""
     case: str | None = None
 
@@ -287,6 +295,10 @@ class ScenarioSpec:
                 if abs(value / step - round(value / step)) > 1e-9:
                     raise DomainError(f"{v.id}.link.{name}", f"{value} s is not a whole number of steps ({step} s)")
         _choice("radius_policy", self.radius_policy, RADIUS_POLICIES)
+        _choice("radius_formula", self.radius_formula, tuple(FORMULAS))
+        risk = _finite("risk_per_hour", self.risk_per_hour, lo=0.0, strict=True)
+        if not risk < 1.0:
+            raise DomainError("risk_per_hour", f"must be < 1, got {risk!r}")
         if not isinstance(self.seed, int) or self.seed < 0:
             raise DomainError("seed", f"must be an integer >= 0, got {self.seed!r}")
 

@@ -295,6 +295,7 @@ def run_end_to_end(
                             "--no-progress",
                             "--wait-subscribers",
                             "5",
+                            *_flown_by(certified, risk_per_hour),
                         ),
                         env={**env, "UTM_ZENOH_LISTEN": "[]"},
                         capture_output=True,
@@ -359,6 +360,17 @@ def _certified(authority: httpx.Client, ids: list[str]) -> list[CertifiedPair]:
                 )
             )
     return out
+
+
+def _flown_by(certified: list[CertifiedPair], risk_per_hour: float | None) -> list[str]:
+    """``utm sim run`` options so the controllers avoid with the radii just certified (Theorem B's premise)."""
+    names = {c.formula.split()[0] for c in certified}
+    if len(names) != 1:
+        return []
+    args = ["--formula", names.pop()]
+    if risk_per_hour is not None and args[1] != FORMULA_1_NAME:
+        args += ["--risk-per-hour", repr(risk_per_hour)]
+    return args
 
 
 def _format_certified(c: CertifiedPair) -> str:

@@ -1,5 +1,6 @@
 """Scenario files: every packaged file loads, radii come from utm.core, bad files are refused clearly."""
 
+import dataclasses
 import tomllib
 
 import numpy as np
@@ -9,6 +10,7 @@ from sim_agents.engine import Engine
 from sim_agents.link import Packets
 from sim_agents.radii import RadiusTable
 from sim_agents.scenario import available_scenarios, load_scenario, parse_scenario, random_swarm, scenario_cases
+from utm.core import FORMULA2_NAME, certify_held_age, n_max_for_risk
 from utm.errors import DomainError
 
 PAPER = ["paper_cooperative", "paper_one_obstacle", "paper_three_obstacles"]
@@ -34,6 +36,21 @@ def test_one_obstacle_radius_is_table_i(case, paper):
     table = RadiusTable(spec)
     uav, obstacle = spec.index("uav"), spec.index("obstacle")
     assert round(float(table.r_s(np.array([uav]), np.array([obstacle]))[0]), 2) == paper
+
+
+def test_formula_2_radii_are_the_registrys():
+    """A scenario flown by formula 2 avoids with the radius the registry certifies (Theorem B's premise)."""
+    spec = dataclasses.replace(load_scenario("paper_one_obstacle", case="B"), radius_formula=FORMULA2_NAME)
+    table = RadiusTable(spec)
+    uav, obstacle = np.array([spec.index("uav")]), np.array([spec.index("obstacle")])
+    inputs = table.fleet.inputs(uav, obstacle)
+    n, _ = n_max_for_risk(0.1, 0.01, 1e-6)
+    assert float(table.r_s(uav, obstacle)[0]) == float(certify_held_age(inputs, n).r_s[0])
+    assert round(float(table.r_s(uav, obstacle)[0]), 2) == 16.02  # docs/formula2.md, section 7
+    assert table.max_r_s_plus_r_o() >= float(table.r_s_plus_r_o(uav, obstacle)[0])
+    doc = tomllib.loads('radius_formula = "utm/held-age-bound"\nrisk_per_hour = 1e-9\n')
+    spec9 = parse_scenario({**_doc(), **doc})
+    assert (spec9.radius_formula, spec9.risk_per_hour) == (FORMULA2_NAME, 1e-9)
 
 
 def test_three_obstacles_use_one_radius_the_largest():
@@ -97,6 +114,8 @@ def _doc(**changes):
         (_doc(duration=1.05), "duration"),
         (_doc(controller={"band": -1.0}), "band"),
         (_doc(radius_policy="max"), "radius_policy"),
+        (_doc(radius_formula="theorem-9"), "radius_formula"),
+        (_doc(radius_formula="utm/held-age-bound", risk_per_hour=1.0), "risk_per_hour"),
         (_doc(cases={"X": {}}), "case"),
         (_doc(cases={"X": {"vehicle": {"zz": {"v_m": 3}}}}, default_case="X"), "cases.X.vehicle"),
         (_doc(vehicles=[]), "vehicles"),

@@ -16,7 +16,7 @@ import signal
 import threading
 import time
 from types import FrameType
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 import typer
@@ -72,6 +72,40 @@ NoiseOpt = Annotated[
 NoiseOptionOpt = Annotated[
     list[str] | None, typer.Option("--noise-option", help="KEY=VALUE option of --noise (repeatable).")
 ]
+FormulaOpt = Annotated[
+    str | None,
+    typer.Option(
+        help="Radius formula the controllers avoid with (and --certify certifies by): "
+        "'quan-fu-cai-2022/theorem-2' (formula 1) or 'utm/held-age-bound' (formula 2); default: the file's "
+        "radius_formula (formula 1 unless it says otherwise)."
+    ),
+]
+RiskOpt = Annotated[
+    float | None, typer.Option(help="Formula 2's risk target per flight hour (default: the file's, 1e-6).")
+]
+
+
+def _with_formula(spec: ScenarioSpec, formula: str | None, risk_per_hour: float | None) -> ScenarioSpec:
+    from utm.errors import DomainError
+
+    try:
+        if formula is not None:
+            spec = dataclasses.replace(spec, radius_formula=formula)
+        if risk_per_hour is not None:
+            spec = dataclasses.replace(spec, risk_per_hour=risk_per_hour)
+    except DomainError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    return spec
+
+
+def _certify_by(spec: ScenarioSpec) -> dict[str, Any]:
+    """The certification order that matches the radii the scenario's controllers fly with."""
+    from utm.core import FORMULA2_NAME
+
+    if spec.radius_formula == FORMULA2_NAME:
+        return {"formula": spec.radius_formula, "risk_per_hour": spec.risk_per_hour}
+    return {"formula": spec.radius_formula}
 
 
 @app.command("list")
@@ -93,16 +127,18 @@ def report(
     duration: DurationOpt = None,
     noise: NoiseOpt = None,
     noise_option: NoiseOptionOpt = None,
+    formula: FormulaOpt = None,
+    risk_per_hour: RiskOpt = None,
 ) -> None:
     """Fly a scenario offline (no I/O) and print, per ownship, its radii, margins and first violations."""
     from sim_agents.engine import Engine
 
-    spec = _load(scenario, case, seed, duration, noise, noise_option or [])
+    spec = _with_formula(_load(scenario, case, seed, duration, noise, noise_option or []), formula, risk_per_hour)
     t0 = time.perf_counter()
     result = Engine(spec).run()
     typer.echo(
         f"{spec.name} case {spec.case or '-'} seed {spec.seed}: {spec.n_steps} steps of {spec.step} s "
-        f"in {time.perf_counter() - t0:.2f} s wall"
+        f"in {time.perf_counter() - t0:.2f} s wall; radii by {spec.radius_formula}"
     )
     typer.echo(
         f"{'ownship':<14} {'obstacle':<14} {'r_s+r_o':>8} {'min ||e_o||-R':>14} {'first <':>8} "
@@ -161,6 +197,8 @@ def run(
     epoch_ns: Annotated[int | None, typer.Option(min=0, help="Unix time (ns) of simulated t = 0; default now.")] = None,
     wait_subscribers: Annotated[float, typer.Option(min=0.0, help="Wait up to this many s for a subscriber.")] = 0.0,
     progress: Annotated[bool, typer.Option(help="Progress bar (on a terminal).")] = True,
+    formula: FormulaOpt = None,
+    risk_per_hour: RiskOpt = None,
 ) -> None:
     """Register SCENARIO, fly it and publish its broadcasts and ground truth over Zenoh."""
     import httpx
@@ -179,7 +217,7 @@ def run(
     from utm.settings import Settings
     from utm.transport import Delivery, ZenohBus, open_session
 
-    spec = _load(scenario, case, seed, duration, noise, noise_option or [])
+    spec = _with_formula(_load(scenario, case, seed, duration, noise, noise_option or []), formula, risk_per_hour)
     try:
         settings = Settings().with_overrides(
             database_url=registry_url, zenoh_connect=connect, zenoh_listen=listen, zenoh_mode=mode
@@ -218,10 +256,16 @@ def run(
                     raise typer.Exit(2)
                 headers = {"Authorization": f"Bearer {api_key}"}
                 with httpx.Client(base_url=api, headers=headers, timeout=30.0) as client:
-                    rep = register_through_api(records, client, operator_id=operator, certify=certify)
+                    rep = register_through_api(
+                        records, client, operator_id=operator, certify=certify, **_certify_by(spec)
+                    )
             else:
                 rep = register_in_database(
-                    records, settings.resolved_database_url(), operator_id=operator, certify=certify
+                    records,
+                    settings.resolved_database_url(),
+                    operator_id=operator,
+                    certify=certify,
+                    **_certify_by(spec),
                 )
         except (RegistrationError, UtmError, httpx.HTTPError) as exc:
             typer.echo(f"error: registration failed: {exc}", err=True)
