@@ -37,14 +37,19 @@ from collections import Counter
 from collections.abc import Callable, Iterator
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import httpx
 
 from sim_agents.registration import register_through_api, registry_records
 from sim_agents.scenario import load_scenario
+from utm.core import separation_core
 from utm.transport import ZenohBus, open_session
 from utm.transport.zenoh_session import build_config
 from utm.wire import Alert, WireDecodeError, decode_alert, keys
+
+if TYPE_CHECKING:
+    from utm.audit.findings import AuditReport
 
 __all__ = ["CaseOutcome", "EndToEndRun", "run_end_to_end"]
 
@@ -60,7 +65,14 @@ class CertifiedPair:
     """One directed pair's certificate as the service issued it (m, s), and the paper's radius beside it."""
 
     pair: str
+    certificate_id: str
     r_s_plus_r_o: float
+    r_m_plus_r_o: float
+    core_m: float
+    """``S + b + b_o`` (m): what Theorem A' asks of ``||e_o||`` before the ages are added."""
+    v_m: float
+    v_o: float
+    condition_iii: bool
     formula: str
     """``name version`` of the formula the certificate states."""
     tau_dm_meaning: str | None
@@ -81,6 +93,7 @@ class CaseOutcome:
     """``r_s + r_o`` (m) per directed pair ``"own <- obs"``, as certified."""
     alerts: Counter[str] = dataclasses.field(default_factory=Counter)
     first_violation_s: float | None = None
+    first_violation: Alert | None = None
     certified: list[CertifiedPair] = dataclasses.field(default_factory=list)
 
 
@@ -98,6 +111,7 @@ class EndToEndRun:
     outcomes: list[CaseOutcome]
     recordings: list[Path]
     report_html: Path | None
+    report: AuditReport | None = None
 
 
 def _free_port() -> int:
@@ -156,7 +170,7 @@ def _format_alert(alert: Alert, t0_ns: int) -> str:
     pair = f"{alert.ownship_id} <- {alert.obstacle_id}" if alert.obstacle_id else alert.ownship_id
     text = f"  [t={t:6.2f} s] {alert.kind.upper():<20} {pair}"
     if alert.e_o_norm is not None and alert.radius is not None:
-        text += f"  ||e_o|| = {alert.e_o_norm:6.2f} m  vs r_s + r_o = {alert.radius:6.2f} m"
+        text += f"  ||e_o|| = {alert.e_o_norm:6.2f} m  vs threshold {alert.radius:6.2f} m"
     if alert.certificate_id:
         text += f"  (certificate {alert.certificate_id[:8]})"
     if alert.detail:
@@ -255,6 +269,7 @@ def run_end_to_end(
                         case.alerts[alert.kind] += 1
                         if alert.kind == "violation" and case.first_violation_s is None:
                             case.first_violation_s = (alert.eval_time_ns - live.start_ns) / 1e9
+                            case.first_violation = alert
 
             printer = threading.Thread(target=print_alerts, name="alert-printer", daemon=True)
             printer.start()
@@ -318,8 +333,8 @@ def run_end_to_end(
                 printer.join(timeout=2)
 
     recordings = sorted((data_dir / "recordings").glob("*.mcap"))
-    report_html = _audit(recordings, out_dir / "report", echo)
-    return EndToEndRun(out_dir, outcomes, recordings, report_html)
+    report, report_html = _audit(recordings, out_dir / "report", echo)
+    return EndToEndRun(out_dir, outcomes, recordings, report_html, report)
 
 
 _OWNSHIP_FIELDS = ("r_m", "l", "v_m", "b", "v_b")
@@ -350,7 +365,13 @@ def _certified(authority: httpx.Client, ids: list[str]) -> list[CertifiedPair]:
             out.append(
                 CertifiedPair(
                     pair=f"{c['ownship_id']} <- {c['obstacle_id']}",
+                    certificate_id=c["id"],
                     r_s_plus_r_o=float(c["r_s_plus_r_o"]),
+                    r_m_plus_r_o=float(inputs["r_m"]) + float(inputs["r_o"]),
+                    core_m=float(separation_core(inputs["r_m"], inputs["r_o"], c["r_v"]) + inputs["b"] + inputs["b_o"]),
+                    v_m=float(inputs["v_m"]),
+                    v_o=float(inputs["v_o"]),
+                    condition_iii=bool(c["condition_iii"]),
                     formula=f"{c['formula']['name']} {c['formula']['version']}",
                     tau_dm_meaning=c["formula"].get("tau_dm_meaning"),
                     n_max=held.get("n_max"),
@@ -381,19 +402,19 @@ def _format_certified(c: CertifiedPair) -> str:
     return text
 
 
-def _audit(recordings: list[Path], html_dir: Path, echo: Echo) -> Path | None:
+def _audit(recordings: list[Path], html_dir: Path, echo: Echo) -> tuple[AuditReport | None, Path | None]:
     from utm.audit.render import render_html, render_text
     from utm.audit.report import report_files
 
     if not recordings:
         echo("no recordings were written; nothing to audit")
-        return None
+        return None, None
     report = report_files(recordings)
     echo("\n== audit report of the recordings")
     echo(render_text(report).rstrip())
     path = render_html(report, html_dir)
     echo(f"\nHTML report with plots: {path}")
-    return Path(path)
+    return report, Path(path)
 
 
 def default_out_dir() -> Path:

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from utm.endtoend import run_end_to_end
+from utm.endtoend_explain import explain_case
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -35,10 +36,13 @@ def test_make_run_certifies_by_formula_2_and_flags_case_c(tmp_path: Path) -> Non
     assert c.paper_r_s_plus_r_o == pytest.approx(32.3096, abs=1e-4)
     assert by_case["C"].alerts["violation"] >= 1, text
     assert "VIOLATION" in text  # printed live as it arrived
-    # Case B's verdict is not asserted: its UAV's controller escapes on the paper's sphere (sim_agents.radii,
-    # formula 1: 24.30 m), inside formula 2's 26.02 m, and the monitor's held-age threshold (Theorem A')
-    # adds v_m a_own + v_o a_o to it (about 36 m here; enough alone: formula 1 certificates are flagged too),
-    # so case B is flagged although the vehicles stay 3.7 m more than r_m + r_o apart.
+    # Both cases fly at the radius just certified (formula 2). Nothing touches, and case B's on-board estimate
+    # stays outside r_s + r_o (Theorem B's premise), yet the monitor, holding both tracks 1 s old, cannot prove
+    # the pair apart (Theorem A'): the explanation says so, from the run's own numbers.
+    why_b = "\n".join(explain_case(by_case["B"], result.report))
+    assert "no collision" in why_b and "Theorem B's premise held" in why_b, why_b
+    why_c = "\n".join(explain_case(by_case["C"], result.report))
+    assert "first violation" in why_c and "no collision" in why_c, why_c
 
     assert result.recordings and all(p.stat().st_size > 0 for p in result.recordings)
     assert result.report_html is not None and result.report_html.is_file()

@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 
 from utm.endtoend import default_out_dir, run_end_to_end
+from utm.endtoend_explain import explain_case
 
 
 def run(
@@ -40,6 +41,8 @@ def run(
         first = f", first at {o.first_violation_s:.2f} s after take-off" if o.first_violation_s is not None else ""
         formulas = ", ".join(sorted({c.formula for c in o.certified})) or "?"
         typer.echo(f"  {o.scenario} case {o.case} ({formulas}): {o.alerts['violation']} violation alert(s){first}")
+        for line in explain_case(o, result.report):
+            typer.echo(line)
     typer.echo(f"  recordings: {', '.join(str(p) for p in result.recordings) or 'none'}")
     if result.report_html:
         typer.echo(f"  report: {result.report_html}")
