@@ -371,7 +371,7 @@ def _certified(authority: httpx.Client, ids: list[str]) -> list[CertifiedPair]:
                     core_m=float(separation_core(inputs["r_m"], inputs["r_o"], c["r_v"]) + inputs["b"] + inputs["b_o"]),
                     v_m=float(inputs["v_m"]),
                     v_o=float(inputs["v_o"]),
-                    condition_iii=bool(c["condition_iii"]),
+                    condition_iii=bool(c["condition_iii"]["holds"]),
                     formula=f"{c['formula']['name']} {c['formula']['version']}",
                     tau_dm_meaning=c["formula"].get("tau_dm_meaning"),
                     n_max=held.get("n_max"),

@@ -43,14 +43,14 @@ def explain_case(outcome: CaseOutcome, report: AuditReport | None) -> list[str]:
                 f"{c.core_m:.2f} m + {alert.radius - c.core_m:.2f} m for the age of the held tracks (ownship "
                 f"{a_own:.2f} s at v_m {c.v_m:g} m/s, obstacle {a_o:.2f} s at v_o {c.v_o:g} m/s, each plus the "
                 "evaluation period): with data that old the monitor could no longer prove the vehicles apart "
-                "(Theorem A'). That is what a violation means; it is not a collision."
+                "(Theorem A'). That is what a violation says, not that they touched:"
             )
     for c in outcome.certified:
         period = _period(report, c)
         if period is None:
             continue
         if period.min_true_distance is not None and period.true_margin is not None:
-            touched = "a COLLISION" if period.true_margin < 0 else "no collision"
+            touched = "a COLLISION" if period.true_margin < 0 else "no collision"  # the truth keys of the recording
             lines.append(
                 f"    ground truth {c.pair}: closest {period.min_true_distance:.2f} m against r_m + r_o "
                 f"{c.r_m_plus_r_o:.2f} m ({period.true_margin:+.2f} m): {touched}."

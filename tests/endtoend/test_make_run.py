@@ -43,6 +43,7 @@ def test_make_run_certifies_by_formula_2_and_flags_case_c(tmp_path: Path) -> Non
     assert "no collision" in why_b and "Theorem B's premise held" in why_b, why_b
     why_c = "\n".join(explain_case(by_case["C"], result.report))
     assert "first violation" in why_c and "no collision" in why_c, why_c
+    assert "condition (iii) v_m >= v_o + v_b + v_bo fails here" in why_c, why_c  # case C breaks (iii) on purpose
 
     assert result.recordings and all(p.stat().st_size > 0 for p in result.recordings)
     assert result.report_html is not None and result.report_html.is_file()
