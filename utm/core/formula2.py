@@ -38,7 +38,7 @@ import numpy.typing as npt
 
 from utm.core.domain import FloatArray, check_nonnegative
 from utm.core.heldage import age_bound
-from utm.core.radius import RadiusInputs, RadiusResult, certify, r_s, r_v
+from utm.core.radius import RadiusInputs, RadiusResult, certify, r_s, r_v, separation_core
 
 __all__ = [
     "FORMULA2_NAME",
@@ -56,15 +56,6 @@ FORMULA2_NAME = "utm/held-age-bound"
 
 FORMULA2_VERSION = "2.0.0"
 """Bumped whenever the computed number could change for the same inputs."""
-
-
-def separation_core(r_m: npt.ArrayLike, r_o: npt.ArrayLike, r_v_: npt.ArrayLike) -> FloatArray:
-    """``S = sqrt((r_m + r_o)^2 + r_v^2)`` (m): the filtered distance that Proposition 2 needs."""
-    rm = check_nonnegative("r_m", r_m)
-    ro = check_nonnegative("r_o", r_o)
-    rv = check_nonnegative("r_v", r_v_)
-    d = rm + ro
-    return np.asarray(np.sqrt(d * d + rv * rv), dtype=np.float64)
 
 
 def r_e_held_age(

@@ -56,6 +56,7 @@ __all__ = [
     "r_e",
     "r_s",
     "r_v",
+    "separation_core",
 ]
 
 FORMULA_NAME = "quan-fu-cai-2022/theorem-2"
@@ -139,12 +140,22 @@ def r_s(r_m: npt.ArrayLike, r_o: npt.ArrayLike, r_v: npt.ArrayLike, r_e: npt.Arr
     -------
     r_s in metres; the monitor compares ``||e_o||`` with ``r_s + r_o``.
     """
+    ro = check_nonnegative("r_o", r_o)
+    re = check_nonnegative("r_e", r_e)
+    return separation_core(r_m, ro, r_v) + re - ro
+
+
+def separation_core(r_m: npt.ArrayLike, r_o: npt.ArrayLike, r_v: npt.ArrayLike) -> FloatArray:
+    """``S = sqrt((r_m + r_o)^2 + r_v^2)`` (m): the filtered distance that Proposition 2 needs.
+
+    Both formulas add their ``r_e`` to it; the monitor's held-age threshold
+    (:func:`utm.core.formula2.monitor_threshold`) starts from it.
+    """
     rm = check_nonnegative("r_m", r_m)
     ro = check_nonnegative("r_o", r_o)
     rv = check_nonnegative("r_v", r_v)
-    re = check_nonnegative("r_e", r_e)
     d = rm + ro
-    return np.sqrt(d * d + rv * rv) + re - ro
+    return np.asarray(np.sqrt(d * d + rv * rv), dtype=np.float64)
 
 
 def noncooperative_condition(
