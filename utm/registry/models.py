@@ -212,7 +212,9 @@ class LinkStatistics(Base):
     """One row of a broadcaster's link history (append-only, never updated).
 
     ``declared`` rows come from the operator and have every link field
-    (``T_s`` s, ``tau_dm`` s, ``theta_m``, ``b_o`` m, ``v_bo`` m/s); the
+    (``T_s`` s, ``tau_dm`` s, ``theta_m``, ``b_o`` m, ``v_bo`` m/s; ``tau_dm``
+    bounds the transport delay, receive minus send time, of a packet that
+    counts as received: :data:`utm.core.TAU_DM_MEANING`); the
     current declaration is the latest declared row (highest ``id``).
     ``measured`` rows come from the conflict monitor; fields it cannot
     measure are NULL, and it adds ``samples``, ``loss_rate``, delay quantiles
