@@ -144,8 +144,11 @@ class Alert(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     """A monitor decision about the directed pair ownship <- obstacle (key ``.../alerts/<ownship>/<obstacle>``).
 
     Kinds: ``advisory`` (``||e_o||`` within the margin above ``radius``),
-    ``violation`` (``||e_o|| < radius = r_s + r_o``: the certificate's
-    guarantee no longer holds), ``clear`` (a previous advisory/violation
+    ``violation`` (``||e_o|| < radius``; under the monitor's default
+    held-age threshold, Theorem A' of ``docs/formula2.md``, ``radius`` is
+    ``S + b + b_o + v_m a_own + v_o a_o`` and a violation means the held data
+    no longer prove the pair apart; under the fixed threshold it is
+    ``r_s + r_o`` and the certificate's guarantee no longer holds), ``clear`` (a previous advisory/violation
     ended), ``uncertified`` (proximity without a valid certificate),
     ``assumption_violated`` (the link obstacle -> ownship breaks the
     certificate's ``theta_m``/``tau_dm``/staleness assumption; ``assumption``,
@@ -161,7 +164,13 @@ class Alert(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     ownship_id: Annotated[Ident, _d("Ownship i of the directed pair i <- j.")]
     obstacle_id: Annotated[Ident | None, _d("Obstacle j of the directed pair; null for an ownship-only alert.")]
     e_o_norm: Annotated[Distance | None, _d("||e_o|| = ||xi_hat_i - xi_hat_j|| with both built with l_i (m).")]
-    radius: Annotated[Distance | None, _d("r_s + r_o judged against (m).")]
+    radius: Annotated[
+        Distance | None,
+        _d(
+            "Violation threshold judged against (m): by default the held-age threshold of Theorem A' "
+            "(S + b + b_o + v_m a_own + v_o a_o, ages plus the evaluation period); r_s + r_o under the fixed threshold."
+        ),
+    ]
     r_s: Annotated[Distance | None, _d("Certified safety radius r_s(i <- j) (m).")]
     certificate_id: Annotated[
         Annotated[str, msgspec.Meta(max_length=128)] | None, _d("Certificate in force; null if none (uncertified).")
