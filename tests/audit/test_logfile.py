@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import itertools
 import json
+import types
 from pathlib import Path
 
 import jsonschema
@@ -15,6 +16,7 @@ from mcap.reader import NonSeekingReader, make_reader
 
 from tests.audit.conftest import AIRSPACE, FRAME, T0, alert, state, write_states
 from utm.audit import LogFile, foxglove
+from utm.audit import logfile as logfile_module
 from utm.audit.channels import SCHEMA_FILE_OF_KIND
 from utm.audit.foxglove import RadiusBook, SceneBuilder
 from utm.audit.records import CertificateEvent
@@ -121,8 +123,12 @@ def test_topic_outside_the_key_space_is_kept_raw_without_schema(memory_log: tupl
 
 
 def test_scene_has_a_safety_sphere_per_certified_vehicle_at_bounded_rate(
-    memory_log: tuple[io.BytesIO, LogFile],
+    memory_log: tuple[io.BytesIO, LogFile], monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    # The scene also stretches its interval when rendering costs more than 1 % of the writer thread's CPU
+    # (SceneBuilder.schedule); on a loaded machine that cut this count to 8. The rate by log time is what is
+    # tested here, so rendering is made to cost nothing.
+    monkeypatch.setattr(logfile_module, "time", types.SimpleNamespace(thread_time_ns=lambda: 0))
     buf, log = memory_log
     log.write_certificate(CertificateEvent("issued", "c1", "a", "b", r_s=3.0, r_s_plus_r_o=4.0, at_ns=T0, r_m=0.5), T0)
     write_states(log, 50, period_ns=20_000_000)  # 50 Hz of broadcasts for 1 s

@@ -34,6 +34,8 @@ from pathlib import Path
 import httpx
 import pytest
 
+from utm.core import separation_core
+
 ROOT = Path(__file__).resolve().parents[2]
 NODE_DIR = Path(__file__).resolve().parent / "node"
 ARTIFACTS = ROOT / "test-artifacts" / "web"
@@ -216,12 +218,17 @@ def test_page_shows_case_c_vehicles_and_violation(driver: Path, service: tuple[s
     assert result["vehiclesShown"] == 2 and sorted(result["ids"]) == ["obstacle", "uav"]
     kind, pair, _e_o_now, radius, cert = result["violationRow"].split("\t")  # open (with hysteresis): e_o now
     assert kind == "violation" and pair == "uav ← obstacle" and cert
-    assert float(radius) == pytest.approx(22.31 + 10.0, abs=0.01)  # r_s + r_o of Table I case C
+    # the threshold is the monitor's default, Theorem A': S + b + b_o of Table I case C (22.30 m) plus
+    # v_m a_own + v_o a_o, with both tracks at least the injected 2 s old (10 and 5 m/s)
+    core = float(separation_core(5.0, 10.0, (10.0 + 5.0) / 5.0)) + 5.0 + 2.0
+    assert core + 15.0 * 2.0 <= float(radius) <= core + 15.0 * 3.0, radius
     assert result["violationLogged"] >= 1
-    # the alert itself: ||e_o|| below the radius when the monitor raised it
+    # the alert itself: ||e_o|| below the threshold when the monitor raised it (the row shows it now: the ages,
+    # and with them the threshold, move a little from cycle to cycle)
     found = re.search(r"uav ← obstacle ‖e_o‖ ([\d.]+) m vs ([\d.]+) m · cert (\S+)", result["violationAlert"])
     assert found, result["violationAlert"]
-    assert float(found[1]) < float(found[2]) == float(radius) and cert.startswith(found[3][:8])
+    assert float(found[1]) < float(found[2]) and cert.startswith(found[3][:8])
+    assert float(found[2]) == pytest.approx(float(radius), abs=1.0)
     assert "22.31" in result["pairValues"] and result["seriesPoints"] > 10
     assert "v_m\n10.00 m/s" in result["vehicleDetails"] and "CERTIFICATES IN FORCE (1)" in result["vehicleDetails"]
     assert result["offOrigin"] == [], "the page contacted something other than the service"
