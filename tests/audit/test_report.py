@@ -29,15 +29,25 @@ def _states(vid: str, enu: np.ndarray, vel: tuple[float, float, float], t_ns: np
     ]
 
 
-def _write_scenario(path: Path, delay_ns: int = DELAY_NS, metadata: dict[str, dict[str, str]] | None = None) -> None:
-    """a flies east at 5 m/s past b, which hovers 4 m north of a's track; b loses every 5th packet."""
+def _write_scenario(
+    path: Path,
+    delay_ns: int = DELAY_NS,
+    metadata: dict[str, dict[str, str]] | None = None,
+    n_max: int | None = None,
+) -> None:
+    """a flies east at 5 m/s past b, which hovers 4 m north of a's track; b loses every 5th packet.
+
+    ``n_max`` makes the certificate a formula 2 one (its loss-run bound in the inputs, as the registry stores it).
+    """
     t = np.arange(0, 121) * 100_000_000 + T0  # 12 s at 10 Hz
     x_a = -30.0 + 5.0 * (t - T0) / 1e9
     a = _states("a", np.column_stack([x_a, np.zeros_like(x_a), np.full_like(x_a, 20.0)]), (5.0, 0.0, 0.0), t)
     b = _states("b", np.tile([0.0, 4.0, 20.0], (t.size, 1)), (0.0, 0.0, 0.0), t)
     buf = io.BytesIO()
     log = LogFile(buf, FileInfo(airspace=AIRSPACE, started_at_ns=T0, frame=FRAME), chunk_size=8192, metadata=metadata)
-    inputs = {"l": L_OWN, "r_m": 1.0, "r_o": 1.0, "T_s": 0.1, "theta_m": 0.1, "tau_dm": 0.05}
+    inputs: dict[str, float] = {"l": L_OWN, "r_m": 1.0, "r_o": 1.0, "T_s": 0.1, "theta_m": 0.1, "tau_dm": 0.05}
+    if n_max is not None:
+        inputs["n_max"] = n_max
     log.write_certificate(
         CertificateEvent("issued", "cert-1", "a", "b", 5.0, 6.0, T0, r_m=1.0, r_o=1.0, inputs=inputs), T0
     )
@@ -90,6 +100,25 @@ def test_broadcaster_link_against_the_certificate(recording: Path) -> None:
     assert b["b"].delay_max_s == pytest.approx(0.02) and b["b"].certified_tau_dm == 0.05
     assert b["a"].loss_rate == 0.0 and b["a"].exceeded == ()
     assert b["a"].certified_T_s is None  # no certificate relies on a's link (no pair b <- a)
+
+
+@pytest.mark.parametrize(("n_max", "flagged"), [(None, ()), (0, ("n_max", "age_bound")), (1, ())])
+def test_formula_2_links_are_judged_on_loss_runs_and_held_age(
+    tmp_path: Path, n_max: int | None, flagged: tuple[str, ...]
+) -> None:
+    """b loses one packet in five: runs of 1, and before the packet after a loss its held data is 2 T_s + delay old."""
+    path = tmp_path / "runs.mcap"
+    _write_scenario(path, n_max=n_max)
+    r = report_files([path])
+    b = next(x for x in r.broadcasters if x.vehicle_id == "b")
+    assert b.longest_run == 1
+    assert b.max_held_age_s == pytest.approx(2 * 0.1 + DELAY_NS / 1e9)
+    assert tuple(x for x in b.exceeded if x in ("n_max", "age_bound")) == flagged
+    if n_max is None:
+        assert b.certified_n_max is None and b.certified_age_bound_s is None
+    else:  # age bound tau_dm + (n_max + 1) T_s: 0.15 s (exceeded beyond the 0.05 s tolerance) or 0.25 s
+        assert b.certified_age_bound_s == pytest.approx(0.05 + (n_max + 1) * 0.1)
+        assert "longest run 1" in render_text(r)
 
 
 @pytest.mark.parametrize(

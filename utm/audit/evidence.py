@@ -69,6 +69,12 @@ class Certificate:
         v = self.inputs.get(name)
         return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else None
 
+    @property
+    def age_bound_s(self) -> float | None:
+        """Formula 2's bound on the held age, ``tau_dm + (n_max + 1) T_s`` (s); ``None`` without ``n_max``."""
+        n, tau, T = self.value("n_max"), self.value("tau_dm"), self.value("T_s")
+        return None if n is None or tau is None or T is None else tau + (n + 1.0) * T
+
 
 @dataclass
 class Evidence:
@@ -143,7 +149,7 @@ def _certificate_from(d: Mapping[str, Any], at_ns: int | None) -> Certificate | 
     if not (isinstance(cid, str) and isinstance(own, str) and isinstance(obs, str) and isinstance(r_s, int | float)):
         return None
     inputs = dict(d.get("inputs") or {})
-    for name in ("l", "r_m", "r_o", "T_s", "tau_dm", "theta_m", "b_o", "v_bo", "v_o"):
+    for name in ("l", "r_m", "r_o", "T_s", "tau_dm", "theta_m", "b_o", "v_bo", "v_o", "n_max"):
         if name in d and name not in inputs:
             inputs[name] = d[name]
     threshold = d.get("r_s_plus_r_o")

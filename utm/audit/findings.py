@@ -147,6 +147,12 @@ class LinkSegment:
     certified_tau_dm: float | None
     monitor_max_loss_rate: float | None
     exceeded: tuple[str, ...]
+    longest_run: int = 0
+    """Most consecutive sequence numbers missing between two received packets."""
+    max_held_age_s: float | None = None
+    """Oldest the newest received packet got before a newer one arrived (s): the held age of formula 2."""
+    certified_n_max: float | None = None
+    certified_age_bound_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -172,6 +178,10 @@ class BroadcasterReport:
     exceeded: tuple[str, ...]
     restarts: int = 0
     segments: tuple[LinkSegment, ...] = ()
+    longest_run: int = 0
+    max_held_age_s: float | None = None
+    certified_n_max: float | None = None
+    certified_age_bound_s: float | None = None
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,10 @@
-"""A broadcaster's measured link, per flight segment: restarts, interval, loss, delay.
+"""A broadcaster's measured link, per flight segment: restarts, interval, loss, delay, loss runs, held age.
+
+Against formula 2 certificates (``n_max`` in their inputs) each segment is
+also judged on its longest run of missing sequence numbers (``n_max``) and
+on the oldest its newest packet got before a newer one arrived (the held
+age, against ``tau_dm + (n_max + 1) T_s`` plus the delay tolerance), as the
+monitor judges them (``docs/monitor.md``).
 
 A broadcaster that restarts begins its sequence numbers again (from 0).
 As in the monitor (:mod:`utm.monitor.ingest`), a sequence number that
@@ -61,6 +67,8 @@ class LinkStats:
     span: int
     steps_s: FloatArray
     delays_s: FloatArray
+    longest_run: int = 0
+    max_held_age_s: float | None = None
 
     @property
     def loss_rate(self) -> float | None:
@@ -87,7 +95,30 @@ def link_stats(seq: IntArray, send_ns: IntArray, recv_ns: IntArray) -> LinkStats
     ds = np.diff(s)
     step = ds > 0
     steps = (np.diff(t)[step] / ds[step]) / 1e9
-    return LinkStats(int(seq.size), int(distinct.size), span, steps, (recv_ns - send_ns) / 1e9)
+    longest = int(np.diff(distinct).max(initial=1)) - 1 if distinct.size > 1 else 0
+    return LinkStats(
+        int(seq.size),
+        int(distinct.size),
+        span,
+        steps,
+        (recv_ns - send_ns) / 1e9,
+        longest,
+        _max_held_age(seq, send_ns, recv_ns),
+    )
+
+
+def _max_held_age(seq: IntArray, send_ns: IntArray, recv_ns: IntArray) -> float | None:
+    """Oldest (s) the newest packet held got, just before each newer packet arrived; ``None`` below two packets."""
+    if seq.size < 2:
+        return None
+    order = np.argsort(recv_ns, kind="stable")
+    s, t_send, t_recv = seq[order], send_ns[order], recv_ns[order]
+    newest = np.maximum.accumulate(s)
+    fresh = np.flatnonzero(s[1:] > newest[:-1]) + 1  # arrivals that replace what was held
+    if fresh.size == 0:
+        return None
+    held_send = np.maximum.accumulate(np.where(s >= newest, t_send, np.iinfo(np.int64).min))
+    return float((t_recv[fresh] - held_send[fresh - 1]).max() / 1e9)
 
 
 def pooled(parts: list[LinkStats]) -> LinkStats:
@@ -98,25 +129,52 @@ def pooled(parts: list[LinkStats]) -> LinkStats:
         sum(p.span for p in parts),
         np.concatenate([p.steps_s for p in parts]) if parts else np.zeros(0),
         np.concatenate([p.delays_s for p in parts]) if parts else np.zeros(0),
+        max((p.longest_run for p in parts), default=0),
+        max((a for p in parts if (a := p.max_held_age_s) is not None), default=None),
     )
 
 
-def _exceeded(
-    st: LinkStats, T_s: float | None, theta_m: float | None, tau_dm: float | None, delay_tolerance_s: float
-) -> list[str]:
+@dataclass(frozen=True)
+class _Certified:
+    """The strictest assumptions of the certificates relying on a link (``None``: none states it)."""
+
+    T_s: float | None = None
+    theta_m: float | None = None
+    tau_dm: float | None = None
+    n_max: float | None = None
+    age_bound_s: float | None = None
+
+
+def _exceeded(st: LinkStats, c: _Certified, delay_tolerance_s: float) -> list[str]:
     out = []
     interval, loss, dmax = st.interval_s, st.loss_rate, st.delay_max_s
-    if interval is not None and T_s is not None and interval > T_s * (1 + INTERVAL_TOLERANCE):
+    if interval is not None and c.T_s is not None and interval > c.T_s * (1 + INTERVAL_TOLERANCE):
         out.append("T_s")
-    if loss is not None and theta_m is not None and loss > theta_m:
+    if loss is not None and c.theta_m is not None and loss > c.theta_m:
         out.append("theta_m")
-    if dmax is not None and tau_dm is not None and dmax > tau_dm + delay_tolerance_s:
+    if dmax is not None and c.tau_dm is not None and dmax > c.tau_dm + delay_tolerance_s:
         out.append("tau_dm")
+    if c.n_max is not None and st.longest_run > c.n_max:
+        out.append("n_max")
+    age = st.max_held_age_s
+    if age is not None and c.age_bound_s is not None and age > c.age_bound_s + delay_tolerance_s:
+        out.append("age_bound")
     return out
 
 
-def _strictest(periods: Sequence[Period], name: str) -> float | None:
-    return min((v for p in periods if p.certificate and (v := p.certificate.value(name)) is not None), default=None)
+def _strictest(periods: Sequence[Period]) -> _Certified:
+    certs = [p.certificate for p in periods if p.certificate is not None]
+
+    def least(values: list[float | None]) -> float | None:
+        return min((v for v in values if v is not None), default=None)
+
+    return _Certified(
+        T_s=least([c.value("T_s") for c in certs]),
+        theta_m=least([c.value("theta_m") for c in certs]),
+        tau_dm=least([c.value("tau_dm") for c in certs]),
+        n_max=least([c.value("n_max") for c in certs]),
+        age_bound_s=least([c.age_bound_s for c in certs]),
+    )
 
 
 def broadcaster_report(
@@ -136,7 +194,7 @@ def broadcaster_report(
         st = link_stats(track.seq[a:b], track.send_ns[a:b], track.recv_ns[a:b])
         lo, hi = int(track.recv_ns[a:b].min()), int(track.recv_ns[a:b].max())
         relying = [p for p in periods if p.certificate is not None and overlaps(p, lo, hi)]
-        T_s, theta_m, tau_dm = (_strictest(relying, n) for n in ("T_s", "theta_m", "tau_dm"))
+        cert = _strictest(relying)
         nxt = int(track.recv_ns[b]) if b < len(track) else None
         mine = [r.loss_rate for r in reports if r.measured_at_ns >= lo and (nxt is None or r.measured_at_ns < nxt)]
         segments.append(
@@ -153,11 +211,15 @@ def broadcaster_report(
                 delay_p99_s=st.delay(0.99),
                 delay_max_s=st.delay_max_s,
                 certificate_ids=tuple(dict.fromkeys(p.certificate.certificate_id for p in relying if p.certificate)),
-                certified_T_s=T_s,
-                certified_theta_m=theta_m,
-                certified_tau_dm=tau_dm,
+                certified_T_s=cert.T_s,
+                certified_theta_m=cert.theta_m,
+                certified_tau_dm=cert.tau_dm,
                 monitor_max_loss_rate=max(mine, default=None),
-                exceeded=tuple(_exceeded(st, T_s, theta_m, tau_dm, delay_tolerance_s)),
+                exceeded=tuple(_exceeded(st, cert, delay_tolerance_s)),
+                longest_run=st.longest_run,
+                max_held_age_s=st.max_held_age_s,
+                certified_n_max=cert.n_max,
+                certified_age_bound_s=cert.age_bound_s,
             )
         )
         parts.append(st)
@@ -179,7 +241,11 @@ def broadcaster_report(
         certified_theta_m=strictest([s.certified_theta_m for s in segments]),
         certified_tau_dm=strictest([s.certified_tau_dm for s in segments]),
         monitor_max_loss_rate=max((r.loss_rate for r in reports), default=None),
-        exceeded=tuple(x for x in ("T_s", "theta_m", "tau_dm") if x in exceeded),
+        exceeded=tuple(x for x in ("T_s", "theta_m", "tau_dm", "n_max", "age_bound") if x in exceeded),
         restarts=max(0, len(segments) - 1),
         segments=tuple(segments),
+        longest_run=total.longest_run,
+        max_held_age_s=total.max_held_age_s,
+        certified_n_max=strictest([s.certified_n_max for s in segments]),
+        certified_age_bound_s=strictest([s.certified_age_bound_s for s in segments]),
     )

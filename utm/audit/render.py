@@ -82,7 +82,14 @@ def _link_text(b: BroadcasterReport | LinkSegment) -> str:
         f"interval {_f(b.interval_s, ' s')} (T_s {_f(b.certified_T_s, ' s')}),"
         f" loss {_f(b.loss_rate)} (theta_m {_f(b.certified_theta_m)}),"
         f" delay p50/p99/max {_f(b.delay_p50_s)}/{_f(b.delay_p99_s)}/{_f(b.delay_max_s)} s"
-        f" (tau_dm {_f(b.certified_tau_dm, ' s')})" + (f"  EXCEEDED: {', '.join(b.exceeded)}" if b.exceeded else "")
+        f" (tau_dm {_f(b.certified_tau_dm, ' s')})"
+        + (
+            f", longest run {b.longest_run} (n_max {_f(b.certified_n_max, '', 0)}),"
+            f" held age max {_f(b.max_held_age_s, ' s')} (bound {_f(b.certified_age_bound_s, ' s')})"
+            if b.certified_n_max is not None
+            else ""
+        )
+        + (f"  EXCEEDED: {', '.join(b.exceeded)}" if b.exceeded else "")
     )
 
 
@@ -282,6 +289,8 @@ def render_html(r: AuditReport, out_dir: Path) -> Path:
                 f"{_f(g.interval_s)} / {_f(g.certified_T_s)}",
                 f"{_f(g.loss_rate)} / {_f(g.certified_theta_m)}",
                 f"{_f(g.delay_max_s)} / {_f(g.certified_tau_dm)}",
+                f"{g.longest_run} / {_f(g.certified_n_max, '', 0)}",
+                f"{_f(g.max_held_age_s)} / {_f(g.certified_age_bound_s)}",
                 ", ".join(g.exceeded) or "-",
             )
         )
@@ -314,7 +323,8 @@ formula {e(r.formula)}, service {e(r.service_version)}, recorder drops {e(str(r.
 {"".join(figures) or "<p>nothing to plot</p>"}
 <h2>Broadcasters: measured / certified</h2>
 <table><tr><th>vehicle</th><th>segment</th><th>samples</th><th>interval / T_s (s)</th><th>loss / theta_m</th>
-<th>max delay / tau_dm (s)</th><th>exceeded</th></tr>{"".join(links)}</table>
+<th>max delay / tau_dm (s)</th><th>longest run / n_max</th><th>held age max / bound (s)</th>
+<th>exceeded</th></tr>{"".join(links)}</table>
 <h2>Certificates</h2>
 <table><tr><th>id</th><th>pair</th><th>r_s</th><th>r_s + r_o</th><th>from</th><th>until</th><th>ended by</th></tr>
 {"".join(certs)}</table>
