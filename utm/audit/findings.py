@@ -87,6 +87,10 @@ class PairPeriod:
     true_margin: float | None
     true_below_r_m_plus_r_o: bool | None
     notes: tuple[str, ...] = ()
+    proof_margin: float | None = None
+    """Theorem A on the recorded broadcasts (:mod:`utm.audit.proof`, m): ``>= 0`` proves the pair apart
+    from the first to the last ownship broadcast of the period; ``None`` without the inputs."""
+    proof_margin_at_ns: int | None = None
 
 
 @dataclass(frozen=True)

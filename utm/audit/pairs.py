@@ -22,6 +22,7 @@ import numpy.typing as npt
 from utm.audit.evidence import Certificate, Evidence, Track
 from utm.audit.findings import VERDICT_RANK, PairPeriod, PairReport, PairSeries, RadiusStep
 from utm.audit.periods import Period, pair_periods
+from utm.audit.proof import proof_margin
 from utm.wire import Alert
 
 __all__ = ["pair_report"]
@@ -152,6 +153,7 @@ def _period_report(d: _PairData, p: Period, certs: Sequence[Certificate]) -> _Pe
     r_m_plus_r_o = r_m + r_o if r_m is not None and r_o is not None else None
     t_e: IntArray = np.zeros(0, dtype=np.int64)
     e_o: FloatArray = np.zeros(0)
+    proof: tuple[float, int] | None = None
     if d.own is not None and d.obs is not None:
         if l_own is None:
             notes.append("ownship l unknown (no certificate inputs, no registry row): ||e_o|| not re-evaluated")
@@ -159,6 +161,8 @@ def _period_report(d: _PairData, p: Period, certs: Sequence[Certificate]) -> _Pe
             own = _subset(d.own, p.mask(d.own.send_ns))
             obs = _subset(d.obs, p.mask(d.obs.recv_ns))
             t_e, e_o = _e_o_series(own, obs, l_own)
+            if c is not None:
+                proof = proof_margin(own, _subset(d.obs, p.mask(d.obs.send_ns)), c)
     t_d: IntArray = np.zeros(0, dtype=np.int64)
     dist: FloatArray = np.zeros(0)
     if d.t_own is not None and d.t_obs is not None:
@@ -209,6 +213,8 @@ def _period_report(d: _PairData, p: Period, certs: Sequence[Certificate]) -> _Pe
         true_margin=true_margin,
         true_below_r_m_plus_r_o=true_below,
         notes=tuple(notes),
+        proof_margin=proof[0] if proof else None,
+        proof_margin_at_ns=proof[1] if proof else None,
     )
     return period, t_e, e_o, t_d, dist
 

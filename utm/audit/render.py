@@ -73,6 +73,12 @@ def _period_text(q: PairPeriod) -> str:
         f"   first violation {_ts(q.first_violation_ns)}   alerts {q.alerts_by_kind}\n"
         f"      min true distance {_f(q.min_true_distance)} at {_ts(q.min_true_distance_at_ns)}"
         f" vs r_m + r_o {_f(q.r_m_plus_r_o)}  margin {_signed(q.true_margin)}"
+        + (
+            f"\n      the recording {'proves' if q.proof_margin >= 0 else 'cannot prove'} the pair apart throughout"
+            f" (Theorem A on the recorded broadcasts): margin {_signed(q.proof_margin)} at {_ts(q.proof_margin_at_ns)}"
+            if q.proof_margin is not None
+            else ""
+        )
         + "".join(f"\n      note: {n}" for n in q.notes)
     )
 

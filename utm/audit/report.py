@@ -74,6 +74,9 @@ _METHOD = {
     "advisory_s, violation_s": "from the recorded alerts: time from entering the level to the next alert of the pair, "
     "cut at the period's bounds",
     "min_true_distance": "from the truth keys (simulation ground truth), hold-last-value over their time stamps",
+    "proof_margin": "Theorem A on the recorded broadcasts (utm.audit.proof): at each ownship send time, against the "
+    "obstacle broadcast sent closest to it, minus b + b_o, v_o times their time apart, (v_m + v_o) times half the "
+    "gap to the next ownship broadcast, and S; >= 0 proves the pair apart throughout the period",
     "segments": "a broadcaster restarts when its sequence number falls back with a send time later than any before; "
     "statistics are per segment between restarts, overall ones pool the segments",
     "delay": "log time (receive) - publish time (send); assumes sender and recorder clocks are synchronised",
