@@ -200,7 +200,10 @@ def run_end_to_end(
     if data_dir.exists():
         shutil.rmtree(data_dir)
     spec0 = load_scenario(scenario, case=cases[0])
-    api_port, zenoh_port = _free_port(), _free_port()
+    api_port = _free_port()
+    zenoh_port = _free_port()
+    while zenoh_port == api_port:  # two asks can get the same freed port: the service would then fail to bind
+        zenoh_port = _free_port()
     endpoint = f"tcp/127.0.0.1:{zenoh_port}"
     env = {k: v for k, v in os.environ.items() if k != "UTM_DATABASE_URL"}  # the embedded SQLite default
     env |= {

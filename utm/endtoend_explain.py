@@ -4,7 +4,8 @@ For each case: the first violation alert, split into what Theorem A' asks of
 ``||e_o||`` before ages (``S + b + b_o``) and what the ages of the two held
 tracks add (``docs/formula2.md``); then the ground truth and the on-board
 estimate from the audit of the recording, against the certificate's
-``r_m + r_o`` and ``r_s + r_o`` (Theorem B's premise).
+``r_m + r_o`` and ``r_s + r_o`` (Theorem B's premise), and what the recording
+itself proves once every packet is in (:mod:`utm.audit.proof`).
 """
 
 from __future__ import annotations
@@ -54,6 +55,13 @@ def explain_case(outcome: CaseOutcome, report: AuditReport | None) -> list[str]:
             lines.append(
                 f"    ground truth {c.pair}: closest {period.min_true_distance:.2f} m against r_m + r_o "
                 f"{c.r_m_plus_r_o:.2f} m ({period.true_margin:+.2f} m): {touched}."
+            )
+        if period.proof_margin is not None:
+            proved = period.proof_margin >= 0
+            lines.append(
+                f"    the recording {c.pair}: {'proves' if proved else 'cannot prove'} the pair apart throughout, "
+                f"judging each instant by the broadcasts sent closest to it (Theorem A afterwards, ages of about "
+                f"T_s instead of the delay): margin {period.proof_margin:+.2f} m."
             )
         if period.margin is not None and period.min_e_o is not None:
             held = period.margin >= 0

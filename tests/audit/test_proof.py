@@ -9,7 +9,7 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from utm.audit.evidence import Certificate, Track
+from utm.audit.evidence import Track
 from utm.audit.proof import proof_margin
 
 T0 = 1_800_000_000_000_000_000
@@ -17,8 +17,11 @@ INPUTS = {"l": 2.0, "r_m": 1.0, "r_o": 1.0, "v_m": 4.0, "v_o": 3.0, "b": 0.5, "b
 S = math.sqrt(2.0**2 + ((4.0 + 3.0) / 2.0) ** 2)
 
 
-def _cert(**changes: float) -> Certificate:
-    return Certificate("c", "a", "b", 5.0, 6.0, {**INPUTS, **changes}, T0)
+def _margin(own: Track, obs: Track) -> tuple[float, int] | None:
+    i = INPUTS
+    return proof_margin(
+        own, obs, l_own=i["l"], r_m=i["r_m"], r_o=i["r_o"], v_m=i["v_m"], v_o=i["v_o"], b=i["b"], b_o=i["b_o"]
+    )
 
 
 def _track(t_s: np.ndarray, pos: np.ndarray, vel: np.ndarray, delay_s: float = 0.5) -> Track:
@@ -30,21 +33,21 @@ def test_two_hovering_vehicles_by_hand() -> None:
     t = np.arange(0, 50) * 0.1
     own = _track(t, np.zeros((t.size, 3)), np.zeros((t.size, 3)))
     obs = _track(t + 0.03, np.tile([30.0, 0.0, 0.0], (t.size, 1)), np.zeros((t.size, 3)))
-    result = proof_margin(own, obs, _cert())
+    result = _margin(own, obs)
     assert result is not None
     margin, _ = result
     # 30 m apart, minus the noise bounds, v_o times 30 ms, (v_m + v_o) times half of 0.1 s, and S
     assert margin == pytest.approx(30.0 - 0.75 - 3.0 * 0.03 - 7.0 * 0.05 - S)
 
 
-def test_a_crossing_cannot_be_proved_and_missing_inputs_prove_nothing() -> None:
+def test_a_crossing_cannot_be_proved_and_one_sample_proves_nothing() -> None:
     t = np.arange(0, 100) * 0.1
     own = _track(t, np.zeros((t.size, 3)), np.zeros((t.size, 3)))
     x = -15.0 + 3.0 * t
     obs = _track(t, np.column_stack([x, np.zeros_like(x), np.zeros_like(x)]), np.tile([3.0, 0, 0], (t.size, 1)))
-    result = proof_margin(own, obs, _cert())
+    result = _margin(own, obs)
     assert result is not None and result[0] < 0
-    assert proof_margin(own, obs, Certificate("c", "a", "b", 5.0, 6.0, {"l": 2.0}, T0)) is None
+    assert _margin(_track(t[:1], np.zeros((1, 3)), np.zeros((1, 3))), obs) is None
 
 
 @given(
@@ -94,7 +97,7 @@ def test_a_proof_is_never_wrong(
 
     own = broadcasts(xi_own, xi_obs, 0.5, 0.0, lost)
     obs = broadcasts(xi_obs, xi_own, 0.25, float(rng.uniform(0, period)), obs_lost)
-    result = proof_margin(own, obs, _cert())
+    result = _margin(own, obs)
     assert result is not None
     lo, hi = own.send_ns.min(), own.send_ns.max()
     span = (T0 + fine * 1e9 >= lo) & (T0 + fine * 1e9 <= hi)

@@ -41,6 +41,8 @@ def test_make_run_certifies_by_formula_2_and_flags_case_c(tmp_path: Path) -> Non
     # the pair apart (Theorem A'): the explanation says so, from the run's own numbers.
     why_b = "\n".join(explain_case(by_case["B"], result.report))
     assert "no collision" in why_b and "Theorem B's premise held" in why_b, why_b
+    # ... and once every packet is in, the recording does prove it (ages of T_s = 0.01 s instead of 1 s)
+    assert "proves the pair apart throughout" in why_b, why_b
     why_c = "\n".join(explain_case(by_case["C"], result.report))
     assert "first violation" in why_c and "no collision" in why_c, why_c
     assert "condition (iii) v_m >= v_o + v_b + v_bo fails here" in why_c, why_c  # case C breaks (iii) on purpose

@@ -149,7 +149,7 @@ def _certificate_from(d: Mapping[str, Any], at_ns: int | None) -> Certificate | 
     if not (isinstance(cid, str) and isinstance(own, str) and isinstance(obs, str) and isinstance(r_s, int | float)):
         return None
     inputs = dict(d.get("inputs") or {})
-    for name in ("l", "r_m", "r_o", "T_s", "tau_dm", "theta_m", "b_o", "v_bo", "v_o", "n_max"):
+    for name in ("l", "r_m", "r_o", "T_s", "tau_dm", "theta_m", "b", "b_o", "v_m", "v_bo", "v_o", "n_max"):
         if name in d and name not in inputs:
             inputs[name] = d[name]
     threshold = d.get("r_s_plus_r_o")

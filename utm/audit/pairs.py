@@ -140,6 +140,21 @@ class _PairData:
         r_o = _first(c.value("r_o") if c else None, _number(obs_row, "r_o", "radius"))
         return l_own, r_m, r_o
 
+    def proof_inputs(self, p: Period, c: Certificate | None) -> dict[str, float] | None:
+        """``v_m``, ``v_o``, ``b``, ``b_o`` of the certificate (the registry's rows for what it does not say)."""
+        if c is None:
+            return None
+        own_row, obs_row = self.ev.vehicle_at(self.own_id, p.start_ns), self.ev.vehicle_at(self.obs_id, p.start_ns)
+        values = {
+            "v_m": _first(c.value("v_m"), _number(own_row, "v_m")),
+            "v_o": c.value("v_o"),
+            "b": _first(c.value("b"), _number(own_row, "b")),
+            "b_o": _first(c.value("b_o"), _number(obs_row, "b_o")),
+        }
+        return (
+            {k: v for k, v in values.items() if v is not None} if all(v is not None for v in values.values()) else None
+        )
+
 
 _Period = tuple[PairPeriod, IntArray, FloatArray, IntArray, FloatArray]
 
@@ -161,8 +176,11 @@ def _period_report(d: _PairData, p: Period, certs: Sequence[Certificate]) -> _Pe
             own = _subset(d.own, p.mask(d.own.send_ns))
             obs = _subset(d.obs, p.mask(d.obs.recv_ns))
             t_e, e_o = _e_o_series(own, obs, l_own)
-            if c is not None:
-                proof = proof_margin(own, _subset(d.obs, p.mask(d.obs.send_ns)), c)
+            bounds = d.proof_inputs(p, c)
+            if bounds is not None and r_m is not None and r_o is not None:
+                proof = proof_margin(
+                    own, _subset(d.obs, p.mask(d.obs.send_ns)), l_own=l_own, r_m=r_m, r_o=r_o, **bounds
+                )
     t_d: IntArray = np.zeros(0, dtype=np.int64)
     dist: FloatArray = np.zeros(0)
     if d.t_own is not None and d.t_obs is not None:

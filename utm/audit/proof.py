@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from utm.audit.evidence import Certificate, Track
+from utm.audit.evidence import Track
 from utm.core import r_v, separation_core
 
 __all__ = ["proof_margin"]
@@ -34,14 +34,12 @@ __all__ = ["proof_margin"]
 FloatArray = npt.NDArray[np.float64]
 
 
-def proof_margin(own: Track, obs: Track, cert: Certificate) -> tuple[float, int] | None:
-    """``(margin m, send time ns of the worst ownship sample)``; ``None`` without the inputs or two samples each."""
-    names = ("l", "r_m", "r_o", "v_m", "v_o", "b", "b_o")
-    values = [cert.value(n) for n in names]
-    if any(v is None for v in values) or len(own) < 2 or len(obs) < 1:
-        return None
-    l_own, r_m, r_o, v_m, v_o, b, b_o = (float(v) for v in values if v is not None)
-    if l_own <= 0:
+def proof_margin(
+    own: Track, obs: Track, *, l_own: float, r_m: float, r_o: float, v_m: float, v_o: float, b: float, b_o: float
+) -> tuple[float, int] | None:
+    """``(margin m, send time ns of the worst ownship sample)``; ``None`` below two ownship samples or none of the
+    obstacle.  ``l_own`` (1/s), radii (m), speed bounds (m/s) and noise bounds (m) are the certificate's."""
+    if len(own) < 2 or len(obs) < 1 or l_own <= 0:
         return None
     S = float(separation_core(r_m, r_o, r_v(v_m, v_o, l_own)))
     o1 = np.argsort(own.send_ns, kind="stable")
