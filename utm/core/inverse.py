@@ -25,6 +25,7 @@ from dataclasses import dataclass, replace
 from typing import Literal
 
 from utm.core.domain import check_nonnegative, check_positive, check_unit_interval
+from utm.core.formula2 import r_e_held_age
 from utm.core.heldage import packets_per_hour, run_probability_bound
 from utm.core.radius import RadiusInputs, r_e, r_s, r_v
 from utm.errors import DomainError
@@ -155,7 +156,8 @@ def max_tolerable_held_age(
     b = 0.0 if parameter == "b" else float(check_nonnegative("b", inputs.b))
     b_o = 0.0 if parameter == "b_o" else float(check_nonnegative("b_o", inputs.b_o))
     rv = r_v(inputs.v_m, inputs.v_o, inputs.l)
-    rs0 = float(r_s(inputs.r_m, inputs.r_o, rv, rate * (tau + (runs_n + 1) * T_eff) + b + b_o))
+    a_max = tau + (runs_n + 1) * T_eff  # the age bound with the parameter at its most favourable value
+    rs0 = float(r_s(inputs.r_m, inputs.r_o, rv, r_e_held_age(a_max, inputs.v_o, inputs.v_bo, b, b_o)))
     slack = R - rs0
     if slack < 0:
         return InverseResult(parameter, R, "infeasible", None, rs0)

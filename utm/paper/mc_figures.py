@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -39,26 +40,31 @@ def _arms_figure(res: StudyResult, img: Path) -> Path:
     return save(fig, img / "mc-arms.png")
 
 
+def _margin_scatter(ax: Any, pe: dict[str, np.ndarray], x: np.ndarray, xlabel: str, title: str, top: float) -> None:
+    """True-distance margin of each encounter against ``x``; collisions marked (the ratio 1 dashed)."""
+    ok = pe["premise"].astype(bool)
+    col = pe["min_true"] < 0
+    ax.scatter(x[ok & ~col], pe["min_true"][ok & ~col], s=3, alpha=0.3, color="tab:blue", label="no collision")
+    ax.scatter(x[ok & col], pe["min_true"][ok & col], s=14, color="tab:red", marker="x", label="collision")
+    ax.axvline(1.0, color="k", lw=0.8, ls="--")
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("min true distance - (r_m + r_o) (m)")
+    ax.set_title(title, fontsize=9)
+    ax.set_ylim(-15, top)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+
+
 def _held_age_figure(res: StudyResult, img: Path) -> Path:
     fig, axes = new_figure(10.0, 3.6, ncols=2)
     for ax, arm in zip(axes, ("f1_iid", "f1_lossless"), strict=True):
         pe = res.per_encounter.get(arm)
-        if pe is None:
-            continue
-        ok = pe["premise"].astype(bool)
-        ratio = pe["max_age"] / pe["allowed_age_f1"]
-        col = pe["min_true"] < 0
-        ax.scatter(ratio[ok & ~col], pe["min_true"][ok & ~col], s=3, alpha=0.3, color="tab:blue", label="no collision")
-        ax.scatter(ratio[ok & col], pe["min_true"][ok & col], s=14, color="tab:red", marker="x", label="collision")
-        ax.axvline(1.0, color="k", lw=0.8, ls="--")
-        ax.axhline(0.0, color="k", lw=0.8)
-        ax.set_xscale("log")
-        ax.set_xlabel("largest held age / (tau_dm + theta_m T_s / (1 - theta_m))")
-        ax.set_ylabel("min true distance - (r_m + r_o) (m)")
-        ax.set_title(f"{arm}: formula 1's budget for the held age", fontsize=9)
-        ax.set_ylim(-15, 40)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        if pe is not None:
+            x = pe["max_age"] / pe["allowed_age_f1"]
+            label = "largest held age / (tau_dm + theta_m T_s / (1 - theta_m))"
+            _margin_scatter(ax, pe, x, label, f"{arm}: formula 1's budget for the held age", 40)
     return save(fig, img / "mc-held-age.png")
 
 
@@ -66,22 +72,10 @@ def _runs_figure(res: StudyResult, img: Path) -> Path:
     fig, axes = new_figure(10.0, 3.6, ncols=2)
     for ax, arm in zip(axes, ("f2_fixed_iid", "f2_fixed_ge"), strict=True):
         pe = res.per_encounter.get(arm)
-        if pe is None:
-            continue
-        ok = pe["premise"].astype(bool)
-        x = (pe["run_max"] + 0.5) / (pe["n_max"] + 0.5)
-        col = pe["min_true"] < 0
-        ax.scatter(x[ok & ~col], pe["min_true"][ok & ~col], s=3, alpha=0.3, color="tab:blue", label="no collision")
-        ax.scatter(x[ok & col], pe["min_true"][ok & col], s=14, color="tab:red", marker="x", label="collision")
-        ax.axvline(1.0, color="k", lw=0.8, ls="--")
-        ax.axhline(0.0, color="k", lw=0.8)
-        ax.set_xscale("log")
-        ax.set_xlabel("(longest flown loss run + 0.5) / (n_max + 0.5)")
-        ax.set_ylabel("min true distance - (r_m + r_o) (m)")
-        ax.set_title(f"{arm}: Theorem B holds while run <= n_max", fontsize=9)
-        ax.set_ylim(-15, 60)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        if pe is not None:
+            x = (pe["run_max"] + 0.5) / (pe["n_max"] + 0.5)
+            label = "(longest flown loss run + 0.5) / (n_max + 0.5)"
+            _margin_scatter(ax, pe, x, label, f"{arm}: Theorem B holds while run <= n_max", 60)
     return save(fig, img / "mc-runs.png")
 
 
