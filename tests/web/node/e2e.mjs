@@ -49,8 +49,11 @@ try {
   // watch the pair from the start, so its series shows the approach and the crossing
   await page.waitForFunction(([a, b]) => window.utmPage.idIndex.has(a) && window.utmPage.idIndex.has(b), [ownId, obsId], { timeout: deadline });
   await page.evaluate(([a, b]) => window.utmPage.selectPair(window.utmPage.idIndex.get(a), window.utmPage.idIndex.get(b)), [ownId, obsId]);
-  const row = await page.waitForSelector('#active-alerts tr[data-kind="violation"]', { timeout: deadline });
-  out.violationRow = await row.innerText();
+  const rowSel = '#active-alerts tr[data-kind="violation"]';
+  await page.waitForSelector(rowSel, { timeout: deadline });
+  // read the cells in one step in the page: the table is redrawn every tick (the held-age threshold moves with
+  // the ages), and a row handle taken a moment earlier may be detached, whose innerText has no cell tabs
+  out.violationRow = await page.$eval(rowSel, (tr) => Array.from(tr.cells, (c) => c.innerText).join('\t'));
   out.violationLogged = await page.locator('#alert-log li[data-kind="violation"]').count();
   out.violationAlert = await page.locator('#alert-log li[data-kind="violation"]').first().innerText();
   await page.evaluate((a) => window.utmPage.selectVehicle(window.utmPage.idIndex.get(a)), ownId);
