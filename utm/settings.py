@@ -29,6 +29,13 @@ class Settings(BaseSettings):
     zenoh_mode: Literal["peer", "client", "router"] = Field(default="peer", description="Zenoh session mode.")
     zenoh_listen: list[str] = Field(default_factory=list, description='Endpoints to listen on, ["tcp/127.0.0.1:7447"].')
     zenoh_connect: list[str] = Field(default_factory=list, description="Endpoints to connect to (routers, peers).")
+    # Bus security (utm.bus, docs/bus.md).
+    bus_credential: Path | None = Field(
+        None, description="Credential directory from `utm bus issue` (ca.pem, cert.pem, key.pem): mutual TLS."
+    )
+    bus_dev: bool = Field(
+        False, description="Local development run: let utm serve/monitor/record use an unauthenticated bus."
+    )
     airspace: str = Field(
         default="default", pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$", description="Airspace key chunk."
     )

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from utm.cli import audit, db, keys, monitor, paper, record, router, run, schemas, serve, sim
+from utm.cli import audit, bus, db, keys, monitor, paper, record, router, run, schemas, serve, sim
 
 app = typer.Typer(
     help="utm: certified safety radii for UAV pairs, a registry, an API and a live monitor.", no_args_is_help=True
@@ -18,6 +18,7 @@ app.add_typer(keys.app, name="keys")
 app.add_typer(paper.app, name="paper")
 app.add_typer(serve.app, name="serve")
 app.add_typer(router.app, name="router")
+app.add_typer(bus.app, name="bus")
 app.add_typer(record.app, name="record")
 app.add_typer(audit.app, name="audit")
 app.add_typer(monitor.app, name="monitor")

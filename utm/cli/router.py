@@ -1,10 +1,16 @@
 """``utm router``: run a Zenoh router for the airspace until Ctrl-C (or SIGTERM).
 
-With ``--config`` the router reads a Zenoh JSON5 file (``ops/zenoh/router.json5``);
-without it, it listens on ``--listen`` (default ``tcp/127.0.0.1:7447``) with
-multicast scouting off.  ``--listen`` also overrides the file's endpoints.
-Monitors, recorders and gateways then connect in client mode
-(``UTM_ZENOH_MODE=client UTM_ZENOH_CONNECT='["tcp/<host>:7447"]'``).
+``--bus DIR`` (a deployment, ``docs/bus.md``): TLS on ``--listen``
+(default ``tls/127.0.0.1:7447``), mutual TLS with the bus CA, and an
+``access_control`` generated from the registry's credentials in force, deny
+by default; the router reloads when they change (checked every
+``--reload-s``).  Clients connect with
+``UTM_ZENOH_MODE=client UTM_ZENOH_CONNECT='["tls/<host>:7447"]' UTM_BUS_CREDENTIAL=<dir>``.
+
+Without ``--bus`` (development only): with ``--config`` the router reads a
+Zenoh JSON5 file (``ops/zenoh/router.json5``); without it, it listens on
+``--listen`` (default ``tcp/127.0.0.1:7447``) with multicast scouting off.
+``--listen`` also overrides the file's endpoints.
 """
 
 from __future__ import annotations
@@ -31,15 +37,32 @@ app = typer.Typer(help="Run a Zenoh router (ops/zenoh/router.json5).")
 
 @app.callback(invoke_without_command=True)
 def router(
-    config: Annotated[Path | None, typer.Option(help="Zenoh JSON5 configuration file.")] = None,
+    config: Annotated[Path | None, typer.Option(help="Zenoh JSON5 configuration file (not with --bus).")] = None,
     listen: Annotated[list[str] | None, typer.Option(help="Endpoint to listen on (repeatable).")] = None,
     run_for: Annotated[
         float | None, typer.Option("--for", min=0.0, help="Stop after this many seconds (default: until Ctrl-C).")
+    ] = None,
+    bus: Annotated[
+        Path | None, typer.Option(help="Bus directory (utm bus init): TLS, mutual TLS and ACL from the registry.")
+    ] = None,
+    registry: Annotated[
+        str | None, typer.Option(help="Registry URL (with --bus); default: UTM_DATABASE_URL or the SQLite file.")
+    ] = None,
+    reload_s: Annotated[float, typer.Option(min=0.05, help="How often the registry is checked (with --bus).")] = 2.0,
+    status_file: Annotated[
+        Path | None, typer.Option(help="Write the ACL generation here after every (re)load (with --bus).")
     ] = None,
 ) -> None:
     """Open a Zenoh session in router mode and keep it open until interrupted."""
     from utm.transport import build_config, load_config_file, open_session
 
+    if bus is not None:
+        if config is not None:
+            typer.echo("error: --config and --bus exclude each other (--bus builds the whole configuration)", err=True)
+            raise typer.Exit(2)
+        _secured(bus, listen or ["tls/127.0.0.1:7447"], registry, reload_s, status_file, run_for)
+        return
+    logger.warning("router without --bus: no TLS, no access control; anyone who reaches it can put any key")
     try:
         if config is None:
             conf = build_config(mode="router", listen=listen or ["tcp/127.0.0.1:7447"])
@@ -72,6 +95,45 @@ def router(
                         break
             except KeyboardInterrupt:
                 pass
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    logger.info("zenoh router stopped")
+
+
+def _secured(
+    bus_dir: Path, listen: list[str], registry: str | None, reload_s: float, status: Path | None, run_for: float | None
+) -> None:
+    from sqlalchemy.exc import SQLAlchemyError
+
+    from utm.bus.deployment import BusDir
+    from utm.bus.router import ReloadingRouter
+    from utm.settings import Settings
+
+    try:
+        runner = ReloadingRouter(
+            BusDir.open(bus_dir),
+            listen,
+            registry or Settings().resolved_database_url(),
+            poll_s=reload_s,
+            status_file=status,
+        )
+    except DomainError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = signal.signal(signal.SIGTERM, on_signal)
+    try:
+        logger.info("secured zenoh router on %s (bus %s, reload every %.2f s)", ", ".join(listen), bus_dir, reload_s)
+        runner.run(stop, run_for=run_for)
+    except KeyboardInterrupt:
+        pass
+    except SQLAlchemyError as exc:
+        typer.echo(f"error: registry unreadable ({exc.__class__.__name__}); run `utm db upgrade`? {exc}", err=True)
+        raise typer.Exit(2) from None
     finally:
         signal.signal(signal.SIGTERM, previous)
     logger.info("zenoh router stopped")

@@ -40,6 +40,7 @@ from sqlalchemy.types import TypeDecorator
 from utm.core.formula2 import FORMULA2_NAME
 
 __all__ = [
+    "BUS_ROLES",
     "CERTIFICATE_STATUSES",
     "LINK_ORIGINS",
     "PHASES",
@@ -47,6 +48,7 @@ __all__ = [
     "VEHICLE_KINDS",
     "ApiKey",
     "Base",
+    "BusCredential",
     "Certificate",
     "LinkStatistics",
     "Operator",
@@ -59,6 +61,8 @@ VEHICLE_KINDS = ("uav", "obstacle")
 LINK_ORIGINS = ("declared", "measured")
 PHASES = ("design", "flight")
 CERTIFICATE_STATUSES = ("valid", "superseded", "revoked")
+BUS_ROLES = ("operator", "dashboard", "simulator", "service", "auditor", "recorder")
+"""Zenoh bus identities (utm.bus): the first three act for one operator, the last three for none."""
 
 UAV_FIELDS = ("r_m", "l", "v_m", "b", "v_b")
 """Parameters of a cooperative UAV (ownship model of the paper)."""
@@ -334,3 +338,33 @@ class Certificate(Base):
     revoked_at: Mapped[dt.datetime | None]
     revoked_reason: Mapped[str | None] = mapped_column(Text)
     revoked_by: Mapped[str | None] = mapped_column(String(64))
+
+
+class BusCredential(Base):
+    """A client certificate utm's deployment CA issued for the Zenoh bus (:mod:`utm.bus`).
+
+    The router's access control matches ``common_name`` (unique per
+    credential, so one credential can be revoked alone).  Only the
+    certificate's public facts are kept; the private key is never stored.
+    ``operator_id`` is set for the roles that act for one operator
+    (``operator``, ``dashboard``, ``simulator``) and only for them.
+    """
+
+    __tablename__ = "bus_credentials"
+    __table_args__ = (
+        CheckConstraint(_in("role", BUS_ROLES), name="role"),
+        CheckConstraint(
+            "(role IN ('operator', 'dashboard', 'simulator')) = (operator_id IS NOT NULL)", name="operator_scope"
+        ),
+        CheckConstraint("not_after > not_before", name="validity"),
+    )
+
+    serial: Mapped[str] = mapped_column(String(40), primary_key=True)
+    common_name: Mapped[str] = mapped_column(String(128), unique=True)
+    role: Mapped[str] = mapped_column(String(16))
+    operator_id: Mapped[str | None] = mapped_column(ForeignKey("operators.id"), index=True)
+    label: Mapped[str] = mapped_column(String(200), default="")
+    not_before: Mapped[dt.datetime]
+    not_after: Mapped[dt.datetime]
+    issued_at: Mapped[dt.datetime]
+    revoked_at: Mapped[dt.datetime | None]

@@ -26,11 +26,14 @@ from utm.transport.bus import (
     wait_for_subscribers,
 )
 from utm.transport.zenoh_session import (
+    TlsFiles,
     ZenohMode,
     build_config,
     config_from_settings,
     load_config_file,
     open_session,
+    require_secure_bus,
+    tls_from_settings,
 )
 
 __all__ = [
@@ -42,6 +45,7 @@ __all__ = [
     "Received",
     "SampleQueue",
     "Subscription",
+    "TlsFiles",
     "ZenohBus",
     "ZenohMode",
     "ZenohPublisher",
@@ -50,5 +54,7 @@ __all__ = [
     "delivery_for_kind",
     "load_config_file",
     "open_session",
+    "require_secure_bus",
+    "tls_from_settings",
     "wait_for_subscribers",
 ]

@@ -8,7 +8,14 @@ Deployment shapes:
   ``tcp/127.0.0.1:7447``.
 - **client**: a process that reaches the airspace through Zenoh routers,
   listed in ``connect``.
-- **router**: ``utm router`` (ops/zenoh/router.json5).
+- **router**: ``utm router`` (ops/zenoh/router.json5, or ``--bus DIR``:
+  TLS, mutual TLS and access control generated from the registry).
+
+Security (``docs/bus.md``): with ``tls`` (:class:`TlsFiles`) every link is
+TLS and, given a certificate, mutual TLS; a router adds ``access_control``.
+:func:`require_secure_bus` is what ``utm serve``/``monitor``/``record`` call
+first: in a deployment they are clients of the routers over TLS with a
+credential, and refuse anything else unless told it is a development run.
 
 A Python process with an open subscriber can hang at interpreter exit, so
 sessions are only opened through :func:`open_session`, which closes them on
@@ -22,15 +29,25 @@ import logging
 import re
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Final, Literal
+from typing import Any, Final, Literal
 
 import zenoh
 
 from utm.errors import DomainError
 from utm.settings import Settings
 
-__all__ = ["ZenohMode", "build_config", "config_from_settings", "load_config_file", "open_session"]
+__all__ = [
+    "TlsFiles",
+    "ZenohMode",
+    "build_config",
+    "config_from_settings",
+    "load_config_file",
+    "open_session",
+    "require_secure_bus",
+    "tls_from_settings",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -49,19 +66,45 @@ def _check_endpoints(field: str, endpoints: Sequence[str]) -> list[str]:
     return checked
 
 
+@dataclass(frozen=True)
+class TlsFiles:
+    """PEM files for Zenoh's TLS links: the CA that signs every peer, and this side's certificate and key.
+
+    With ``cert``/``key`` the link is mutual TLS (the other side checks this
+    side's certificate too); a router's ACL matches its common name.
+    """
+
+    ca: Path
+    cert: Path | None = None
+    key: Path | None = None
+
+    def section(self, mode: str) -> dict[str, Any]:
+        """The ``transport/link/tls`` section for a session in ``mode``."""
+        tls: dict[str, Any] = {"root_ca_certificate": str(self.ca)}
+        if self.cert is not None and self.key is not None:
+            tls |= {"enable_mtls": True, "connect_certificate": str(self.cert), "connect_private_key": str(self.key)}
+            if mode != "client":  # routers and peers also accept links: the same certificate serves both ends
+                tls |= {"listen_certificate": str(self.cert), "listen_private_key": str(self.key)}
+        return tls
+
+
 def build_config(
     *,
     mode: ZenohMode = "peer",
     listen: Sequence[str] = (),
     connect: Sequence[str] = (),
     multicast_scouting: bool = False,
+    tls: TlsFiles | None = None,
+    access_control: dict[str, Any] | None = None,
 ) -> zenoh.Config:
     """A ``zenoh.Config`` for ``mode`` with explicit endpoints and multicast scouting off by default.
 
     ``listen``/``connect`` are Zenoh endpoints (``tcp/127.0.0.1:7447``); an
     empty ``listen`` means listening nowhere (not Zenoh's default of every
-    interface).  A client needs at least one ``connect`` endpoint (its
-    routers), a router at least one ``listen`` endpoint.  Raises
+    interface).  ``tls`` configures the TLS links (``tls/`` endpoints);
+    ``access_control`` is a router's ACL section (:mod:`utm.bus.acl`).  A
+    client needs at least one ``connect`` endpoint (its routers), a router at
+    least one ``listen`` endpoint.  Raises
     :class:`utm.errors.DomainError` naming the bad field.
     """
     if mode not in _MODES:
@@ -78,12 +121,71 @@ def build_config(
     # Always explicit: Zenoh's own default would listen on every interface (tcp/[::]:0 for a peer).
     conf.insert_json5("listen/endpoints", json.dumps(listen_))
     conf.insert_json5("connect/endpoints", json.dumps(connect_))
+    if tls is not None:
+        conf.insert_json5("transport/link/tls", json.dumps(tls.section(mode)))
+    if access_control is not None:
+        conf.insert_json5("access_control", json.dumps(access_control))
     return conf
 
 
+def tls_from_settings(settings: Settings) -> TlsFiles | None:
+    """The TLS files of ``settings.bus_credential`` (a directory from ``utm bus issue``), if set."""
+    if settings.bus_credential is None:
+        return None
+    from utm.bus.deployment import load_credential
+
+    cred = load_credential(settings.bus_credential)
+    return TlsFiles(ca=cred.ca, cert=cred.cert, key=cred.key)
+
+
 def config_from_settings(settings: Settings) -> zenoh.Config:
-    """:func:`build_config` from ``settings.zenoh_mode``, ``zenoh_listen``, ``zenoh_connect``."""
-    return build_config(mode=settings.zenoh_mode, listen=settings.zenoh_listen, connect=settings.zenoh_connect)
+    """:func:`build_config` from ``settings.zenoh_mode``, ``zenoh_listen``, ``zenoh_connect``, ``bus_credential``."""
+    return build_config(
+        mode=settings.zenoh_mode,
+        listen=settings.zenoh_listen,
+        connect=settings.zenoh_connect,
+        tls=tls_from_settings(settings),
+    )
+
+
+_SECURE_LINKS: Final = ("tls/", "quic/")
+
+
+def require_secure_bus(settings: Settings, what: str) -> None:
+    """Refuse an unauthenticated bus for ``what`` (``utm serve``...) unless ``settings.bus_dev``.
+
+    In a deployment the process is a **client of the routers** only: mode
+    ``client``, no listen endpoint (no multicast scouting either, see
+    :func:`build_config`), every connect endpoint TLS, and a credential
+    (``UTM_BUS_CREDENTIAL``) so the router's mutual TLS and ACL know who it
+    is.  Raises :class:`DomainError` (field ``bus``) saying what is missing
+    and how to proceed; a development run (``UTM_BUS_DEV=1``/``--dev``) is
+    let through with a warning.
+    """
+    problems = []
+    if settings.bus_credential is None:
+        problems.append("no bus credential (UTM_BUS_CREDENTIAL, a directory from `utm bus issue`)")
+    if settings.zenoh_mode != "client":
+        problems.append(f"Zenoh mode {settings.zenoh_mode!r} (a deployment's services are clients of the routers)")
+    if settings.zenoh_listen:
+        problems.append(f"listening on {settings.zenoh_listen} (clients of the routers accept no links)")
+    if not settings.zenoh_connect:
+        problems.append("no router to connect to (UTM_ZENOH_CONNECT)")
+    plain = [e for e in settings.zenoh_connect if not e.startswith(_SECURE_LINKS)]
+    if plain:
+        problems.append(f"unencrypted endpoints {plain} (use tls/<router>:<port>)")
+    if not problems:
+        return
+    if settings.bus_dev:
+        logger.warning("%s: development bus, unauthenticated (%s)", what, "; ".join(problems))
+        return
+    raise DomainError(
+        "bus",
+        f"{what} refuses an unauthenticated bus: {'; '.join(problems)}. Anyone who reaches such a bus can put"
+        " any vehicle's state. In a deployment run it as a client of the routers: UTM_ZENOH_MODE=client"
+        " UTM_ZENOH_CONNECT='[\"tls/<router>:7447\"]' UTM_BUS_CREDENTIAL=<dir from `utm bus issue`>"
+        " (docs/bus.md). For a local development run set UTM_BUS_DEV=1 or pass --dev.",
+    )
 
 
 def load_config_file(path: Path) -> zenoh.Config:

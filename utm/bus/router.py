@@ -1,0 +1,143 @@
+"""A Zenoh router whose access control follows the registry: it reloads when the credentials in force change.
+
+Zenoh 1.10 reads ``access_control`` once, when a session opens; neither
+the Python API nor the admin space can swap it in a running router.  So
+:class:`ReloadingRouter` polls the registry every ``poll_s`` seconds,
+regenerates the ACL (:func:`utm.bus.acl.access_control`) and, when its
+fingerprint changed (a credential issued, revoked or expired; an operator
+deleted), **closes the router session and opens a new one on the same
+endpoints**.  Clients (``mode: client``) reconnect by themselves and
+re-declare their subscriptions; a revoked credential's open sessions are
+dropped with the old session and, reconnecting, match no subject.
+
+The gap (no routing between the close and the clients' reconnection) is
+measured by ``tests/bus/test_router_reload.py`` and written in
+``docs/bus.md``; every reload logs how long the router itself took.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import logging
+import os
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import zenoh
+from sqlalchemy.exc import SQLAlchemyError
+
+from utm.bus.acl import access_control, fingerprint
+from utm.bus.deployment import BusDir, identities_in_force
+from utm.errors import DomainError
+from utm.registry.db import create_engine_for, session_factory
+from utm.transport.zenoh_session import TlsFiles, build_config
+
+__all__ = ["ReloadingRouter", "router_config"]
+
+logger = logging.getLogger(__name__)
+
+
+def router_config(bus: BusDir, listen: Sequence[str], acl: dict[str, Any], connect: Sequence[str] = ()) -> zenoh.Config:
+    """A router's configuration: TLS listen endpoints, mutual TLS with the bus CA, and ``acl``."""
+    for endpoint in listen:
+        if not endpoint.startswith("tls/"):
+            raise DomainError("listen", f"{endpoint!r}: a secured router listens on tls/<host>:<port> only")
+    tls = TlsFiles(ca=bus.ca_cert, cert=bus.router / "cert.pem", key=bus.router / "key.pem")
+    return build_config(mode="router", listen=listen, connect=connect, tls=tls, access_control=acl)
+
+
+class ReloadingRouter:
+    """Run a secured router for ``bus`` on ``listen``, reloading it when the registry's ACL changes."""
+
+    def __init__(
+        self,
+        bus: BusDir,
+        listen: Sequence[str],
+        registry_url: str,
+        *,
+        poll_s: float = 2.0,
+        status_file: Path | None = None,
+    ) -> None:
+        if not poll_s > 0:
+            raise DomainError("reload_s", f"must be > 0, got {poll_s}")
+        self.bus = bus
+        self.listen = list(listen)
+        self.poll_s = poll_s
+        self.status_file = status_file
+        self.generation = 0
+        self._engine = create_engine_for(registry_url)
+        self._sessions = session_factory(self._engine)
+        router_config(bus, self.listen, access_control([], simulation=bus.simulation))  # validates early
+
+    def current_acl(self) -> dict[str, Any]:
+        """The ACL the registry asks for now."""
+        with self._sessions() as s:
+            return access_control(identities_in_force(s), simulation=self.bus.simulation)
+
+    def _open(self, acl: dict[str, Any]) -> zenoh.Session:
+        conf = router_config(self.bus, self.listen, acl)
+        deadline = time.monotonic() + 10.0
+        while True:  # the old session's listening socket may take a moment to be released
+            try:
+                return zenoh.open(conf)
+            except zenoh.ZError:
+                if time.monotonic() >= deadline:
+                    raise
+                time.sleep(0.05)
+
+    def _write_status(self, acl: dict[str, Any], took_s: float) -> None:
+        names = sorted(n for subject in acl["subjects"] for n in subject["cert_common_names"])
+        logger.info(
+            "router ACL generation %d (%s): %d subject(s), %d credential(s) in force; opened in %.3f s",
+            self.generation,
+            fingerprint(acl),
+            len(acl["subjects"]),
+            len(names),
+            took_s,
+        )
+        if self.status_file is None:
+            return
+        status = {
+            "generation": self.generation,
+            "fingerprint": fingerprint(acl),
+            "common_names": names,
+            "listen": self.listen,
+            "opened_at": dt.datetime.now(dt.UTC).isoformat(),
+            "open_s": took_s,
+        }
+        tmp = self.status_file.with_suffix(".tmp")
+        tmp.write_text(json.dumps(status, indent=2) + "\n")
+        os.replace(tmp, self.status_file)
+
+    def run(self, stop: threading.Event, *, run_for: float | None = None) -> None:
+        """Serve until ``stop`` is set (or ``run_for`` seconds pass), reloading on every ACL change."""
+        deadline = None if run_for is None else time.monotonic() + run_for
+        acl = self.current_acl()
+        t0 = time.monotonic()
+        session = self._open(acl)
+        self.generation = 1
+        self._write_status(acl, time.monotonic() - t0)
+        try:
+            while not stop.wait(self.poll_s):
+                if deadline is not None and time.monotonic() >= deadline:
+                    break
+                try:
+                    new = self.current_acl()
+                except SQLAlchemyError as exc:  # the registry is away: keep routing with the rules we have
+                    logger.warning("registry unreadable, keeping ACL generation %d: %s", self.generation, exc)
+                    continue
+                if fingerprint(new) == fingerprint(acl):
+                    continue
+                t0 = time.monotonic()
+                session.close()  # type: ignore[no-untyped-call]  # untyped in zenoh stubs
+                session = self._open(new)
+                acl = new
+                self.generation += 1
+                self._write_status(acl, time.monotonic() - t0)
+        finally:
+            session.close()  # type: ignore[no-untyped-call]
+            self._engine.dispose()
