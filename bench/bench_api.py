@@ -223,7 +223,7 @@ def main() -> None:
 
     data = Path(tempfile.mkdtemp(prefix="utm-bench-api-"))
     # The API alone: the monitor (which `utm serve` also starts) would share the worker's core.
-    env = os.environ | {"UTM_DATA_DIR": str(data), "UTM_MONITOR_ENABLED": "false"}
+    env = os.environ | {"UTM_DATA_DIR": str(data), "UTM_MONITOR_ENABLED": "false", "UTM_BUS_DEV": "1"}
     env.pop("UTM_DATABASE_URL", None)
     if args.database_url:
         env["UTM_DATABASE_URL"] = args.database_url

@@ -92,7 +92,10 @@ def _publish(zenoh_endpoint: str, n: int, stop: threading.Event) -> None:
 
 def run(n: int, seconds: float, driver: Path, tmp: Path) -> dict[str, Any]:
     zenoh = f"tcp/127.0.0.1:{_free_port()}"
-    env = {k: v for k, v in os.environ.items() if not k.startswith("UTM_")} | {"UTM_DATA_DIR": str(tmp / f"n{n}")}
+    env = {k: v for k, v in os.environ.items() if not k.startswith("UTM_")} | {
+        "UTM_DATA_DIR": str(tmp / f"n{n}"),
+        "UTM_BUS_DEV": "1",
+    }
     key = subprocess.run(
         [UTM, "keys", "create", "--role", "auditor"], env=env, capture_output=True, text=True, check=True
     ).stdout.strip()

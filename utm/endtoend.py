@@ -216,6 +216,7 @@ def run_end_to_end(
         "UTM_AIRSPACE_LON0": str(spec0.airspace.lon0),
         "UTM_AIRSPACE_ALT0": str(spec0.airspace.alt0),
         "UTM_MONITOR_RELOAD_S": "1",
+        "UTM_BUS_DEV": "1",
         # A flight's tracks expire soon after it ends: under the held-age threshold (Theorem A') a silent
         # track's radius grows with its age, so kept for the default 60 s it turns into a violation that
         # is still open when the next case takes off and is then counted for no one.

@@ -24,7 +24,7 @@ def _free_port() -> int:
 
 @pytest.mark.integration
 def test_utm_serve_answers_and_stops_cleanly(tmp_path: Path) -> None:
-    env = os.environ | {"UTM_DATA_DIR": str(tmp_path), "UTM_MONITOR_ENABLED": "false"}
+    env = os.environ | {"UTM_DATA_DIR": str(tmp_path), "UTM_MONITOR_ENABLED": "false", "UTM_BUS_DEV": "1"}
     env.pop("UTM_DATABASE_URL", None)
     secret = subprocess.run(
         [UTM, "keys", "create", "--role", "auditor"], env=env, capture_output=True, text=True, check=True, timeout=60

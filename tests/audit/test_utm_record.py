@@ -32,7 +32,7 @@ def _utm(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
 def test_kill_9_of_utm_record_then_recover_report(tmp_path: Path) -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     out_dir = tmp_path / "rec"
-    args = ["record", "--out", str(out_dir), "--airspace", AIR, "--listen", endpoint]
+    args = ["record", "--out", str(out_dir), "--airspace", AIR, "--listen", endpoint, "--dev"]
     args += ["--flush-interval", str(FLUSH_S), "--scene-hz", "0", "--for", "60"]
     child = subprocess.Popen([*UTM, *args], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     sent: list[int] = []

@@ -24,7 +24,13 @@ def test_standalone_monitor_flags_unregistered_vehicles(tmp_path: Path) -> None:
     upgrade_to_head(engine)
     engine.dispose()
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    env = {**os.environ, "UTM_DATA_DIR": str(tmp_path), "UTM_AIRSPACE_LAT0": "47.0", "UTM_AIRSPACE_LON0": "8.0"}
+    env = {
+        **os.environ,
+        "UTM_DATA_DIR": str(tmp_path),
+        "UTM_AIRSPACE_LAT0": "47.0",
+        "UTM_AIRSPACE_LON0": "8.0",
+        "UTM_BUS_DEV": "1",
+    }
     cmd = [
         str(Path(sys.executable).with_name("utm")),
         "monitor",

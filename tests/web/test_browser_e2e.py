@@ -138,7 +138,9 @@ def _serving(data_dir: Path, env: dict[str, str], log_path: Path) -> Iterator[st
 
 def _clean_env(data_dir: Path) -> dict[str, str]:
     return (
-        {k: v for k, v in os.environ.items() if not k.startswith("UTM_")} | AIRSPACE | {"UTM_DATA_DIR": str(data_dir)}
+        {k: v for k, v in os.environ.items() if not k.startswith("UTM_")}
+        | AIRSPACE
+        | {"UTM_DATA_DIR": str(data_dir), "UTM_BUS_DEV": "1"}
     )
 
 

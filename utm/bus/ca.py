@@ -152,8 +152,9 @@ def issue(
     ``not_after`` (default: ``days`` after now).
     """
     now = dt.datetime.now(dt.UTC)
-    start = not_before or now - dt.timedelta(minutes=5)
-    end = not_after or now + dt.timedelta(days=days)
+    # X.509 times have whole seconds: round here so the registry records what the certificate says.
+    start = (not_before or now - dt.timedelta(minutes=5)).replace(microsecond=0)
+    end = (not_after or now + dt.timedelta(days=days)).replace(microsecond=0)
     if end <= start:
         raise ValueError("not_after must be after not_before")
     serial = serial if serial is not None else new_serial()

@@ -35,29 +35,39 @@ def monitor(
     policy: Annotated[str | None, typer.Option(help="Radius policy: certificate or recompute.")] = None,
     period: Annotated[float | None, typer.Option(min=0.001, help="Evaluation period (s).")] = None,
     run_for: Annotated[float | None, typer.Option("--for", min=0.0, help="Stop after this many seconds.")] = None,
+    dev: Annotated[
+        bool, typer.Option("--dev", help="Local development run: allow an unauthenticated bus (UTM_BUS_DEV=1).")
+    ] = False,
 ) -> None:
     """Subscribe to the airspace's state and batch keys and publish alerts until interrupted."""
     from pydantic import ValidationError
 
+    from utm.errors import DomainError
     from utm.monitor.engine import MonitorEngine
     from utm.monitor.registry_source import SqlRegistry
     from utm.monitor.service import Monitor
     from utm.monitor.settings import MonitorSettings
     from utm.registry.db import create_engine_for, session_factory
     from utm.settings import Settings
-    from utm.transport import ZenohBus, open_session
+    from utm.transport import ZenohBus, open_session, require_secure_bus
 
     try:
         settings = Settings().with_overrides(
-            database_url=registry_url, zenoh_connect=connect, zenoh_listen=listen, zenoh_mode=mode, airspace=airspace
+            database_url=registry_url,
+            zenoh_connect=connect,
+            zenoh_listen=listen,
+            zenoh_mode=mode,
+            airspace=airspace,
+            bus_dev=dev or None,
         )
+        require_secure_bus(settings, "utm monitor")
         mupdate: dict[str, object] = {}
         if policy is not None:
             mupdate["policy"] = policy
         if period is not None:
             mupdate["period_s"] = period
         msettings = MonitorSettings.model_validate({**MonitorSettings().model_dump(), **mupdate})
-    except ValidationError as exc:
+    except (ValidationError, DomainError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
 

@@ -1,7 +1,9 @@
 """``utm record``: record everything in an airspace from Zenoh into rotating MCAP files, until Ctrl-C.
 
-The recorder is a Zenoh peer (or client with ``--mode client --connect``)
-that subscribes to ``utm/v1/<airspace>/**``.  SIGINT/SIGTERM finish the
+The recorder is a Zenoh client of the routers (``--mode client --connect
+tls/...`` with ``UTM_BUS_CREDENTIAL``; a peer or plain TCP only with
+``--dev``, :func:`utm.transport.require_secure_bus`) that subscribes to
+everything in the airspace.  SIGINT/SIGTERM finish the
 current file cleanly (summary and footer); a ``kill -9`` loses at most the
 flush interval, and ``utm audit recover`` repairs the cut file.
 """
@@ -52,12 +54,15 @@ def record(
     scene_hz: Annotated[float, typer.Option(min=0.0, help="Foxglove scene rate (0: off).")] = 10.0,
     queue_max: Annotated[int, typer.Option(min=1, help="Messages held in memory before dropping.")] = 1_000_000,
     run_for: Annotated[float | None, typer.Option("--for", min=0.0, help="Stop after this many seconds.")] = None,
+    dev: Annotated[
+        bool, typer.Option("--dev", help="Local development run: allow an unauthenticated bus (UTM_BUS_DEV=1).")
+    ] = False,
 ) -> None:
     """Record until Ctrl-C (or ``--for`` seconds); print the files written and the drop count."""
     from utm.audit import Recorder, RecorderConfig
     from utm.audit.feed import ZenohFeed
     from utm.settings import Settings
-    from utm.transport import build_config, open_session
+    from utm.transport import build_config, open_session, require_secure_bus, tls_from_settings
     from utm.wire.geodesy import EnuFrame
 
     settings = Settings()
@@ -77,10 +82,15 @@ def record(
         zmode = mode or settings.zenoh_mode
         if zmode not in ("peer", "client"):
             raise DomainError("mode", f"{zmode!r}: the recorder runs as a peer or a client")
+        settings = settings.with_overrides(
+            zenoh_mode=zmode, zenoh_connect=connect, zenoh_listen=listen, bus_dev=dev or None
+        )
+        require_secure_bus(settings, "utm record")
         conf = build_config(
-            mode=zmode,  # type: ignore[arg-type]
-            connect=connect if connect is not None else settings.zenoh_connect,
-            listen=listen if listen is not None else settings.zenoh_listen,
+            mode=settings.zenoh_mode,
+            connect=settings.zenoh_connect,
+            listen=settings.zenoh_listen,
+            tls=tls_from_settings(settings),
         )
         snapshot = _registry_snapshot(registry) if registry else None
     except DomainError as exc:

@@ -2,6 +2,10 @@
 
 Settings come from ``UTM_*`` environment variables (:class:`utm.settings.Settings`);
 by default the registry is the SQLite file ``var/utm.sqlite3``, migrated on start.
+In a deployment the service is a client of the Zenoh routers over mutual TLS
+(``UTM_ZENOH_MODE=client``, ``UTM_ZENOH_CONNECT='["tls/<router>:7447"]'``,
+``UTM_BUS_CREDENTIAL``, ``docs/bus.md``); anything else is refused unless
+``--dev``/``UTM_BUS_DEV=1`` says it is a local development run.
 What runs is :func:`utm.api.service.build_service_app`: the REST API and every
 component that joins its lifespan (the monitor, the recorder).
 """
@@ -52,14 +56,24 @@ def serve(
     host: Annotated[str, typer.Option(help="Interface to listen on.")] = "127.0.0.1",
     port: Annotated[int, typer.Option(min=0, max=65535, help="TCP port.")] = 8000,
     access_log: Annotated[bool, typer.Option(help="Log every request (costs throughput).")] = False,
+    dev: Annotated[
+        bool, typer.Option("--dev", help="Local development run: allow an unauthenticated bus (UTM_BUS_DEV=1).")
+    ] = False,
 ) -> None:
     """Serve the API on HOST:PORT with one uvicorn worker until interrupted."""
     # The web stack is imported when serving, not for every `utm` command.
     import uvicorn
 
     from utm.api.service import build_service_app
+    from utm.errors import DomainError
+    from utm.transport import require_secure_bus
 
-    settings = Settings()
+    settings = Settings().with_overrides(bus_dev=dev or None)
+    try:
+        require_secure_bus(settings, "utm serve")
+    except DomainError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
     logger.info("registry: %s", settings.resolved_database_url())
     config = uvicorn.Config(
         build_service_app(settings),
