@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from sqlalchemy import create_engine, make_url, text
 from sqlalchemy.orm import Session, sessionmaker
 
+from tests.registry.conftest import postgres_base_url
 from utm.bus.deployment import BusDir, init_bus
 from utm.registry import operators
 from utm.registry.db import create_engine_for, session_factory, unit_of_work, upgrade_to_head
@@ -15,8 +18,32 @@ from utm.registry.db import create_engine_for, session_factory, unit_of_work, up
 OPERATORS = ("opA", "opB")
 
 
+@pytest.fixture(params=["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)])
+def registry_url(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[str]:
+    """A migrated registry: a SQLite file, and a fresh schema on the test PostgreSQL server."""
+    if request.param == "sqlite":
+        url = f"sqlite:///{(tmp_path / 'registry.sqlite3').as_posix()}"
+        upgrade_to_head(url)
+        yield url
+        return
+    base = postgres_base_url()
+    schema = f"utm_bus_{uuid.uuid4().hex[:12]}"
+    admin = create_engine(base, isolation_level="AUTOCOMMIT")
+    with admin.connect() as conn:
+        conn.execute(text(f'CREATE SCHEMA "{schema}"'))
+    url = make_url(base).update_query_dict({"options": f"-csearch_path={schema}"})
+    try:
+        upgrade_to_head(url)
+        yield url.render_as_string(hide_password=False)
+    finally:
+        with admin.connect() as conn:
+            conn.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
+        admin.dispose()
+
+
 @pytest.fixture
-def registry_url(tmp_path: Path) -> str:
+def sqlite_registry_url(tmp_path: Path) -> str:
+    """A migrated SQLite registry (for the tests that start processes: once is enough)."""
     url = f"sqlite:///{(tmp_path / 'registry.sqlite3').as_posix()}"
     upgrade_to_head(url)
     return url

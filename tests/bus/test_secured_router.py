@@ -23,6 +23,13 @@ from utm.transport import ZenohBus, open_session
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
+
+@pytest.fixture
+def registry_url(sqlite_registry_url: str) -> str:
+    """The router processes read a SQLite registry (the PostgreSQL queries are covered by tests/bus/test_acl.py)."""
+    return sqlite_registry_url
+
+
 AIR = "utm/v2/zrh"
 OWN = f"{AIR}/state/opA/uav-1"
 
