@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 __all__ = ["Settings"]
@@ -44,6 +44,30 @@ class Settings(BaseSettings):
     airspace_alt0: float = Field(
         default=488.0, ge=-500.0, le=100_000.0, description="ENU origin height above ellipsoid (m)."
     )
+
+    # OAuth 2 access tokens beside the API keys (utm.api.tokens, docs/auth.md); off while jwt_jwks is unset.
+    jwt_jwks: str | None = Field(
+        None,
+        description="JWKS that signs access tokens: a file path (re-read when it changes) or an https:// URL;"
+        " unset = API keys only.",
+    )
+    jwt_issuer: str | None = Field(None, max_length=512, description="Required `iss` of access tokens.")
+    jwt_audience: str | None = Field(None, max_length=512, description="Required `aud` of access tokens.")
+    jwt_max_lifetime_s: float = Field(
+        3600.0, gt=0, le=3600.0, description="Longest accepted token lifetime, exp - iat and exp - now (s)."
+    )
+    jwt_leeway_s: float = Field(10.0, ge=0, le=60.0, description="Clock skew allowed on exp, nbf and iat (s).")
+    jwt_operator_claim: str = Field(
+        "utm_operator", min_length=1, max_length=64, description="Claim that names a utm.operator token's operator."
+    )
+    jwt_jwks_timeout_s: float = Field(5.0, gt=0, le=60.0, description="Bound on one JWKS URL fetch (s).")
+    jwt_jwks_cache_s: float = Field(300.0, ge=1.0, le=86_400.0, description="How long a fetched JWKS is kept (s).")
+
+    @model_validator(mode="after")
+    def _tokens_need_issuer_and_audience(self) -> Settings:
+        if self.jwt_jwks and not (self.jwt_issuer and self.jwt_audience):
+            raise ValueError("UTM_JWT_JWKS is set: UTM_JWT_ISSUER and UTM_JWT_AUDIENCE must be set too")
+        return self
 
     def with_overrides(self, **values: object) -> Settings:
         """A copy with the given fields replaced (``None`` = keep), validated like the environment.

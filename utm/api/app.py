@@ -23,6 +23,7 @@ from utm.api.certifier import GroupCommitCertifier
 from utm.api.problems import install_problem_handlers
 from utm.api.routes import ROUTERS
 from utm.api.state import Services
+from utm.api.tokens import verifier_from_settings
 from utm.registry.db import create_engine_for, session_factory, upgrade_to_head
 from utm.settings import Settings
 
@@ -81,6 +82,7 @@ def create_app(
                 principals=PrincipalCache(ttl=principal_cache_ttl),
                 write_lock=write_lock,
                 certifier=GroupCommitCertifier(sessions, write_lock),
+                tokens=verifier_from_settings(settings),
             )
             async with AsyncExitStack() as stack:
                 for component in components:

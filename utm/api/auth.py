@@ -1,7 +1,9 @@
-"""Who is calling, what each role may do, and a short-lived cache of authenticated keys.
+"""Who is calling, what each role may do, and a short-lived cache of authenticated callers.
 
-Bearer API keys: the registry stores only their SHA-256 (``utm.registry.keys``).
-Roles:
+A caller presents ``Authorization: Bearer <value>``: an API key (``utm_...``; the registry stores only
+its SHA-256, ``utm.registry.keys``) or an OAuth 2 JWT access token (three dot-separated base64url
+segments; verified by ``utm.api.tokens``, its scope gives the role).  Both are rows of one access
+table, so both are revoked the same way.  Roles:
 
 =============  ============================================================
 ``admin``      everything, including operators and keys
@@ -18,7 +20,14 @@ Cache and revocation: an authenticated key is remembered in-process for
 query for every request.  Revoking a key through this process's API clears
 the cache at once; a key revoked elsewhere (another worker, another process
 on the same PostgreSQL) stops working within the TTL.  Unknown keys are never
-cached, so a new key works immediately.
+cached, so a new key works immediately.  A token's principal is never used
+after the token expires (:attr:`Principal.valid_until`).
+
+Open streams (the alert SSE stream, the page's WebSockets) check their
+caller again every :data:`STREAM_RECHECK_S` through this cache, so a
+revoked identity or an expired token loses its streams within
+``STREAM_RECHECK_S`` after the revocation is seen, that is at most
+``PRINCIPAL_CACHE_TTL_S + STREAM_RECHECK_S`` (6 s) after it.
 """
 
 from __future__ import annotations
@@ -35,6 +44,7 @@ from utm.errors import PermissionDeniedError
 __all__ = [
     "PRINCIPAL_CACHE_TTL_S",
     "READ_ALL_ROLES",
+    "STREAM_RECHECK_S",
     "Principal",
     "PrincipalCache",
     "Role",
@@ -48,16 +58,30 @@ READ_ALL_ROLES: frozenset[str] = frozenset({"admin", "authority", "auditor"})
 PRINCIPAL_CACHE_TTL_S = 5.0
 """Longest time a key revoked by another process keeps working (s)."""
 
+STREAM_RECHECK_S = 1.0
+"""How often an open stream checks again that its caller is still valid (s)."""
+
 _MAX_CACHED = 10_000
 
 
 @dataclass(frozen=True, slots=True)
 class Principal:
-    """An authenticated caller: the key's id, its role and (for ``operator``) its operator."""
+    """An authenticated caller: its identity's id, its role and (for ``operator``) its operator.
+
+    ``key_id`` is the access-table id of the identity, stable across requests: ``key_...`` for an API
+    key, ``tok_...`` for the ``iss`` + ``sub`` of access tokens (the same for each of its tokens).
+    Per-identity limits and audit fields key on it.
+    """
 
     key_id: str
     role: str
     operator_id: str | None
+    valid_until: float | None = None
+    """Unix time (s) when the caller's access token stops being accepted; ``None`` for an API key."""
+
+    def expired(self, now: float | None = None) -> bool:
+        """Has the caller's token expired (never for an API key)?"""
+        return self.valid_until is not None and (time.time() if now is None else now) >= self.valid_until
 
     def can_read_operator(self, operator_id: str) -> bool:
         """May this caller read data that belongs to ``operator_id``?"""

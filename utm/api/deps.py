@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import asyncio
+import time
 from collections.abc import AsyncIterator, Iterator
 from typing import Annotated
 
@@ -10,9 +12,9 @@ from fastapi.security import HTTPBearer
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
-from utm.api.auth import Principal
+from utm.api.auth import STREAM_RECHECK_S, Principal
 from utm.api.state import Services
-from utm.errors import AuthenticationError
+from utm.errors import AuthenticationError, PermissionDeniedError
 from utm.registry.db import unit_of_work
 
 __all__ = [
@@ -24,9 +26,12 @@ __all__ = [
     "ServicesDep",
     "SessionDep",
     "WriteSessionDep",
+    "bearer_value",
     "get_principal",
     "get_services",
     "get_session",
+    "resolve_principal",
+    "watch_principal",
 ]
 
 
@@ -74,32 +79,64 @@ def get_write_session(
 WriteSessionDep = Annotated[Session, Depends(get_write_session, scope="function")]
 
 
+async def resolve_principal(services: Services, secret: str) -> Principal:
+    """The caller behind a bearer value (API key or access token), through the principal cache.
+
+    :class:`AuthenticationError` for an unknown, revoked, invalid or expired one.
+    """
+    cache = services.principals
+    digest = cache.digest(secret)
+    principal = cache.get(digest)
+    if principal is None or principal.expired():
+        principal = await run_in_threadpool(services.authenticate, secret)
+        cache.put(digest, principal)
+    return principal
+
+
+async def watch_principal(services: Services, secret: str, *, every: float = STREAM_RECHECK_S) -> str:
+    """Return (with the reason) once the caller behind ``secret`` is no longer valid; for open streams.
+
+    Checks every ``every`` seconds through the cache (a revocation elsewhere is seen within the cache
+    TTL), and wakes at the token's expiry.
+    """
+    while True:
+        try:
+            principal = await resolve_principal(services, secret)
+        except (AuthenticationError, PermissionDeniedError) as exc:
+            return str(exc) or "credentials no longer valid"
+        wait = every
+        if principal.valid_until is not None:
+            wait = min(wait, max(0.0, principal.valid_until - time.time()) + 0.01)
+        await asyncio.sleep(wait)
+
+
+def bearer_value(request: Request) -> str:
+    """The value of ``Authorization: Bearer <value>``; :class:`AuthenticationError` without one."""
+    scheme, _, secret = (request.headers.get("Authorization") or "").partition(" ")
+    secret = secret.strip()
+    if scheme.lower() != "bearer" or not secret:
+        raise AuthenticationError("a bearer API key or access token is required (Authorization: Bearer <value>)")
+    return secret
+
+
 class ApiKeyBearer(HTTPBearer):
-    """The caller behind ``Authorization: Bearer <key>``; 401 without one or with an unknown or revoked one.
+    """The caller behind ``Authorization: Bearer <key or token>``; 401 without one or with a bad one.
 
     A security scheme (so OpenAPI documents it) that resolves the whole principal
     itself: one dependency to solve on the hottest path (``/v1/radius``) instead of three.
     """
 
     async def __call__(self, request: Request) -> Principal:  # type: ignore[override]
-        scheme, _, secret = (request.headers.get("Authorization") or "").partition(" ")
-        secret = secret.strip()
-        if scheme.lower() != "bearer" or not secret:
-            raise AuthenticationError("a bearer API key is required (Authorization: Bearer <key>)")
         services: Services = request.app.state.services
-        cache = services.principals
-        digest = cache.digest(secret)
-        principal = cache.get(digest)
-        if principal is None:
-            principal = await run_in_threadpool(services.authenticate, secret)
-            cache.put(digest, principal)
-        return principal
+        return await resolve_principal(services, bearer_value(request))
 
 
 get_principal = ApiKeyBearer(
     auto_error=False,
     scheme_name="ApiKey",
-    description="An API key: `Authorization: Bearer <key>` (create one with `utm keys create`).",
+    description="An API key (`utm keys create`) or, when the service is configured for them, an OAuth 2 JWT"
+    " access token (RS256/ES256, scopes utm.admin, utm.authority, utm.operator, utm.auditor; docs/auth.md):"
+    " `Authorization: Bearer <key or token>`.",
 )
 PrincipalDep = Annotated[Principal, Depends(get_principal)]
 

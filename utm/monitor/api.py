@@ -3,6 +3,8 @@
 - ``GET /v1/conflicts``: open pair states now (advisory, violation, uncertified);
 - ``GET /v1/alerts?after=<index>&limit=``: alert history, oldest first, paged by index;
 - ``GET /v1/alerts/stream``: server-sent events, one ``alert`` event per alert as it is published;
+  the stream ends with an ``error`` event once its key or token identity is revoked or its token
+  expires (checked every :data:`SSE_RECHECK_S`, so within that of the revocation being seen);
 - ``GET /metrics``: Prometheus text; any valid key (Prometheus sends one with ``authorization: credentials``).
 
 Operators see the alerts of pairs with one of their vehicles; read-all
@@ -11,7 +13,9 @@ roles (admin, authority, auditor) see every alert.
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
+import json
 import logging
 import time
 from collections.abc import AsyncIterator, Iterator
@@ -25,8 +29,8 @@ from sqlalchemy import select
 from starlette.concurrency import run_in_threadpool
 
 from utm.api.app import Component
-from utm.api.auth import READ_ALL_ROLES, Principal
-from utm.api.deps import PrincipalDep, ServicesDep
+from utm.api.auth import READ_ALL_ROLES, STREAM_RECHECK_S, Principal
+from utm.api.deps import PrincipalDep, ServicesDep, bearer_value, watch_principal
 from utm.api.problems import problem_responses
 from utm.api.state import Services
 from utm.audit.monitor_tap import MonitorTap
@@ -46,6 +50,10 @@ from utm.wire.messages import AlertKind
 __all__ = ["build_router", "monitor_component"]
 
 logger = logging.getLogger(__name__)
+
+SSE_RECHECK_S = STREAM_RECHECK_S
+"""How often (s) an alert stream checks that its caller is still valid."""
+_SSE_POLL_S = 0.5
 
 
 class AlertOut(BaseModel):
@@ -132,17 +140,26 @@ def build_router() -> APIRouter:
         monitor: MonitorDep, services: ServicesDep, principal: PrincipalDep, request: Request
     ) -> StreamingResponse:
         mine = await run_in_threadpool(_operator_vehicles, services, principal)
+        secret = bearer_value(request)
         feed = monitor.alerts.attach(f"sse:{principal.key_id}", capacity=10_000)
 
         async def events() -> AsyncIterator[bytes]:
+            watcher = asyncio.create_task(watch_principal(services, secret, every=SSE_RECHECK_S))
             try:
                 yield b": utm alert stream\n\n"
                 while not await request.is_disconnected():
-                    items = await run_in_threadpool(feed.drain, 1000, 0.5)
+                    if watcher.done():  # revoked, or the token expired: say why, then end the response
+                        detail = json.dumps(
+                            {"error": "unauthenticated", "detail": f"{watcher.result()}: the stream stops"}
+                        )
+                        yield f"event: error\ndata: {detail}\n\n".encode()
+                        return
+                    items = await run_in_threadpool(feed.drain, 1000, _SSE_POLL_S)
                     for a in items:
                         if _visible(a, mine):
                             yield f"event: alert\nid: {a.alert_id}\ndata: {_out(a).model_dump_json()}\n\n".encode()
             finally:
+                watcher.cancel()
                 monitor.alerts.detach(feed)
 
         return StreamingResponse(events(), media_type="text/event-stream")

@@ -1,4 +1,6 @@
-"""API keys: bearer secrets stored as SHA-256 hashes.  Repositories never commit.
+"""The access table: API keys (bearer secrets stored as SHA-256 hashes) and access-token identities.
+
+Repositories never commit.
 
 A secret is ``utm_`` + :func:`secrets.token_urlsafe` (256 bits); it is
 returned once by :func:`create_api_key` and never stored.  Looking a key up
@@ -7,6 +9,12 @@ the attacker controls the secret, not its hash.  There is no default key:
 a fresh install gets its first admin key from ``utm keys create --role
 admin`` (or :func:`ensure_bootstrap_admin_key` with an operator-chosen
 secret).
+
+An OAuth 2 access token (:mod:`utm.api.tokens`) names its identity by
+``iss`` + ``sub``; :func:`record_token_identity` gives that identity a row
+(id ``tok_...``) the first time one of its tokens is accepted, and
+:func:`revoke_key` revokes it like a key: every token of the subject is
+refused from then on, expired or not.
 """
 
 from __future__ import annotations
@@ -25,18 +33,25 @@ from utm.registry.models import ROLES, ApiKey, Operator
 
 __all__ = [
     "SECRET_PREFIX",
+    "TOKEN_ID_PREFIX",
     "Principal",
     "authenticate",
     "create_api_key",
     "ensure_bootstrap_admin_key",
+    "find_token_identity",
     "get_api_key",
     "hash_secret",
     "list_api_keys",
+    "record_token_identity",
     "revoke_key",
+    "revoke_token_subject",
 ]
 
 SECRET_PREFIX = "utm_"
 """Every secret starts with this, so leaked keys are easy to scan for."""
+
+TOKEN_ID_PREFIX = "tok_"
+"""Ids of access-token identities (API keys' ids start with ``key_``)."""
 
 MIN_SECRET_LENGTH = 32
 """Shortest secret :func:`ensure_bootstrap_admin_key` accepts (prefix included)."""
@@ -110,6 +125,60 @@ def authenticate(session: Session, *, secret: str, now: dt.datetime | None = Non
     return Principal(key_id=row.id, role=row.role, operator_id=row.operator_id)
 
 
+def _token_label(issuer: str, subject: str) -> str:
+    return f"token sub={subject} iss={issuer}"[:200]
+
+
+def find_token_identity(session: Session, *, issuer: str, subject: str) -> ApiKey | None:
+    """The access-table row of the token identity ``issuer`` + ``subject``, or ``None`` if never seen."""
+    return session.scalars(select(ApiKey).where(ApiKey.issuer == issuer, ApiKey.subject == subject)).first()
+
+
+def record_token_identity(
+    session: Session,
+    *,
+    issuer: str,
+    subject: str,
+    role: str,
+    operator_id: str | None,
+    now: dt.datetime | None = None,
+) -> ApiKey:
+    """Insert the identity, or update its role and operator to what its latest token grants.
+
+    A revoked identity is returned unchanged.  :class:`NotFoundError` for an unregistered operator;
+    :class:`ConflictError` if another transaction inserted the same identity first (read it again).
+    """
+    _check_role(role, operator_id)
+    if operator_id is not None and session.get(Operator, operator_id) is None:
+        raise NotFoundError("operator", operator_id)
+    row = find_token_identity(session, issuer=issuer, subject=subject)
+    if row is None:
+        row = ApiKey(
+            id=f"{TOKEN_ID_PREFIX}{secrets.token_hex(8)}",
+            key_hash=None,
+            issuer=issuer,
+            subject=subject,
+            role=role,
+            operator_id=operator_id,
+            label=_token_label(issuer, subject),
+            created_at=now_utc(now),
+        )
+        with conflict_on_integrity(session, "this token identity was recorded concurrently"):
+            session.add(row)
+    elif row.revoked_at is None and (row.role, row.operator_id) != (role, operator_id):
+        row.role, row.operator_id = role, operator_id
+        session.flush()
+    return row
+
+
+def revoke_token_subject(session: Session, *, issuer: str, subject: str, now: dt.datetime | None = None) -> ApiKey:
+    """Revoke the token identity ``issuer`` + ``subject`` (:class:`NotFoundError` if it never called)."""
+    row = find_token_identity(session, issuer=issuer, subject=subject)
+    if row is None:
+        raise NotFoundError("token identity", f"sub={subject} iss={issuer}")
+    return revoke_key(session, key_id=row.id, now=now)
+
+
 def get_api_key(session: Session, *, key_id: str) -> ApiKey:
     """The key row (never its secret), or :class:`NotFoundError`."""
     row = session.get(ApiKey, key_id)
@@ -124,7 +193,7 @@ def list_api_keys(session: Session, *, offset: int = 0, limit: int = 100) -> tup
 
 
 def revoke_key(session: Session, *, key_id: str, now: dt.datetime | None = None) -> ApiKey:
-    """Revoke a key from ``now`` on; :class:`ConflictError` if it is already revoked."""
+    """Revoke a key or token identity from ``now`` on; :class:`ConflictError` if it is already revoked."""
     row = get_api_key(session, key_id=key_id)
     if row.revoked_at is not None:
         raise ConflictError(f"api key {key_id!r} is already revoked")
@@ -147,7 +216,9 @@ def ensure_bootstrap_admin_key(
         raise DomainError(
             "bootstrap_admin_key", f"must start with {SECRET_PREFIX!r} and have at least {MIN_SECRET_LENGTH} characters"
         )
-    existing = session.scalars(select(ApiKey.id).where(ApiKey.role == "admin", ApiKey.revoked_at.is_(None))).first()
+    existing = session.scalars(
+        select(ApiKey.id).where(ApiKey.role == "admin", ApiKey.key_hash.is_not(None), ApiKey.revoked_at.is_(None))
+    ).first()
     if existing is not None:
         return None
     return _new_key(session, secret=secret, role="admin", operator_id=None, label=label, now=now)

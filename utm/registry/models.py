@@ -32,6 +32,7 @@ from sqlalchemy import (
     MetaData,
     String,
     Text,
+    UniqueConstraint,
 )
 from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
@@ -72,6 +73,12 @@ LINK_FIELDS = ("T_s", "tau_dm", "theta_m", "b_o", "v_bo")
 """Link statistics of a broadcaster, as the ownship receives it (Assumption 2)."""
 
 # Stable constraint names: Alembic can diff and drop them on both back ends.
+_CREDENTIAL = (
+    "(key_hash IS NOT NULL AND issuer IS NULL AND subject IS NULL)"
+    " OR (key_hash IS NULL AND issuer IS NOT NULL AND subject IS NOT NULL)"
+)
+"""An access-table row is an API key or a token identity, never both nor neither."""
+
 NAMING_CONVENTION = {
     "ix": "ix_%(column_0_label)s",
     "uq": "uq_%(table_name)s_%(column_0_name)s",
@@ -141,20 +148,30 @@ class Operator(Base):
 
 
 class ApiKey(Base):
-    """A bearer API key.  Only the SHA-256 of the secret is stored.
+    """The access table: one row per identity that may call the API, an API key or a token subject.
+
+    - an API key: ``key_hash`` is the SHA-256 of its secret (``issuer``/``subject`` NULL);
+    - an access-token identity: ``issuer`` + ``subject`` (the token's ``iss`` and ``sub``; ``key_hash``
+      NULL), recorded the first time one of its tokens is accepted, with the role and operator its
+      latest token granted.
 
     ``operator_id`` is set for (and only for) the ``operator`` role, whose
-    rights are limited to that operator's vehicles.
+    rights are limited to that operator's vehicles.  ``revoked_at`` refuses
+    the identity from then on: the key, or every token of the subject.
     """
 
     __tablename__ = "api_keys"
     __table_args__ = (
         CheckConstraint(_in("role", ROLES), name="role"),
         CheckConstraint("(role = 'operator') = (operator_id IS NOT NULL)", name="operator_scope"),
+        CheckConstraint(_CREDENTIAL, name="credential"),
+        UniqueConstraint("issuer", "subject"),
     )
 
     id: Mapped[str] = mapped_column(String(64), primary_key=True)
-    key_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    key_hash: Mapped[str | None] = mapped_column(String(64), unique=True)
+    issuer: Mapped[str | None] = mapped_column(String(512))
+    subject: Mapped[str | None] = mapped_column(String(255))
     role: Mapped[str] = mapped_column(String(16))
     operator_id: Mapped[str | None] = mapped_column(ForeignKey("operators.id"), index=True)
     label: Mapped[str] = mapped_column(String(200), default="")

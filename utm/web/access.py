@@ -1,9 +1,9 @@
 """Who is watching: the key behind a WebSocket, and what that viewer may see.
 
-The page authenticates like every API call — a bearer API key — but a
-browser cannot set headers on a WebSocket, so the key travels as the first
-message (``{"type": "auth", "key": ...}``), never in the URL (URLs end up in
-access logs).  Visibility follows the API's rules (:mod:`utm.api.access`,
+The page authenticates like every API call — a bearer API key or access
+token — but a browser cannot set headers on a WebSocket, so the key travels
+as the first message (``{"type": "auth", "key": ...}``), never in the URL
+(URLs end up in access logs).  Visibility follows the API's rules (:mod:`utm.api.access`,
 :mod:`utm.monitor.api`):
 
 - read-all roles (admin, authority, auditor) see every track, alert, conflict and radius;
@@ -21,7 +21,9 @@ from sqlalchemy import select
 from starlette.concurrency import run_in_threadpool
 
 from utm.api.auth import READ_ALL_ROLES, Principal
+from utm.api.deps import resolve_principal
 from utm.api.state import Services
+from utm.api.tokens import MAX_TOKEN_LENGTH
 from utm.errors import AuthenticationError, PermissionDeniedError
 from utm.registry.db import unit_of_work
 from utm.registry.models import Vehicle
@@ -30,16 +32,13 @@ __all__ = ["Viewer", "authenticate", "load_viewer", "require_replay"]
 
 
 async def authenticate(services: Services, secret: object) -> Principal:
-    """The principal behind ``secret`` (cached like the API's bearer keys); :class:`AuthenticationError` if none."""
-    if not isinstance(secret, str) or not secret or len(secret) > 512:
+    """The principal behind ``secret`` (cached like the API's bearer values).
+
+    :class:`AuthenticationError` if none; :class:`PermissionDeniedError` for a token without a utm role.
+    """
+    if not isinstance(secret, str) or not secret or len(secret) > MAX_TOKEN_LENGTH:
         raise AuthenticationError('an API key is required as the first message: {"type": "auth", "key": ...}')
-    cache = services.principals
-    digest = cache.digest(secret)
-    principal = cache.get(digest)
-    if principal is None:
-        principal = await run_in_threadpool(services.authenticate, secret)
-        cache.put(digest, principal)
-    return principal
+    return await resolve_principal(services, secret)
 
 
 @dataclass(frozen=True)

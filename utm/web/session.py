@@ -1,8 +1,15 @@
 """One page's WebSocket session: authenticate, say hello, then stream ticks until either side stops.
 
 Close codes (the WebSocket counterpart of the API's problem statuses):
-4400 bad request, 4401 no or unknown key, 4403 role may not, 4404 unknown
-recording, 4503 the monitor is not running here; 1000 a replay ended.
+4400 bad request, 4401 no or unknown key (or the key was revoked, or the
+token expired, while streaming), 4403 role may not, 4404 unknown
+recording, 4503 the monitor is not running here; 1008 (policy violation)
+a first message that is not a text frame; 1000 a replay ended.
+
+A client that leaves before authenticating costs one debug log line, no
+more: anyone can open a socket.  An open stream checks its caller again
+every :data:`AUTH_RECHECK_S` (``utm.api.deps.watch_principal``) and closes
+with 4401 once the key or token identity is revoked or the token expires.
 """
 
 from __future__ import annotations
@@ -17,6 +24,8 @@ from typing import Any, Final
 
 from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketState
 
+from utm.api.auth import STREAM_RECHECK_S
+from utm.api.deps import watch_principal
 from utm.api.state import Services
 from utm.errors import AuthenticationError, DomainError, NotFoundError, PermissionDeniedError, UtmError
 from utm.monitor.picture import pair_value
@@ -33,8 +42,11 @@ AUTH_TIMEOUT_S: Final = 10.0
 MAX_RATE_HZ: Final = 10.0
 MIN_RATE_HZ: Final = 0.5
 VIEWER_REFRESH_S = 10.0
-"""How often (s) the key is authenticated again (a revoked key stops the stream) and a fleet re-read."""
+"""How often (s) an operator's fleet is read again (its newly registered vehicles)."""
+AUTH_RECHECK_S = STREAM_RECHECK_S
+"""How often (s) the caller is checked again (a revoked identity or an expired token stops the stream)."""
 CLOSE_CODES: Final = {
+    "policy_violation": 1008,
     "bad_request": 4400,
     "unauthenticated": 4401,
     "forbidden": 4403,
@@ -84,16 +96,44 @@ async def _close(ws: WebSocket, reason: str, detail: str) -> None:
         await ws.close(code=CLOSE_CODES[reason], reason=detail[:120])
 
 
+class _BinaryFrameError(Exception):
+    """The client's message is a binary frame."""
+
+
+async def _receive_text(ws: WebSocket) -> str | None:
+    """The next client message as text; ``None`` once the client has gone; :class:`_BinaryFrameError` for bytes."""
+    msg = await ws.receive()
+    if msg["type"] == "websocket.disconnect":
+        return None
+    text = msg.get("text")
+    if text is None:
+        raise _BinaryFrameError
+    return str(text)
+
+
 async def _handshake(ws: WebSocket, services: Services) -> tuple[Viewer, str] | None:
     try:
-        raw = await asyncio.wait_for(ws.receive_text(), timeout=AUTH_TIMEOUT_S)
+        raw = await asyncio.wait_for(_receive_text(ws), timeout=AUTH_TIMEOUT_S)
+    except TimeoutError:
+        await _close(ws, "unauthenticated", "no API key within the time allowed")
+        return None
+    except _BinaryFrameError:
+        await _close(ws, "policy_violation", 'the first message must be a text frame: {"type": "auth", "key": ...}')
+        return None
+    if raw is None:
+        logger.debug("a client left before authenticating")
+        return None
+    try:
         msg = json.loads(raw)
         if not isinstance(msg, dict) or msg.get("type") != "auth":
             raise AuthenticationError('the first message must be {"type": "auth", "key": "<API key>"}')
         secret = msg.get("key")
         principal = await authenticate(services, secret)
-    except (TimeoutError, ValueError, AuthenticationError) as exc:
+    except (ValueError, AuthenticationError) as exc:
         await _close(ws, "unauthenticated", str(exc) or "no API key within the time allowed")
+        return None
+    except PermissionDeniedError as exc:
+        await _close(ws, "forbidden", str(exc))
         return None
     return await load_viewer(services, principal), str(secret)
 
@@ -101,7 +141,13 @@ async def _handshake(ws: WebSocket, services: Services) -> tuple[Viewer, str] | 
 async def _receive(ws: WebSocket, state: SessionState, source: Source) -> None:
     """Read client messages until the client goes away; bad messages are ignored (and logged at debug)."""
     while True:
-        raw = await ws.receive_text()
+        try:
+            raw = await _receive_text(ws)
+        except _BinaryFrameError:
+            logger.debug("ignoring a binary client message")
+            continue
+        if raw is None:
+            return
         try:
             msg = json.loads(raw)
         except ValueError:
@@ -112,9 +158,13 @@ async def _receive(ws: WebSocket, state: SessionState, source: Source) -> None:
 
 
 async def run_session(ws: WebSocket, services: Services, open_source: SourceFactory, encoder: FrameEncoder) -> None:
-    """Serve one WebSocket until the client leaves or the source ends."""
-    await ws.accept()
-    shook = await _handshake(ws, services)
+    """Serve one WebSocket until the client leaves, the source ends or the caller is no longer valid."""
+    try:
+        await ws.accept()
+        shook = await _handshake(ws, services)
+    except (WebSocketDisconnect, RuntimeError, OSError):
+        logger.debug("a client left during the handshake")
+        return
     if shook is None:
         return
     viewer, secret = shook
@@ -134,16 +184,24 @@ async def run_session(ws: WebSocket, services: Services, open_source: SourceFact
         return
     state = SessionState()
     receiver = asyncio.create_task(_receive(ws, state, source))
+    watcher = asyncio.create_task(watch_principal(services, secret, every=AUTH_RECHECK_S))
+    streamer = asyncio.create_task(_stream(ws, services, viewer, source, state, encoder, receiver))
     try:
-        await _stream(ws, services, viewer, secret, source, state, encoder, receiver)
-    except AuthenticationError as exc:
-        await _close(ws, "unauthenticated", f"{exc}: the stream stops")
+        await asyncio.wait((streamer, watcher), return_when=asyncio.FIRST_COMPLETED)
+        if streamer.done():
+            streamer.result()  # the client left, or the replay ended; raises what the stream raised
+        else:  # the caller is no longer valid: stop sending at once, then say why
+            streamer.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await streamer
+            await _close(ws, "unauthenticated", f"{watcher.result()}: the stream stops")
     except (WebSocketDisconnect, RuntimeError, OSError):
         pass  # the client went away mid-send
     finally:
-        receiver.cancel()
-        with contextlib.suppress(asyncio.CancelledError, WebSocketDisconnect, RuntimeError, Exception):
-            await receiver
+        for task in (watcher, streamer, receiver):
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, WebSocketDisconnect, RuntimeError, Exception):
+                await task
         source.close()
 
 
@@ -151,7 +209,6 @@ async def _stream(
     ws: WebSocket,
     services: Services,
     viewer: Viewer,
-    secret: str,
     source: Source,
     state: SessionState,
     encoder: FrameEncoder,
@@ -179,8 +236,7 @@ async def _stream(
         tick = await source.tick(1.0 / state.rate_hz)
         if loop.time() >= refresh_at:
             refresh_at = loop.time() + VIEWER_REFRESH_S
-            p = await authenticate(services, secret)  # raises once the key is revoked (within the cache TTL)
-            viewer = await load_viewer(services, p)  # and an operator's newly registered vehicles
+            viewer = await load_viewer(services, viewer.principal)  # an operator's newly registered vehicles
         pic = tick.picture
         if pic is not None and pic is not last_picture:
             last_picture = pic
