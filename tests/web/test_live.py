@@ -186,7 +186,7 @@ def test_revoked_key_stops_the_stream(tmp_path: Path, monkeypatch: pytest.Monkey
     from utm.registry.db import unit_of_work
     from utm.web import session
 
-    monkeypatch.setattr(session, "VIEWER_REFRESH_S", 0.05)  # re-check the key every 50 ms
+    monkeypatch.setattr(session, "AUTH_RECHECK_S", 0.05)  # re-check the key every 50 ms
     with started(tmp_path, principal_cache_ttl=0) as page:
         ws = _connect(page, "auditor")
         try:

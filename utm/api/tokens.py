@@ -82,14 +82,14 @@ SCOPE_ROLES: Final = {
 """OAuth scope -> utm role."""
 _KEY_TYPES: Final = {"RS256": "RSA", "ES256": "EC"}
 _SEGMENT = r"[A-Za-z0-9_-]+"
-_JWT_SHAPE: Final = re.compile(rf"^{_SEGMENT}\.{_SEGMENT}\.{_SEGMENT}$")
+_JWT_SHAPE: Final = re.compile(rf"^{_SEGMENT}\.{_SEGMENT}\.[A-Za-z0-9_-]*$")  # unsigned (alg none): empty third
 _OPERATOR_ID: Final = re.compile(ID_PATTERN)
 MAX_TOKEN_LENGTH: Final = 8192
 """Longer bearer values are refused unread."""
 
 
 def looks_like_jwt(secret: str) -> bool:
-    """Is this bearer value shaped like a JWS compact token (three base64url segments)?
+    """Is this bearer value shaped like a JWS compact token (three base64url segments, the last maybe empty)?
 
     API keys start with ``utm_`` and contain no dot, so the two never look alike.
     """
