@@ -1,4 +1,4 @@
-"""The access table's token identities (iss + sub) beside API keys, and migration 0003, on SQLite and PostgreSQL."""
+"""The access table's token identities (iss + sub) beside API keys, and migration 0004, on SQLite and PostgreSQL."""
 
 from __future__ import annotations
 
@@ -113,8 +113,8 @@ def empty_engine(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Eng
         admin.dispose()
 
 
-def test_migration_0003_keeps_keys_and_goes_back(empty_engine: Engine) -> None:
-    command.upgrade(alembic_config(empty_engine), "0002")
+def test_migration_0004_keeps_keys_and_goes_back(empty_engine: Engine) -> None:
+    command.upgrade(alembic_config(empty_engine), "0003")
     with empty_engine.begin() as conn:
         conn.execute(
             text(
@@ -132,7 +132,7 @@ def test_migration_0003_keeps_keys_and_goes_back(empty_engine: Engine) -> None:
         keys.record_token_identity(s, issuer=ISS, subject="alice", role="auditor", operator_id=None)
     with pytest.raises(ConflictError), unit_of_work(factory) as s:  # unique (issuer, subject)
         s.add(ApiKey(id="tok_dup", issuer=ISS, subject="alice", role="auditor", label="", created_at=T0))
-    command.downgrade(alembic_config(empty_engine), "0002")  # token identities go, keys stay
+    command.downgrade(alembic_config(empty_engine), "0003")  # token identities go, keys stay
     with empty_engine.connect() as conn:
         assert conn.execute(text("SELECT id FROM api_keys")).scalars().all() == ["key_old"]
     upgrade_to_head(empty_engine)
