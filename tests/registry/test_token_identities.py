@@ -139,3 +139,29 @@ def test_migration_0004_keeps_keys_and_goes_back(empty_engine: Engine) -> None:
     with factory() as s:
         assert keys.authenticate(s, secret="utm_" + "a" * 40) is not None
         assert keys.find_token_identity(s, issuer=ISS, subject="alice") is None
+
+
+def test_cli_lists_and_revokes_a_token_subject(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from utm.cli import keys as keys_cli
+
+    url = f"sqlite:///{tmp_path / 'cli.sqlite3'}"
+    upgrade_to_head(url)
+    engine = create_engine_for(url)
+    try:
+        with unit_of_work(session_factory(engine)) as s:
+            row = keys.record_token_identity(s, issuer=ISS, subject="gw-7", role="auditor", operator_id=None)
+    finally:
+        engine.dispose()
+    runner = CliRunner()
+    listed = runner.invoke(keys_cli.app, ["list", "--url", url])
+    assert row.id in listed.stdout and "sub=gw-7" in listed.stdout and "active" in listed.stdout
+    args = ["revoke-token", "--issuer", ISS, "--subject", "gw-7", "--url", url]
+    done = runner.invoke(keys_cli.app, args)
+    assert done.exit_code == 0 and row.id in done.stdout
+    again = runner.invoke(keys_cli.app, args)
+    assert again.exit_code == 2 and "already revoked" in again.stderr
+    unknown = runner.invoke(keys_cli.app, ["revoke-token", "--issuer", ISS, "--subject", "nobody", "--url", url])
+    assert unknown.exit_code == 2 and "not found" in unknown.stderr
+    assert "revoked" in runner.invoke(keys_cli.app, ["list", "--url", url]).stdout

@@ -1,4 +1,5 @@
-"""``utm keys``: API keys.  ``utm keys create --role admin`` is how a fresh install gets its first key.
+"""``utm keys``: the access table, API keys and token identities.  ``utm keys create --role admin`` is how a
+fresh install gets its first key.
 
 The secret goes to standard output alone (``KEY=$(utm keys create --role
 admin)``); everything else goes to standard error.  It is shown once: only
@@ -16,7 +17,10 @@ from utm.errors import UtmError
 from utm.registry import keys
 from utm.registry.db import create_engine_for, session_factory, unit_of_work, upgrade_to_head
 
-app = typer.Typer(help="API keys (bearer secrets, stored hashed).", no_args_is_help=True)
+app = typer.Typer(
+    help="The access table: API keys (bearer secrets, stored hashed) and access-token identities (iss + sub).",
+    no_args_is_help=True,
+)
 
 
 @app.command("create")
@@ -44,7 +48,7 @@ def create(
 
 @app.command("list")
 def list_keys(url: UrlOption = None) -> None:
-    """List keys (never their secrets)."""
+    """List keys and token identities (never a secret)."""
     engine = create_engine_for(database_url(url))
     try:
         with session_factory(engine)() as s:
@@ -62,8 +66,11 @@ def list_keys(url: UrlOption = None) -> None:
 
 
 @app.command("revoke")
-def revoke(key_id: Annotated[str, typer.Argument(help="Key id, e.g. key_0123abcd...")], url: UrlOption = None) -> None:
-    """Revoke a key from now on."""
+def revoke(
+    key_id: Annotated[str, typer.Argument(help="Key or token identity id, e.g. key_0123abcd... or tok_...")],
+    url: UrlOption = None,
+) -> None:
+    """Revoke a key, or a token identity, from now on."""
     engine = create_engine_for(database_url(url))
     try:
         with unit_of_work(session_factory(engine)) as s:
@@ -74,3 +81,22 @@ def revoke(key_id: Annotated[str, typer.Argument(help="Key id, e.g. key_0123abcd
     finally:
         engine.dispose()
     typer.echo(f"revoked {key_id}")
+
+
+@app.command("revoke-token")
+def revoke_token(
+    issuer: Annotated[str, typer.Option(help="The tokens' iss, exactly as they carry it.")],
+    subject: Annotated[str, typer.Option(help="The tokens' sub.")],
+    url: UrlOption = None,
+) -> None:
+    """Revoke every access token of one subject, expired or not (it must have called once)."""
+    engine = create_engine_for(database_url(url))
+    try:
+        with unit_of_work(session_factory(engine)) as s:
+            row = keys.revoke_token_subject(s, issuer=issuer, subject=subject)
+    except UtmError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    finally:
+        engine.dispose()
+    typer.echo(f"revoked {row.id} (sub={subject} iss={issuer})")
