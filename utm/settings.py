@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 __all__ = ["Settings"]
@@ -68,6 +68,42 @@ class Settings(BaseSettings):
         if self.jwt_jwks and not (self.jwt_issuer and self.jwt_audience):
             raise ValueError("UTM_JWT_JWKS is set: UTM_JWT_ISSUER and UTM_JWT_AUDIENCE must be set too")
         return self
+    # The API's limits (utm.api.limits, docs/api.md).
+    max_body_bytes: int = Field(
+        default=1_048_576,
+        ge=1024,
+        le=1 << 30,
+        description="Largest request body (bytes); larger ones get 413. The largest fleet request is about 70 kB.",
+    )
+    rate_limit: str = Field(
+        default="1000/second",
+        description='Requests per identity (key or token), a `limits` rate string ("100/second;5000/minute"); "off".',
+    )
+    rate_limit_storage: str = Field(
+        default="memory://",
+        description="Where the rate counters live (a `limits` storage URI); one shared store for several workers.",
+    )
+    rate_limit_strategy: Literal["fixed-window", "moving-window", "sliding-window-counter"] = Field(
+        default="fixed-window", description="How the `limits` library counts a window."
+    )
+    bootstrap_admin_key: SecretStr | None = Field(
+        default=None,
+        description="An admin secret (utm_..., >= 32 characters) installed at start-up if no admin key exists.",
+    )
+
+    @field_validator("rate_limit")
+    @classmethod
+    def _rate_limit_parses(cls, value: str) -> str:
+        value = value.strip()
+        if value.lower() in ("", "off", "none", "false", "0"):
+            return "off"
+        from limits import parse_many  # only the check needs it here
+
+        try:
+            parse_many(value)
+        except ValueError as exc:
+            raise ValueError(f"not a rate limit ({exc}); e.g. 1000/second or 100/second;5000/minute") from None
+        return value
 
     def with_overrides(self, **values: object) -> Settings:
         """A copy with the given fields replaced (``None`` = keep), validated like the environment.

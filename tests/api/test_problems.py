@@ -61,13 +61,25 @@ def test_nan_and_infinity_are_refused(api: Api) -> None:
     assert _problem(r, 422)["field"] == "ownship.v_m"
 
 
-def test_overflowing_inputs_are_a_domain_error_not_infinity(api: Api) -> None:
-    body = json.loads(json.dumps(RADIUS))
-    body["ownship"]["v_m"] = 1e308
-    body["obstacle"]["v_o"] = 1e308
-    problem = _problem(api.client.post("/v1/radius", json=body, headers=api.auth("auditor")), 422)
-    assert problem["type"] == "urn:utm:problem:domain-error"
-    assert problem["field"]
+@pytest.mark.parametrize(
+    ("path", "section", "field"),
+    [
+        ("/v1/radius", "ownship", "v_m"),
+        ("/v1/radius", "ownship", "r_m"),  # answered "ownship" (issue 13)
+        ("/v1/radius", "link", "tau_dm"),  # answered "r_e" (issue 13)
+        ("/v1/radius/inverse", "link", "tau_dm"),
+        ("/v1/radius/inverse", "ownship", "r_m"),
+        ("/v1/radius/inverse", None, "budget"),  # answered "T_s", then 500 (issue 13)
+    ],
+)
+def test_overflowing_inputs_name_the_input(api: Api, path: str, section: str | None, field: str) -> None:
+    body = json.loads(json.dumps(RADIUS)) | {"budget": 20.0}
+    if path == "/v1/radius":
+        del body["budget"]
+    (body if section is None else body[section])[field] = 1e308
+    problem = _problem(api.client.post(path, json=body, headers=api.auth("auditor")), 422)
+    assert problem["field"] == (field if section is None else f"{section}.{field}")
+    assert "1000000000" in problem["detail"]  # the stated maximum
 
 
 def test_domain_error_from_the_registry_names_the_field(world: World) -> None:
@@ -211,12 +223,24 @@ def test_one_hostile_leaf_in_a_valid_body_is_422_naming_it(api: Api, leaf: tuple
 
 @pytest.mark.parametrize(
     "raw",
-    [b"", b"{", b"not json", b"[]", b'{"ownship": 1}', b"\xff\xfe", b'{"a":' * 50 + b"1" + b"}" * 50],
+    [
+        b"",
+        b"{",
+        b"not json",
+        b"[]",
+        b'{"ownship": 1}',
+        b"\xff\xfe",
+        b'{"a":' * 50 + b"1" + b"}" * 50,
+        b'{"ownship": "\xff"}',  # not UTF-8: was an undocumented 400 (issue 13)
+        b"[" * 100_000 + b"]" * 100_000,  # nested too deep: was an undocumented 400 (issue 13)
+        b"[" * 1_000 + b"]" * 1_000,
+    ],
 )
 def test_broken_json_is_422(api: Api, raw: bytes) -> None:
     r = api.client.post("/v1/radius", content=raw, headers=api.auth("auditor") | {"content-type": "application/json"})
     problem = _problem(r, 422)
     assert problem["field"] in {"body", "ownship", "obstacle", "link"}, problem
+    assert problem["errors"], problem
 
 
 def test_last_resort_handler_hides_the_traceback(api: Api) -> None:

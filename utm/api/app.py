@@ -5,6 +5,11 @@ embedded SQLite default to head, then enters every :class:`Component` in
 order (the monitor, the recorder, ...) and leaves them in reverse order
 before disposing of the engine.  Components can add routers and health
 checks, so the whole embedded service shares one lifespan and one port.
+
+On start-up, ``UTM_BOOTSTRAP_ADMIN_KEY`` (when set) becomes the first admin
+key of a registry that has none.  Every request body is limited to
+``UTM_MAX_BODY_BYTES`` and every authenticated request of this package's
+routers counts against its identity's ``UTM_RATE_LIMIT`` (:mod:`utm.api.limits`).
 """
 
 from __future__ import annotations
@@ -16,15 +21,18 @@ from contextlib import AbstractAsyncContextManager, AsyncExitStack, asynccontext
 from dataclasses import dataclass, field
 
 from fastapi import APIRouter, FastAPI
+from sqlalchemy.orm import Session, sessionmaker
 
 import utm
 from utm.api.auth import PRINCIPAL_CACHE_TTL_S, PrincipalCache
 from utm.api.certifier import GroupCommitCertifier
+from utm.api.limits import BodyLimitMiddleware, RateLimiter, rate_limited
 from utm.api.problems import install_problem_handlers
-from utm.api.routes import ROUTERS
+from utm.api.routes import PUBLIC_ROUTERS, ROUTERS
 from utm.api.state import Services
 from utm.api.tokens import verifier_from_settings
-from utm.registry.db import create_engine_for, session_factory, upgrade_to_head
+from utm.registry import keys
+from utm.registry.db import create_engine_for, session_factory, unit_of_work, upgrade_to_head
 from utm.settings import Settings
 
 __all__ = ["Component", "create_app"]
@@ -47,6 +55,14 @@ class Component:
     name: str
     lifespan: ComponentLifespan | None = None
     routers: Sequence[APIRouter] = field(default_factory=tuple)
+
+
+def _bootstrap_admin(sessions: sessionmaker[Session], secret: str) -> None:
+    """Install ``UTM_BOOTSTRAP_ADMIN_KEY`` as the first admin key; nothing if an admin key exists."""
+    with unit_of_work(sessions) as session:
+        row = keys.ensure_bootstrap_admin_key(session, secret=secret)
+    if row is not None:
+        logger.info("installed UTM_BOOTSTRAP_ADMIN_KEY as admin key %s", row.id)
 
 
 def create_app(
@@ -73,6 +89,13 @@ def create_app(
                 # The embedded default owns its SQLite file: bring it to the newest schema.
                 upgrade_to_head(engine)
             sessions = session_factory(engine)
+            if settings.bootstrap_admin_key is not None:
+                _bootstrap_admin(sessions, settings.bootstrap_admin_key.get_secret_value())
+            app.state.rate_limiter = (
+                None
+                if settings.rate_limit == "off"
+                else RateLimiter(settings.rate_limit, settings.rate_limit_storage, settings.rate_limit_strategy)
+            )
             # SQLite upgrades a reader to a writer only if no one else writes, else "busy" at
             # once (no waiting); queueing writers here, in the event loop, avoids that.
             write_lock = asyncio.Lock() if engine.dialect.name == "sqlite" else None
@@ -100,8 +123,11 @@ def create_app(
         lifespan=lifespan,
     )
     install_problem_handlers(app)
-    for router in ROUTERS:
+    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    for router in PUBLIC_ROUTERS:
         app.include_router(router)
+    for router in ROUTERS:
+        app.include_router(router, dependencies=[rate_limited])
     for component in components:
         for router in component.routers:
             app.include_router(router)

@@ -140,6 +140,8 @@ get_principal = ApiKeyBearer(
 )
 PrincipalDep = Annotated[Principal, Depends(get_principal)]
 
-OffsetQuery = Annotated[int, Query(ge=0, description="Rows to skip.")]
+MAX_OFFSET = 1_000_000_000
+"""Largest ``offset`` accepted: beyond any registry's size, and far inside a database's 64-bit integers."""
+OffsetQuery = Annotated[int, Query(ge=0, le=MAX_OFFSET, description="Rows to skip (at most 10^9).")]
 LimitQuery = Annotated[int, Query(ge=1, le=1000, description="Page size (at most 1000).")]
 IdPath = Annotated[str, Path(min_length=1, max_length=64)]

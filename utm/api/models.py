@@ -12,10 +12,10 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Generic, Literal, TypeVar
 
-from pydantic import AwareDatetime, BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from utm.api.formula import Formula, FormulaChoiceIn, FormulaList, FormulaName, HeldAge
-from utm.api.models_base import TAU_DM_DESCRIPTION, ApiModel, Bound, Positive, Probability
+from utm.api.models_base import TAU_DM_DESCRIPTION, ApiModel, Bound, Interval, IsoDateTime, Positive, Probability
 from utm.api.models_radius import (
     ConditionIII,
     InverseAnswer,
@@ -30,6 +30,8 @@ from utm.api.models_radius import (
 )
 
 __all__ = [
+    "MAX_FLEET",
+    "MAX_VERSION",
     "ApiModel",
     "Bound",
     "CertificateOut",
@@ -77,6 +79,9 @@ __all__ = [
 ]
 
 T = TypeVar("T")
+
+MAX_VERSION = 2**31 - 1
+"""Largest ``expected_version`` accepted (a vehicle's version counts its changes)."""
 
 
 class Page(BaseModel, Generic[T]):
@@ -147,7 +152,10 @@ class KeyCreated(KeyOut):
 
 
 class VehicleParameters(ApiModel):
-    """Parameters of a vehicle (SI).  A ``uav`` has ``r_m, l, v_m, b, v_b``; an ``obstacle`` ``r_o, v_o``."""
+    """Parameters of a vehicle (SI).  A ``uav`` has ``r_m, l, v_m, b, v_b``; an ``obstacle`` ``r_o, v_o``.
+
+    Giving a parameter of the other kind (``r_o`` on a ``uav``, ``l`` on an ``obstacle``) is refused (422).
+    """
 
     r_m: Bound | None = Field(default=None, description="UAV physical radius (m).")
     l: Positive | None = Field(default=None, description="UAV maneuver constant (1/s).")
@@ -170,7 +178,10 @@ class VehicleUpdate(VehicleParameters):
     """Changes to some parameters (a field given as ``null`` is cleared); every certificate using it is superseded."""
 
     expected_version: int | None = Field(
-        default=None, ge=1, description="Refuse (409) unless the stored version is this (optimistic concurrency)."
+        default=None,
+        ge=1,
+        le=MAX_VERSION,
+        description="Refuse (409) unless the stored version is this (optimistic concurrency).",
     )
 
 
@@ -195,12 +206,14 @@ class VehicleOut(Stored):
 class LinkDeclare(ApiModel):
     """An operator's declaration of a broadcaster's link, as the receivers get it (Assumption 2)."""
 
-    T_s: Positive = Field(description="Interval between packets (s).")
+    T_s: Interval = Field(description="Interval between packets (s).")
     tau_dm: Bound = Field(description=TAU_DM_DESCRIPTION)
     theta_m: Probability = Field(description="Bound on the packet-loss probability, 0 <= theta_m < 1.")
     b_o: Bound = Field(description="Bound on the broadcast estimate's noise (m).")
     v_bo: Bound = Field(description="Bound on its rate (m/s).")
-    observed_at: AwareDatetime | None = Field(default=None, description="When the statistics hold; default: now.")
+    observed_at: IsoDateTime | None = Field(
+        default=None, description="When the statistics hold (ISO 8601 with a zone; a number is refused); default: now."
+    )
     source: str | None = Field(default=None, min_length=1, max_length=200, description="Default: the calling key.")
 
 
@@ -234,13 +247,20 @@ class LinkCurrent(BaseModel):
 
 
 Phase = Literal["design", "flight"]
+MAX_FLEET = 1000
+"""Most vehicles in one fleet certification (the largest request body: about 70 kB)."""
 ValiditySeconds = Annotated[
     float, Field(gt=0, le=366 * 86400, allow_inf_nan=False, description="How long the certificate is valid (s).")
 ]
 
 
 class CertificationRequest(FormulaChoiceIn):
-    """Certify ``ownship_id <- obstacle_id`` (and the reverse pair with ``both_directions``)."""
+    """Certify ``ownship_id <- obstacle_id`` (and the reverse pair with ``both_directions``).
+
+    Refused (422): the same id twice (a vehicle is not its own obstacle), an ownship that is not a ``uav``,
+    ``both_directions`` with an obstacle that is not a ``uav``, a vehicle without every parameter of its kind,
+    an obstacle without a declared link.  Unknown or deleted vehicles are 404.
+    """
 
     ownship_id: Ident
     obstacle_id: Ident
@@ -253,10 +273,23 @@ class FleetCertificationRequest(FormulaChoiceIn):
     """Certify every directed pair among ``vehicle_ids`` (each UAV as ownship against every other vehicle)."""
 
     vehicle_ids: list[Ident] = Field(
-        min_length=2, max_length=1000, description="Up to 1,000 vehicles (999,000 directed pairs) per request."
+        min_length=2,
+        max_length=MAX_FLEET,
+        json_schema_extra={"uniqueItems": True},
+        description=(
+            "2 to 1,000 distinct vehicles (999,000 directed pairs) per request; at least one must be a uav, "
+            "and every one needs all parameters of its kind and a declared link (else 422)."
+        ),
     )
     validity_s: ValiditySeconds = 86400.0
     phase: Phase = "design"
+
+    @field_validator("vehicle_ids")
+    @classmethod
+    def _distinct(cls, ids: list[str]) -> list[str]:
+        if len(set(ids)) != len(ids):
+            raise ValueError("vehicle ids must be distinct")
+        return ids
 
 
 class RevokeRequest(ApiModel):

@@ -9,10 +9,10 @@ from __future__ import annotations
 
 from typing import Literal, Self
 
-from pydantic import BaseModel, Field, model_validator
+from pydantic import BaseModel, Field, field_validator, model_validator
 
 from utm.api.formula import Formula, FormulaChoiceIn, HeldAge
-from utm.api.models_base import TAU_DM_DESCRIPTION, ApiModel, Bound, Positive, Probability
+from utm.api.models_base import TAU_DM_DESCRIPTION, ApiModel, Bound, Interval, Positive, Probability
 from utm.core import HELD_AGE_INVERSE_PARAMETERS, INVERSE_PARAMETERS
 
 __all__ = [
@@ -66,7 +66,7 @@ class ObstacleIn(ApiModel):
 class LinkIn(ApiModel):
     """The broadcast link from obstacle to ownship (Assumption 2)."""
 
-    T_s: Positive = Field(description="Interval between packets (s).")
+    T_s: Interval = Field(description="Interval between packets (s).")
     tau_dm: Bound = Field(description=TAU_DM_DESCRIPTION)
     theta_m: Probability = Field(description="Bound on the packet-loss probability, 0 <= theta_m < 1.")
 
@@ -120,8 +120,21 @@ class InverseRequest(RadiusRequest):
     parameters: list[InverseParameterName] | None = Field(
         default=None,
         min_length=1,
-        description="Which bounds to solve for (default: all of the formula's; n_max is formula 2's only).",
+        max_length=len(InverseParameterName.__args__),  # type: ignore[attr-defined]
+        json_schema_extra={"uniqueItems": True},
+        description=(
+            "Which bounds to solve for, each at most once (default: all of the formula's). "
+            "n_max is formula 2's only, and formula 2 answers theta_m only under a risk (the default), "
+            "not with n_max given: asking otherwise is refused (422)."
+        ),
     )
+
+    @field_validator("parameters")
+    @classmethod
+    def _distinct(cls, names: list[str] | None) -> list[str] | None:
+        if names is not None and len(set(names)) != len(names):
+            raise ValueError("each parameter at most once")
+        return names
 
 
 class InverseAnswer(BaseModel):

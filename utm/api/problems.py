@@ -4,14 +4,24 @@
 error                        status  body
 ===========================  ======  ==========================================
 ``DomainError``              422     ``field`` names the offending input
-``RequestValidationError``   422     ``field`` (dotted ``loc``) and ``errors``
+``RequestValidationError``   422     ``field`` (dotted ``loc``) and ``errors``;
+                                     a body that is not JSON (malformed, not
+                                     UTF-8, nested too deep) is ``field: body``
 ``NotFoundError``            404     ``kind`` and ``id`` of what is missing
 ``ConflictError``            409
 ``AuthenticationError``      401     plus ``WWW-Authenticate: Bearer``
 ``PermissionDeniedError``    403
-Starlette ``HTTPException``  as is   (unknown path 404, wrong method 405, ...)
-anything else                500     a generic body; the traceback goes to the log
+a body over the limit        413     ``Connection: close`` (the rest is unread)
+``RateLimitedError``         429     plus ``Retry-After`` (s)
+Starlette ``HTTPException``  as is   (unknown path 404, wrong method 405 with
+                                     every method of the path in ``Allow``)
+anything else                500     a generic body and ``Connection: close``;
+                                     the traceback goes to the log
 ===========================  ======  ==========================================
+
+The OpenAPI document states these per operation (:func:`document_problems`):
+every operation may answer 500, every authenticated one 401, 403 and 429,
+every one with parameters or a body 422, every one with a body 413.
 
 Routes and repositories raise domain errors from :mod:`utm.errors`;
 nothing below the API raises HTTP errors.
@@ -20,7 +30,7 @@ nothing below the API raises HTTP errors.
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from http import HTTPStatus
 from typing import Any
 
@@ -29,6 +39,8 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
+from starlette.types import Scope
 
 from utm.errors import (
     AuthenticationError,
@@ -43,6 +55,8 @@ __all__ = [
     "PROBLEM_RESPONSES",
     "FieldError",
     "Problem",
+    "body_too_large_response",
+    "document_problems",
     "install_problem_handlers",
     "problem_response",
     "problem_responses",
@@ -76,6 +90,9 @@ class Problem(BaseModel):
     errors: list[FieldError] | None = Field(None, description="Every invalid input (422).")
     kind: str | None = Field(None, description="Kind of object that was not found (404).")
     id: str | None = Field(None, description="Id that was not found (404).")
+    limit: str | None = Field(None, description="The rate limit that was exceeded (429), e.g. `1000 per 1 second`.")
+    retry_after: int | None = Field(None, description="Seconds until the identity may call again (429).")
+    max_bytes: int | None = Field(None, description="The largest accepted request body (413).")
 
 
 def _problem_content() -> dict[str, Any]:
@@ -91,7 +108,22 @@ def problem_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
 
 
 PROBLEM_RESPONSES = problem_responses(401, 403, 404, 409, 422)
-"""The problems a registry route can answer with."""
+"""The problems a registry route can answer with (the general ones are added by :func:`document_problems`)."""
+
+_PROBLEM_DESCRIPTIONS = {
+    401: "Unauthorized: no bearer credential, or an unknown, expired or revoked one.",
+    403: "Forbidden: the credential's role or operator may not do this.",
+    413: "Content Too Large: the body is over the service's limit (`UTM_MAX_BODY_BYTES`, default 1 MiB).",
+    422: (
+        "Unprocessable Content: an input breaks a rule; `field` names it, `errors` lists every one. "
+        "A body that is not a JSON document (malformed, not UTF-8, nested too deep) is `field: body`."
+    ),
+    429: "Too Many Requests: this identity is over its rate limit (`UTM_RATE_LIMIT`); see `Retry-After`.",
+    500: "Internal Server Error: a bug; nothing was applied, the connection is closed (`Connection: close`).",
+}
+_RETRY_AFTER_HEADER = {
+    "Retry-After": {"description": "Seconds to wait before calling again.", "schema": {"type": "integer"}}
+}
 
 
 def problem_response(
@@ -130,6 +162,9 @@ def _field_errors(exc: RequestValidationError) -> list[dict[str, Any]]:
         field = "body" if kind == "json_invalid" else _dotted(loc)
         out.append({"field": field, "loc": loc, "message": str(err.get("msg", "")), "type": kind})
     return out
+
+
+_MALFORMED = "the body is not a JSON document (malformed, not UTF-8, or nested too deep)"
 
 
 async def _on_validation_error(request: Request, exc: Exception) -> JSONResponse:
@@ -171,18 +206,91 @@ async def _on_permission_denied(request: Request, exc: Exception) -> JSONRespons
     return problem_response(request, 403, "forbidden", str(exc) or "not allowed for this key")
 
 
+def _routes(routes: Sequence[Any]) -> Iterator[Any]:
+    # FastAPI keeps an included router as one entry (its ``original_router`` holds the routes).
+    for route in routes:
+        inner = getattr(route, "original_router", None)
+        if inner is not None:
+            yield from _routes(inner.routes)
+        else:
+            yield route
+
+
+def allowed_methods(request: Request) -> list[str]:
+    """Every method some route of the app answers on this path (several routes may share a path)."""
+    scope = {**request.scope, "method": "GET", "type": "http"}
+    methods: set[str] = set()
+    for route in _routes(request.app.router.routes):
+        route_methods = getattr(route, "methods", None)
+        if route_methods and route.matches(scope)[0] != Match.NONE:
+            methods |= set(route_methods)
+    return sorted(methods)
+
+
 async def _on_http_exception(request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, StarletteHTTPException)
+    headers = dict(exc.headers or {})
+    if exc.status_code == 400:
+        # FastAPI raises 400 only for a body it could not parse (not UTF-8, nested too deep); a body
+        # that is not JSON is a 422 of the field "body" here, whatever the reason (like malformed JSON).
+        error = {"field": "body", "loc": ["body"], "message": _MALFORMED, "type": "json_invalid"}
+        return problem_response(
+            request, 422, "validation-error", f"body: {_MALFORMED}", field="body", errors=[error], headers=headers
+        )
+    if exc.status_code == 405:
+        headers["Allow"] = ", ".join(allowed_methods(request))
+    if exc.status_code == 413:
+        return _too_large(request.scope, exc.detail, headers)
     slug = {404: "not-found", 405: "method-not-allowed"}.get(exc.status_code, "http-error")
     detail = exc.detail if isinstance(exc.detail, str) else HTTPStatus(exc.status_code).phrase
-    return problem_response(request, exc.status_code, slug, detail, headers=exc.headers)
+    return problem_response(request, exc.status_code, slug, detail, headers=headers)
+
+
+def _too_large(scope: Scope, detail: str, headers: Mapping[str, str], max_bytes: int | None = None) -> JSONResponse:
+    body = {
+        "type": _TYPE_PREFIX + "body-too-large",
+        "title": HTTPStatus(413).phrase,
+        "status": 413,
+        "detail": detail,
+        "instance": scope.get("path", ""),
+    }
+    if max_bytes is not None:
+        body["max_bytes"] = max_bytes
+    # The rest of the body is not read: the connection cannot carry another request.
+    return JSONResponse(body, status_code=413, headers={**headers, "Connection": "close"}, media_type=PROBLEM_JSON)
+
+
+def body_too_large_response(scope: Scope, max_bytes: int) -> JSONResponse:
+    """The 413 problem for a request whose declared length is over ``max_bytes`` (sent before reading it)."""
+    return _too_large(scope, f"the request body is larger than {max_bytes} bytes", {}, max_bytes)
+
+
+async def _on_rate_limited(request: Request, exc: Exception) -> JSONResponse:
+    retry_after = int(getattr(exc, "retry_after", 1))
+    return problem_response(
+        request,
+        429,
+        "rate-limited",
+        str(exc),
+        headers={"Retry-After": str(retry_after)},
+        limit=getattr(exc, "limit", None),
+        retry_after=retry_after,
+    )
 
 
 async def _on_unexpected(request: Request, exc: Exception) -> JSONResponse:
     # Last resort: the client gets a problem body, the log gets the traceback.  Tests
     # assert that no request reaches this handler (see tests/api/test_problems.py).
+    # Starlette re-raises the error after this response and the server then drops the
+    # connection: say so, so that a client does not send its next request on it.
     logger.error("unhandled error on %s %s", request.method, request.url.path, exc_info=exc)
-    return problem_response(request, 500, "internal-error", "internal error; the request was not applied")
+    return problem_response(
+        request,
+        500,
+        "internal-error",
+        "internal error; the request was not applied",
+        headers={"Connection": "close"},
+    )
 
 
 def problems_only_in_openapi(doc: dict[str, Any]) -> dict[str, Any]:
@@ -199,13 +307,49 @@ def problems_only_in_openapi(doc: dict[str, Any]) -> dict[str, Any]:
     return doc
 
 
+def _problem_doc(status: int) -> dict[str, Any]:
+    doc: dict[str, Any] = {"description": _PROBLEM_DESCRIPTIONS[status], "content": _problem_content()}
+    if status == 429:
+        doc["headers"] = _RETRY_AFTER_HEADER
+    return doc
+
+
+def document_problems(doc: dict[str, Any]) -> dict[str, Any]:
+    """State in every operation of ``doc`` the problems any route can answer (the table above).
+
+    A route's own ``responses=`` (404, 409, ...) stay; the general ones are added where they apply, so that
+    the document lists every status the service sends, with its problem+json body.
+    """
+    for ops in doc.get("paths", {}).values():
+        for op in ops.values():
+            responses = op.setdefault("responses", {})
+            statuses = [500]
+            if op.get("security"):
+                statuses += [401, 403, 429]
+            if op.get("parameters") or "requestBody" in op:
+                statuses.append(422)
+            if "requestBody" in op:
+                statuses.append(413)
+            for status in statuses:
+                entry = responses.get(str(status))
+                if entry is None or PROBLEM_JSON not in entry.get("content", {}):
+                    responses[str(status)] = _problem_doc(status)
+                else:
+                    entry["description"] = _PROBLEM_DESCRIPTIONS[status]
+                    if status == 429:
+                        entry["headers"] = _RETRY_AFTER_HEADER
+    return doc
+
+
 def install_problem_handlers(app: FastAPI) -> None:
     """Register every mapping above on ``app``, and document problem bodies as problem+json only."""
+    from utm.api.limits import RateLimitedError  # limits imports this module
+
     build_openapi = app.openapi
 
     def openapi() -> dict[str, Any]:
         if app.openapi_schema is None:
-            app.openapi_schema = problems_only_in_openapi(build_openapi())
+            app.openapi_schema = document_problems(problems_only_in_openapi(build_openapi()))
         return app.openapi_schema
 
     app.openapi = openapi  # type: ignore[method-assign]
@@ -215,5 +359,6 @@ def install_problem_handlers(app: FastAPI) -> None:
     app.add_exception_handler(ConflictError, _on_conflict)
     app.add_exception_handler(AuthenticationError, _on_authentication)
     app.add_exception_handler(PermissionDeniedError, _on_permission_denied)
+    app.add_exception_handler(RateLimitedError, _on_rate_limited)
     app.add_exception_handler(StarletteHTTPException, _on_http_exception)
     app.add_exception_handler(Exception, _on_unexpected)

@@ -1,4 +1,8 @@
-"""One APIRouter per resource; :data:`ROUTERS` is the order the app includes them in."""
+"""One APIRouter per resource, in the order the app includes them.
+
+:data:`PUBLIC_ROUTERS` need no credential; every route of :data:`ROUTERS` authenticates
+its caller and counts against the caller's rate limit (:mod:`utm.api.limits`).
+"""
 
 from __future__ import annotations
 
@@ -6,10 +10,11 @@ from fastapi import APIRouter
 
 from utm.api.routes import certifications, health, keys, links, operators, radius, vehicles
 
-__all__ = ["ROUTERS"]
+__all__ = ["PUBLIC_ROUTERS", "ROUTERS"]
+
+PUBLIC_ROUTERS: tuple[APIRouter, ...] = (health.router,)
 
 ROUTERS: tuple[APIRouter, ...] = (
-    health.router,
     radius.router,
     radius.formulas_router,
     operators.router,

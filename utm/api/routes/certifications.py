@@ -15,7 +15,6 @@ import datetime as dt
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query
-from pydantic import AwareDatetime
 
 from utm.api.access import readable_certificate, readable_vehicle
 from utm.api.auth import READ_ALL_ROLES, Principal, require_role
@@ -33,6 +32,7 @@ from utm.api.models import (
     Page,
     RevokeRequest,
 )
+from utm.api.models_base import IsoDateTime
 from utm.api.problems import PROBLEM_RESPONSES
 from utm.errors import DomainError, PermissionDeniedError
 from utm.registry import certificates, certification, vehicles
@@ -124,7 +124,9 @@ def in_force(
     session: SessionDep,
     ownship: IdQuery,
     obstacle: IdQuery,
-    at: Annotated[AwareDatetime | None, Query(description="ISO 8601 with a zone; default: now.")] = None,
+    at: Annotated[
+        IsoDateTime | None, Query(description="ISO 8601 with a zone (a number is refused); default: now.")
+    ] = None,
 ) -> InForce:
     """``issued_at <= at < min(expires_at, superseded_at, revoked_at)``; ``certificate`` is null if none."""
     t = dt.datetime.now(dt.UTC) if at is None else at.astimezone(dt.UTC)

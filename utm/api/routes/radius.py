@@ -2,17 +2,27 @@
 
 Any valid key may call them (every role can read the formula); they touch no
 stored data.  Formula 2 (``utm/held-age-bound``) unless the body names
-formula 1.  The handlers are ``async``: the work is tens of microseconds of
-numpy, cheaper than a hop to the thread pool (formula 2's ``n_max`` search is
-remembered per link and risk, :mod:`utm.registry.radius_policy`).
+formula 1.  ``/v1/radius`` runs on the event loop: the work is tens of
+microseconds of numpy, cheaper than a hop to the thread pool (formula 2's
+``n_max`` search is remembered per link and risk,
+:mod:`utm.registry.radius_policy`).  An inverse design answers up to six
+parameters by bisection and formula 2's ``theta_m`` answer searches loss
+runs (tens of milliseconds): it runs in the thread pool, so that it does not
+hold up other callers.
+
+A domain error of the core names a symbol (``T_s``); the routes name the
+request's field (``link.T_s``).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import TypeVar
 
 import numpy as np
 from fastapi import APIRouter, Request
+from starlette.concurrency import run_in_threadpool
 
 from utm.api.calculator import PairResult
 from utm.api.deps import PrincipalDep
@@ -46,6 +56,31 @@ from utm.registry.radius_policy import DEFAULT_CHOICE, DEFAULT_RISK_PER_HOUR, Fo
 __all__ = ["formulas_router", "router", "to_inputs"]
 
 router = APIRouter(prefix="/v1/radius", tags=["radius"], responses=problem_responses(401, 422))
+
+_T = TypeVar("_T")
+
+# Where each symbol of the core is in a request body.
+_FIELD_OF_SYMBOL = {
+    **{name: f"ownship.{name}" for name in ("r_m", "l", "v_m", "b", "v_b")},
+    **{name: f"obstacle.{name}" for name in ("r_o", "v_o", "v_m_o", "l_o", "b_o", "v_bo")},
+    **{name: f"link.{name}" for name in ("T_s", "tau_dm", "theta_m")},
+}
+
+
+def _renamed(exc: DomainError) -> DomainError:
+    """``exc`` with a core symbol (``T_s``) turned into the request's dotted field (``link.T_s``)."""
+    field = _FIELD_OF_SYMBOL.get(exc.field)
+    return exc if field is None else DomainError(field, exc.message)
+
+
+def _named(compute: Callable[[], _T]) -> _T:
+    """``compute()``, its domain errors naming the request's fields."""
+    try:
+        return compute()
+    except DomainError as exc:
+        raise _renamed(exc) from exc
+
+
 formulas_router = APIRouter(prefix="/v1/formulas", tags=["radius"], responses=problem_responses(401, 422))
 
 
@@ -101,7 +136,10 @@ async def compute_radius(body: RadiusRequest, principal: PrincipalDep, request: 
     inputs, derived = to_inputs(body)
     choice = _choice(body)
     services: Services = request.app.state.services  # not ServicesDep: one dependency less on the hot path
-    result = await services.calculator.certify(inputs, choice)
+    try:
+        result = await services.calculator.certify(inputs, choice)
+    except DomainError as exc:
+        raise _renamed(exc) from exc
     _finite("ownship", result.r_v, result.r_e, result.r_s, result.r_s_plus_r_o, result.speed_margin)
     return RadiusResponse(
         r_v=result.r_v,
@@ -132,6 +170,10 @@ async def inverse_design(body: InverseRequest, principal: PrincipalDep) -> Inver
     answer is the largest loss probability whose per-hour run bound at the
     largest ``n_max`` that fits the budget meets the risk.
     """
+    return await run_in_threadpool(_named, lambda: _inverse(body))
+
+
+def _inverse(body: InverseRequest) -> InverseResponse:
     inputs, _ = to_inputs(body)
     choice = _choice(body)
     held = choice.held_age

@@ -13,7 +13,7 @@ from fastapi import APIRouter, Query, Response
 from utm.api.access import readable_vehicle, writable_vehicle
 from utm.api.auth import READ_ALL_ROLES, require_role
 from utm.api.deps import IdPath, LimitQuery, OffsetQuery, PrincipalDep, SessionDep, WriteSessionDep
-from utm.api.models import Page, VehicleCreate, VehicleOut, VehicleParameters, VehicleUpdate
+from utm.api.models import MAX_VERSION, Page, VehicleCreate, VehicleOut, VehicleParameters, VehicleUpdate
 from utm.api.problems import PROBLEM_RESPONSES
 from utm.errors import DomainError, PermissionDeniedError
 from utm.registry import vehicles
@@ -83,7 +83,9 @@ def delete_vehicle(
     vehicle_id: IdPath,
     principal: PrincipalDep,
     session: WriteSessionDep,
-    expected_version: Annotated[int | None, Query(ge=1, description="Refuse (409) unless at this version.")] = None,
+    expected_version: Annotated[
+        int | None, Query(ge=1, le=MAX_VERSION, description="Refuse (409) unless at this version.")
+    ] = None,
 ) -> Response:
     """Soft delete: the id is never reused, its history stays, its certificates are superseded."""
     writable_vehicle(session, principal, vehicle_id)
