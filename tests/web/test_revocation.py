@@ -208,3 +208,17 @@ def test_websocket_closes_when_its_token_expires(tmp_path: Path, issuer: Issuer)
     with served(tmp_path, issuer) as srv:
         code, got = _ws_until_closed(srv, issuer.token("utm.admin", lifetime=3), lambda: None)
         assert code == 4401 and "expired" in got[-1]["detail"]
+
+
+def test_a_token_without_a_utm_scope_gets_no_stream(tmp_path: Path, issuer: Issuer) -> None:
+    with served(tmp_path, issuer) as srv:
+        token = issuer.token("openid profile", sub="nobody-in-utm")
+        r = httpx.get(f"{srv.url}/v1/alerts/stream", headers={"Authorization": f"Bearer {token}"}, timeout=TIMEOUT)
+        assert r.status_code == 403 and "exactly one utm scope" in r.json()["detail"]
+        with connect(srv.url.replace("http", "ws") + "/v1/live", open_timeout=10, close_timeout=5) as ws:
+            ws.send(json.dumps({"type": "auth", "key": token}))
+            error = json.loads(ws.recv(timeout=10))
+            with pytest.raises(ConnectionClosed) as closed:
+                ws.recv(timeout=10)
+        assert error["error"] == "forbidden" and "utm scope" in error["detail"]
+        assert closed.value.rcvd is not None and closed.value.rcvd.code == 4403
