@@ -68,6 +68,7 @@ class Settings(BaseSettings):
         if self.jwt_jwks and not (self.jwt_issuer and self.jwt_audience):
             raise ValueError("UTM_JWT_JWKS is set: UTM_JWT_ISSUER and UTM_JWT_AUDIENCE must be set too")
         return self
+
     # The API's limits (utm.api.limits, docs/api.md).
     max_body_bytes: int = Field(
         default=1_048_576,

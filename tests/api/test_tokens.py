@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import socket
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -263,3 +264,30 @@ def test_a_plain_http_jwks_url_off_loopback_is_refused(tmp_path: Path) -> None:
     settings = Settings(data_dir=tmp_path, jwt_jwks="http://auth.example/jwks", jwt_issuer=ISS, jwt_audience=AUD)
     with pytest.raises(ValueError, match="https"):
         verifier_from_settings(settings)
+
+
+def test_a_jwks_url_that_never_answers_is_a_bounded_401(
+    tmp_path: Path, world_template: Template, issuer: Issuer
+) -> None:
+    with socket.socket() as silent:  # accepts connections (the kernel's backlog) and never says a word
+        silent.bind(("127.0.0.1", 0))
+        silent.listen(8)
+        url = f"http://127.0.0.1:{silent.getsockname()[1]}/jwks.json"
+        settings = {"jwt_jwks": url, "jwt_issuer": ISS, "jwt_audience": AUD, "jwt_jwks_timeout_s": 1.0}
+        with _started(world_template, tmp_path, **settings) as api:
+            r = api.client.get("/v1/formulas", headers=bearer(issuer.token()))
+            assert r.status_code == 401 and "cannot be fetched" in r.json()["detail"]
+            assert api.client.get("/v1/formulas", headers=api.auth("auditor")).status_code == 200
+
+
+def test_a_failing_jwks_url_is_not_fetched_for_every_token(
+    tmp_path: Path, world_template: Template, issuer: Issuer
+) -> None:
+    with (
+        serve_jwks(issuer, status=503) as (url, fetches),
+        _started(world_template, tmp_path, jwt_jwks=url, jwt_issuer=ISS, jwt_audience=AUD) as api,
+    ):
+        for sub in ("f1", "f2", "f3"):
+            r = api.client.get("/v1/formulas", headers=bearer(issuer.token(sub=sub)))
+            assert r.status_code == 401 and "cannot be fetched" in r.json()["detail"]
+        assert len(fetches) == 1  # refused without fetching again for UTM_JWT_JWKS_CACHE_S / 10

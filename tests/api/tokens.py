@@ -79,15 +79,15 @@ def unsigned(claims: dict[str, Any], kid: str = "rsa-1") -> str:
 
 
 @contextlib.contextmanager
-def serve_jwks(issuer: Issuer) -> Iterator[tuple[str, list[int]]]:
-    """The JWKS over HTTP on a free loopback port; yields its URL and a list that counts the fetches."""
+def serve_jwks(issuer: Issuer, status: int = 200) -> Iterator[tuple[str, list[int]]]:
+    """The JWKS over HTTP on a free loopback port (or ``status`` errors); yields its URL and a fetch counter."""
     fetches: list[int] = []
 
     class Handler(http.server.BaseHTTPRequestHandler):
         def do_GET(self) -> None:
             fetches.append(1)
-            body = json.dumps(issuer.jwks()).encode()
-            self.send_response(200)
+            body = json.dumps(issuer.jwks() if status == 200 else {"error": "down"}).encode()
+            self.send_response(status)
             self.send_header("Content-Type", "application/json")
             self.send_header("Content-Length", str(len(body)))
             self.end_headers()

@@ -29,7 +29,8 @@ or more than one, or an operator token without a valid operator claim, is a
 The JWKS comes from a file (re-read when it changes: replace it atomically to rotate keys) or an
 ``https://`` URL (``http://`` only on loopback), fetched with :class:`jwt.PyJWKClient`: cached for
 ``jwks_cache_s``, refetched when a token names an unknown ``kid`` (at most once per ``jwks_cache_s``
-/ 10), each fetch bounded by ``jwks_timeout_s``.  Identity and revocation are the access table's
+/ 10, between 1 and 30 s), each fetch bounded by ``jwks_timeout_s``; after a failed fetch tokens are
+refused for that same interval without fetching again.  Identity and revocation are the access table's
 business (:mod:`utm.registry.keys`), not this module's.
 """
 
@@ -167,29 +168,46 @@ def _check_url(url: str) -> None:
 
 
 class UrlJwks:
-    """A JWKS fetched from a URL with :class:`jwt.PyJWKClient` (cached, bounded fetch time)."""
+    """A JWKS fetched from a URL with :class:`jwt.PyJWKClient` (cached, bounded fetch time).
+
+    After a failed fetch, tokens are refused at once for ``retry_s`` instead of each trying again, and
+    a request waits at most ``timeout_s`` for another's fetch: an unreachable authorization server
+    cannot tie up the worker threads that API keys need too.
+    """
 
     def __init__(self, url: str, *, cache_s: float = 300.0, timeout_s: float = 5.0) -> None:
         _check_url(url)
         self.url = url
+        self.timeout_s = timeout_s
+        self.retry_s = max(1.0, min(30.0, cache_s / 10))
         self._client = PyJWKClient(
-            url, cache_jwk_set=True, lifespan=cache_s, timeout=timeout_s, cooldown_duration=max(1.0, cache_s / 10)
+            url, cache_jwk_set=True, lifespan=cache_s, timeout=timeout_s, cooldown_duration=self.retry_s
         )
         # One fetch at a time: concurrent first requests wait for it instead of each fetching.
         self._lock = threading.Lock()
+        self._failed_until = 0.0
+
+    def _unreachable(self) -> AuthenticationError:
+        return AuthenticationError("the token keys (JWKS URL) cannot be fetched now")
 
     def signing_key(self, kid: str) -> PyJWK:
+        if time.monotonic() < self._failed_until:
+            raise self._unreachable()
+        if not self._lock.acquire(timeout=self.timeout_s):
+            raise self._unreachable()
         try:
-            with self._lock:
-                return self._client.get_signing_key(kid)
+            return self._client.get_signing_key(kid)
         except jwt.PyJWKClientConnectionError as exc:
-            logger.warning("JWKS %s unreachable: %s", self.url, exc)
-            raise AuthenticationError("the token keys (JWKS URL) cannot be fetched now") from None
+            self._failed_until = time.monotonic() + self.retry_s
+            logger.warning("JWKS %s unreachable (tokens refused for %.0f s): %s", self.url, self.retry_s, exc)
+            raise self._unreachable() from None
         except jwt.PyJWKClientError:
             raise AuthenticationError(f"no key with kid {kid!r} in the JWKS") from None
         except jwt.PyJWTError as exc:  # a JWKS document with no usable key
             logger.warning("JWKS %s is unusable: %s", self.url, exc)
             raise AuthenticationError("the token keys (JWKS URL) are unusable; see the service log") from None
+        finally:
+            self._lock.release()
 
 
 def _scopes(claims: dict[str, Any]) -> set[str]:
