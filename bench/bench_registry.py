@@ -10,9 +10,14 @@ Measures, per back end, in one run:
 - single-pair certification as ``POST /v1/certifications`` does it, one
   committed unit of work per certificate (target in issue 2: 1,000/s),
   and the same certificates grouped 50 to a transaction with ``certify_many``;
-- ``in_force_at`` look-ups against the full certificate table.
+- ``in_force_at`` look-ups against the full certificate table;
+- with ``--signing``, only: bulk fleet certification with every certificate
+  signed as a JWS (ES256, :mod:`utm.signing`) against the same without
+  signing, two fleets of the same parameters in the same run; written to
+  bench/results/registry_signing.json.
 
     .venv/bin/python bench/bench_registry.py [--n 1000] [--single 1000] [--postgres-url URL]
+    .venv/bin/python bench/bench_registry.py --signing [--n 300]
 
 PostgreSQL defaults to ``UTM_TEST_POSTGRES_URL`` when set; each run uses a
 fresh schema and drops it.  Writes bench/results/registry.json.
@@ -45,6 +50,7 @@ from utm.registry.models import Certificate, Operator
 from utm.registry.snapshot import load_fleet
 
 RESULTS = Path(__file__).parent / "results" / "registry.json"
+SIGNING_RESULTS = Path(__file__).parent / "results" / "registry_signing.json"
 T0 = dt.datetime(2026, 6, 1, 8, 0, tzinfo=dt.UTC)
 DAY = dt.timedelta(days=1)
 
@@ -226,6 +232,78 @@ def run_backend(engine: Engine, path: Path | None, args: argparse.Namespace) -> 
     return out
 
 
+def run_signing(engine: Engine, path: Path | None, args: argparse.Namespace) -> dict[str, Any]:
+    """Bulk fleet certification unsigned, then signed, on two fleets seeded alike (fresh pairs each)."""
+    from utm.signing import keyring
+    from utm.signing.jws import KeyringSigner
+
+    factory = session_factory(engine)
+    upgrade_to_head(engine)
+    out: dict[str, Any] = {"backend": engine.dialect.name, "vehicles": args.n}
+    plain_ids = seed(engine, args.n, "p", seed=5)
+    signed_ids = seed(engine, args.n, "q", seed=5)
+    with tempfile.TemporaryDirectory(prefix="utm-bench-keys-") as d:
+        keyring.init(Path(d) / "signing")
+        signer = KeyringSigner(Path(d) / "signing", issuer="urn:utm:bench").signer()
+
+        def bulk(ids: list[str], signed: bool) -> Any:
+            with unit_of_work(factory) as s:
+                return certify_fleet_bulk(
+                    s, vehicle_ids=ids, issued_by="bench", validity=DAY, now=T0, signer=signer if signed else None
+                )
+
+        plain_s, plain = timed(lambda: bulk(plain_ids, False))
+        plain_cpu = CPU["last"]
+        signed_s, signed = timed(lambda: bulk(signed_ids, True))
+        signed_cpu = CPU["last"]
+        # the signature alone, on one record's claims, for the per-pair cost of ES256 itself
+        claims = {"iss": "urn:utm:bench", "jti": "x" * 36, "r_s": 1.0, "inputs": {f"k{i}": 0.1 * i for i in range(18)}}
+        k = 2000
+        sign_s, _ = timed(lambda: [signer.sign(claims) for _ in range(k)])
+    with factory() as s:
+        jws_chars = s.scalar(select(func.avg(func.length(Certificate.jws))).where(Certificate.jws.is_not(None)))
+    out.update(
+        pairs=plain.issued,
+        fleet_bulk_unsigned_s=plain_s,
+        fleet_bulk_unsigned_client_cpu_s=plain_cpu,
+        fleet_bulk_unsigned_rows_per_s=plain.issued / plain_s,
+        fleet_bulk_signed_s=signed_s,
+        fleet_bulk_signed_client_cpu_s=signed_cpu,
+        fleet_bulk_signed_rows_per_s=signed.issued / signed_s,
+        signed_over_unsigned_throughput=(signed.issued / signed_s) / (plain.issued / plain_s),
+        signing_added_us_per_pair=1e6 * (signed_s - plain_s) / signed.issued,
+        es256_sign_small_claims_us=1e6 * sign_s / k,
+        jws_mean_chars=float(jws_chars or 0.0),
+    )
+    if path is not None:
+        out["sqlite_file_mb"] = sum(p.stat().st_size for p in path.parent.glob(path.name + "*")) / 1e6
+    return out
+
+
+def main_signing(args: argparse.Namespace) -> None:
+    runs = []
+    if not args.no_sqlite:
+        with sqlite_engine() as (eng, path):
+            runs.append(run_signing(eng, path, args))
+            print(json.dumps(runs[-1], indent=2), flush=True)
+    if args.postgres_url:
+        with postgres_engine(args.postgres_url) as (eng, _):
+            runs.append(run_signing(eng, None, args))
+            print(json.dumps(runs[-1], indent=2), flush=True)
+    result = {
+        "benchmark": "registry_signing",
+        "note": "bulk fleet certification, every directed pair, signed (ES256 JWS per certificate) vs unsigned, "
+        "same run; wall seconds unless *_cpu_s (this process only)",
+        "load_average_at_end": os.getloadavg()[0],
+        "machine": platform.processor() or platform.machine(),
+        "python": platform.python_version(),
+        "command": f"bench/bench_registry.py --signing --n {args.n}",
+        "runs": runs,
+    }
+    SIGNING_RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    SIGNING_RESULTS.write_text(json.dumps(result, indent=2) + "\n")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=1000, help="fleet size for the all-pairs certification")
@@ -235,7 +313,11 @@ def main() -> None:
     parser.add_argument("--skip-reissue", action="store_true")
     parser.add_argument("--postgres-url", default=os.environ.get("UTM_TEST_POSTGRES_URL"))
     parser.add_argument("--no-sqlite", action="store_true")
+    parser.add_argument("--signing", action="store_true", help="only signed vs unsigned bulk fleet certification")
     args = parser.parse_args()
+    if args.signing:
+        main_signing(args)
+        return
 
     runs = []
     if not args.no_sqlite:

@@ -67,6 +67,9 @@ class Template:
 @contextmanager
 def _started(template: Template, tmp_path: Path) -> Iterator[Api]:
     shutil.copy(template.path, tmp_path / "utm.sqlite3")
+    keys = template.path.parent / "signing"  # the keys that signed the template's certificates go with them
+    if keys.is_dir():
+        shutil.copytree(keys, tmp_path / "signing")
     settings = Settings(data_dir=tmp_path, database_url=None)
     # Unexpected exceptions propagate out of the client, so a bug cannot hide behind the 500 handler.
     with TestClient(create_app(settings), raise_server_exceptions=True) as client:

@@ -46,9 +46,10 @@ ROUTES: list[tuple[str, str, dict[str, Any] | None, tuple[str, ...]]] = [
     ("GET", "/v1/certifications?vehicle_id=b1", None, ("operator",)),
     ("GET", "/v1/certifications/in-force?ownship=b1&obstacle=balloon", None, ("operator",)),
     ("GET", "/v1/certifications/{cert_b}", None, ("operator",)),
+    ("GET", "/v1/certifications/{cert_b}/jws", None, ("operator",)),
     ("POST", "/v1/certifications/{cert_b}/revoke", {"reason": "test"}, ("auditor", "operator")),
 ]
-OPEN_WITHOUT_KEY = {("GET", "/healthz")}
+OPEN_WITHOUT_KEY = {("GET", "/healthz"), ("GET", "/.well-known/jwks.json"), ("GET", "/v1/certifications/revoked")}
 
 
 _PARAMS = re.compile(r"\{[^}]+\}")

@@ -25,7 +25,7 @@ def test_every_route_but_healthz_requires_the_bearer_key_and_documents_problems(
     }
     for path, ops in doc["paths"].items():
         for method, op in ops.items():
-            if path == "/healthz":
+            if path in ("/healthz", "/.well-known/jwks.json", "/v1/certifications/revoked"):  # public by design
                 assert "security" not in op
                 continue
             assert op["security"] == [{"ApiKey": []}], (method, path)

@@ -34,6 +34,8 @@ from utm.api.tokens import verifier_from_settings
 from utm.registry import keys
 from utm.registry.db import create_engine_for, session_factory, unit_of_work, upgrade_to_head
 from utm.settings import Settings
+from utm.signing.deployment import open_signer
+from utm.signing.settings import SigningSettings
 
 __all__ = ["Component", "create_app"]
 
@@ -99,13 +101,17 @@ def create_app(
             # SQLite upgrades a reader to a writer only if no one else writes, else "busy" at
             # once (no waiting); queueing writers here, in the event loop, avoids that.
             write_lock = asyncio.Lock() if engine.dialect.name == "sqlite" else None
+            signing = SigningSettings()
+            signer = open_signer(settings, signing)  # every certificate is issued signed (utm.signing)
             app.state.services = Services(
                 engine=engine,
                 sessions=sessions,
                 principals=PrincipalCache(ttl=principal_cache_ttl),
                 write_lock=write_lock,
-                certifier=GroupCommitCertifier(sessions, write_lock),
+                certifier=GroupCommitCertifier(sessions, write_lock, signer=signer),
                 tokens=verifier_from_settings(settings),
+                signer=signer,
+                revocations_ttl=signing.revocations_ttl,
             )
             async with AsyncExitStack() as stack:
                 for component in components:

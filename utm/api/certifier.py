@@ -30,6 +30,7 @@ from utm.errors import UtmError
 from utm.registry import certification
 from utm.registry.db import unit_of_work
 from utm.registry.radius_policy import DEFAULT_CHOICE, FormulaChoice
+from utm.signing.jws import KeyringSigner, Signer
 
 __all__ = ["CertificationOrder", "GroupCommitCertifier"]
 
@@ -71,8 +72,10 @@ def _rounds(waiting: list[_Waiting]) -> list[list[_Waiting]]:
     return rounds
 
 
-def _issue(session: Session, members: Sequence[_Waiting], now: dt.datetime) -> list[list[CertificateOut]]:
-    """Issue every member's pairs in ``session``; returns each member's certificates in order."""
+def _issue(
+    session: Session, members: Sequence[_Waiting], now: dt.datetime, signer: Signer | None
+) -> list[list[CertificateOut]]:
+    """Issue every member's pairs in ``session`` (signed by ``signer``); returns each member's certificates in order."""
     groups: dict[tuple[str, dt.timedelta, str, FormulaChoice], list[_Waiting]] = {}
     for w in members:
         groups.setdefault((w.order.issued_by, w.order.validity, w.order.phase, w.order.formula), []).append(w)
@@ -80,7 +83,14 @@ def _issue(session: Session, members: Sequence[_Waiting], now: dt.datetime) -> l
     for (issued_by, validity, phase, formula), group in groups.items():
         pairs = [p for w in group for p in w.order.pairs]
         rows = certification.certify_many(
-            session, pairs=pairs, issued_by=issued_by, validity=validity, now=now, phase=phase, formula=formula
+            session,
+            pairs=pairs,
+            issued_by=issued_by,
+            validity=validity,
+            now=now,
+            phase=phase,
+            formula=formula,
+            signer=signer,
         )
         k = 0
         for w in group:
@@ -100,8 +110,11 @@ class GroupCommitCertifier:
         *,
         max_round: int = 256,
         clock: Callable[[], dt.datetime] = lambda: dt.datetime.now(dt.UTC),
+        signer: KeyringSigner | None = None,
     ) -> None:
         self.sessions = sessions
+        self.signer = signer
+        """Signs every certificate of a round with the current key (``None``: unsigned, for tests)."""
         self.write_lock = write_lock
         self.max_round = max_round
         self.clock = clock
@@ -160,8 +173,9 @@ class GroupCommitCertifier:
 
     async def _in_transaction(self, members: list[_Waiting]) -> list[list[CertificateOut]]:
         def work() -> list[list[CertificateOut]]:
+            signer = None if self.signer is None else self.signer.signer()
             with unit_of_work(self.sessions) as session:
-                return _issue(session, members, self.clock())
+                return _issue(session, members, self.clock(), signer)
 
         if self.write_lock is None:
             return await asyncio.to_thread(work)

@@ -46,4 +46,5 @@ def certificate_out(row: Certificate, *, now: dt.datetime | None = None) -> Cert
         revoked_at=row.revoked_at,
         revoked_reason=row.revoked_reason,
         revoked_by=row.revoked_by,
+        jws=row.jws,
     )

@@ -325,6 +325,11 @@ class CertificateOut(BaseModel):
     revoked_at: datetime | None
     revoked_reason: str | None
     revoked_by: str | None
+    jws: str | None = Field(
+        None,
+        description="The certificate as issued: a compact JWS (ES256, typ utm-certificate+jwt) anyone can verify "
+        "offline against /.well-known/jwks.json (docs/certificates.md); null if it was issued unsigned.",
+    )
 
 
 class CertificationIssued(BaseModel):

@@ -7,6 +7,7 @@ nothing here is created at import.
 from __future__ import annotations
 
 import asyncio
+import datetime as dt
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -20,6 +21,7 @@ from utm.api.tokens import TokenVerifier, looks_like_jwt
 from utm.errors import AuthenticationError, ConflictError, NotFoundError, PermissionDeniedError
 from utm.registry import keys
 from utm.registry.db import unit_of_work
+from utm.signing.jws import KeyringSigner
 
 __all__ = ["HealthCheck", "Services"]
 
@@ -43,6 +45,10 @@ class Services:
     """Coalesces concurrent ``/v1/radius`` requests into one core call."""
     tokens: TokenVerifier | None = None
     """Verifies OAuth 2 access tokens; ``None``: API keys only (``UTM_JWT_JWKS`` unset)."""
+    signer: KeyringSigner | None = None
+    """Signs every certificate issued and the revocation list (:mod:`utm.signing`)."""
+    revocations_ttl: dt.timedelta = dt.timedelta(hours=1)
+    """Lifetime of a signed revocation list (``UTM_SIGNING_REVOCATIONS_TTL_S``)."""
 
     def authenticate(self, secret: str) -> Principal:
         """The caller behind a bearer value, an API key or an access token (blocking; call from a worker thread).

@@ -7,7 +7,22 @@ from typing import Annotated
 
 import typer
 
-from utm.cli import audit, bus, db, keys, monitor, paper, record, router, run, schemas, serve, sim
+from utm.cli import (
+    audit,
+    bus,
+    certificates,
+    db,
+    keys,
+    monitor,
+    paper,
+    record,
+    router,
+    run,
+    schemas,
+    serve,
+    signing,
+    sim,
+)
 
 app = typer.Typer(
     help="utm: certified safety radii for UAV pairs, a registry, an API and a live monitor.", no_args_is_help=True
@@ -23,6 +38,8 @@ app.add_typer(record.app, name="record")
 app.add_typer(audit.app, name="audit")
 app.add_typer(monitor.app, name="monitor")
 app.add_typer(sim.app, name="sim")
+app.add_typer(signing.app, name="signing")
+app.add_typer(certificates.app, name="certificates")
 app.command("run")(run.run)
 
 

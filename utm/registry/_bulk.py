@@ -51,6 +51,8 @@ COLUMNS = (
     "expires_at",
     "issued_by",
     "status",
+    "jws",
+    "signing_kid",
 )
 """Columns written for a new certificate, in the order of the tuples below."""
 
@@ -121,8 +123,10 @@ def certificate_row(
     issued_by: str,
     issued_at: Any,
     expires_at: Any,
+    signed: tuple[str, str] | None = None,
 ) -> tuple[Any, ...]:
-    """One tuple in :data:`COLUMNS` order for :func:`insert_certificates`."""
+    """One tuple in :data:`COLUMNS` order for :func:`insert_certificates`; ``signed`` is ``(jws, kid)``."""
+    jws, kid = signed if signed is not None else (None, None)
     return (
         cert_id,
         rec.ownship_id,
@@ -149,4 +153,6 @@ def certificate_row(
         expires_at,
         issued_by,
         "valid",
+        jws,
+        kid,
     )

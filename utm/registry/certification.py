@@ -35,7 +35,9 @@ from utm.registry.certificates import supersede_exact_pairs, supersede_pairs
 from utm.registry.models import PHASES, Certificate
 from utm.registry.pair_records import RADIUS_INPUT_FIELDS, PairRadius, canonical_json, inputs_hash, pair_records
 from utm.registry.radius_policy import DEFAULT_CHOICE, FormulaChoice
+from utm.registry.signatures import sign_record
 from utm.registry.snapshot import FleetSnapshot, fleet_from_registry, load_fleet
+from utm.signing.jws import Signer
 
 __all__ = [
     "RADIUS_INPUT_FIELDS",
@@ -93,10 +95,24 @@ def _check_issue(issued_by: str, validity: dt.timedelta, phase: str) -> None:
 
 
 def _row(
-    rec: PairRadius, *, phase: str, issued_by: str, issued_at: dt.datetime, expires_at: dt.datetime
+    rec: PairRadius,
+    *,
+    phase: str,
+    issued_by: str,
+    issued_at: dt.datetime,
+    expires_at: dt.datetime,
+    signer: Signer | None,
 ) -> dict[str, Any]:
+    cert_id = str(uuid.uuid4())
+    jws, kid = (
+        (None, None)
+        if signer is None
+        else sign_record(
+            signer, rec, cert_id=cert_id, phase=phase, issued_by=issued_by, issued_at=issued_at, expires_at=expires_at
+        )
+    )
     return {
-        "id": str(uuid.uuid4()),
+        "id": cert_id,
         "ownship_id": rec.ownship_id,
         "obstacle_id": rec.obstacle_id,
         "phase": phase,
@@ -121,6 +137,8 @@ def _row(
         "expires_at": expires_at,
         "issued_by": issued_by,
         "status": "valid",
+        "jws": jws,
+        "signing_kid": kid,
     }
 
 
@@ -134,11 +152,14 @@ def certify_pair(
     now: dt.datetime | None = None,
     phase: str = "design",
     formula: FormulaChoice = DEFAULT_CHOICE,
+    signer: Signer | None = None,
 ) -> Certificate:
     """Issue the certificate of ``ownship_id <- obstacle_id``, valid from ``now`` for ``validity``.
 
     The pair's previous valid certificate is superseded at ``now``
     (reason ``reissued``), so one certificate per directed pair is in force.
+    With a ``signer`` the row carries its JWS (:mod:`utm.registry.signatures`);
+    so do the rows of :func:`certify_many`, :func:`certify_fleet` and :func:`certify_fleet_bulk`.
     """
     (cert,) = certify_many(
         session,
@@ -148,6 +169,7 @@ def certify_pair(
         now=now,
         phase=phase,
         formula=formula,
+        signer=signer,
     )
     return cert
 
@@ -161,6 +183,7 @@ def certify_many(
     now: dt.datetime | None = None,
     phase: str = "design",
     formula: FormulaChoice = DEFAULT_CHOICE,
+    signer: Signer | None = None,
 ) -> list[Certificate]:
     """Issue certificates for several directed pairs in one go (e.g. both directions of a pair).
 
@@ -181,7 +204,8 @@ def certify_many(
     records = recompute(session, pairs=pair_list, formula=formula)
     supersede_exact_pairs(session, pairs=pair_list, now=t, reason="reissued")
     certs = [
-        Certificate(**_row(r, phase=phase, issued_by=issued_by, issued_at=t, expires_at=t + validity)) for r in records
+        Certificate(**_row(r, phase=phase, issued_by=issued_by, issued_at=t, expires_at=t + validity, signer=signer))
+        for r in records
     ]
     session.add_all(certs)
     session.flush()
@@ -206,6 +230,7 @@ def certify_fleet(
     now: dt.datetime | None = None,
     phase: str = "design",
     formula: FormulaChoice = DEFAULT_CHOICE,
+    signer: Signer | None = None,
 ) -> list[Certificate]:
     """Certify every directed pair among ``vehicle_ids`` (each UAV as ownship) with one core call.
 
@@ -220,7 +245,8 @@ def certify_fleet(
     uavs = [vid for vid, kind in zip(snap.ids, snap.kinds, strict=True) if kind == "uav"]
     supersede_pairs(session, ownship_ids=uavs, obstacle_ids=snap.ids, now=t, reason="reissued")
     certs = [
-        Certificate(**_row(r, phase=phase, issued_by=issued_by, issued_at=t, expires_at=t + validity)) for r in records
+        Certificate(**_row(r, phase=phase, issued_by=issued_by, issued_at=t, expires_at=t + validity, signer=signer))
+        for r in records
     ]
     session.add_all(certs)
     session.flush()
@@ -247,6 +273,7 @@ def certify_fleet_bulk(
     phase: str = "design",
     chunk_size: int = 20_000,
     formula: FormulaChoice = DEFAULT_CHOICE,
+    signer: Signer | None = None,
 ) -> FleetCertification:
     """:func:`certify_fleet` for large fleets: the same rows, written by :mod:`utm.registry._bulk`.
 
@@ -262,17 +289,21 @@ def certify_fleet_bulk(
     snap, records, n = _fleet_records(session, vehicle_ids, formula)
     uavs = [vid for vid, kind in zip(snap.ids, snap.kinds, strict=True) if kind == "uav"]
     superseded = supersede_pairs(session, ownship_ids=uavs, obstacle_ids=snap.ids, now=t, reason="reissued")
-    rows = (
-        certificate_row(
-            rec,
-            cert_id=str(uuid.uuid4()),
-            phase=phase,
-            issued_by=issued_by,
-            issued_at=t,
-            expires_at=expires,
+
+    def row(rec: PairRadius) -> tuple[Any, ...]:
+        cert_id = str(uuid.uuid4())
+        signed = (
+            None
+            if signer is None
+            else sign_record(
+                signer, rec, cert_id=cert_id, phase=phase, issued_by=issued_by, issued_at=t, expires_at=expires
+            )
         )
-        for rec in records
-    )
+        return certificate_row(
+            rec, cert_id=cert_id, phase=phase, issued_by=issued_by, issued_at=t, expires_at=expires, signed=signed
+        )
+
+    rows = (row(rec) for rec in records)
     insert_certificates(session.connection(), rows, chunk_size=chunk_size)
     return FleetCertification(issued=n, superseded=superseded, issued_at=t, expires_at=expires)
 

@@ -300,6 +300,9 @@ class Certificate(Base):
     (its inputs changed, or it was reissued) or ``revoked``.  Expiry is not
     a stored status: a ``valid`` certificate is in force only while
     ``now < expires_at``.  Rows are never deleted.
+
+    ``jws`` is the signed document a verifier checks offline (stored, so the
+    same certificate always gives the same bytes); ``signing_kid`` names its key.
     """
 
     __tablename__ = "certificates"
@@ -355,6 +358,11 @@ class Certificate(Base):
     revoked_at: Mapped[dt.datetime | None]
     revoked_reason: Mapped[str | None] = mapped_column(Text)
     revoked_by: Mapped[str | None] = mapped_column(String(64))
+    jws: Mapped[str | None] = mapped_column(Text)
+    """The certificate as issued, a compact JWS signed by the deployment's key (docs/certificates.md);
+    NULL on rows issued unsigned (before signing, or by a caller without a signer)."""
+    signing_kid: Mapped[str | None] = mapped_column(String(64))
+    """``kid`` of the key that signed ``jws``: a key retires once every row it signed has expired."""
 
 
 class BusCredential(Base):

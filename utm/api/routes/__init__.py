@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from utm.api.routes import certifications, health, keys, links, operators, radius, vehicles
+from utm.api.routes import certifications, health, keys, links, operators, radius, signing, vehicles
 
 __all__ = ["PUBLIC_ROUTERS", "ROUTERS"]
 
@@ -21,5 +21,6 @@ ROUTERS: tuple[APIRouter, ...] = (
     keys.router,
     vehicles.router,
     links.router,
+    signing.router,  # before certifications: /v1/certifications/revoked is not a certificate id
     certifications.router,
 )

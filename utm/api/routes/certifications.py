@@ -74,7 +74,7 @@ async def certify_pair(
 
 @router.post("/fleet", status_code=201, summary="Certify every directed pair among vehicles (authority, admin)")
 def certify_fleet(
-    body: FleetCertificationRequest, principal: PrincipalDep, session: WriteSessionDep
+    body: FleetCertificationRequest, principal: PrincipalDep, session: WriteSessionDep, services: ServicesDep
 ) -> FleetCertificationOut:
     """Each UAV against every other listed vehicle, in one core call; the answer is a summary, not the rows."""
     _issuer(principal)
@@ -86,6 +86,7 @@ def certify_fleet(
         validity=dt.timedelta(seconds=body.validity_s),
         phase=body.phase,
         formula=choice,
+        signer=None if services.signer is None else services.signer.signer(),
     )
     return FleetCertificationOut(
         vehicles=len(body.vehicle_ids),
