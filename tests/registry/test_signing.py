@@ -127,12 +127,14 @@ def _migrate_round_trip(engine: Engine, command: Any) -> None:
     assert "jws" not in {c["name"] for c in inspect(engine).get_columns("certificates")}
     upgrade_to_head(engine)
     assert {"jws", "signing_kid"} <= {c["name"] for c in inspect(engine).get_columns("certificates")}
+    assert "ix_certificates_revoked" in {i["name"] for i in inspect(engine).get_indexes("certificates")}
     factory = session_factory(engine)
     _seed(factory)
     with unit_of_work(factory) as s:
         certify_pair(s, ownship_id="a", obstacle_id="balloon", issued_by="k", validity=DAY, now=T0)
     command.downgrade(alembic_config(engine), "0004")
     assert "jws" not in {c["name"] for c in inspect(engine).get_columns("certificates")}
+    assert "ix_certificates_revoked" not in {i["name"] for i in inspect(engine).get_indexes("certificates")}
     with engine.connect() as conn:
         assert conn.execute(text("SELECT count(*) FROM certificates")).scalar() == 1  # the rows stay
     upgrade_to_head(engine)

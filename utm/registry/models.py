@@ -33,6 +33,7 @@ from sqlalchemy import (
     String,
     Text,
     UniqueConstraint,
+    text,
 )
 from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
@@ -326,6 +327,14 @@ class Certificate(Base):
         Index("ix_certificates_pair", "ownship_id", "obstacle_id", "issued_at"),
         Index("ix_certificates_ownship_status", "ownship_id", "status"),
         Index("ix_certificates_obstacle_status", "obstacle_id", "status"),
+        # Partial: only revoked rows enter it, so the public revocation list costs O(revoked), not a table
+        # scan, and bulk inserts of valid rows pay nothing for it.
+        Index(
+            "ix_certificates_revoked",
+            "expires_at",
+            sqlite_where=text("status = 'revoked'"),
+            postgresql_where=text("status = 'revoked'"),
+        ),
     )
 
     id: Mapped[str] = mapped_column(String(36), primary_key=True)

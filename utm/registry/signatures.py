@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import datetime as dt
 
-from sqlalchemy import func, select
+from sqlalchemy import func, literal_column, select
 from sqlalchemy.orm import Session
 
 from utm.registry._common import now_utc
@@ -74,7 +74,8 @@ def revoked_unexpired(
     t = now_utc(now)
     stmt = (
         select(Certificate.id, Certificate.revoked_at, Certificate.expires_at)
-        .where(Certificate.status == "revoked", Certificate.expires_at > t)
+        # a literal, not a bound parameter: only then may SQLite use the partial index on revoked rows
+        .where(Certificate.status == literal_column("'revoked'"), Certificate.expires_at > t)
         .order_by(Certificate.revoked_at, Certificate.id)
     )
     return [(cid, revoked_at, expires_at) for cid, revoked_at, expires_at in session.execute(stmt) if revoked_at]

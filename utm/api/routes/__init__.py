@@ -12,7 +12,8 @@ from utm.api.routes import certifications, health, keys, links, operators, radiu
 
 __all__ = ["PUBLIC_ROUTERS", "ROUTERS"]
 
-PUBLIC_ROUTERS: tuple[APIRouter, ...] = (health.router,)
+# signing's public routes come before certifications: /v1/certifications/revoked is not a certificate id
+PUBLIC_ROUTERS: tuple[APIRouter, ...] = (health.router, signing.public_router)
 
 ROUTERS: tuple[APIRouter, ...] = (
     radius.router,
@@ -21,6 +22,6 @@ ROUTERS: tuple[APIRouter, ...] = (
     keys.router,
     vehicles.router,
     links.router,
-    signing.router,  # before certifications: /v1/certifications/revoked is not a certificate id
+    signing.router,
     certifications.router,
 )

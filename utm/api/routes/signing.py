@@ -36,9 +36,12 @@ from utm.registry.signatures import revoked_unexpired
 from utm.signing.claims import revocation_claims
 from utm.signing.jws import TYP_REVOCATIONS, KeyringSigner
 
-__all__ = ["JWKS_CACHE_CONTROL", "Jwk", "Jwks", "router"]
+__all__ = ["JWKS_CACHE_CONTROL", "Jwk", "Jwks", "public_router", "router"]
 
+public_router = APIRouter(tags=["signing"])
+"""The JWK Set and the revocation list: no credential (and no rate limit by identity)."""
 router = APIRouter(tags=["signing"])
+""":func:`certificate_jws`: the certificate's access rule."""
 
 JWT_MEDIA_TYPE = "application/jwt"
 JWKS_CACHE_CONTROL = "public, max-age=300"
@@ -74,7 +77,7 @@ def _signer(request: Request) -> KeyringSigner:
     return services.signer
 
 
-@router.get(
+@public_router.get(
     "/.well-known/jwks.json",
     summary="The public keys certificates are signed with (no key needed)",
     response_model=Jwks,
@@ -96,7 +99,7 @@ def _revocation_list(services: Services, signer: KeyringSigner, ttl: dt.timedelt
     return s.sign(claims, typ=TYP_REVOCATIONS)
 
 
-@router.get(
+@public_router.get(
     "/v1/certifications/revoked",
     summary="The signed revocation list (no key needed)",
     response_class=Response,
