@@ -280,8 +280,8 @@ def _publisher(endpoint: str, n: int, batch: int, rate: float, seconds: float, p
     lock = threading.Lock()
     with open_session(build_config(connect=[endpoint])) as session:
         bus = ZenohBus(session)
-        gateways = [bus.publisher(keys.batch_key(AIR_BENCH, f"gw{g}")) for g in range((n + batch - 1) // batch)]
-        probe_pub = bus.publisher(keys.batch_key(AIR_BENCH, "probes"))
+        gateways = [bus.publisher(keys.batch_key(AIR_BENCH, "op", f"gw{g}")) for g in range((n + batch - 1) // batch)]
+        probe_pub = bus.publisher(keys.batch_key(AIR_BENCH, "op", "probes"))
         for pub in [*gateways, probe_pub]:
             wait_for_subscribers(pub, 10.0)
         sub = bus.subscribe(keys.alerts_all(AIR_BENCH))

@@ -70,7 +70,7 @@ def state_items(n_vehicles: int, ticks: int) -> list[Item]:
             s = VehicleState(
                 vid, k, send, 47.0 + v * 1e-5, 8.0 + k * 1e-6, 420.0, 5.0, 0.0, 0.0, "HA3m", None, "SA1mps"
             )
-            out.append((keys.state_key(AIR, vid), encode(s, validate=False), send + 5_000_000, send))
+            out.append((keys.state_key(AIR, "op", vid), encode(s, validate=False), send + 5_000_000, send))
     return out
 
 
@@ -83,7 +83,9 @@ def batch_items(n_vehicles: int, per_batch: int, ticks: int) -> list[Item]:
                 for i in range(per_batch)
             ]
             payload = encode(StateBatch(f"f{f}", states), validate=False)
-            out.append((keys.batch_key(AIR, f"f{f}"), payload, T0 + k * 100_000_000 + 5_000_000, T0 + k * 100_000_000))
+            out.append(
+                (keys.batch_key(AIR, "op", f"f{f}"), payload, T0 + k * 100_000_000 + 5_000_000, T0 + k * 100_000_000)
+            )
     return out
 
 
@@ -225,7 +227,7 @@ def paced_pair(feed: Feeder, burst_s: float, seconds: float, out: Path, rounds: 
 
 def monitor_cycles(items: list[Item], per_cycle: int) -> Feeder:
     """The in-service hand-off: a cycle's received samples (as the Zenoh bus makes them) plus its clock marker."""
-    clock_topic = f"utm/v1/{AIR}/audit/clock"
+    clock_topic = f"utm/v2/{AIR}/audit/clock"
     n = len(items)
 
     def feed(rec: Recorder | None, b: int, now: int) -> int:

@@ -6,8 +6,8 @@ One run measures, side by side, on the same random swarm (``sim_agents.random_sw
   counting delivered broadcasts — the baseline;
 - ``encode``: engine + conversion to WGS84 wire states + JSON encoding, published on the in-memory bus
   with no subscriber (no transport);
-- ``zenoh_per_vehicle``: one ``put`` per state on ``utm/v1/<airspace>/state/<id>``;
-- ``zenoh_batched``: one ``StateBatch`` per fleet and step on ``utm/v1/<airspace>/batch/<fleet>``;
+- ``zenoh_per_vehicle``: one ``put`` per state on ``utm/v2/<airspace>/state/<operator>/<id>``;
+- ``zenoh_batched``: one ``StateBatch`` per fleet and step on ``utm/v2/<airspace>/batch/<operator>/<fleet>``;
 
 both Zenoh modes publish to a real Zenoh peer on loopback with a subscriber in a second process that
 counts what it receives (so the two cores are the publisher and the subscriber).  Publishing is unpaced
@@ -68,7 +68,7 @@ def subscriber_main(endpoint: str, expect: int, timeout: float) -> None:
         counts["states"] += payload.count(marker)
 
     with zenoh.open(conf) as session:
-        sub = session.declare_subscriber(f"utm/v1/{AIRSPACE}/**", on_sample)
+        sub = session.declare_subscriber(f"utm/v2/{AIRSPACE}/**", on_sample)
         print("ready", flush=True)
         deadline = time.monotonic() + timeout
         last_seen, last_count = time.monotonic(), -1
@@ -152,10 +152,9 @@ def bench_zenoh(spec: Any, batch: bool, validate: bool, expect: int) -> dict[str
             if not batch:
                 # Declare every per-vehicle publisher before the clock starts (a fleet gateway does it once).
                 from utm.transport import Delivery
-                from utm.wire import keys
 
-                for vid in pub.ids:
-                    pub._publisher(keys.state_key(pub.airspace, vid), Delivery.MONITORED)
+                for key in pub._state_keys:
+                    pub._publisher(key, Delivery.MONITORED)
             setup = time.perf_counter() - t_setup
             stats = pub.run(Pacing(speed=None))
             pub.close()

@@ -71,7 +71,7 @@ def _publish(zenoh_endpoint: str, n: int, stop: threading.Event) -> None:
     ids = [f"v{k:05d}" for k in range(n)]
     settings = Settings(zenoh_connect=[zenoh_endpoint])
     with open_session(settings) as session:
-        pub = ZenohBus(session).publisher(keys.batch_key("default", "bench"), Delivery.MONITORED)
+        pub = ZenohBus(session).publisher(keys.batch_key("default", "op", "bench"), Delivery.MONITORED)
         t0 = time.monotonic()
         seq = 0
         while not stop.is_set():

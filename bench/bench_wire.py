@@ -59,8 +59,8 @@ def transport(state_payload: bytes, batch_payload: bytes, n_single: int, n_batch
     out: dict[str, float] = {}
     with open_session(build_config(listen=[endpoint])) as a, open_session(build_config(connect=[endpoint])) as b:
         sub = ZenohBus(b).subscribe(keys.airspace_all("bench"), capacity=2 * n_single)
-        single = ZenohBus(a).publisher(keys.state_key("bench", "uav-1"))
-        batch = ZenohBus(a).publisher(keys.batch_key("bench", "fleet"))
+        single = ZenohBus(a).publisher(keys.state_key("bench", "op", "uav-1"))
+        batch = ZenohBus(a).publisher(keys.batch_key("bench", "op", "fleet"))
         if not (wait_for_subscribers(single, 10) and wait_for_subscribers(batch, 10)):
             raise SystemExit("no subscriber matched")
         for name, pub, payload, count, per_sample in (

@@ -1,18 +1,21 @@
-"""Fly a scenario and publish its broadcasts on the ``utm/v1`` key space (this module does the I/O).
+"""Fly a scenario and publish its broadcasts on the ``utm/v2`` key space (this module does the I/O).
 
 Each step of :class:`sim_agents.engine.Engine` yields the packets that
 arrive now (after the injected delay; lost ones never do) and those sent
 now.  The runner publishes
 
 - every **delivered** packet as a :class:`utm.wire.VehicleState` on
-  ``utm/v1/<airspace>/state/<id>`` — or, with ``batch``, one
-  :class:`utm.wire.StateBatch` per fleet and step on ``.../batch/<fleet>``;
+  ``utm/v2/<airspace>/state/<operator>/<id>`` — or, with ``batch``, one
+  :class:`utm.wire.StateBatch` per operator, fleet and step on
+  ``.../batch/<operator>/<fleet>``; ``<operator>`` is the operator the
+  vehicle is registered under (``operator``, or per vehicle ``operators``),
+  so a monitor that checks ownership accepts it;
   positions are converted from the airspace ENU frame to WGS84 with
   :class:`utm.wire.geodesy.EnuFrame`, velocities to the level frame at the
   vehicle, ``send_time_ns = epoch_ns + simulated send time``, and
   F3411 accuracy categories are the tightest ones that cover ``b`` and ``v_b``;
 - every **sent** packet's ground truth (true ``p``, ``v``, same ``seq`` and
-  send time) on ``.../truth/<id>``, by default with Delivery DISPLAY
+  send time) on ``.../truth/<operator>/<id>``, by default with Delivery DISPLAY
   (dropping a truth sample never distorts the timing being tested); a run
   whose truth is audited by the recorder passes ``Delivery.MONITORED``.
 
@@ -30,7 +33,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -95,6 +98,8 @@ class ScenarioPublisher:
         truth: bool = True,
         truth_delivery: Delivery = Delivery.DISPLAY,
         validate: bool = True,
+        operator: str = "sim",
+        operators: Mapping[str, str] | None = None,
     ) -> None:
         spec = engine.spec
         self.validate = validate
@@ -110,6 +115,14 @@ class ScenarioPublisher:
         for vid in self.ids:
             keys.check_chunk("vehicle_id", vid)
         self.fleets = [keys.check_chunk("fleet", v.fleet) for v in spec.vehicles]
+        per_vehicle = operators or {}
+        self.operators = [keys.check_chunk("operator_id", per_vehicle.get(vid, operator)) for vid in self.ids]
+        self._state_keys = [
+            keys.state_key(self.airspace, op, vid) for op, vid in zip(self.operators, self.ids, strict=True)
+        ]
+        self._truth_keys = [
+            keys.truth_key(self.airspace, op, vid) for op, vid in zip(self.operators, self.ids, strict=True)
+        ]
         cats = [accuracy_categories(v.noise.b, v.noise.v_b) for v in spec.vehicles]
         self._acc_h = [c[0] for c in cats]
         self._acc_s = [c[1] for c in cats]
@@ -124,8 +137,8 @@ class ScenarioPublisher:
     def first_key(self) -> str:
         """The first key this run publishes on (to wait for a subscriber)."""
         if self.batch:
-            return keys.batch_key(self.airspace, self.fleets[0])
-        return keys.state_key(self.airspace, self.ids[0])
+            return keys.batch_key(self.airspace, self.operators[0], self.fleets[0])
+        return self._state_keys[0]
 
     def wait_for_subscribers(self, timeout: float) -> bool:
         """Wait up to ``timeout`` s for a subscriber on :meth:`first_key`."""
@@ -164,27 +177,28 @@ class ScenarioPublisher:
         """Publish one step; returns (states, samples, truth samples)."""
         states = self.states(out.delivered)
         samples = 0
+        senders = out.delivered.sender.tolist()
         if self.batch:
-            by_fleet: dict[str, list[VehicleState]] = {}
-            fleets = self.fleets
-            for s, j in zip(states, out.delivered.sender.tolist(), strict=True):
-                by_fleet.setdefault(fleets[j], []).append(s)
-            for fleet, members in by_fleet.items():
-                key = keys.batch_key(self.airspace, fleet)
+            by_fleet: dict[tuple[str, str], list[VehicleState]] = {}
+            fleets, ops = self.fleets, self.operators
+            for s, j in zip(states, senders, strict=True):
+                by_fleet.setdefault((ops[j], fleets[j]), []).append(s)
+            for (op, fleet), members in by_fleet.items():
+                key = keys.batch_key(self.airspace, op, fleet)
                 batch_msg = StateBatch(fleet=fleet, states=members)
                 self._publisher(key, Delivery.MONITORED).put(encode(batch_msg, validate=self.validate))
                 samples += 1
         else:
-            for s in states:
-                key = keys.state_key(self.airspace, s.vehicle_id)
-                self._publisher(key, Delivery.MONITORED).put(encode(s, validate=self.validate))
+            state_keys = self._state_keys
+            for s, j in zip(states, senders, strict=True):
+                self._publisher(state_keys[j], Delivery.MONITORED).put(encode(s, validate=self.validate))
                 samples += 1
         n_truth = 0
         if self.truth and len(out.sent):
             idx = out.sent.sender
-            for s in self.states(out.sent, out.p[idx], out.v[idx]):
-                key = keys.truth_key(self.airspace, s.vehicle_id)
-                self._publisher(key, self.truth_delivery).put(encode(s, validate=self.validate))
+            truth_keys = self._truth_keys
+            for s, j in zip(self.states(out.sent, out.p[idx], out.v[idx]), idx.tolist(), strict=True):
+                self._publisher(truth_keys[j], self.truth_delivery).put(encode(s, validate=self.validate))
                 n_truth += 1
         return len(states), samples, n_truth
 

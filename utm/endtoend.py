@@ -308,6 +308,8 @@ def run_end_to_end(
                             "--case",
                             case,
                             "--no-register",
+                            "--operator",
+                            OPERATOR,
                             "--connect",
                             endpoint,
                             "--realtime",

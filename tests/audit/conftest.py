@@ -53,7 +53,7 @@ def write_states(log: LogFile, n: int, *, period_ns: int = 100_000_000, delay_ns
     for i in range(n):
         for k, vid in enumerate(("a", "b")):
             s = state(vid, i, T0 + i * period_ns, east_m=10.0 * k + i * 0.1)
-            log.write(keys.state_key(AIRSPACE, vid), encode(s), s.send_time_ns + delay_ns, s.send_time_ns)
+            log.write(keys.state_key(AIRSPACE, "op", vid), encode(s), s.send_time_ns + delay_ns, s.send_time_ns)
 
 
 @pytest.fixture

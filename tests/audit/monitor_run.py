@@ -51,7 +51,7 @@ def run_recorded_monitor(out_dir: Path, *, seconds: float = 12.0, lateral_m: flo
     tap.attach(monitor)
     rec.start()
     monitor.start(thread=False)
-    pubs = {v: bus.publisher(keys.state_key(AIRSPACE, v)) for v in ("a", "b")}
+    pubs = {v: bus.publisher(keys.state_key(AIRSPACE, "op", v)) for v in ("a", "b")}
     live: list[Alert] = []
     try:
         for k in range(int(seconds * 10)):

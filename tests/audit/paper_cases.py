@@ -151,19 +151,19 @@ def record_paper_case(
                 d = _rows(d, keep)
                 sent = _rows(out.sent, engine.controlled[out.sent.sender])
                 for s in states(sent.p_hat, sent.v, sent.sender, sent.seq, EPOCH_NS + sent.send_ns):
-                    publish(keys.state_key(air.name, s.vehicle_id), s, s.send_time_ns)
+                    publish(keys.state_key(air.name, "op", s.vehicle_id), s, s.send_time_ns)
             if len(d):
                 for s, arrival in zip(
                     states(d.p_hat, d.v, d.sender, d.seq, EPOCH_NS + d.send_ns), EPOCH_NS + d.arrival_ns, strict=True
                 ):
-                    publish(keys.state_key(air.name, s.vehicle_id), s, int(arrival))
+                    publish(keys.state_key(air.name, "op", s.vehicle_id), s, int(arrival))
             if out.k >= 0 and out.k % TRUTH_TICKS == 0:
                 t_ns = EPOCH_NS + out.t_ns
                 rows = np.arange(len(ids))
                 seq = np.full(len(ids), out.k // TRUTH_TICKS)
                 for s in states(out.p, out.v, rows, seq, np.full(len(ids), t_ns)):
                     # the monitor never subscribes to truth; in `utm serve` the recorder's own truth feed does
-                    rec.record(keys.truth_key(air.name, s.vehicle_id), encode(s, validate=False), t_ns, t_ns)
+                    rec.record(keys.truth_key(air.name, "op", s.vehicle_id), encode(s, validate=False), t_ns, t_ns)
             if out.k >= 0 and out.k % CYCLE_TICKS == 0:
                 now[0] = EPOCH_NS + out.t_ns + 1_000_000  # the cycle runs 1 ms after the step
                 live.extend(monitor.step())

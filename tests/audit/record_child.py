@@ -25,7 +25,7 @@ def main(out_dir: Path, flush_s: float, rate_hz: float, max_s: float) -> None:
         while time.monotonic() - start < max_s:
             now = time.time_ns()
             s = VehicleState("v1", seq, now, 47.0, 8.0, 400.0, 1.0, 0.0, 0.0)
-            rec.record(keys.state_key("crash", "v1"), encode(s, validate=False), now, now)
+            rec.record(keys.state_key("crash", "op", "v1"), encode(s, validate=False), now, now)
             seq += 1
             time.sleep(1.0 / rate_hz)
 

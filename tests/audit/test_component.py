@@ -33,7 +33,7 @@ def test_component_records_truth_and_monitor_metadata(tmp_path: Path) -> None:
         tap = app.state.audit_tap
         assert tap is not None and tap.recorder is not None
         with open_session(build_config(mode="peer", connect=[endpoint])) as session:
-            pub = ZenohBus(session).publisher(keys.truth_key("svc", "v1"), Delivery.MONITORED)
+            pub = ZenohBus(session).publisher(keys.truth_key("svc", "op", "v1"), Delivery.MONITORED)
             assert wait_for_subscribers(pub, 10.0)
             for k in range(20):
                 pub.put(encode(VehicleState("v1", k, time.time_ns(), 47.0, 8.0, 400.0, 0.0, 0.0, 0.0)))
@@ -46,7 +46,7 @@ def test_component_records_truth_and_monitor_metadata(tmp_path: Path) -> None:
     [path] = list((tmp_path / "rec").glob("*.mcap"))
     with open(path, "rb") as f:
         reader = make_reader(f)
-        truth = [m for _, c, m in reader.iter_messages() if c.topic == keys.truth_key("svc", "v1")]
+        truth = [m for _, c, m in reader.iter_messages() if c.topic == keys.truth_key("svc", "op", "v1")]
         meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
     assert [json.loads(m.data)["seq"] for m in truth] == list(range(20))
     assert json.loads(meta["utm.monitor"]["service_config"])["airspace"] == "svc"

@@ -35,7 +35,7 @@ def _finish(buf: io.BytesIO, log: LogFile) -> io.BytesIO:
 def test_round_trip_keeps_raw_bytes_and_both_times(memory_log: tuple[io.BytesIO, LogFile]) -> None:
     buf, log = memory_log
     payload = b'{"vehicle_id":"a", "seq":1}  '  # not canonical JSON: must come back byte for byte
-    topic = keys.state_key(AIRSPACE, "a")
+    topic = keys.state_key(AIRSPACE, "op", "a")
     log.write(topic, payload, T0 + 7, T0 + 3)
     reader = make_reader(_finish(buf, log))
     [(schema, channel, message)] = [m for m in reader.iter_messages() if m[1].topic == topic]
@@ -48,20 +48,20 @@ def test_round_trip_keeps_raw_bytes_and_both_times(memory_log: tuple[io.BytesIO,
 def test_every_channel_registers_the_checked_in_schema_file(memory_log: tuple[io.BytesIO, LogFile]) -> None:
     buf, log = memory_log
     write_states(log, 3)
-    log.write(keys.alert_key(AIRSPACE, "a", "b"), encode(alert("advisory", T0, 5.0, 4.0)), T0, T0)
+    log.write(keys.alert_key(AIRSPACE, "op", "a", "b"), encode(alert("advisory", T0, 5.0, 4.0)), T0, T0)
     event = CertificateEvent("issued", "cert-1", "a", "b", r_s=3.0, r_s_plus_r_o=4.0, at_ns=T0, r_m=1.0)
     log.write_certificate(event, T0)
     summary = make_reader(_finish(buf, log)).get_summary()
     assert summary is not None
     kinds = {
-        "state/a": "state",
-        "alerts/a/b": "alerts",
+        "state/op/a": "state",
+        "alerts/op/a/b": "alerts",
         "audit/certificates": "audit/certificates",
         "audit/scene": "audit/scene",
     }
     topics = {c.topic: c for c in summary.channels.values()}
     for suffix, kind in kinds.items():
-        channel = topics[f"utm/v1/{AIRSPACE}/{suffix}"]
+        channel = topics[f"utm/v2/{AIRSPACE}/{suffix}"]
         schema = summary.schemas[channel.schema_id]
         on_disk = (SCHEMAS_DIR / SCHEMA_FILE_OF_KIND[kind]).read_bytes()
         assert schema.data == on_disk, f"{suffix}: registered schema differs from schemas/{SCHEMA_FILE_OF_KIND[kind]}"
@@ -71,7 +71,7 @@ def test_every_channel_registers_the_checked_in_schema_file(memory_log: tuple[io
 def test_messages_validate_against_their_registered_schema(memory_log: tuple[io.BytesIO, LogFile]) -> None:
     buf, log = memory_log
     write_states(log, 5)
-    log.write(keys.alert_key(AIRSPACE, "a", "b"), encode(alert("violation", T0, 3.0, 4.0)), T0, T0)
+    log.write(keys.alert_key(AIRSPACE, "op", "a", "b"), encode(alert("violation", T0, 3.0, 4.0)), T0, T0)
     checked = 0
     for schema, channel, message in make_reader(_finish(buf, log)).iter_messages():
         assert schema is not None, channel.topic
@@ -106,7 +106,7 @@ def test_time_range_read_uses_the_chunk_index(memory_log: tuple[io.BytesIO, LogF
     got = [
         m
         for _, c, m in reader.iter_messages(
-            topics=[keys.state_key(AIRSPACE, "a")], starting_at=start, ending_before=end
+            topics=[keys.state_key(AIRSPACE, "op", "a")], starting_at=start, ending_before=end
         )
     ]
     assert [m.log_time for m in got] == [T0 + i * 100_000_000 + 5_000_000 for i in range(100, 120)]
@@ -116,7 +116,7 @@ def test_time_range_read_uses_the_chunk_index(memory_log: tuple[io.BytesIO, LogF
 
 def test_topic_outside_the_key_space_is_kept_raw_without_schema(memory_log: tuple[io.BytesIO, LogFile]) -> None:
     buf, log = memory_log
-    log.write(f"utm/v1/{AIRSPACE}/bogus/x", b"\x00\xff", T0, T0)
+    log.write(f"utm/v2/{AIRSPACE}/bogus/x", b"\x00\xff", T0, T0)
     [(schema, channel, message)] = list(make_reader(_finish(buf, log)).iter_messages())
     assert schema is None and channel.schema_id == 0
     assert channel.message_encoding == "application/octet-stream" and message.data == b"\x00\xff"
@@ -134,7 +134,7 @@ def test_scene_has_a_safety_sphere_per_certified_vehicle_at_bounded_rate(
     write_states(log, 50, period_ns=20_000_000)  # 50 Hz of broadcasts for 1 s
     scenes = [
         (m.log_time, json.loads(m.data))
-        for _, c, m in make_reader(_finish(buf, log)).iter_messages(topics=[f"utm/v1/{AIRSPACE}/audit/scene"])
+        for _, c, m in make_reader(_finish(buf, log)).iter_messages(topics=[f"utm/v2/{AIRSPACE}/audit/scene"])
     ]
     assert 9 <= len(scenes) <= 11  # 10 Hz, not 50 Hz
     assert all(b - a >= 100_000_000 for (a, _), (b, _) in itertools.pairwise(scenes))
@@ -162,7 +162,7 @@ def test_certificate_event_round_trips_as_its_type(memory_log: tuple[io.BytesIO,
     buf, log = memory_log
     ev = CertificateEvent("revoked", "c9", "a", "b", 3.0, 4.0, T0, reason="operator request", inputs={"T_s": 0.1})
     log.write_certificate(ev, T0 + 1)
-    [(_, _, m)] = list(make_reader(_finish(buf, log)).iter_messages(topics=[f"utm/v1/{AIRSPACE}/audit/certificates"]))
+    [(_, _, m)] = list(make_reader(_finish(buf, log)).iter_messages(topics=[f"utm/v2/{AIRSPACE}/audit/certificates"]))
     assert msgspec.json.decode(m.data, type=CertificateEvent) == ev
 
 

@@ -68,9 +68,9 @@ def _record(tmp_path: Path) -> Path:
         for i in range(200):
             for k, vid in enumerate(("a", "b")):
                 s = state(vid, i, T0 + i * 50_000_000, east_m=20.0 * k - i * 0.05)
-                rec.record(keys.state_key(AIRSPACE, vid), encode(s), s.send_time_ns + 3_000_000, s.send_time_ns)
+                rec.record(keys.state_key(AIRSPACE, "op", vid), encode(s), s.send_time_ns + 3_000_000, s.send_time_ns)
             if i % 50 == 0:
-                rec.record_alert(alert("advisory", T0 + i * 50_000_000, 6.0, 4.0), T0 + i * 50_000_000)
+                rec.record_alert(alert("advisory", T0 + i * 50_000_000, 6.0, 4.0), "op", T0 + i * 50_000_000)
     [path] = rec.stats().files
     return path
 
@@ -96,8 +96,8 @@ def test_recorded_file_passes_mcap_core_indexed_and_stream_readers(validator: Pa
     assert {s["encoding"] for s in idx["schemas"]} == {"jsonschema"}
     assert {c["messageEncoding"] for c in idx["channels"]} == {"json"}
     names = {c["topic"]: c["schemaName"] for c in idx["channels"]}
-    assert names[f"utm/v1/{AIRSPACE}/audit/scene"] == "foxglove.SceneUpdate"
-    assert names[keys.state_key(AIRSPACE, "a")] == "utm.v1.VehicleState"
+    assert names[f"utm/v2/{AIRSPACE}/audit/scene"] == "foxglove.SceneUpdate"
+    assert names[keys.state_key(AIRSPACE, "op", "a")] == "utm.v1.VehicleState"
     assert idx["metadata"][:2] == ["utm.recording", "utm.registry"]
 
 

@@ -37,7 +37,7 @@ def _feed(rec: Recorder, n: int, vehicles: int = 5) -> list[tuple[str, bytes, in
     for i in range(n):
         vid = f"v{i % vehicles}"
         s = state(vid, i // vehicles, T0 + i * 1_000_000)
-        item = (keys.state_key(AIRSPACE, vid), encode(s), T0 + i * 1_000_000 + 2_000_000, s.send_time_ns)
+        item = (keys.state_key(AIRSPACE, "op", vid), encode(s), T0 + i * 1_000_000 + 2_000_000, s.send_time_ns)
         assert rec.record(*item)
         sent.append(item)
     return sent
@@ -84,7 +84,7 @@ def _held_writer(tmp_path: Path, queue_max: int) -> tuple[Recorder, Callable[[],
 def test_full_queue_drops_and_counts_without_blocking(tmp_path: Path) -> None:
     rec, release = _held_writer(tmp_path, queue_max=10)  # producers push while the writer is held
     t = time.perf_counter()
-    accepted = [rec.record(keys.state_key(AIRSPACE, "a"), b"{}", T0 + i, T0 + i) for i in range(100)]
+    accepted = [rec.record(keys.state_key(AIRSPACE, "op", "a"), b"{}", T0 + i, T0 + i) for i in range(100)]
     assert time.perf_counter() - t < 0.5  # never waited for the writer
     assert accepted == [True] * 10 + [False] * 90
     release()
@@ -101,7 +101,7 @@ def test_record_after_stop_is_a_counted_drop(tmp_path: Path) -> None:
     rec = Recorder(RecorderConfig(out_dir=tmp_path, airspace=AIRSPACE))
     rec.start()
     rec.stop()
-    assert rec.record(keys.state_key(AIRSPACE, "a"), b"{}", T0, T0) is False
+    assert rec.record(keys.state_key(AIRSPACE, "op", "a"), b"{}", T0, T0) is False
     assert rec.stats().dropped == 1
 
 
@@ -156,7 +156,7 @@ def test_certificates_in_force_carry_into_the_next_file_without_a_registry(tmp_p
 def test_rejections_are_recorded_with_what_and_why(tmp_path: Path) -> None:
     with Recorder(RecorderConfig(out_dir=tmp_path, airspace=AIRSPACE)) as rec:
         rej = Rejection(
-            key=keys.state_key(AIRSPACE, "a"),
+            key=keys.state_key(AIRSPACE, "op", "a"),
             reason_kind="malformed",
             detail="truncated",
             received_at_ns=T0,
@@ -194,14 +194,14 @@ def test_a_failing_disk_stops_recording_but_never_the_producer(tmp_path: Path, m
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(LogFile, "write", disk_full)
-    rec.record(keys.state_key(AIRSPACE, "a"), b"{}", T0, T0)
+    rec.record(keys.state_key(AIRSPACE, "op", "a"), b"{}", T0, T0)
     deadline = time.monotonic() + 5
     while rec.stats().failed is None and time.monotonic() < deadline:
         time.sleep(0.01)
     stats = rec.stats()
     assert stats.failed is not None and "No space left" in stats.failed
     t = time.perf_counter()
-    assert not any(rec.record(keys.state_key(AIRSPACE, "a"), b"{}", T0, T0) for _ in range(1000))
+    assert not any(rec.record(keys.state_key(AIRSPACE, "op", "a"), b"{}", T0, T0) for _ in range(1000))
     assert time.perf_counter() - t < 0.5
     assert rec.stats().dropped == 1000
     assert "utm_audit_failed 1" in rec.metrics_text() and "utm_audit_dropped_total 1000" in rec.metrics_text()
@@ -226,7 +226,9 @@ def test_received_batches_and_single_messages_keep_queue_order(tmp_path: Path) -
             rows, send = [], []
             for v in range(7):
                 s = state(f"v{v}", cycle, T0 + cycle * 100_000_000 + v)
-                rows.append(Received(keys.state_key(AIRSPACE, s.vehicle_id), encode(s), s.send_time_ns + 3_000_000))
+                rows.append(
+                    Received(keys.state_key(AIRSPACE, "op", s.vehicle_id), encode(s), s.send_time_ns + 3_000_000)
+                )
                 send.append(None if v == 3 else s.send_time_ns)  # None: the writer reads it from the payload
             assert rec.record_received(rows, send) == 7
             expected += [
@@ -234,7 +236,7 @@ def test_received_batches_and_single_messages_keep_queue_order(tmp_path: Path) -
                 for (k, p, r), rows_s in zip(rows, [T0 + cycle * 100_000_000 + v for v in range(7)], strict=True)
             ]
             marker = (
-                keys.state_key(AIRSPACE, "solo"),
+                keys.state_key(AIRSPACE, "op", "solo"),
                 encode(state("solo", cycle, T0 + cycle)),
                 T0 + cycle + 1,
                 T0 + cycle,
@@ -256,11 +258,11 @@ def test_a_received_batch_that_does_not_fit_is_cut_and_the_rest_counted(tmp_path
     from utm.transport import Received
 
     rec, release = _held_writer(tmp_path, queue_max=10)
-    rows = [Received(keys.state_key(AIRSPACE, "a"), b"{}", T0 + i) for i in range(8)]
+    rows = [Received(keys.state_key(AIRSPACE, "op", "a"), b"{}", T0 + i) for i in range(8)]
     assert rec.record_received(rows, [T0 + i for i in range(8)]) == 8
-    assert rec.record(keys.state_key(AIRSPACE, "b"), b"{}", T0, T0)
+    assert rec.record(keys.state_key(AIRSPACE, "op", "b"), b"{}", T0, T0)
     assert rec.record_received(rows, [T0] * 8) == 1  # one place left
-    assert rec.record(keys.state_key(AIRSPACE, "b"), b"{}", T0, T0) is False
+    assert rec.record(keys.state_key(AIRSPACE, "op", "b"), b"{}", T0, T0) is False
     assert rec.stats().queued == 10
     with pytest.raises(ValueError, match="one send time per sample"):
         rec.record_received(rows, [T0])
@@ -268,7 +270,7 @@ def test_a_received_batch_that_does_not_fit_is_cut_and_the_rest_counted(tmp_path
     stats = rec.stop()
     assert (stats.written, stats.dropped) == (10, 8)
     [path] = stats.files
-    assert [m[2] for m in _messages(path, "/state/a")] == [T0 + i for i in range(8)] + [T0]
+    assert [m[2] for m in _messages(path, "/state/op/a")] == [T0 + i for i in range(8)] + [T0]
 
 
 def test_what_a_source_holds_when_stop_is_called_is_written(tmp_path: Path) -> None:
@@ -290,7 +292,7 @@ def test_what_a_source_holds_when_stop_is_called_is_written(tmp_path: Path) -> N
     rec.start()
     armed.set()
     assert polled.wait(5)
-    handed_over.append((keys.alert_key(AIRSPACE, "a", "b"), b"{}", T0, T0))  # the monitor's last output
+    handed_over.append((keys.alert_key(AIRSPACE, "op", "a", "b"), b"{}", T0, T0))  # the monitor's last output
     stopper = threading.Thread(target=rec.stop)
     stopper.start()
     time.sleep(0.05)  # stop() has set its flag and waits for the writer

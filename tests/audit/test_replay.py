@@ -74,3 +74,48 @@ def _copy_without_first(src: Path, dst: Path, kind: str) -> str:
         w.finish()
     assert removed
     return removed
+
+
+def _as_v1_topic(topic: str) -> str:
+    """The topic a recording made with key space ``utm/v1`` had: no operator chunk."""
+    parts = topic.split("/")
+    assert parts[:2] == ["utm", "v2"], topic
+    parts[1] = "v1"
+    if parts[3] != "audit":
+        del parts[4]  # the operator chunk
+    return "/".join(parts)
+
+
+def test_a_recording_made_with_key_space_v1_is_still_read_and_replayed(tmp_path: Path) -> None:
+    live, path = run_recorded_monitor(tmp_path)
+    old = tmp_path / "v1.mcap"
+    with open(path, "rb") as f, open(old, "wb") as out:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        w = Writer(out)
+        w.start()
+        schemas = {sid: w.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()}
+        channels = {
+            cid: w.register_channel(_as_v1_topic(c.topic), c.message_encoding, schemas.get(c.schema_id, 0))
+            for cid, c in summary.channels.items()
+        }
+        for m in reader.iter_metadata():
+            w.add_metadata(m.name, dict(m.metadata))
+        for _, channel, message in reader.iter_messages(log_time_order=False):
+            w.add_message(channels[channel.id], message.log_time, message.data, message.publish_time, message.sequence)
+        w.finish()
+    with open(old, "rb") as f:
+        summary = make_reader(f).get_summary()
+        assert summary is not None
+        assert {c.topic.split("/")[1] for c in summary.channels.values()} == {"v1"}
+    result = replay([old])
+    assert result.mode == "exact", result.notes
+    assert result.ok, (result.missing, result.extra)
+    assert result.recorded == result.replayed == result.matched == len(live)
+
+    def pair_of(file: Path) -> dict[str, int]:
+        pair = next(p for p in report_files([file]).pairs if (p.ownship_id, p.obstacle_id) == ("a", "b"))
+        return dict(pair.alerts_by_kind)
+
+    assert pair_of(old) == pair_of(path) != {}

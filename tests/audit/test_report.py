@@ -54,14 +54,16 @@ def _write_scenario(
     alerts = {40: ("advisory", 8.0), 50: ("violation", 5.5), 75: ("clear", 9.0)}
     for i in range(t.size):
         for s in (a[i], b[i]):
-            log.write(keys.truth_key(AIRSPACE, s.vehicle_id), encode(s), s.send_time_ns, s.send_time_ns)
+            log.write(keys.truth_key(AIRSPACE, "op", s.vehicle_id), encode(s), s.send_time_ns, s.send_time_ns)
             if s.vehicle_id == "b" and i % 5 == 4:
                 continue  # lost
-            log.write(keys.state_key(AIRSPACE, s.vehicle_id), encode(s), s.send_time_ns + delay_ns, s.send_time_ns)
+            log.write(
+                keys.state_key(AIRSPACE, "op", s.vehicle_id), encode(s), s.send_time_ns + delay_ns, s.send_time_ns
+            )
         if i in alerts:
             kind, e_o = alerts[i]
             at = int(t[i]) + DELAY_NS
-            log.write(keys.alert_key(AIRSPACE, "a", "b"), encode(alert(kind, at, e_o, 6.0)), at, at)
+            log.write(keys.alert_key(AIRSPACE, "op", "a", "b"), encode(alert(kind, at, e_o, 6.0)), at, at)
     log.finish()
     path.write_bytes(buf.getvalue())
 

@@ -51,13 +51,13 @@ def _fly(log: LogFile, start: int, period: int, n: int, lose: int, delay: int, a
     b = _states("b", np.tile([0.0, 4.0, 20.0], (n, 1)), (0.0, 0.0, 0.0), t)
     for i in range(n):
         for s in (a[i], b[i]):
-            log.write(keys.truth_key(AIRSPACE, s.vehicle_id), encode(s), s.send_time_ns, s.send_time_ns)
+            log.write(keys.truth_key(AIRSPACE, "op", s.vehicle_id), encode(s), s.send_time_ns, s.send_time_ns)
             if s.vehicle_id == "b" and i % lose == lose - 1:
                 continue
-            log.write(keys.state_key(AIRSPACE, s.vehicle_id), encode(s), s.send_time_ns + delay, s.send_time_ns)
+            log.write(keys.state_key(AIRSPACE, "op", s.vehicle_id), encode(s), s.send_time_ns + delay, s.send_time_ns)
         if i in alerts:
             at = int(t[i]) + delay
-            log.write(keys.alert_key(AIRSPACE, "a", "b"), encode(alert(alerts[i], at, 5.0, 6.0)), at, at)
+            log.write(keys.alert_key(AIRSPACE, "op", "a", "b"), encode(alert(alerts[i], at, 5.0, 6.0)), at, at)
 
 
 def _write(path: Path) -> None:

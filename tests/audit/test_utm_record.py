@@ -38,7 +38,7 @@ def test_kill_9_of_utm_record_then_recover_report(tmp_path: Path) -> None:
     sent: list[int] = []
     try:
         with open_session(build_config(mode="peer", connect=[endpoint])) as session:
-            pub = ZenohBus(session).publisher(keys.state_key(AIR, "v1"), Delivery.MONITORED)
+            pub = ZenohBus(session).publisher(keys.state_key(AIR, "op", "v1"), Delivery.MONITORED)
             assert wait_for_subscribers(pub, 20.0), "utm record did not subscribe"
             t_end = time.monotonic() + 2.5
             seq = 0
@@ -68,7 +68,7 @@ def test_kill_9_of_utm_record_then_recover_report(tmp_path: Path) -> None:
         states = [
             (m.log_time, json.loads(m.data)["seq"])
             for _, c, m in make_reader(f).iter_messages()
-            if c.topic == keys.state_key(AIR, "v1")
+            if c.topic == keys.state_key(AIR, "op", "v1")
         ]
     seqs = [s for _, s in states]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # nothing missing up to the last flush

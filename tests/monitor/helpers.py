@@ -118,12 +118,18 @@ def obs(
     rows: Sequence[tuple[str, int, int, Sequence[float], Sequence[float]]],
     recv_ns: int | None = None,
     delay_ns: int = 0,
+    operator: str | Sequence[str] | None = None,
 ) -> Observations:
-    """Batch from ``(vehicle_id, seq, send_ns, pos, vel)`` tuples; receive time = send + delay unless given."""
+    """Batch from ``(vehicle_id, seq, send_ns, pos, vel)`` tuples; receive time = send + delay unless given.
+
+    ``operator``: the operator chunk of the key(s) they arrived on (one for all, or one per row);
+    ``None`` builds in-process observations without one (no ownership check).
+    """
     ids = [r[0] for r in rows]
     seq = np.asarray([r[1] for r in rows], dtype=np.int64)
     send = np.asarray([r[2] for r in rows], dtype=np.int64)
     recv = np.full(len(rows), recv_ns, dtype=np.int64) if recv_ns is not None else send + delay_ns
     pos = np.asarray([r[3] for r in rows], dtype=float).reshape(-1, 3)
     vel = np.asarray([r[4] for r in rows], dtype=float).reshape(-1, 3)
-    return Observations(ids, seq, send, recv, pos, vel)
+    ops = None if operator is None else [operator] * len(rows) if isinstance(operator, str) else list(operator)
+    return Observations(ids, seq, send, recv, pos, vel, ops)

@@ -75,7 +75,7 @@ def test_conflicts_history_and_metrics(tmp_path: Path) -> None:
         auth = {"Authorization": f"Bearer {secrets['authority']}"}
         assert client.get("/v1/conflicts").status_code == 401
         for vid, east in (("uav-1", 0.0), ("balloon-1", 12.0)):
-            bus.publisher(wkeys.state_key(AIR, vid)).put(encode(state(vid, 0, clock.now, east)))
+            bus.publisher(wkeys.state_key(AIR, "op-a", vid)).put(encode(state(vid, 0, clock.now, east)))
         clock.now += S // 100
         mon.step()
         conflicts = client.get("/v1/conflicts", headers=auth).json()
@@ -100,7 +100,7 @@ def test_alert_stream_delivers_new_alerts(tmp_path: Path) -> None:
             lines = resp.iter_lines()
             assert next(lines).startswith(": utm alert stream")
             for vid, east in (("uav-1", 0.0), ("balloon-1", 12.0)):
-                bus.publisher(wkeys.state_key(AIR, vid)).put(encode(state(vid, 0, clock.now, east)))
+                bus.publisher(wkeys.state_key(AIR, "op-a", vid)).put(encode(state(vid, 0, clock.now, east)))
             clock.now += S // 100
             mon.step()
             got = [line for line in (next(lines) for _ in range(4)) if line]
@@ -129,7 +129,7 @@ def test_an_operator_sees_no_alert_of_pairs_it_does_not_own(tmp_path: Path) -> N
     """Every role may read the monitor (no 403); an operator's view is cut to its own vehicles."""
     with started(tmp_path) as (client, secrets, mon, bus, clock):
         for vid, east in (("uav-1", 0.0), ("balloon-1", 12.0)):
-            bus.publisher(wkeys.state_key(AIR, vid)).put(encode(state(vid, 0, clock.now, east)))
+            bus.publisher(wkeys.state_key(AIR, "op-a", vid)).put(encode(state(vid, 0, clock.now, east)))
         clock.now += S // 100
         mon.step()
         authority = {"Authorization": f"Bearer {secrets['authority']}"}

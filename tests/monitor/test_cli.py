@@ -51,7 +51,7 @@ def test_standalone_monitor_flags_unregistered_vehicles(tmp_path: Path) -> None:
         with open_session(build_config(connect=[endpoint])) as session:
             bus = ZenohBus(session)
             with bus.subscribe(keys.alerts_all("cli-test")) as alerts:
-                pubs = {v: bus.publisher(keys.state_key("cli-test", v)) for v in ("a", "b")}
+                pubs = {v: bus.publisher(keys.state_key("cli-test", "op", v)) for v in ("a", "b")}
                 for pub in pubs.values():
                     assert wait_for_subscribers(pub, 10.0)
                 got = []

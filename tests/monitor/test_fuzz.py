@@ -36,33 +36,33 @@ def hostile(rng: np.random.Generator, k: int, t: int, sent: list[list[VehicleSta
     out: list[tuple[str, bytes]] = []
     sk = keys.state_key
     for _ in range(12):
-        out.append((sk(AIR, "u1"), rng.bytes(int(rng.integers(1, 200)))))  # random bytes
-    out.append((sk(AIR, "u1"), b" " * 200_000))  # larger than max_payload_bytes
+        out.append((sk(AIR, "op", "u1"), rng.bytes(int(rng.integers(1, 200)))))  # random bytes
+    out.append((sk(AIR, "op", "u1"), b" " * 200_000))  # larger than max_payload_bytes
     good = json.loads(encode(valid_states(k, t)[0]))
     for _ in range(4):
         text = json.dumps(good)
-        out.append((sk(AIR, "u1"), text[: int(rng.integers(1, len(text)))].encode()))  # truncated
+        out.append((sk(AIR, "op", "u1"), text[: int(rng.integers(1, len(text)))].encode()))  # truncated
     for field in ("lat", "seq", "send_time_ns"):
-        out.append((sk(AIR, "u1"), json.dumps({**good, field: "x"}).encode()))  # wrong type
-        out.append((sk(AIR, "u1"), json.dumps({kk: v for kk, v in good.items() if kk != field}).encode()))
-    out.append((sk(AIR, "u1"), json.dumps({**good, "extra": 1}).encode()))  # unknown field
-    out.append((sk(AIR, "u1"), json.dumps({**good, "lat": float("nan")}).encode()))  # NaN token
-    out.append((sk(AIR, "u1"), json.dumps(good).replace(str(good["lon"]), "1e999").encode()))  # overflow
-    out.append((sk(AIR, "u1"), b"[" * 10_000))  # deep nesting
-    out.append((sk(AIR, "u2"), encode(valid_states(k, t)[0])))  # u1's state on u2's key
+        out.append((sk(AIR, "op", "u1"), json.dumps({**good, field: "x"}).encode()))  # wrong type
+        out.append((sk(AIR, "op", "u1"), json.dumps({kk: v for kk, v in good.items() if kk != field}).encode()))
+    out.append((sk(AIR, "op", "u1"), json.dumps({**good, "extra": 1}).encode()))  # unknown field
+    out.append((sk(AIR, "op", "u1"), json.dumps({**good, "lat": float("nan")}).encode()))  # NaN token
+    out.append((sk(AIR, "op", "u1"), json.dumps(good).replace(str(good["lon"]), "1e999").encode()))  # overflow
+    out.append((sk(AIR, "op", "u1"), b"[" * 10_000))  # deep nesting
+    out.append((sk(AIR, "op", "u2"), encode(valid_states(k, t)[0])))  # u1's state on u2's key
     # far outside the airspace, in the future, or an unknown vehicle far away
     lat, lon, alt = good["lat"], good["lon"], good["alt"]
-    out.append((sk(AIR, "u1"), encode(VehicleState("u1", k + 1, t, lat + 5.0, lon, alt, 0, 0, 0))))
-    out.append((sk(AIR, "u1"), encode(VehicleState("u1", k + 1, t + 3600 * S, lat, lon, alt, 0, 0, 0))))
-    out.append((sk(AIR, "ghost"), encode(VehicleState("ghost", k, t, lat + 0.05, lon, alt, 0, 0, 0))))
+    out.append((sk(AIR, "op", "u1"), encode(VehicleState("u1", k + 1, t, lat + 5.0, lon, alt, 0, 0, 0))))
+    out.append((sk(AIR, "op", "u1"), encode(VehicleState("u1", k + 1, t + 3600 * S, lat, lon, alt, 0, 0, 0))))
+    out.append((sk(AIR, "op", "ghost"), encode(VehicleState("ghost", k, t, lat + 0.05, lon, alt, 0, 0, 0))))
     # forged next sequence number with an old send time, duplicates and replays of genuine packets
-    out.append((sk(AIR, "u2"), encode(VehicleState("u2", k + 1, t - 5 * S, lat, lon, alt, 0, 0, 0))))
+    out.append((sk(AIR, "op", "u2"), encode(VehicleState("u2", k + 1, t - 5 * S, lat, lon, alt, 0, 0, 0))))
     for past in sent[-5:]:
         for st in past:
-            out.append((sk(AIR, st.vehicle_id), encode(st)))
+            out.append((sk(AIR, "op", st.vehicle_id), encode(st)))
     # a key outside the key space, and a batch of garbage
-    out.append((f"utm/v1/{AIR}/state/u1/extra", encode(valid_states(k, t)[0])))
-    out.append((keys.batch_key(AIR, "evil"), b'{"fleet": "evil", "states": [1, 2, {"a": 3}]}'))
+    out.append((f"utm/v2/{AIR}/state/op/u1/extra", encode(valid_states(k, t)[0])))
+    out.append((keys.batch_key(AIR, "op", "evil"), b'{"fleet": "evil", "states": [1, 2, {"a": 3}]}'))
     rng.shuffle(out)  # type: ignore[arg-type]
     return out
 
@@ -88,11 +88,11 @@ def run(tmp_path: Path, with_hostile: bool) -> tuple[list[Alert], Monitor]:
             bus.publisher(key).put(payload)
         # u1 and u2 arrive on their own keys, the balloon inside a gateway batch with a bad state
         for st in states[:2]:
-            bus.publisher(keys.state_key(AIR, st.vehicle_id)).put(encode(st))
+            bus.publisher(keys.state_key(AIR, "op", st.vehicle_id)).put(encode(st))
         batch = json.loads(encode(StateBatch("gw", [states[2]])))
         if with_hostile:
             batch["states"].append({**batch["states"][0], "lat": 500.0})
-        bus.publisher(keys.batch_key(AIR, "gw")).put(json.dumps(batch).encode())
+        bus.publisher(keys.batch_key(AIR, "op", "gw")).put(json.dumps(batch).encode())
         for key, payload in bad[half:]:
             bus.publisher(key).put(payload)
         sent.append(states)

@@ -38,14 +38,16 @@ def test_fan_out_gives_every_feed_the_items_it_has_room_for() -> None:
 
 def test_each_sample_keeps_the_send_time_the_decoder_read() -> None:
     samples = [
-        Received(keys.state_key(AIR, "a"), encode(_state("a", T0 + 1)), T0 + 10),
+        Received(keys.state_key(AIR, "op", "a"), encode(_state("a", T0 + 1)), T0 + 10),
         Received(
-            keys.batch_key(AIR, "gw"), encode(StateBatch("gw", [_state("b", T0 + 2), _state("c", T0 + 3)])), T0 + 11
+            keys.batch_key(AIR, "op", "gw"),
+            encode(StateBatch("gw", [_state("b", T0 + 2), _state("c", T0 + 3)])),
+            T0 + 11,
         ),
-        Received(keys.state_key(AIR, "a"), b"not json", T0 + 12),  # refused
-        Received(keys.state_key(AIR, "x"), encode(_state("a", T0 + 4)), T0 + 13),  # key mismatch: refused
-        Received("utm/v1/zrh/bogus", encode(_state("a", T0 + 5)), T0 + 14),  # bad key: refused
-        Received(keys.state_key(AIR, "d"), encode(_state("d", T0 + 6)), T0 + 15),
+        Received(keys.state_key(AIR, "op", "a"), b"not json", T0 + 12),  # refused
+        Received(keys.state_key(AIR, "op", "x"), encode(_state("a", T0 + 4)), T0 + 13),  # key mismatch: refused
+        Received("utm/v2/zrh/bogus", encode(_state("a", T0 + 5)), T0 + 14),  # bad key: refused
+        Received(keys.state_key(AIR, "op", "d"), encode(_state("d", T0 + 6)), T0 + 15),
     ]
     decoded = decode_samples(samples, FRAME)
     assert decoded.sample_send_ns == [T0 + 1, T0 + 2, None, None, None, T0 + 6]

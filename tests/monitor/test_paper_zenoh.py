@@ -101,7 +101,7 @@ def fly(case: str, frame: EnuFrame, endpoint: str, start_ns: int, stop: threadin
     offset = OFFSET_C if case == "C" else np.zeros(3)
     with open_session(build_config(connect=[endpoint])) as session:
         bus = ZenohBus(session)
-        pubs = {vid: bus.publisher(keys.state_key(AIR, vid), Delivery.MONITORED) for vid in ids}
+        pubs = {vid: bus.publisher(keys.state_key(AIR, "paper-lab", vid), Delivery.MONITORED) for vid in ids}
         for pub in pubs.values():
             assert wait_for_subscribers(pub, 10.0)
         for out in Engine(spec).stream():

@@ -17,7 +17,7 @@ from utm.registry import links
 from utm.registry.db import unit_of_work
 from utm.registry.models import Certificate
 from utm.transport import InMemoryBus
-from utm.wire import StateBatch, VehicleState, decode_alert, encode, keys
+from utm.wire import Rejection, StateBatch, VehicleState, decode_alert, encode, keys
 from utm.wire.geodesy import EnuFrame
 
 AIR = "test-air"
@@ -54,7 +54,7 @@ def test_payloads_in_schema_valid_alerts_out_and_links_recorded(
     schema = json.loads((SCHEMAS / "alert.schema.json").read_text())
     mon = make(bus, SqlRegistry(registry_sessions), clock, tmp_path)
     mon.start(thread=False)
-    pubs = {v: bus.publisher(keys.state_key(AIR, v)) for v in ("uav-1", "balloon-1")}
+    pubs = {v: bus.publisher(keys.state_key(AIR, "op1", v)) for v in ("uav-1", "balloon-1")}
     received = []
     for k in range(40):
         clock.now = T0 + k * S // 10
@@ -101,14 +101,14 @@ def test_bad_payloads_are_counted_and_a_batch_is_salvaged(tmp_path: Path) -> Non
     mon = make(bus, StaticRegistry(RegistrySnapshot((uav("uav-1"),))), clock, tmp_path)
     refused = mon.rejections.attach("recorder")
     mon.start(thread=False)
-    st = bus.publisher(keys.state_key(AIR, "uav-1"))
+    st = bus.publisher(keys.state_key(AIR, "op1", "uav-1"))
     st.put(b"{not json")
     st.put(b'{"vehicle_id": "uav-1"}')
     st.put(encode(state("uav-2", 0, T0, 0.0)))  # on another vehicle's key
     good = encode(StateBatch("fleet-a", [state("uav-1", 0, T0, 0.0), state("uav-3", 0, T0, 10.0)]))
     doc = json.loads(good)
     doc["states"].append({**doc["states"][0], "lat": 123.0})  # out of bounds: schema
-    bus.publisher(keys.batch_key(AIR, "fleet-a")).put(json.dumps(doc).encode())
+    bus.publisher(keys.batch_key(AIR, "op1", "fleet-a")).put(json.dumps(doc).encode())
     clock.now = T0 + S // 100
     mon.step()
     c = mon.engine.counters
@@ -116,7 +116,7 @@ def test_bad_payloads_are_counted_and_a_batch_is_salvaged(tmp_path: Path) -> Non
     text = mon.metrics_text()
     assert 'utm_monitor_rejections_total{kind="malformed"} 1' in text
     first = refused.drain()[0]  # what the audit recorder gets: where, why, how big
-    assert (first.reason_kind, first.key, first.payload_size) == ("malformed", keys.state_key(AIR, "uav-1"), 9)
+    assert (first.reason_kind, first.key, first.payload_size) == ("malformed", keys.state_key(AIR, "op1", "uav-1"), 9)
     assert 'utm_monitor_rejections_total{kind="unknown_vehicle"} 1' in text
     mon.stop()
 
@@ -127,7 +127,7 @@ def test_restart_reannounces_or_clears_what_was_open(registry_sessions: sessionm
     reg = SqlRegistry(registry_sessions)
     first = make(bus, reg, clock, tmp_path)
     first.start(thread=False)
-    pubs = {v: bus.publisher(keys.state_key(AIR, v)) for v in ("uav-1", "balloon-1")}
+    pubs = {v: bus.publisher(keys.state_key(AIR, "op1", v)) for v in ("uav-1", "balloon-1")}
     pubs["uav-1"].put(encode(state("uav-1", 0, clock.now, 0.0)))
     pubs["balloon-1"].put(encode(state("balloon-1", 0, clock.now, 10.0)))
     clock.now += S // 100
@@ -158,7 +158,7 @@ def test_slow_consumer_drops_are_counted_not_blocking(tmp_path: Path) -> None:
     mon = make(bus, StaticRegistry(RegistrySnapshot((uav("uav-1"),))), clock, tmp_path)
     feed = mon.rejections.attach("slow", capacity=2)
     mon.start(thread=False)
-    pub = bus.publisher(keys.state_key(AIR, "uav-1"))
+    pub = bus.publisher(keys.state_key(AIR, "op1", "uav-1"))
     for k in range(5):
         pub.put(b"not json %d" % k)
     clock.now = T0 + S
@@ -167,3 +167,49 @@ def test_slow_consumer_drops_are_counted_not_blocking(tmp_path: Path) -> None:
     assert [r.reason_kind for r in feed.drain()] == ["malformed", "malformed"]
     assert 'utm_monitor_feed_dropped_total{kind="rejections:slow"} 3' in mon.metrics_text()
     mon.stop()
+
+
+def test_a_transfer_in_the_registry_takes_effect_at_the_next_reload_without_restart(
+    registry_sessions: sessionmaker[Session], tmp_path: Path
+) -> None:
+    """The registry moves balloon-1 from op1 to op2: the running monitor follows at its next reload."""
+    from utm.registry import operators
+    from utm.registry.models import Vehicle
+
+    clock = Clock()
+    bus = InMemoryBus(clock_ns=clock)
+    alerts = bus.subscribe(keys.alerts_all(AIR))
+    mon = make(bus, SqlRegistry(registry_sessions), clock, tmp_path, reload_s=1.0)
+    rejected: list[Rejection] = []
+    feed = mon.rejections.attach("test", 10_000)
+    mon.start(thread=False)
+    own = bus.publisher(keys.state_key(AIR, "op1", "uav-1"))
+
+    def fly(seq: int, operator: str) -> None:
+        clock.now = T0 + seq * S // 10
+        own.put(encode(state("uav-1", seq, clock.now, 0.0)))
+        bus.publisher(keys.state_key(AIR, operator, "balloon-1")).put(encode(state("balloon-1", seq, clock.now, 12.0)))
+        clock.now += S // 50
+        mon.step()
+        rejected.extend(feed.drain())
+
+    fly(0, "op1")
+    fly(1, "op2")  # not yet op2's: refused
+    assert [(r.reason_kind, r.key) for r in rejected] == [("foreign_operator", keys.state_key(AIR, "op2", "balloon-1"))]
+    with unit_of_work(registry_sessions) as s:
+        operators.create_operator(s, id="op2", name="Operator 2")
+        s.get_one(Vehicle, "balloon-1").operator_id = "op2"
+    rejected.clear()
+    for seq in range(2, 20):  # 1.8 s: the monitor reloads once a second
+        fly(seq, "op2")
+    assert mon.engine.operator_of("balloon-1") == "op2"
+    row = mon.engine.tracks.index_of("balloon-1")
+    assert row is not None and int(mon.engine.tracks.seq[row]) == 19  # op2's states are accepted now
+    # until the reload (at most one reload period, 10 cycles) they were refused, and nothing else was
+    assert {r.reason_kind for r in rejected} == {"foreign_operator"} and len(rejected) <= 10
+    fly(20, "op1")  # and the old owner's key is refused from then on
+    assert rejected[-1].reason_kind == "foreign_operator"
+    assert rejected[-1].key == keys.state_key(AIR, "op1", "balloon-1")
+    # the pair is judged again, on op1's alert key (uav-1 is still op1's)
+    got = [r.key for r in alerts.drain()]
+    assert got and all(k.startswith(f"utm/v2/{AIR}/alerts/op1/uav-1/") for k in got)

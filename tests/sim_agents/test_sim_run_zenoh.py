@@ -47,7 +47,7 @@ def _fly(args: list[str], airspace: str, *, timeout: float = 60.0, interrupt_aft
     conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
     received: list[tuple[str, bytes, int]] = []
     with zenoh.open(conf) as session:
-        sub = session.declare_subscriber(f"utm/v1/{airspace}/**", zenoh.handlers.FifoChannel(200_000))
+        sub = session.declare_subscriber(f"utm/v2/{airspace}/**", zenoh.handlers.FifoChannel(200_000))
         cmd = [UTM, "sim", "run", *args, "--connect", endpoint, "--airspace", airspace]
         cmd += ["--no-register", "--wait-subscribers", "20", "--no-progress"]
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -98,7 +98,8 @@ def test_every_payload_is_schema_valid_and_nothing_is_lost_on_the_way():
     for key, payload, _ in received:
         doc = json.loads(payload)
         state_schema.validate(doc)
-        kind, vid = key.split("/")[3:5]
+        kind, operator, vid = key.split("/")[3:6]
+        assert operator == "sim"  # the operator `utm sim run` registers under by default
         assert doc["vehicle_id"] == vid
         if kind == "state":
             states += 1

@@ -27,8 +27,8 @@ def main(listen: str, airspace: str, vehicles: int, ticks: int, wait_s: float) -
     sent = {"states": 0, "batches": 0}
     with open_session(build_config(mode="peer", listen=[listen])) as session:
         bus = ZenohBus(session)
-        pubs = [bus.publisher(keys.state_key(airspace, v), Delivery.MONITORED) for v in ids]
-        batch = bus.publisher(keys.batch_key(airspace, "fleet-a"), Delivery.MONITORED)
+        pubs = [bus.publisher(keys.state_key(airspace, "op", v), Delivery.MONITORED) for v in ids]
+        batch = bus.publisher(keys.batch_key(airspace, "op", "fleet-a"), Delivery.MONITORED)
         if not all(wait_for_subscribers(p, wait_s) for p in [*pubs, batch]):
             raise SystemExit("no subscriber matched in time")
         for tick in range(ticks):

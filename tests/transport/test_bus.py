@@ -15,10 +15,10 @@ def test_in_memory_bus_matches_like_zenoh_and_stamps_receive_time() -> None:
     bus = InMemoryBus(clock_ns=lambda: 42)
     states = bus.subscribe(keys.states_all("zrh"))
     everything = bus.subscribe(keys.airspace_all("zrh"))
-    bus.publisher(keys.state_key("zrh", "a")).put(b"s")
-    bus.publisher(keys.truth_key("zrh", "a")).put(b"t")
-    bus.publisher(keys.state_key("other", "a")).put(b"x")
-    assert states.drain() == [Received("utm/v1/zrh/state/a", b"s", 42)]
+    bus.publisher(keys.state_key("zrh", "op", "a")).put(b"s")
+    bus.publisher(keys.truth_key("zrh", "op", "a")).put(b"t")
+    bus.publisher(keys.state_key("other", "op", "a")).put(b"x")
+    assert states.drain() == [Received("utm/v2/zrh/state/op/a", b"s", 42)]
     assert [r.payload for r in everything.drain()] == [b"s", b"t"]
 
 
@@ -26,7 +26,7 @@ def test_closed_subscription_receives_nothing() -> None:
     bus = InMemoryBus()
     with bus.subscribe(keys.states_all("zrh")) as sub:
         pass
-    bus.publisher(keys.state_key("zrh", "a")).put(b"s")
+    bus.publisher(keys.state_key("zrh", "op", "a")).put(b"s")
     assert sub.drain() == []
     sub.close()  # idempotent
 
@@ -75,7 +75,7 @@ def test_only_truth_defaults_to_display_delivery() -> None:
 
 def test_in_memory_publisher_knows_its_subscribers() -> None:
     bus = InMemoryBus()
-    pub = bus.publisher(keys.state_key("zrh", "a"))
+    pub = bus.publisher(keys.state_key("zrh", "op", "a"))
     assert not pub.has_subscribers()
     assert not wait_for_subscribers(pub, timeout=0.0)
     with bus.subscribe(keys.airspace_all("zrh")):

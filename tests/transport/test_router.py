@@ -42,7 +42,7 @@ def test_clients_exchange_through_a_utm_router_process() -> None:
         client = build_config(mode="client", connect=[endpoint])
         with open_session(client) as a, open_session(client) as b:
             sub = ZenohBus(b).subscribe(keys.alerts_all("r"))
-            pub = ZenohBus(a).publisher(keys.alert_key("r", "uav-1", "uav-2"))
+            pub = ZenohBus(a).publisher(keys.alert_key("r", "op", "uav-1", "uav-2"))
             assert wait_for_subscribers(pub, timeout=10)
             for i in range(50):
                 pub.put(b"%d" % i)

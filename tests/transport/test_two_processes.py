@@ -50,7 +50,7 @@ def test_every_payload_from_another_process_is_schema_valid() -> None:
         conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
         conf.insert_json5("connect/timeout_ms", "10000")
         with zenoh.open(conf) as session:
-            sub = session.declare_subscriber(f"utm/v1/{airspace}/**", zenoh.handlers.FifoChannel(10_000))
+            sub = session.declare_subscriber(f"utm/v2/{airspace}/**", zenoh.handlers.FifoChannel(10_000))
             expected = VEHICLES * TICKS + TICKS
             deadline = time.monotonic() + 30.0
             while len(received) < expected and time.monotonic() < deadline:
@@ -77,7 +77,8 @@ def test_every_payload_from_another_process_is_schema_valid() -> None:
         parts = key.split("/")
         if parts[3] == "state":
             state_schema.validate(doc)
-            assert doc["vehicle_id"] == parts[4]
+            assert parts[4] == "op"
+            assert doc["vehicle_id"] == parts[5]
             seqs[doc["vehicle_id"]].append(doc["seq"])
         else:
             assert parts[3] == "batch", key

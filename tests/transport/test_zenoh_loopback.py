@@ -33,8 +33,8 @@ def test_states_and_batches_cross_two_peer_sessions() -> None:
         rx = ZenohBus(b)
         states, batches = rx.subscribe(keys.states_all("lo")), rx.subscribe(keys.batches_all("lo"))
         tx = ZenohBus(a)
-        pub = tx.publisher(keys.state_key("lo", "uav-1"))
-        bpub = tx.publisher(keys.batch_key("lo", "fleet"))
+        pub = tx.publisher(keys.state_key("lo", "op", "uav-1"))
+        bpub = tx.publisher(keys.batch_key("lo", "op", "fleet"))
         s = [VehicleState("uav-1", i, time.time_ns(), 47.0, 8.0, 500.0, 1.0, 0.0, 0.0) for i in range(200)]
         # Each subscription's interest reaches the publisher's session on its own: wait for both.
         assert wait_for_subscribers(pub, timeout=10) and wait_for_subscribers(bpub, timeout=10)
@@ -57,8 +57,8 @@ def test_states_and_batches_cross_two_peer_sessions() -> None:
 
 def test_congestion_control_follows_delivery() -> None:
     with open_session(build_config(listen=[f"tcp/127.0.0.1:{free_port()}"])) as session:
-        monitored = ZenohPublisher(session, keys.state_key("lo", "a"), Delivery.MONITORED)
-        display = ZenohPublisher(session, keys.truth_key("lo", "a"), Delivery.DISPLAY)
+        monitored = ZenohPublisher(session, keys.state_key("lo", "op", "a"), Delivery.MONITORED)
+        display = ZenohPublisher(session, keys.truth_key("lo", "op", "a"), Delivery.DISPLAY)
         assert monitored.congestion_control == zenoh.CongestionControl.BLOCK
         assert display.congestion_control == zenoh.CongestionControl.DROP
         assert not monitored.has_subscribers()
@@ -75,7 +75,7 @@ def test_slow_consumer_gets_counted_drops_not_a_stalled_session() -> None:
     ):
         small = ZenohBus(b).subscribe(keys.states_all("lo"), capacity=10)
         big = ZenohBus(b).subscribe(keys.states_all("lo"))
-        pub = ZenohBus(a).publisher(keys.state_key("lo", "a"))
+        pub = ZenohBus(a).publisher(keys.state_key("lo", "op", "a"))
         assert wait_for_subscribers(pub, timeout=10)
         for i in range(100):
             pub.put(b"%d" % i)

@@ -69,7 +69,7 @@ class Page:
         """Publish one broadcast per vehicle at ``east`` (m) and run one monitor cycle."""
         assert self.monitor is not None
         for vid, east in positions.items():
-            self.bus.publisher(wkeys.state_key(AIR, vid)).put(encode(state(vid, seq, self.clock.now, east)))
+            self.bus.publisher(wkeys.state_key(AIR, "op-a", vid)).put(encode(state(vid, seq, self.clock.now, east)))
         self.clock.now += S // 10  # one monitor period: the picture tap builds one picture per period
         self.monitor.step()
 

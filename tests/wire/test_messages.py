@@ -98,7 +98,9 @@ def payload(doc: object) -> bytes:
 
 def test_every_message_round_trips() -> None:
     batch = StateBatch(fleet="fleet-a", states=[state(), state(vehicle_id="uav-2", seq=0, accuracy_h=None)])
-    rejection = Rejection(key="utm/v1/x/state/a", reason_kind="schema", detail="d", received_at_ns=T0, payload_size=3)
+    rejection = Rejection(
+        key="utm/v2/x/state/op/a", reason_kind="schema", detail="d", received_at_ns=T0, payload_size=3
+    )
     assert decode_state(encode(state())) == state()
     assert decode_batch(encode(batch)) == batch
     assert decode_alert(encode(alert())) == alert()

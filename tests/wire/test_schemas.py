@@ -58,7 +58,7 @@ LINK: dict[str, Any] = {
     "measured_at_ns": T0,
 }
 REJECTION: dict[str, Any] = {
-    "key": "utm/v1/zrh/state/x",
+    "key": "utm/v2/zrh/state/op/x",
     "reason_kind": "non_finite",
     "detail": "Number out of range",
     "received_at_ns": T0,

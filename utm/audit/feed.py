@@ -1,6 +1,6 @@
 """The standalone recorder's input: its own Zenoh subscription to everything in the airspace.
 
-One subscriber on ``utm/v1/<airspace>/**`` (states, batches, alerts, link
+One subscriber on ``utm/v2/<airspace>/**`` (states, batches, alerts, link
 reports, truth) stamps each sample with the receive time and hands the raw
 bytes to the recorder.  The callback runs on a Zenoh thread and does only
 that: a bytes copy, a time stamp, a non-blocking enqueue.  The sender's

@@ -59,6 +59,8 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 META_MONITOR = "utm.monitor"
+_UNKNOWN_OPERATOR = "unknown"
+"""Operator chunk of an alert/link topic whose vehicle's operator the monitor does not know (not expected)."""
 _FEED_CAPACITY = 1_000_000
 
 
@@ -158,6 +160,7 @@ class MonitorTap:
         self._clock_topic = topics.audit_topic(airspace, topics.CLOCK)
         self._registry_topic = topics.audit_topic(airspace, topics.REGISTRY)
         self._rejection_topic = topics.audit_topic(airspace, topics.REJECTIONS)
+        self._operator_of: Callable[[str], str | None] = lambda _vehicle_id: None
 
     # -- wrappers handed to the Monitor --------------------------------------------------
 
@@ -186,6 +189,7 @@ class MonitorTap:
         self._alerts = monitor.alerts.attach("audit", capacity)
         self._rejections = monitor.rejections.attach("audit", capacity)
         self._links = monitor.link_reports.attach("audit", capacity)
+        self._operator_of = monitor.engine.operator_of
 
     def metadata(self, engine_config: MonitorConfig, service_config: ServiceConfig) -> dict[str, dict[str, str]]:
         """The ``utm.monitor`` metadata record: both configurations, so a replay builds the same monitor."""
@@ -237,11 +241,13 @@ class MonitorTap:
             doc = RegistryLoad(now_ns=at_ns, snapshot=snapshot_to_doc(snap))
             out.append((self._registry_topic, msgspec.json.encode(doc), at_ns, at_ns))
         now = self._recorder.now_ns() if self._recorder is not None else time.time_ns()
+        operator_of = self._operator_of
         if self._alerts is not None:
             for a in self._alerts.drain():
+                op = operator_of(a.ownship_id) or _UNKNOWN_OPERATOR
                 out.append(
                     (
-                        keys.alert_key(self.airspace, a.ownship_id, a.obstacle_id),
+                        keys.alert_key(self.airspace, op, a.ownship_id, a.obstacle_id),
                         encode(a, validate=False),
                         now,
                         a.eval_time_ns,
@@ -249,8 +255,9 @@ class MonitorTap:
                 )
         if self._links is not None:
             for r in self._links.drain():
+                op = operator_of(r.vehicle_id) or _UNKNOWN_OPERATOR
                 out.append(
-                    (keys.link_key(self.airspace, r.vehicle_id), encode(r, validate=False), now, r.measured_at_ns)
+                    (keys.link_key(self.airspace, op, r.vehicle_id), encode(r, validate=False), now, r.measured_at_ns)
                 )
         if self._rejections is not None:
             for j in self._rejections.drain():

@@ -219,15 +219,16 @@ class Recorder:
                 self._dropped += len(received) - n
         return n
 
-    def record_alert(self, alert: Alert, log_time_ns: int | None = None) -> bool:
-        """Record an alert on its own key (``.../alerts/<ownship>/<obstacle>``); publish time = ``eval_time_ns``."""
-        topic = keys.alert_key(self.config.airspace, alert.ownship_id, alert.obstacle_id)
+    def record_alert(self, alert: Alert, operator_id: str, log_time_ns: int | None = None) -> bool:
+        """Record an alert on its own key (``.../alerts/<operator>/<ownship>/<obstacle>``, ``operator_id`` the
+        ownship's); publish time = ``eval_time_ns``."""
+        topic = keys.alert_key(self.config.airspace, operator_id, alert.ownship_id, alert.obstacle_id)
         now = self._clock_ns() if log_time_ns is None else log_time_ns
         return self.record(topic, encode(alert, validate=False), now, alert.eval_time_ns)
 
-    def record_link_report(self, report: LinkReport, log_time_ns: int | None = None) -> bool:
-        """Record a measured link report on ``.../links/<vehicle_id>``; publish time = ``measured_at_ns``."""
-        topic = keys.link_key(self.config.airspace, report.vehicle_id)
+    def record_link_report(self, report: LinkReport, operator_id: str, log_time_ns: int | None = None) -> bool:
+        """Record a measured link report on ``.../links/<operator>/<vehicle_id>``; publish time = ``measured_at_ns``."""
+        topic = keys.link_key(self.config.airspace, operator_id, report.vehicle_id)
         now = self._clock_ns() if log_time_ns is None else log_time_ns
         return self.record(topic, encode(report, validate=False), now, report.measured_at_ns)
 

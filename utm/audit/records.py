@@ -64,7 +64,7 @@ class CertificateEvent(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 
 
 class RecorderStatus(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
-    """The recorder's own heartbeat, written at every flush (topic ``utm/v1/<airspace>/audit/recorder``).
+    """The recorder's own heartbeat, written at every flush (topic ``utm/v2/<airspace>/audit/recorder``).
 
     Counts are since the recorder started (across rotated files):
     ``written`` messages reached a chunk, ``dropped`` were refused because
@@ -82,7 +82,7 @@ class RecorderStatus(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 
 
 class ClockRead(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
-    """The in-process monitor read its clock (topic ``utm/v1/<airspace>/audit/clock``): one per cycle, one at start.
+    """The in-process monitor read its clock (topic ``utm/v2/<airspace>/audit/clock``): one per cycle, one at start.
 
     ``at_ns`` is the value it read (the cycle's evaluation time).
     ``samples`` broadcasts were drained by the monitor in that cycle, just

@@ -183,7 +183,8 @@ def _drive(mcfg: MonitorConfig, scfg: ServiceConfig, first: RegistrySnapshot, st
     monitor.start(thread=False)
     try:
         for step in steps[1:]:
-            for key, payload, recv_ns in step.samples:
+            for recorded_key, payload, recv_ns in step.samples:
+                key = topics.current_key(recorded_key)
                 pub = publishers.get(key)
                 if pub is None:
                     pub = publishers[key] = bus.publisher(key)

@@ -168,7 +168,9 @@ def run(
     api: Annotated[str | None, typer.Option(help="Register through this REST API base URL.")] = None,
     api_key: Annotated[str | None, typer.Option(envvar="UTM_API_KEY", help="Bearer key for --api.")] = None,
     registry_url: Annotated[str | None, typer.Option(help="Registry SQLAlchemy URL (without --api).")] = None,
-    operator: Annotated[str, typer.Option(help="Operator the vehicles are registered under.")] = "sim",
+    operator: Annotated[
+        str, typer.Option(help="Operator the vehicles are registered under; their states go out on its keys.")
+    ] = "sim",
     certify: Annotated[bool, typer.Option(help="Also certify every directed pair.")] = False,
     connect: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to connect to (repeatable).")] = None,
     listen: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to listen on (repeatable).")] = None,
@@ -296,6 +298,7 @@ def run(
                 batch=batch,
                 truth=truth,
                 truth_delivery=Delivery.MONITORED if audit_truth else Delivery.DISPLAY,
+                operator=operator,
             )
             try:
                 if wait_subscribers > 0 and not publisher.wait_for_subscribers(wait_subscribers):

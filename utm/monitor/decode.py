@@ -1,5 +1,9 @@
 """From received Zenoh samples to :class:`~utm.monitor.ingest.Observations`: decode, check the key, go to ENU.
 
+Each state keeps the operator chunk of the key it came on
+(``state/<operator>/<vehicle_id>``, ``batch/<operator>/<fleet>``); the
+ingest checks it against the vehicle's owner.
+
 Decoding is :mod:`utm.wire.codec`'s (its reason kinds are counted as they
 are).  A :class:`~utm.wire.StateBatch` that fails as a whole is salvaged
 state by state, so one bad state in a gateway's batch does not discard the
@@ -74,6 +78,7 @@ def decode_samples(samples: Iterable[Received], frame: EnuFrame, *, max_bytes: i
     """Decode state and batch samples; everything refused is returned as a :class:`Rejection`."""
     states: list[VehicleState] = []
     recv: list[int] = []
+    ops: list[str] = []
     rejections: list[Rejection] = []
     stamps: list[int | None] = []
     for s in samples:
@@ -101,6 +106,7 @@ def decode_samples(samples: Iterable[Received], frame: EnuFrame, *, max_bytes: i
                     continue
                 states.append(state)
                 recv.append(s.received_at_ns)
+                ops.append(parsed.operator or "")
                 stamps[-1] = state.send_time_ns
             elif parsed.kind == "batch":
                 try:
@@ -117,12 +123,13 @@ def decode_samples(samples: Iterable[Received], frame: EnuFrame, *, max_bytes: i
                         )
                 states.extend(batch)
                 recv.extend([s.received_at_ns] * len(batch))
+                ops.extend([parsed.operator or ""] * len(batch))
                 stamps[-1] = batch[0].send_time_ns if batch else None
         except WireDecodeError as exc:
             rejections.append(
                 Rejection(exc.reason_kind, "", -1, s.received_at_ns, str(exc)[:500], s.key, len(s.payload))
             )
-    return DecodedBatch(_to_observations(states, recv, frame), rejections, stamps)
+    return DecodedBatch(_to_observations(states, recv, ops, frame), rejections, stamps)
 
 
 _KINEMATICS = tuple(operator.attrgetter(f) for f in ("lat", "lon", "alt", "v_east", "v_north", "v_up"))
@@ -131,7 +138,7 @@ _SEND = operator.attrgetter("send_time_ns")
 _ID = operator.attrgetter("vehicle_id")
 
 
-def _to_observations(states: list[VehicleState], recv: list[int], frame: EnuFrame) -> Observations:
+def _to_observations(states: list[VehicleState], recv: list[int], ops: list[str], frame: EnuFrame) -> Observations:
     if not states:
         return Observations.empty()
     n = len(states)
@@ -147,4 +154,5 @@ def _to_observations(states: list[VehicleState], recv: list[int], frame: EnuFram
         recv_ns=np.asarray(recv, dtype=np.int64),
         pos=pos,
         vel=vel,
+        operator=ops,
     )

@@ -105,8 +105,18 @@ class MonitorEngine:
     def load_snapshot(self, snapshot: RegistrySnapshot) -> None:
         """Use ``snapshot`` (vehicles and certificates) from now on."""
         self.snapshot = snapshot
+        self.tracks.set_registry_owners(snapshot.owners())
         self.params.load(snapshot, self.tracks)
         self._certs_dirty = True
+
+    def operator_of(self, vehicle_id: str) -> str | None:
+        """Operator of ``vehicle_id``: its track's owner, else the registry's; ``None`` if neither is known.
+
+        The operator chunk of the keys its alerts (as ownship) and link reports go out on.
+        """
+        row = self.tracks.index_of(vehicle_id)
+        owner = self.tracks.owner_of(row) if row is not None else None
+        return owner if owner is not None else self.tracks.registered_owner(vehicle_id)
 
     def count_rejection(
         self,

@@ -20,6 +20,11 @@ vehicle id is not its key's); and, here:
 - ``reordered``: an older sequence number never seen before (a late packet): it counts as
   received for loss statistics but does not regress the track.
 
+- ``foreign_operator``: a state on another operator's key: the vehicle is registered to
+  operator ``Y`` (or, unregistered, already claimed by ``Y``) and the state came on
+  ``state/X/...`` or ``batch/X/...`` with ``X != Y``.  Checked before anything else
+  about the vehicle, so it never touches the owner's sequence, replay window or track.
+
 ``unknown_vehicle`` is counted for states of vehicles absent from the
 registry; those states are still accepted so that ``uncertified``
 proximity can be raised.  A sequence number that falls back by more than
@@ -63,6 +68,7 @@ REJECTION_KINDS = (
     "duplicate",
     "replayed",
     "reordered",
+    "foreign_operator",
 )
 
 _OK = 0
@@ -71,7 +77,12 @@ _CODES = {kind: code for code, kind in enumerate(REJECTION_KINDS, start=1)}
 
 @dataclass(frozen=True)
 class Observations:
-    """A batch of received states in ENU, arrays of length ``n`` (positions ``(n, 3)`` m, velocities m/s)."""
+    """A batch of received states in ENU, arrays of length ``n`` (positions ``(n, 3)`` m, velocities m/s).
+
+    ``operator`` is, per state, the operator chunk of the key it arrived on.
+    ``None`` (observations built in process, not received from a bus) skips
+    the ownership check.
+    """
 
     vehicle_id: list[str]
     seq: IntArray
@@ -79,9 +90,12 @@ class Observations:
     recv_ns: IntArray
     pos: FloatArray
     vel: FloatArray
+    operator: list[str] | None = None
 
     def __post_init__(self) -> None:
         n = len(self.vehicle_id)
+        if self.operator is not None and len(self.operator) != n:
+            raise ValueError(f"operator must have {n} entries")
         for name in ("seq", "send_ns", "recv_ns"):
             if np.shape(getattr(self, name)) != (n,):
                 raise ValueError(f"{name} must have shape ({n},)")
@@ -95,7 +109,7 @@ class Observations:
     @classmethod
     def empty(cls) -> Observations:
         z = np.zeros(0, dtype=np.int64)
-        return cls([], z, z.copy(), z.copy(), np.zeros((0, 3)), np.zeros((0, 3)))
+        return cls([], z, z.copy(), z.copy(), np.zeros((0, 3)), np.zeros((0, 3)), [])
 
 
 @dataclass(frozen=True)
@@ -109,6 +123,8 @@ class Rejection:
     detail: str = ""
     key: str = ""
     payload_size: int = 0
+    operator: str = ""
+    """Operator chunk of the key it arrived on, when known (to name the key when ``key`` is empty)."""
 
 
 @dataclass
@@ -173,6 +189,8 @@ def validate_and_apply(
     ids = obs.vehicle_id
     live_rows, created = tracks.indices([ids[i] for i in live_idx.tolist()])
     rows[live_idx] = live_rows
+    if obs.operator is not None and live_idx.size:
+        _check_owner(tracks, code, rows, live_idx, obs.operator)
     seq, send = obs.seq, obs.send_ns
     last_seq = tracks.seq[rows]
     last_send = tracks.send_ns[rows]
@@ -227,9 +245,29 @@ def validate_and_apply(
         idx = np.flatnonzero(code == c)
         if idx.size:
             counts[kind] = int(idx.size)
-            rejections.extend(
-                Rejection(kind, obs.vehicle_id[i], int(seq[i]), int(obs.recv_ns[i])) for i in idx.tolist()
-            )
+            ops = obs.operator
+            if kind == "foreign_operator" and ops is not None:
+                rejections.extend(
+                    Rejection(
+                        kind,
+                        obs.vehicle_id[i],
+                        int(seq[i]),
+                        int(obs.recv_ns[i]),
+                        f"state of {obs.vehicle_id[i]} on operator {ops[i]}'s key; "
+                        f"it belongs to {tracks.owner_of(int(rows[i]))}",
+                        operator=ops[i],
+                    )
+                    for i in idx.tolist()
+                )
+            elif ops is not None:
+                rejections.extend(
+                    Rejection(kind, obs.vehicle_id[i], int(seq[i]), int(obs.recv_ns[i]), operator=ops[i])
+                    for i in idx.tolist()
+                )
+            else:
+                rejections.extend(
+                    Rejection(kind, obs.vehicle_id[i], int(seq[i]), int(obs.recv_ns[i])) for i in idx.tolist()
+                )
     if reset_rows.size:
         counts["seq_reset"] = int(reset_rows.size)
     link_index = np.sort(np.r_[accepted, reordered_idx]).astype(np.intp)
@@ -243,6 +281,30 @@ def validate_and_apply(
         link_index=link_index,
         updated_rows=updated,
     )
+
+
+def _check_owner(
+    tracks: TrackTable,
+    code: npt.NDArray[np.int8],
+    rows: npt.NDArray[np.intp],
+    live_idx: npt.NDArray[np.intp],
+    operator: list[str],
+) -> None:
+    """Refuse as ``foreign_operator`` every live state whose key's operator does not own its vehicle.
+
+    A row without an owner (unregistered, never seen) is claimed by the first
+    of the batch's live states for it; the batch's others on another
+    operator's key are refused with it.
+    """
+    key_op = tracks.operator_codes([operator[i] for i in live_idx.tolist()])
+    r = rows[live_idx]
+    owner = tracks.owner[r]
+    unowned = owner < 0
+    if unowned.any():
+        first_rows, first = np.unique(r[unowned], return_index=True)
+        tracks.owner[first_rows] = key_op[np.flatnonzero(unowned)[first]]
+        owner = tracks.owner[r]
+    code[live_idx[owner != key_op]] = _CODES["foreign_operator"]
 
 
 def _reject_inconsistent_times(

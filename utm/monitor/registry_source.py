@@ -139,6 +139,7 @@ def _vehicle(v: Vehicle, link: LinkStatistics | None) -> VehicleParams:
         theta_m=link.theta_m if link else None,
         b_o=link.b_o if link else None,
         v_bo=link.v_bo if link else None,
+        operator_id=v.operator_id,
     )
 
 

@@ -3,9 +3,10 @@
 One worker thread runs :meth:`Monitor.step` every ``period_s``: drain the
 state and batch subscriptions (their Zenoh callbacks only enqueue, see
 :mod:`utm.transport.bus`), decode, ingest, evaluate at the injected clock's
-time, publish alerts on ``utm/v1/<airspace>/alerts/<ownship>/<obstacle>``
-and, every ``link_publish_s``, link reports on ``.../links/<vehicle>``
-(both MONITORED, i.e. BLOCK congestion control).  Certificates and
+time, publish alerts on ``utm/v2/<airspace>/alerts/<operator>/<ownship>/<obstacle>``
+(``<operator>`` the ownship's) and, every ``link_publish_s``, link reports on
+``.../links/<operator>/<vehicle>`` (both MONITORED, i.e. BLOCK congestion
+control).  Certificates and
 vehicles are reloaded every ``reload_s``; measured link statistics are
 written to the registry every ``link_record_s``.
 
@@ -260,8 +261,13 @@ class Monitor:
             for a in alerts:
                 self.history.append((self._next_index, a))
                 self._next_index += 1
+        operator_of = self.engine.operator_of
         for a in alerts:
-            self._publisher(keys.alert_key(air, a.ownship_id, a.obstacle_id)).put(encode(a, validate=False))
+            op = operator_of(a.ownship_id)
+            if op is None:  # cannot happen for a tracked ownship; counted rather than sent on a made-up key
+                self.counters["alerts_unrouted"] += 1
+            else:
+                self._publisher(keys.alert_key(air, op, a.ownship_id, a.obstacle_id)).put(encode(a, validate=False))
             self.counters[f"alert:{a.kind}"] += 1
         self.alerts.publish(alerts)
 
@@ -275,8 +281,11 @@ class Monitor:
         start = self._link_cursor % len(reports)
         chosen = (reports[start:] + reports[:start])[:cap]
         self._link_cursor = start + cap
+        operator_of = self.engine.operator_of
         for r in chosen:
-            self._publisher(keys.link_key(air, r.vehicle_id)).put(encode(r, validate=False))
+            op = operator_of(r.vehicle_id)
+            if op is not None:
+                self._publisher(keys.link_key(air, op, r.vehicle_id)).put(encode(r, validate=False))
 
     def _forward_rejections(self) -> None:
         rej = self.engine.drain_rejections()
@@ -285,7 +294,7 @@ class Monitor:
         air = self.config.airspace
         wire = [
             Rejection(
-                key=r.key or (keys.state_key(air, r.vehicle_id) if r.vehicle_id else ""),
+                key=r.key or (keys.state_key(air, r.operator, r.vehicle_id) if r.vehicle_id and r.operator else ""),
                 reason_kind=r.kind,
                 detail=(r.detail or f"{r.vehicle_id} seq {r.seq}")[:4096],
                 received_at_ns=max(0, r.recv_ns),

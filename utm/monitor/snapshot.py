@@ -34,6 +34,13 @@ class VehicleParams:
 
     For a UAV ``radius`` is ``r_m``; for a non-cooperative obstacle it is
     ``r_o`` and ``v_o`` is its declared bound on ``||xi_o'||``.
+
+    ``operator_id`` is the operator the registry says the vehicle belongs to:
+    the monitor accepts its states only on that operator's keys
+    (``utm/v2/<airspace>/state/<operator>/<vehicle_id>``).  ``None`` only in
+    snapshots that predate the operator (recordings made before key space
+    ``v2``, hand-built test snapshots): the first operator whose key
+    carries the vehicle then claims it, as for an unregistered vehicle.
     """
 
     vehicle_id: str
@@ -49,6 +56,7 @@ class VehicleParams:
     theta_m: float | None = None
     b_o: float | None = None
     v_bo: float | None = None
+    operator_id: str | None = None
 
     @property
     def complete(self) -> bool:
@@ -148,6 +156,10 @@ class RegistrySnapshot:
 
     def by_id(self) -> dict[str, VehicleParams]:
         return {v.vehicle_id: v for v in self.vehicles}
+
+    def owners(self) -> dict[str, str]:
+        """Vehicle id -> registered operator, for the vehicles whose operator the snapshot names."""
+        return {v.vehicle_id: v.operator_id for v in self.vehicles if v.operator_id is not None}
 
 
 def pair_key(own: npt.NDArray[np.intp], obs: npt.NDArray[np.intp]) -> IntArray:

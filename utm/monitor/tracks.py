@@ -5,6 +5,13 @@ its last accepted position and velocity until a newer packet arrives.
 Rows are indexed by a dense integer assigned on first sight of a vehicle id
 and never reused, so indices can key pair state.  Capacity doubles on
 demand; 100,000 vehicles take about 10 MB.
+
+Each row also has an **owner**, the operator whose keys may carry its
+states (``utm/v2/<airspace>/state/<operator>/<vehicle_id>``): the registry's
+operator of a registered vehicle (:meth:`TrackTable.set_registry_owners`,
+at every registry load), otherwise the operator whose key first carried an
+accepted-looking state of it (a claim).  Operators are interned as small
+integer codes so that the check is vectorised.
 """
 
 from __future__ import annotations
@@ -29,7 +36,8 @@ class TrackTable:
     - ``pos`` ``(cap, 3)``: ENU position (m); ``vel`` ``(cap, 3)``: ENU velocity (m/s);
     - ``send_ns`` / ``recv_ns``: send and receive time of that estimate (ns since the Unix epoch);
     - ``seq``: its sequence number; ``seen_mask``: bit ``d`` set when ``seq - d`` was received
-      (the replay window); ``has_state``: whether any packet was accepted yet.
+      (the replay window); ``has_state``: whether any packet was accepted yet;
+    - ``owner``: code of the owning operator (``operators[code]``), ``-1`` while unowned.
     """
 
     def __init__(self, capacity: int = 1024) -> None:
@@ -43,6 +51,10 @@ class TrackTable:
         self.seq: IntArray = np.full(cap, -1, dtype=np.int64)
         self.seen_mask: npt.NDArray[np.uint64] = np.zeros(cap, dtype=np.uint64)
         self.has_state: npt.NDArray[np.bool_] = np.zeros(cap, dtype=bool)
+        self.owner: npt.NDArray[np.int32] = np.full(cap, -1, dtype=np.int32)
+        self.operators: list[str] = []
+        self._op_index: dict[str, int] = {}
+        self._registry_owner: dict[str, str] = {}
         self._listeners: list[_GrowListener] = []
 
     def __len__(self) -> int:
@@ -55,6 +67,42 @@ class TrackTable:
     def index_of(self, vehicle_id: str) -> int | None:
         """Row of ``vehicle_id``, or ``None`` if never seen."""
         return self._index.get(vehicle_id)
+
+    def operator_codes(self, operator_ids: Sequence[str]) -> npt.NDArray[np.int32]:
+        """Codes of ``operator_ids`` (interned on first sight; codes are never reused)."""
+        index = self._op_index
+        found = list(map(index.get, operator_ids))
+        if None in found:
+            for k, code in enumerate(found):
+                if code is None:
+                    name = operator_ids[k]
+                    code = index.get(name)
+                    if code is None:
+                        code = index[name] = len(self.operators)
+                        self.operators.append(name)
+                    found[k] = code
+        return np.fromiter(found, dtype=np.int32, count=len(found))
+
+    def set_registry_owners(self, owners: dict[str, str]) -> None:
+        """Registered vehicle id -> operator: every such row (and every row created later) is owned by it.
+
+        Rows of vehicles the mapping does not name keep their owner (a claim,
+        or the registry's previous operator of a vehicle since deleted).
+        """
+        self._registry_owner = dict(owners)
+        rows = [(row, op) for vid, op in self._registry_owner.items() if (row := self._index.get(vid)) is not None]
+        if rows:
+            idx = np.fromiter((r for r, _ in rows), dtype=np.intp, count=len(rows))
+            self.owner[idx] = self.operator_codes([op for _, op in rows])
+
+    def owner_of(self, row: int) -> str | None:
+        """Operator owning ``row``, or ``None`` while unowned."""
+        code = int(self.owner[row])
+        return self.operators[code] if code >= 0 else None
+
+    def registered_owner(self, vehicle_id: str) -> str | None:
+        """The registry's operator of ``vehicle_id`` (last loaded snapshot), or ``None``."""
+        return self._registry_owner.get(vehicle_id)
 
     def on_grow(self, listener: _GrowListener) -> None:
         """Call ``listener.grow(new_capacity)`` whenever the table grows (keeps side arrays aligned)."""
@@ -83,6 +131,12 @@ class TrackTable:
         out = np.fromiter(found, dtype=np.intp, count=len(found))
         if len(self.ids) > self.capacity:
             self._grow(len(self.ids))
+        if created and self._registry_owner:
+            reg = self._registry_owner
+            owned = [(row, reg[self.ids[row]]) for row in created if self.ids[row] in reg]
+            if owned:
+                idx = np.fromiter((r for r, _ in owned), dtype=np.intp, count=len(owned))
+                self.owner[idx] = self.operator_codes([op for _, op in owned])
         return out, created
 
     def _grow(self, needed: int) -> None:
@@ -96,6 +150,7 @@ class TrackTable:
         self.seq = _resize(self.seq, cap, fill=-1)
         self.seen_mask = _resize(self.seen_mask, cap)
         self.has_state = _resize(self.has_state, cap)
+        self.owner = _resize(self.owner, cap, fill=-1)
         for listener in self._listeners:
             listener.grow(cap)
 

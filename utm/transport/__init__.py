@@ -5,7 +5,7 @@
     from utm.transport import open_session, ZenohBus, Delivery
     with open_session(settings) as session:
         bus = ZenohBus(session)
-        pub = bus.publisher(keys.state_key(airspace, "uav-1"), Delivery.MONITORED)
+        pub = bus.publisher(keys.state_key(airspace, "my-operator", "uav-1"), Delivery.MONITORED)
         pub.put(encode(state))
 """
 

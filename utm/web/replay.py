@@ -239,7 +239,7 @@ class ReplaySource:
         kind = topics.kind_of(topic)
         try:
             if kind in ("state", "batch"):
-                self._samples.append(Received(topic, data, log_ns))
+                self._samples.append(Received(topics.current_key(topic), data, log_ns))
             elif kind == "alerts":
                 alerts.append(decode_alert(data))
             elif kind == "links":

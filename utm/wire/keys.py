@@ -1,12 +1,19 @@
-"""Key expressions of the service's Zenoh key space, version ``v1``, per airspace.
+"""Key expressions of the service's Zenoh key space, version ``v2``, per airspace.
 
 ::
 
-    utm/v1/<airspace>/state/<vehicle_id>              VehicleState, one vehicle
-    utm/v1/<airspace>/batch/<fleet>                   StateBatch, a fleet gateway
-    utm/v1/<airspace>/alerts/<ownship>/<obstacle>     Alert, directed pair (obstacle "_" = none)
-    utm/v1/<airspace>/links/<vehicle_id>              LinkReport, measured link of a broadcaster
-    utm/v1/<airspace>/truth/<vehicle_id>              VehicleState, ground truth (simulation only)
+    utm/v2/<airspace>/state/<operator>/<vehicle_id>            VehicleState, one vehicle
+    utm/v2/<airspace>/batch/<operator>/<fleet>                 StateBatch, a fleet gateway
+    utm/v2/<airspace>/alerts/<operator>/<ownship>/<obstacle>   Alert, directed pair (obstacle "_" = none)
+    utm/v2/<airspace>/links/<operator>/<vehicle_id>            LinkReport, measured link of a broadcaster
+    utm/v2/<airspace>/truth/<operator>/<vehicle_id>            VehicleState, ground truth (simulation only)
+
+``<operator>`` is the registry's operator of the vehicle (for alerts: of
+the ownship).  It is in the key so that a router's access control needs one
+rule per operator, never one per vehicle: a new vehicle, a transfer or a
+deletion changes no router rule (``docs/wire.md``, "Who may put what").
+The monitor checks that the vehicle of a state belongs to the operator of
+its key (``docs/monitor.md``).
 
 The truth keys exist so a simulation can be recorded and audited against
 what really happened; the monitor never subscribes to them for decisions.
@@ -15,6 +22,10 @@ Every variable part is one chunk matching :data:`utm.wire.messages.ID_PATTERN`
 (so no ``/``, ``*``, ``$``, ``?``, ``#``, and no leading ``@``); builders
 raise :class:`InvalidKeyError` otherwise, so a hostile id can never widen a
 subscription or publish outside its key.
+
+Version ``v1`` (no operator chunk) is no longer published or subscribed;
+:func:`parse_v1_key` and :func:`upgrade_v1_key` read the keys (MCAP topics)
+of recordings made with it.
 """
 
 from __future__ import annotations
@@ -35,6 +46,7 @@ __all__ = [
     "PREFIX",
     "STATE",
     "TRUTH",
+    "V1",
     "VERSION",
     "InvalidKeyError",
     "KeyKind",
@@ -42,21 +54,31 @@ __all__ = [
     "airspace_all",
     "alert_key",
     "alerts_all",
+    "alerts_for_operator",
     "alerts_for_ownship",
     "batch_key",
     "batches_all",
+    "batches_for_operator",
     "check_chunk",
+    "kind_for_operator",
     "link_key",
     "links_all",
+    "links_for_operator",
     "parse_key",
+    "parse_v1_key",
     "state_key",
     "states_all",
+    "states_for_operator",
     "truth_all",
+    "truth_for_operator",
     "truth_key",
+    "upgrade_v1_key",
 ]
 
 PREFIX: Final = "utm"
-VERSION: Final = "v1"
+VERSION: Final = "v2"
+V1: Final = "v1"
+"""The previous layout (no operator chunk), read only from recordings."""
 STATE: Final = "state"
 BATCH: Final = "batch"
 ALERTS: Final = "alerts"
@@ -72,7 +94,7 @@ _CHUNK = re.compile(ID_PATTERN)
 
 
 class InvalidKeyError(DomainError):
-    """A key-expression chunk or a received key outside the ``utm/v1`` key space."""
+    """A key-expression chunk or a received key outside the ``utm/v2`` key space."""
 
 
 def check_chunk(field: str, value: str) -> str:
@@ -86,71 +108,115 @@ def _base(airspace: str) -> str:
     return f"{PREFIX}/{VERSION}/{check_chunk('airspace', airspace)}"
 
 
-def state_key(airspace: str, vehicle_id: str) -> str:
-    """``utm/v1/<airspace>/state/<vehicle_id>``."""
-    return f"{_base(airspace)}/{STATE}/{check_chunk('vehicle_id', vehicle_id)}"
+def _kind_op(airspace: str, kind: str, operator_id: str) -> str:
+    return f"{_base(airspace)}/{kind}/{check_chunk('operator_id', operator_id)}"
 
 
-def batch_key(airspace: str, fleet: str) -> str:
-    """``utm/v1/<airspace>/batch/<fleet>``."""
-    return f"{_base(airspace)}/{BATCH}/{check_chunk('fleet', fleet)}"
+def state_key(airspace: str, operator_id: str, vehicle_id: str) -> str:
+    """``utm/v2/<airspace>/state/<operator>/<vehicle_id>``."""
+    return f"{_kind_op(airspace, STATE, operator_id)}/{check_chunk('vehicle_id', vehicle_id)}"
 
 
-def alert_key(airspace: str, ownship_id: str, obstacle_id: str | None) -> str:
-    """``utm/v1/<airspace>/alerts/<ownship>/<obstacle>``; ``obstacle_id=None`` gives the chunk ``_``."""
+def batch_key(airspace: str, operator_id: str, fleet: str) -> str:
+    """``utm/v2/<airspace>/batch/<operator>/<fleet>``."""
+    return f"{_kind_op(airspace, BATCH, operator_id)}/{check_chunk('fleet', fleet)}"
+
+
+def alert_key(airspace: str, operator_id: str, ownship_id: str, obstacle_id: str | None) -> str:
+    """``utm/v2/<airspace>/alerts/<operator>/<ownship>/<obstacle>``; ``<operator>`` is the ownship's.
+
+    ``obstacle_id=None`` gives the chunk ``_``.
+    """
     obstacle = NO_OBSTACLE if obstacle_id is None else check_chunk("obstacle_id", obstacle_id)
-    return f"{_base(airspace)}/{ALERTS}/{check_chunk('ownship_id', ownship_id)}/{obstacle}"
+    return f"{_kind_op(airspace, ALERTS, operator_id)}/{check_chunk('ownship_id', ownship_id)}/{obstacle}"
 
 
-def link_key(airspace: str, vehicle_id: str) -> str:
-    """``utm/v1/<airspace>/links/<vehicle_id>``."""
-    return f"{_base(airspace)}/{LINKS}/{check_chunk('vehicle_id', vehicle_id)}"
+def link_key(airspace: str, operator_id: str, vehicle_id: str) -> str:
+    """``utm/v2/<airspace>/links/<operator>/<vehicle_id>``."""
+    return f"{_kind_op(airspace, LINKS, operator_id)}/{check_chunk('vehicle_id', vehicle_id)}"
 
 
-def truth_key(airspace: str, vehicle_id: str) -> str:
-    """``utm/v1/<airspace>/truth/<vehicle_id>`` (simulation ground truth)."""
-    return f"{_base(airspace)}/{TRUTH}/{check_chunk('vehicle_id', vehicle_id)}"
+def truth_key(airspace: str, operator_id: str, vehicle_id: str) -> str:
+    """``utm/v2/<airspace>/truth/<operator>/<vehicle_id>`` (simulation ground truth)."""
+    return f"{_kind_op(airspace, TRUTH, operator_id)}/{check_chunk('vehicle_id', vehicle_id)}"
 
 
 def states_all(airspace: str) -> str:
-    """Subscription to every vehicle's broadcasts: ``utm/v1/<airspace>/state/*``."""
-    return f"{_base(airspace)}/{STATE}/*"
+    """Subscription to every vehicle's broadcasts: ``utm/v2/<airspace>/state/*/*``."""
+    return f"{_base(airspace)}/{STATE}/*/*"
 
 
 def batches_all(airspace: str) -> str:
-    """Subscription to every fleet gateway: ``utm/v1/<airspace>/batch/*``."""
-    return f"{_base(airspace)}/{BATCH}/*"
+    """Subscription to every fleet gateway: ``utm/v2/<airspace>/batch/*/*``."""
+    return f"{_base(airspace)}/{BATCH}/*/*"
 
 
 def alerts_all(airspace: str) -> str:
-    """Subscription to every alert: ``utm/v1/<airspace>/alerts/*/*``."""
-    return f"{_base(airspace)}/{ALERTS}/*/*"
-
-
-def alerts_for_ownship(airspace: str, ownship_id: str) -> str:
-    """Alerts where ``ownship_id`` is the ownship: ``utm/v1/<airspace>/alerts/<ownship>/*``."""
-    return f"{_base(airspace)}/{ALERTS}/{check_chunk('ownship_id', ownship_id)}/*"
+    """Subscription to every alert: ``utm/v2/<airspace>/alerts/*/*/*``."""
+    return f"{_base(airspace)}/{ALERTS}/*/*/*"
 
 
 def links_all(airspace: str) -> str:
-    """Subscription to every link report: ``utm/v1/<airspace>/links/*``."""
-    return f"{_base(airspace)}/{LINKS}/*"
+    """Subscription to every link report: ``utm/v2/<airspace>/links/*/*``."""
+    return f"{_base(airspace)}/{LINKS}/*/*"
 
 
 def truth_all(airspace: str) -> str:
-    """Subscription to every truth key: ``utm/v1/<airspace>/truth/*``."""
-    return f"{_base(airspace)}/{TRUTH}/*"
+    """Subscription to every truth key: ``utm/v2/<airspace>/truth/*/*``."""
+    return f"{_base(airspace)}/{TRUTH}/*/*"
 
 
 def airspace_all(airspace: str) -> str:
-    """Everything in the airspace (recorder): ``utm/v1/<airspace>/**``."""
+    """Everything in the airspace (recorder): ``utm/v2/<airspace>/**``."""
     return f"{_base(airspace)}/**"
+
+
+def kind_for_operator(airspace: str, kind: str, operator_id: str) -> str:
+    """Every key of one kind of one operator: ``utm/v2/<airspace>/<kind>/<operator>/**``.
+
+    The unit of the router's access control (one rule per operator and kind).
+    """
+    if kind not in KINDS:
+        raise InvalidKeyError("kind", f"{kind!r} is not a key kind {KINDS}")
+    return f"{_kind_op(airspace, kind, operator_id)}/**"
+
+
+def states_for_operator(airspace: str, operator_id: str) -> str:
+    """One operator's vehicle states: ``utm/v2/<airspace>/state/<operator>/*``."""
+    return f"{_kind_op(airspace, STATE, operator_id)}/*"
+
+
+def batches_for_operator(airspace: str, operator_id: str) -> str:
+    """One operator's fleet gateways: ``utm/v2/<airspace>/batch/<operator>/*``."""
+    return f"{_kind_op(airspace, BATCH, operator_id)}/*"
+
+
+def alerts_for_operator(airspace: str, operator_id: str) -> str:
+    """Alerts whose ownship is one operator's: ``utm/v2/<airspace>/alerts/<operator>/*/*``."""
+    return f"{_kind_op(airspace, ALERTS, operator_id)}/*/*"
+
+
+def alerts_for_ownship(airspace: str, operator_id: str, ownship_id: str) -> str:
+    """Alerts where ``ownship_id`` (of ``operator_id``) is the ownship: ``.../alerts/<operator>/<ownship>/*``."""
+    return f"{_kind_op(airspace, ALERTS, operator_id)}/{check_chunk('ownship_id', ownship_id)}/*"
+
+
+def links_for_operator(airspace: str, operator_id: str) -> str:
+    """Link reports of one operator's vehicles: ``utm/v2/<airspace>/links/<operator>/*``."""
+    return f"{_kind_op(airspace, LINKS, operator_id)}/*"
+
+
+def truth_for_operator(airspace: str, operator_id: str) -> str:
+    """Ground truth of one operator's simulated vehicles: ``utm/v2/<airspace>/truth/<operator>/*``."""
+    return f"{_kind_op(airspace, TRUTH, operator_id)}/*"
 
 
 @dataclass(frozen=True, slots=True)
 class ParsedKey:
     """A received key split into its parts.
 
+    ``operator`` is the key's operator chunk (for alerts: the ownship's);
+    ``None`` only for a key of the old ``v1`` layout (:func:`parse_v1_key`).
     ``ids`` is ``(vehicle_id,)`` for state/links/truth, ``(fleet,)`` for
     batch and ``(ownship_id, obstacle_id)`` for alerts, where
     ``obstacle_id`` is ``None`` for the ``_`` chunk.
@@ -158,25 +224,47 @@ class ParsedKey:
 
     airspace: str
     kind: KeyKind
+    operator: str | None
     ids: tuple[str | None, ...]
 
 
 _ARITY: Final = {STATE: 1, BATCH: 1, ALERTS: 2, LINKS: 1, TRUTH: 1}
 
 
-def parse_key(key: str) -> ParsedKey:
-    """Split a concrete received key (no wildcards) or raise :class:`InvalidKeyError`."""
+def _parse(key: str, version: str, with_operator: bool) -> ParsedKey:
     parts = str(key).split("/")
-    if len(parts) < 5 or parts[0] != PREFIX or parts[1] != VERSION:
-        raise InvalidKeyError("key", f"{key!r} is not in the {PREFIX}/{VERSION} key space")
-    airspace, kind, ids = parts[2], parts[3], parts[4:]
+    head = 4 if with_operator else 3
+    if len(parts) < head + 1 or parts[0] != PREFIX or parts[1] != version:
+        raise InvalidKeyError("key", f"{key!r} is not in the {PREFIX}/{version} key space")
+    airspace, kind = parts[2], parts[3]
     check_chunk("airspace", airspace)
     if kind not in _ARITY:
         raise InvalidKeyError("key", f"{key!r}: unknown kind {kind!r}, expected one of {KINDS}")
+    operator = check_chunk("operator_id", parts[4]) if with_operator else None
+    ids = parts[head + 1 :]
     if len(ids) != _ARITY[kind]:
         raise InvalidKeyError("key", f"{key!r}: kind {kind!r} takes {_ARITY[kind]} id chunk(s), got {len(ids)}")
     if kind == ALERTS:
         ownship = check_chunk("ownship_id", ids[0])
         obstacle = None if ids[1] == NO_OBSTACLE else check_chunk("obstacle_id", ids[1])
-        return ParsedKey(airspace, "alerts", (ownship, obstacle))
-    return ParsedKey(airspace, kind, (check_chunk("id", ids[0]),))  # type: ignore[arg-type]
+        return ParsedKey(airspace, "alerts", operator, (ownship, obstacle))
+    return ParsedKey(airspace, kind, operator, (check_chunk("id", ids[0]),))  # type: ignore[arg-type]
+
+
+def parse_key(key: str) -> ParsedKey:
+    """Split a concrete received ``utm/v2`` key (no wildcards) or raise :class:`InvalidKeyError`."""
+    return _parse(key, VERSION, with_operator=True)
+
+
+def parse_v1_key(key: str) -> ParsedKey:
+    """Split a key of the old ``utm/v1`` layout (``operator`` is ``None``) or raise :class:`InvalidKeyError`."""
+    return _parse(key, V1, with_operator=False)
+
+
+def upgrade_v1_key(key: str, operator_id: str) -> str:
+    """The ``utm/v2`` key of a ``utm/v1`` key, under ``operator_id`` (reading recordings made with ``v1``)."""
+    p = parse_v1_key(key)
+    if p.kind == "alerts":
+        return alert_key(p.airspace, operator_id, p.ids[0] or "", p.ids[1])
+    build = {STATE: state_key, BATCH: batch_key, LINKS: link_key, TRUTH: truth_key}[p.kind]
+    return build(p.airspace, operator_id, p.ids[0] or "")

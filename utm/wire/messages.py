@@ -1,4 +1,4 @@
-"""Wire message types of the ``utm/v1`` key space, as msgspec Structs.
+"""Wire message types (version ``v1``) of the ``utm/v2`` key space, as msgspec Structs.
 
 These are the *wire* models (STYLE.md point 4): what fleets, the simulator
 and the monitor put on Zenoh, what the recorder stores, and what
@@ -15,8 +15,10 @@ Conventions (DESIGN.md §3):
 - Every float carries finite bounds (``msgspec.Meta``), so NaN, infinity and
   absurd magnitudes are refused by every decoder and by the JSON Schema.
 - Every type is closed (``forbid_unknown_fields``): a misspelt optional field
-  is an error, not a silently missing value.  Additions go to a new version
-  of the key space (``utm/v2``), never silently into ``v1``.
+  is an error, not a silently missing value.  Additions go to a new message
+  version (and a new version of the key space), never silently into ``v1``.
+  The key space is at ``utm/v2`` (the operator chunk, :mod:`utm.wire.keys`);
+  the messages did not change with it and are still ``v1``.
 
 Struct construction does not validate (msgspec's design); values are checked
 when decoded, and :func:`utm.wire.codec.encode` checks by default.
@@ -100,7 +102,7 @@ def _d(text: str) -> msgspec.Meta:
 
 
 class VehicleState(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit_defaults=True, gc=False):
-    """One position broadcast of one vehicle (key ``utm/v1/<airspace>/state/<vehicle_id>``).
+    """One position broadcast of one vehicle (key ``utm/v2/<airspace>/state/<operator>/<vehicle_id>``).
 
     ``seq`` grows by one per send, so a receiver measures loss from gaps;
     ``send_time_ns`` (UTC) lets it measure delay as receive minus send time,
@@ -123,7 +125,7 @@ class VehicleState(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit
 
 
 class StateBatch(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
-    """Many broadcasts in one sample, for a fleet gateway (key ``utm/v1/<airspace>/batch/<fleet>``).
+    """Many broadcasts in one sample, for a fleet gateway (key ``utm/v2/<airspace>/batch/<operator>/<fleet>``).
 
     Each state keeps its own ``seq`` and ``send_time_ns``; a batch is
     transport, not a new clock.  Usually one sample per vehicle per tick.

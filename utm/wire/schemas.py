@@ -14,12 +14,14 @@ from typing import Any, Final
 
 import msgspec
 
-from utm.wire.keys import VERSION
 from utm.wire.messages import Alert, LinkReport, Rejection, StateBatch, VehicleState
 
-__all__ = ["DRAFT", "SCHEMA_FILES", "export_wire_schemas", "schema_for", "schema_id"]
+__all__ = ["DRAFT", "MESSAGES_VERSION", "SCHEMA_FILES", "export_wire_schemas", "schema_for", "schema_id"]
 
 DRAFT: Final = "https://json-schema.org/draft/2020-12/schema"
+MESSAGES_VERSION: Final = "v1"
+"""Version of the message types (``$id``, ``title``).  The key layout has its own version
+(:data:`utm.wire.keys.VERSION`, ``v2`` since the operator chunk); the messages did not change with it."""
 
 SCHEMA_FILES: Final[dict[str, type[msgspec.Struct]]] = {
     "vehicle_state.schema.json": VehicleState,
@@ -33,7 +35,7 @@ SCHEMA_FILES: Final[dict[str, type[msgspec.Struct]]] = {
 
 def schema_id(file_name: str) -> str:
     """The ``$id`` of a schema file: a URN, so nothing pretends to be a resolvable URL."""
-    return f"urn:utm:wire:{VERSION}:{file_name.removesuffix('.schema.json')}"
+    return f"urn:utm:wire:{MESSAGES_VERSION}:{file_name.removesuffix('.schema.json')}"
 
 
 def schema_for(file_name: str) -> dict[str, Any]:
@@ -45,7 +47,7 @@ def schema_for(file_name: str) -> dict[str, Any]:
     doc: dict[str, Any] = {
         "$schema": DRAFT,
         "$id": schema_id(file_name),
-        "title": f"utm/{VERSION} {root.pop('title')}",
+        "title": f"utm/{MESSAGES_VERSION} {root.pop('title')}",
         "description": root.pop("description"),
     }
     doc.update(root)
