@@ -34,8 +34,11 @@ try {
   await page.selectOption("#speed-select", "5"); // sent to the running replay
   out.sourceLabel = await page.textContent("#source-label");
   await page.waitForFunction(() => Number(document.getElementById("vehicle-count").textContent) === 2, null, { timeout: 20000 });
-  const row = await page.waitForSelector('#active-alerts tr[data-kind="violation"]', { timeout: 30000 });
-  out.violationRow = await row.innerText();
+  const rowSel = '#active-alerts tr[data-kind="violation"]';
+  await page.waitForSelector(rowSel, { timeout: 30000 });
+  // read the cells in one step in the page (as e2e.mjs does): the table is redrawn every tick, and a row
+  // handle taken a moment earlier may be detached, whose innerText has no cell tabs
+  out.violationRow = await page.$eval(rowSel, (tr) => Array.from(tr.cells, (c) => c.innerText).join('\t'));
   out.violationLogged = await page.locator('#alert-log li[data-kind="violation"]').count();
   await page.screenshot({ path: shot });
   await page.waitForFunction(() => document.getElementById("conn").textContent === "replay ended", null, { timeout: 30000 });
