@@ -16,7 +16,7 @@ from sqlalchemy.orm import Session
 from utm.registry._common import now_utc
 from utm.registry.models import Certificate
 from utm.registry.pair_records import PairRadius
-from utm.signing.claims import certificate_claims
+from utm.signing.claims import certificate_claims, encode_claims
 from utm.signing.jws import Signer
 
 __all__ = ["last_expiry_signed_by", "revoked_unexpired", "sign_record"]
@@ -60,7 +60,7 @@ def sign_record(
         expires_at=expires_at,
         issued_by=issued_by,
     )
-    return signer.sign(claims), signer.kid
+    return signer.sign_payload(encode_claims(claims, inputs_json=rec.inputs_json)), signer.kid
 
 
 def revoked_unexpired(

@@ -12,19 +12,43 @@ NumericDate) rounded *down*, so the JWS never outlives the registry's row;
 from __future__ import annotations
 
 import datetime as dt
+import functools
+import json
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-__all__ = ["CLAIMS_FORMAT", "certificate_claims", "numeric_date", "revocation_claims"]
+__all__ = ["CLAIMS_FORMAT", "certificate_claims", "encode_claims", "numeric_date", "revocation_claims"]
 
 CLAIMS_FORMAT = 1
 """Version of the claim layout (``format``); a verifier refuses layouts it does not know."""
 
 
+@functools.lru_cache(maxsize=64)
 def numeric_date(t: dt.datetime) -> int:
     """Seconds since the epoch, rounded down (RFC 7519 NumericDate)."""
     return math.floor(t.timestamp())
+
+
+@functools.lru_cache(maxsize=64)
+def _iso(t: dt.datetime) -> str:
+    # a fleet's million certificates share two times: format them once
+    return t.isoformat()
+
+
+def encode_claims(claims: Mapping[str, Any], *, inputs_json: str | None = None) -> bytes:
+    """The JSON payload of ``claims`` (compact, no NaN).
+
+    ``inputs_json`` is the canonical JSON text of ``claims["inputs"]`` when the
+    caller already has it (the registry does: its SHA-256 is ``inputs_hash``);
+    it is spliced in instead of encoding the inputs again, which is most of
+    the payload.  The bytes differ from a plain ``json.dumps`` only in key order.
+    """
+    if inputs_json is None:
+        return json.dumps(claims, separators=(",", ":"), allow_nan=False, ensure_ascii=False).encode()
+    rest = {k: v for k, v in claims.items() if k != "inputs"}
+    head = json.dumps(rest, separators=(",", ":"), allow_nan=False, ensure_ascii=False)
+    return f'{head[:-1]},"inputs":{inputs_json}}}'.encode()
 
 
 def certificate_claims(
@@ -88,8 +112,8 @@ def certificate_claims(
         "condition_iii": {"holds": condition_iii, "speed_margin": speed_margin},
         "cooperative": cooperative,
         "held_age": held_age,
-        "issued_at": issued_at.isoformat(),
-        "expires_at": expires_at.isoformat(),
+        "issued_at": _iso(issued_at),
+        "expires_at": _iso(expires_at),
         "issued_by": issued_by,
     }
 

@@ -23,6 +23,7 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from jwt.algorithms import ECAlgorithm
 
 from utm.signing import keyring
+from utm.signing.claims import encode_claims
 from utm.signing.errors import KeyringError
 from utm.signing.keyring import ALGORITHM, KEYRING_FILE, Keyring
 
@@ -62,7 +63,10 @@ class Signer:
 
     def sign(self, claims: Mapping[str, Any], *, typ: str = TYP_CERTIFICATE) -> str:
         """The compact JWS of ``claims`` (JSON, no NaN)."""
-        payload = json.dumps(claims, separators=(",", ":"), allow_nan=False, ensure_ascii=False).encode()
+        return self.sign_payload(encode_claims(claims), typ=typ)
+
+    def sign_payload(self, payload: bytes, *, typ: str = TYP_CERTIFICATE) -> str:
+        """The compact JWS of an encoded payload (:func:`utm.signing.claims.encode_claims`)."""
         signing_input = f"{self._header(typ)}.{b64url(payload)}"
         signature = _ES256.sign(signing_input.encode("ascii"), self.private_key)
         return f"{signing_input}.{b64url(signature)}"
