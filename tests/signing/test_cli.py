@@ -43,7 +43,12 @@ class Served:
 
 @pytest.fixture
 def served(tmp_path: Path) -> Iterator[Served]:
-    env = os.environ | {"UTM_DATA_DIR": str(tmp_path), "UTM_MONITOR_ENABLED": "false", "UTM_AUDIT_ENABLED": "false"}
+    env = os.environ | {
+        "UTM_DATA_DIR": str(tmp_path),
+        "UTM_MONITOR_ENABLED": "false",
+        "UTM_AUDIT_ENABLED": "false",
+        "UTM_BUS_DEV": "1",  # a local test run: no secured bus needed for the API
+    }
     for name in ("UTM_DATABASE_URL", "UTM_SIGNING_KEYS_DIR", "UTM_SIGNING_ISSUER"):
         env.pop(name, None)
     secret = subprocess.run(
