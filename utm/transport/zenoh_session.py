@@ -54,6 +54,7 @@ logger = logging.getLogger(__name__)
 ZenohMode = Literal["peer", "client", "router"]
 _MODES: Final = ("peer", "client", "router")
 # <protocol>/<address>[#<config>]; the protocol list is Zenoh's link protocols.
+_CLIENT_RETRY: Final = {"period_init_ms": 100, "period_max_ms": 2000, "period_increase_factor": 2}
 _ENDPOINT: Final = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream|unixpipe|serial|vsock)/[^\s/].*$")
 
 
@@ -121,6 +122,10 @@ def build_config(
     # Always explicit: Zenoh's own default would listen on every interface (tcp/[::]:0 for a peer).
     conf.insert_json5("listen/endpoints", json.dumps(listen_))
     conf.insert_json5("connect/endpoints", json.dumps(connect_))
+    if mode == "client":
+        # Reconnect to a restarted or reloading router within 0.1 s (Zenoh's default first retry is after 1 s);
+        # `utm router --bus` reopens its session whenever the ACL changes (docs/bus.md, "Reload").
+        conf.insert_json5("connect/retry", json.dumps(_CLIENT_RETRY))
     if tls is not None:
         conf.insert_json5("transport/link/tls", json.dumps(tls.section(mode)))
     if access_control is not None:
