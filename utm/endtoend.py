@@ -1,8 +1,11 @@
 """The main job (``make run`` = ``utm run``): the paper's scenarios flown end to end through the service.
 
-Nothing here computes a verdict of its own.  It starts the embedded service
-(``utm serve``: API, monitor, recorder, SQLite, a Zenoh peer) as a separate
-process on loopback, and then plays the three users against it:
+Nothing here computes a verdict of its own.  It makes a throw-away deployment
+CA and credentials (``utm.bus``, ``docs/bus.md``), starts a secured Zenoh
+router (``utm router --bus``: TLS, mutual TLS, access control from the
+registry, deny by default) and the service (``utm serve``: API, monitor,
+recorder, SQLite, a client of the router with the service credential) as
+separate processes on loopback, and then plays the three users against it:
 
 1. the administrator gets the first key with ``utm keys create --role admin``
    and creates an operator, an operator key and an authority key over REST;
@@ -12,8 +15,9 @@ process on loopback, and then plays the three users against it:
    unless ``formula`` names formula 1; each pair's radius by the paper's
    formula 1 is asked of ``POST /v1/radius`` beside it, for comparison;
 3. ``utm sim run`` flies the scenario in real time and publishes the
-   broadcasts (after delay and loss) over Zenoh; this process subscribes to
-   the alert keys and prints every alert as the monitor raises it;
+   broadcasts (after delay and loss) over Zenoh with a simulator credential
+   for the operator; this process subscribes to the alert keys with an
+   auditor credential and prints every alert as the monitor raises it;
 4. the service stops (the recorder closes its MCAP files) and the audit
    report of the recordings is printed and written as HTML.
 
@@ -44,7 +48,7 @@ import httpx
 from sim_agents.registration import register_through_api, registry_records
 from sim_agents.scenario import load_scenario
 from utm.core import separation_core
-from utm.transport import ZenohBus, open_session
+from utm.transport import TlsFiles, ZenohBus, open_session
 from utm.transport.zenoh_session import build_config
 from utm.wire import Alert, WireDecodeError, decode_alert, keys
 
@@ -122,6 +126,68 @@ def _free_port() -> int:
 
 def _utm(*args: str) -> list[str]:
     return [sys.executable, "-m", "utm", *args]
+
+
+@dataclasses.dataclass
+class _Bus:
+    """The run's secured bus: its directory, the router's endpoint and status file, the registry it reads."""
+
+    path: Path
+    endpoint: str
+    status_file: Path
+    registry_url: str
+
+
+def _tls(credential: Path) -> TlsFiles:
+    return TlsFiles(ca=credential / "ca.pem", cert=credential / "cert.pem", key=credential / "key.pem")
+
+
+def _issue(bus: _Bus, role: str, operator_id: str | None = None) -> Path:
+    """Issue a credential of the run's CA for ``role`` (recorded in the registry); its directory."""
+    from utm.bus.deployment import BusDir, issue_credential
+    from utm.registry.db import create_engine_for, session_factory, unit_of_work
+
+    engine = create_engine_for(bus.registry_url)
+    try:
+        with unit_of_work(session_factory(engine)) as s:
+            cred = issue_credential(BusDir.open(bus.path), s, role=role, operator_id=operator_id, label="make run")
+    finally:
+        engine.dispose()
+    return cred.path
+
+
+def _router_has(bus: _Bus, credentials: list[Path], proc: subprocess.Popen[bytes], log: Path) -> None:
+    """Wait until the router has (re)loaded an ACL that names every credential in ``credentials``."""
+    names = {json.loads((c / "credential.json").read_text())["common_name"] for c in credentials}
+    deadline = time.monotonic() + 60
+    while True:
+        if proc.poll() is not None:
+            raise RuntimeError(f"utm router exited with {proc.returncode}; see {log}")
+        with contextlib.suppress(OSError, ValueError):
+            if names <= set(json.loads(bus.status_file.read_text())["common_names"]):
+                return
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"utm router did not load the run's credentials in 60 s; see {log}")
+        time.sleep(0.1)
+
+
+@contextlib.contextmanager
+def _router(bus: _Bus, env: dict[str, str], log: Path) -> Iterator[subprocess.Popen[bytes]]:
+    """``utm router --bus`` as a child process (checks the registry twice a second); stopped with SIGTERM."""
+    cmd = _utm("router", "--bus", str(bus.path), "--registry", bus.registry_url, "--listen", bus.endpoint)
+    cmd += ["--reload-s", "0.5", "--status-file", str(bus.status_file)]
+    with log.open("wb") as out:
+        proc = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT)
+        try:
+            yield proc
+        finally:
+            if proc.poll() is None:
+                proc.terminate()
+                try:
+                    proc.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
 
 
 @contextlib.contextmanager
@@ -204,19 +270,19 @@ def run_end_to_end(
     zenoh_port = _free_port()
     while zenoh_port == api_port:  # two asks can get the same freed port: the service would then fail to bind
         zenoh_port = _free_port()
-    endpoint = f"tcp/127.0.0.1:{zenoh_port}"
-    env = {k: v for k, v in os.environ.items() if k != "UTM_DATABASE_URL"}  # the embedded SQLite default
+    endpoint = f"tls/127.0.0.1:{zenoh_port}"
+    # The embedded SQLite default; no development bus, no other credential from the caller's environment.
+    env = {k: v for k, v in os.environ.items() if k not in ("UTM_DATABASE_URL", "UTM_BUS_DEV", "UTM_BUS_CREDENTIAL")}
     env |= {
         "UTM_DATA_DIR": str(data_dir),
-        "UTM_ZENOH_MODE": "peer",
-        "UTM_ZENOH_LISTEN": json.dumps([endpoint]),
-        "UTM_ZENOH_CONNECT": "[]",
+        "UTM_ZENOH_MODE": "client",
+        "UTM_ZENOH_LISTEN": "[]",
+        "UTM_ZENOH_CONNECT": json.dumps([endpoint]),
         "UTM_AIRSPACE": spec0.airspace.name,
         "UTM_AIRSPACE_LAT0": str(spec0.airspace.lat0),
         "UTM_AIRSPACE_LON0": str(spec0.airspace.lon0),
         "UTM_AIRSPACE_ALT0": str(spec0.airspace.alt0),
         "UTM_MONITOR_RELOAD_S": "1",
-        "UTM_BUS_DEV": "1",
         # A flight's tracks expire soon after it ends: under the held-age threshold (Theorem A') a silent
         # track's radius grows with its age, so kept for the default 60 s it turns into a violation that
         # is still open when the next case takes off and is then counted for no one.
@@ -232,15 +298,36 @@ def run_end_to_end(
     )
     admin_key = next(line for line in made.stdout.splitlines() if line.startswith("utm_"))
 
+    # A throw-away deployment CA: the router's certificate, and the service's and this process's credentials.
+    from utm.bus.deployment import init_bus
+    from utm.settings import Settings
+
+    bus_dir = out_dir / "bus"
+    if bus_dir.exists():
+        shutil.rmtree(bus_dir)
+    init_bus(bus_dir, hosts=["127.0.0.1"], simulation=True, name="make run")
+    bus = _Bus(bus_dir, endpoint, bus_dir / "router-status.json", Settings(data_dir=data_dir).resolved_database_url())
+    service_cred, auditor_cred = _issue(bus, "service"), _issue(bus, "auditor")
+    env["UTM_BUS_CREDENTIAL"] = str(service_cred)
+
     outcomes: list[CaseOutcome] = []
     live = _Flight(start_ns=time.time_ns())
 
     with (
-        _service(env, api_port, out_dir / "service.log") as base,
-        _client(base, admin_key) as admin,
+        _router(bus, env, out_dir / "router.log") as router_proc,
+        contextlib.ExitStack() as up,
     ):
-        echo(f"service up at {base} (Zenoh {endpoint}); live page: {base}/")
+        _router_has(bus, [service_cred, auditor_cred], router_proc, out_dir / "router.log")
+        base = up.enter_context(_service(env, api_port, out_dir / "service.log"))
+        admin = up.enter_context(_client(base, admin_key))
+        echo(
+            f"bus: TLS + mutual TLS + ACL router (deny by default, rules from the registry) at {endpoint}; "
+            f"throw-away CA and credentials in {bus_dir}"
+        )
+        echo(f"service up at {base} (a client of the router, credential {service_cred.name}); live page: {base}/")
         admin.post("/v1/operators", json={"id": OPERATOR, "name": "Paper reproduction lab"}).raise_for_status()
+        sim_cred = _issue(bus, "simulator", OPERATOR)  # the operator exists now: the router reloads with its rules
+        _router_has(bus, [sim_cred], router_proc, out_dir / "router.log")
         operator_key = _create_key(admin, "operator", OPERATOR)
         authority_key = _create_key(admin, "authority")
         auditor_key = _create_key(admin, "auditor")
@@ -250,7 +337,7 @@ def run_end_to_end(
         echo(f"keys (admin, operator '{OPERATOR}', authority, auditor) written to {out_dir / 'keys.txt'}")
 
         with (
-            open_session(build_config(mode="peer", connect=[endpoint])) as session,
+            open_session(build_config(mode="client", connect=[endpoint], tls=_tls(auditor_cred))) as session,
             ZenohBus(session).subscribe(keys.alerts_all(spec0.airspace.name)) as alerts,
             _client(base, operator_key) as operator,
             _client(base, authority_key) as authority,
@@ -318,7 +405,7 @@ def run_end_to_end(
                             "5",
                             *_flown_by(certified, risk_per_hour),
                         ),
-                        env={**env, "UTM_ZENOH_LISTEN": "[]"},
+                        env={**env, "UTM_BUS_CREDENTIAL": str(sim_cred)},
                         capture_output=True,
                         text=True,
                     )
