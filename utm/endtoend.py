@@ -55,7 +55,7 @@ from utm.wire import Alert, WireDecodeError, decode_alert, keys
 if TYPE_CHECKING:
     from utm.audit.findings import AuditReport
 
-__all__ = ["CaseOutcome", "EndToEndRun", "run_end_to_end"]
+__all__ = ["CaseOutcome", "EndToEndRun", "FlightContext", "run_end_to_end"]
 
 OPERATOR = "paper-lab"
 FORMULA_1_NAME = "quan-fu-cai-2022/theorem-2"
@@ -126,6 +126,22 @@ def _free_port() -> int:
 
 def _utm(*args: str) -> list[str]:
     return [sys.executable, "-m", "utm", *args]
+
+
+@dataclasses.dataclass(frozen=True)
+class FlightContext:
+    """What a ``during_flight`` hook gets: the case, the bus endpoint, the service, a way to issue credentials."""
+
+    case: str
+    endpoint: str
+    airspace: str
+    base_url: str
+    admin: httpx.Client
+    issue: Callable[..., Path]
+    """``issue(role, operator_id=None)``: a credential of the run's CA, once the router has loaded it."""
+    operator: str
+    origin: tuple[float, float, float]
+    """The airspace's ENU origin (WGS84 lat, lon, height), as the monitor has it."""
 
 
 @dataclasses.dataclass
@@ -253,6 +269,7 @@ def run_end_to_end(
     echo: Echo = print,
     formula: str | None = None,
     risk_per_hour: float | None = None,
+    during_flight: Callable[[FlightContext], contextlib.AbstractContextManager[object]] | None = None,
 ) -> EndToEndRun:
     """Start ``utm serve``, certify and fly ``cases`` of ``scenario``, print live alerts, then audit.
 
@@ -260,6 +277,8 @@ def run_end_to_end(
     (``None``: the service's default, formula 2 at 1e-6 per flight hour).
     An alert counts for a case when it arrives during its flight or the few seconds after; alerts
     between flights (e.g. tracks going stale) are printed but counted for none.
+    ``during_flight`` (tests: an attacker) is entered before each case's flight and left after it,
+    with the service still up.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     data_dir = out_dir / "data"
@@ -386,6 +405,18 @@ def run_end_to_end(
                     for c in certified:
                         echo(_format_certified(c))
                     time.sleep(2.5)  # the monitor reloads certificates every UTM_MONITOR_RELOAD_S
+                    flight = contextlib.ExitStack()
+                    if during_flight is not None:
+
+                        def issue(role: str, operator_id: str | None = None) -> Path:
+                            cred = _issue(bus, role, operator_id)
+                            _router_has(bus, [cred], router_proc, out_dir / "router.log")
+                            return cred
+
+                        air = spec.airspace
+                        origin = (air.lat0, air.lon0, air.alt0)
+                        context = FlightContext(case, endpoint, air.name, base, admin, issue, OPERATOR, origin)
+                        flight.enter_context(during_flight(context))
                     live.start_ns, live.outcome = time.time_ns(), outcome
                     sim = subprocess.run(
                         _utm(
@@ -412,6 +443,7 @@ def run_end_to_end(
                     if sim.returncode != 0:
                         raise RuntimeError(f"utm sim run failed: {sim.stderr.strip()[-2000:]}")
                     time.sleep(3.0)  # late packets (tau_d) and the last evaluation cycles
+                    flight.close()
                     live.outcome = None
                     outcomes.append(outcome)
                     verdict = "violation raised" if outcome.alerts["violation"] else "no violation"
