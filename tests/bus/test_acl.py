@@ -12,6 +12,7 @@ from utm.bus.acl import KEY_ROOT, Identity, access_control, fingerprint
 from utm.bus.deployment import BusDir, identities_in_force, issue_credential
 from utm.registry import bus_credentials, operators, vehicles
 from utm.registry.db import unit_of_work
+from utm.wire import keys
 
 IDENTITIES = [
     Identity("op.opA.1", "operator", "opA"),
@@ -165,3 +166,24 @@ def test_expired_and_not_yet_valid_credentials_are_not_in_force(bus: BusDir, fac
         names = [i.common_name for i in identities_in_force(s)]
     assert names == [good.common_name]
     assert old.common_name not in names and later.common_name not in names
+
+
+def test_the_keys_the_code_builds_are_the_ones_the_rules_allow() -> None:
+    acl = access_control(IDENTITIES, simulation=True)
+    a = "zrh"
+    assert put(acl, "op.opA.1", keys.state_key(a, "opA", "uav-1"))
+    assert put(acl, "op.opA.1", keys.batch_key(a, "opA", "fleet-1"))
+    assert not put(acl, "op.opA.1", keys.state_key(a, "opB", "uav-1"))
+    assert put(acl, "service.4", keys.alert_key(a, "opB", "uav-9", None))
+    assert put(acl, "service.4", keys.link_key(a, "opA", "uav-1"))
+    assert put(acl, "sim.opA.5", keys.truth_key(a, "opA", "uav-1"))
+    # The service's subscriptions (monitor, recorder, page) and an operator's own.
+    for sub in (keys.states_all(a), keys.batches_all(a), keys.airspace_all(a), keys.alerts_all(a)):
+        assert reads(acl, "service.4", sub), sub
+        assert reads(acl, "auditor.6", sub), sub
+        assert not reads(acl, "op.opA.1", sub), sub
+    for sub in (keys.alerts_for_operator(a, "opA"), keys.links_for_operator(a, "opA")):
+        assert reads(acl, "op.opA.1", sub), sub
+    assert reads(acl, "op.opA.1", keys.alerts_for_ownship(a, "opA", "uav-1"))
+    assert reads(acl, "dash.opB.7", keys.alerts_for_operator(a, "opB"))
+    assert not reads(acl, "op.opA.1", keys.states_for_operator(a, "opB"))

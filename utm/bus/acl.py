@@ -43,6 +43,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any, Final
 
+from utm.wire import keys
+
 __all__ = [
     "KEY_ROOT",
     "Identity",
@@ -50,8 +52,8 @@ __all__ = [
     "fingerprint",
 ]
 
-KEY_ROOT: Final = "utm/v2"
-"""The versioned key space the rules are written for (``utm.wire.keys`` v2)."""
+KEY_ROOT: Final = f"{keys.PREFIX}/{keys.VERSION}"
+"""The versioned key space the rules are written for (``utm.wire.keys``, v2: the operator in every key)."""
 
 _ALL: Final = f"{KEY_ROOT}/**"
 
@@ -66,6 +68,7 @@ class Identity:
 
 
 def _k(kind: str, operator: str, *rest: str) -> str:
+    """``utm/v2/*/<kind>/<operator>/...``: every airspace, one operator (or ``*``), never a vehicle."""
     return "/".join((KEY_ROOT, "*", kind, operator, *rest))
 
 
@@ -82,18 +85,18 @@ def _rule(rule_id: str, messages: Sequence[str], flow: str, key_exprs: Sequence[
 def _grants(role: str, operator: str | None, *, simulation: bool) -> tuple[list[str], list[str]]:
     """(key expressions it may put, key expressions it may subscribe to and receive) for one subject."""
     if role == "operator" and operator is not None:
-        return [_k("state", operator, "*"), _k("batch", operator, "*")], [
-            _k("alerts", operator, "**"),
-            _k("links", operator, "**"),
+        return [_k(keys.STATE, operator, "*"), _k(keys.BATCH, operator, "*")], [
+            _k(keys.ALERTS, operator, "**"),
+            _k(keys.LINKS, operator, "**"),
         ]
     if role == "dashboard" and operator is not None:
-        return [], [_k("alerts", operator, "**"), _k("links", operator, "**")]
+        return [], [_k(keys.ALERTS, operator, "**"), _k(keys.LINKS, operator, "**")]
     if role == "simulator" and operator is not None:
         if not simulation:
             return [], []
-        return [_k("truth", operator, "*"), _k("state", operator, "*"), _k("batch", operator, "*")], []
+        return [_k(keys.TRUTH, operator, "*"), _k(keys.STATE, operator, "*"), _k(keys.BATCH, operator, "*")], []
     if role == "service":
-        return [_k("alerts", "*", "*", "*"), _k("links", "*", "*")], [_ALL]
+        return [_k(keys.ALERTS, "*", "*", "*"), _k(keys.LINKS, "*", "*")], [_ALL]
     if role in ("auditor", "recorder"):
         return [], [_ALL]
     return [], []
