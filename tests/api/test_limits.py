@@ -337,3 +337,9 @@ def test_a_weak_bootstrap_admin_key_stops_the_start(tmp_path: Path) -> None:
     settings = Settings(data_dir=tmp_path, database_url=None, bootstrap_admin_key="changeme")
     with pytest.raises(Exception, match="bootstrap_admin_key"), TestClient(create_app(settings)):
         pass
+
+
+def test_allow_names_the_paths_own_methods(api: Api) -> None:
+    # /v1/certifications/{certificate_id} (GET) matches this path too, but it is not this path's template
+    r = api.client.options("/v1/certifications/fleet", headers=api.auth("admin"))
+    assert _problem(r, 405) and r.headers["allow"] == "POST"

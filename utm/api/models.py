@@ -129,6 +129,14 @@ RoleName = Literal["admin", "authority", "operator", "auditor"]
 class KeyCreate(ApiModel):
     """A new API key; ``operator_id`` is required for, and only for, the ``operator`` role."""
 
+    model_config = ConfigDict(
+        json_schema_extra={
+            "if": {"properties": {"role": {"const": "operator"}}},
+            "then": {"required": ["operator_id"], "properties": {"operator_id": {"type": "string"}}},
+            "else": {"properties": {"operator_id": {"type": "null"}}},
+        }
+    )
+
     role: RoleName
     operator_id: Ident | None = None
     label: str = Field(default="", max_length=200)
@@ -166,8 +174,20 @@ class VehicleParameters(ApiModel):
     v_o: Bound | None = Field(default=None, description="Obstacle bound on its filtered-position rate (m/s).")
 
 
+_UAV_ONLY = ("r_m", "l", "v_m", "b", "v_b")
+_OBSTACLE_ONLY = ("r_o", "v_o")
+
+
 class VehicleCreate(VehicleParameters):
     """A new vehicle; ``id`` is the id it broadcasts.  Missing parameters can be set later."""
+
+    model_config = ConfigDict(
+        json_schema_extra={
+            "if": {"properties": {"kind": {"const": "uav"}}},
+            "then": {"properties": {name: {"type": "null"} for name in _OBSTACLE_ONLY}},
+            "else": {"properties": {name: {"type": "null"} for name in _UAV_ONLY}},
+        }
+    )
 
     id: Ident
     kind: Literal["uav", "obstacle"]

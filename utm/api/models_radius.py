@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Literal, Self
 
-from pydantic import BaseModel, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from utm.api.formula import Formula, FormulaChoiceIn, HeldAge
 from utm.api.models_base import TAU_DM_DESCRIPTION, ApiModel, Bound, Interval, Positive, Probability
@@ -45,6 +45,22 @@ class ObstacleIn(ApiModel):
     For a UAV obstacle ``v_o = v_m_o * max(1, 2 l_o / l - 1)`` (``utm.core.filtered_rate_bound``):
     the ownship builds the obstacle's filtered position with its own ``l``.
     """
+
+    # The rule of the validator below, stated in the document (JSON Schema): v_o alone, or v_m_o with l_o.
+    model_config = ConfigDict(
+        json_schema_extra={
+            "oneOf": [
+                {
+                    "required": ["v_o"],
+                    "properties": {"v_o": {"type": "number"}, "v_m_o": {"type": "null"}, "l_o": {"type": "null"}},
+                },
+                {
+                    "required": ["v_m_o", "l_o"],
+                    "properties": {"v_o": {"type": "null"}, "v_m_o": {"type": "number"}, "l_o": {"type": "number"}},
+                },
+            ]
+        }
+    )
 
     r_o: Bound = Field(description="Obstacle radius (m).")
     v_o: Bound | None = Field(None, description="Bound on the obstacle's filtered-position rate ||xi_o'|| (m/s).")

@@ -217,14 +217,21 @@ def _routes(routes: Sequence[Any]) -> Iterator[Any]:
 
 
 def allowed_methods(request: Request) -> list[str]:
-    """Every method some route of the app answers on this path (several routes may share a path)."""
+    """Every method of the path: the routes of the most specific template that matches it.
+
+    ``/v1/certifications/fleet`` is POST only, though ``/v1/certifications/{certificate_id}`` (GET) also
+    matches it: a template with fewer parameters is the path's own, as the OpenAPI document has it.
+    """
     scope = {**request.scope, "method": "GET", "type": "http"}
-    methods: set[str] = set()
+    by_template: dict[str, set[str]] = {}
     for route in _routes(request.app.router.routes):
         route_methods = getattr(route, "methods", None)
         if route_methods and route.matches(scope)[0] != Match.NONE:
-            methods |= set(route_methods)
-    return sorted(methods)
+            by_template.setdefault(route.path, set()).update(route_methods)
+    if not by_template:
+        return []
+    own = min(by_template, key=lambda template: template.count("{"))
+    return sorted(by_template[own])
 
 
 async def _on_http_exception(request: Request, exc: Exception) -> JSONResponse:
