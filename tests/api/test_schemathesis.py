@@ -2,7 +2,7 @@
 
 The service runs in a real uvicorn on loopback (the embedded app, default limits, a fresh registry with
 one admin key); the schemathesis CLI runs in another process against ``/openapi.json`` with that key,
-``--checks all``, a fixed seed, deterministic generation and a bounded number of examples per operation,
+every check (``--checks all``, listed in the config so that it can make per-operation exceptions), a fixed seed, deterministic generation and a bounded number of examples per operation,
 so the run is the same each time and takes about a minute.  ``tests/api/schemathesis.toml`` says which
 answers are expected where JSON Schema cannot state a rule.  The longer run of docs/api.md is
 ``UTM_SCHEMATHESIS_EXAMPLES=500 pytest tests/api/test_schemathesis.py``.
@@ -60,8 +60,6 @@ def test_schemathesis_finds_no_server_error_and_no_undocumented_status(
             str(CONFIG),
             "run",
             f"{base}/openapi.json",
-            "--checks",
-            "all",
             "--exclude-path",
             "/v1/keys/{key_id}/revoke",
             "--header",
