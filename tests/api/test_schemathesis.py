@@ -2,9 +2,10 @@
 
 The service runs in a real uvicorn on loopback (the embedded app, default limits, a fresh registry with
 one admin key); the schemathesis CLI runs in another process against ``/openapi.json`` with that key,
-every check (``--checks all``, listed in the config so that it can make per-operation exceptions), a fixed seed, deterministic generation and a bounded number of examples per operation,
-so the run is the same each time and takes about a minute.  ``tests/api/schemathesis.toml`` says which
-answers are expected where JSON Schema cannot state a rule.  The longer run of docs/api.md is
+every check (``--checks all``, listed in the config so that it can make per-operation exceptions), a
+fixed seed, deterministic generation and a bounded number of examples per operation, so the run is the
+same each time and takes about a minute.  ``tests/api/schemathesis.toml`` says which answers are
+expected where JSON Schema cannot state a rule.  The longer run of docs/api.md is
 ``UTM_SCHEMATHESIS_EXAMPLES=500 pytest tests/api/test_schemathesis.py``.
 
 ``POST /v1/keys/{key_id}/revoke`` is left out: the run would revoke its own key (found through
