@@ -60,7 +60,7 @@ def monitor(
             airspace=airspace,
             bus_dev=dev or None,
         )
-        require_secure_bus(settings, "utm monitor")
+        require_secure_bus(settings, "utm monitor", ("service",))
         mupdate: dict[str, object] = {}
         if policy is not None:
             mupdate["policy"] = policy

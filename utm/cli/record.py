@@ -85,7 +85,7 @@ def record(
         settings = settings.with_overrides(
             zenoh_mode=zmode, zenoh_connect=connect, zenoh_listen=listen, bus_dev=dev or None
         )
-        require_secure_bus(settings, "utm record")
+        require_secure_bus(settings, "utm record", ("recorder", "auditor", "service"))
         conf = build_config(
             mode=settings.zenoh_mode,
             connect=settings.zenoh_connect,

@@ -70,7 +70,7 @@ def serve(
 
     settings = Settings().with_overrides(bus_dev=dev or None)
     try:
-        require_secure_bus(settings, "utm serve")
+        require_secure_bus(settings, "utm serve", ("service",))
     except DomainError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None

@@ -156,7 +156,7 @@ def config_from_settings(settings: Settings) -> zenoh.Config:
 _SECURE_LINKS: Final = ("tls/", "quic/")
 
 
-def require_secure_bus(settings: Settings, what: str) -> None:
+def require_secure_bus(settings: Settings, what: str, roles: Sequence[str] = ()) -> None:
     """Refuse an unauthenticated bus for ``what`` (``utm serve``...) unless ``settings.bus_dev``.
 
     In a deployment the process is a **client of the routers** only: mode
@@ -165,8 +165,23 @@ def require_secure_bus(settings: Settings, what: str) -> None:
     (``UTM_BUS_CREDENTIAL``) so the router's mutual TLS and ACL know who it
     is.  Raises :class:`DomainError` (field ``bus``) saying what is missing
     and how to proceed; a development run (``UTM_BUS_DEV=1``/``--dev``) is
-    let through with a warning.
+    let through with a warning.  A credential that is given is checked even
+    then: it must be a credential directory, not expired, and of one of
+    ``roles`` (if any): a service run with an operator's credential would be
+    denied its alerts by the router without a word.
     """
+    if settings.bus_credential is not None:
+        import datetime as dt
+
+        from utm.bus.deployment import load_credential
+
+        cred = load_credential(settings.bus_credential)
+        if cred.not_after <= dt.datetime.now(dt.UTC):
+            raise DomainError("bus_credential", f"{cred.common_name} expired at {cred.not_after.isoformat()}")
+        if roles and cred.role not in roles:
+            raise DomainError(
+                "bus_credential", f"{what} needs a {' or '.join(roles)} credential; {cred.common_name} is {cred.role}"
+            )
     problems = []
     if settings.bus_credential is None:
         problems.append("no bus credential (UTM_BUS_CREDENTIAL, a directory from `utm bus issue`)")
