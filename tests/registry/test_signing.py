@@ -15,7 +15,7 @@ from utm.registry import certificates
 from utm.registry.certification import certify_fleet, certify_fleet_bulk, certify_pair
 from utm.registry.db import alembic_config, create_engine_for, session_factory, unit_of_work, upgrade_to_head
 from utm.registry.models import Certificate
-from utm.registry.signatures import last_expiry_signed_by, revoked_unexpired
+from utm.registry.signatures import last_expiry_signed_by, revoked_unexpired, sign_unsigned
 from utm.signing import keyring, verify_certificate
 from utm.signing.jws import KeyringSigner
 
@@ -141,3 +141,27 @@ def _migrate_round_trip(engine: Engine, command: Any) -> None:
     with factory() as s:
         (row,) = s.query(Certificate).all()
         assert row.jws is None
+
+
+def test_backfill_signs_the_valid_unsigned_certificates_only(
+    factory: sessionmaker[Session], signer: KeyringSigner
+) -> None:
+    _seed(factory)
+    with unit_of_work(factory) as s:
+        kw = {"issued_by": "k", "validity": DAY, "now": T0}
+        keep = certify_pair(s, ownship_id="a", obstacle_id="balloon", **kw)  # type: ignore[arg-type]
+        gone = certify_pair(s, ownship_id="b", obstacle_id="balloon", **kw)  # type: ignore[arg-type]
+        certificates.revoke_certificate(s, certificate_id=gone.id, reason="r", revoked_by="k", now=T0 + HOUR)
+        short = certify_pair(
+            s, ownship_id="c", obstacle_id="balloon", issued_by="k", validity=HOUR, now=T0
+        )  # expired by T0 + 2 h
+        ids = (keep.id, gone.id, short.id)
+    with unit_of_work(factory) as s:
+        assert sign_unsigned(s, signer=signer.signer(), now=T0 + 2 * HOUR, batch=1) == 1
+    with factory() as s:
+        kept, revoked, expired = (certificates.get_certificate(s, certificate_id=i) for i in ids)
+        assert revoked.jws is None and expired.jws is None
+        assert kept.jws is not None and kept.signing_kid == signer.signer().kid
+        v = verify_certificate(kept.jws, signer.keyring().jwks(), at=T0 + 2 * HOUR)
+        assert v.valid, v.checks
+        assert claims_of(kept.jws)["iat"] == int(T0.timestamp())

@@ -7,6 +7,7 @@ retire (old ones fail with the reason); exit codes 0, 1 and 2.
 
 from __future__ import annotations
 
+import datetime as dt
 import json
 import os
 import signal
@@ -179,3 +180,41 @@ def _b64(seg: str) -> bytes:
     import base64
 
     return base64.urlsafe_b64decode(seg + "=" * (-len(seg) % 4))
+
+
+@pytest.mark.integration
+def test_backfill_then_verify_with_the_printed_jwks_and_the_local_keyring(tmp_path: Path) -> None:
+    from tests.signing.helpers import registry
+    from utm.registry.certification import certify_pair
+    from utm.registry.db import unit_of_work
+
+    factory = registry(tmp_path)  # <tmp>/utm.sqlite3, the default of UTM_DATA_DIR=<tmp>
+    now = dt.datetime.now(dt.UTC)
+    with unit_of_work(factory) as s:
+        cid = certify_pair(
+            s, ownship_id="a", obstacle_id="balloon", issued_by="k", validity=dt.timedelta(hours=1), now=now
+        ).id
+    env = os.environ | {"UTM_DATA_DIR": str(tmp_path)}
+    for name in ("UTM_DATABASE_URL", "UTM_SIGNING_KEYS_DIR", "UTM_SIGNING_ISSUER"):
+        env.pop(name, None)
+    served = Served("", env, {}, tmp_path / "signing")
+    assert _utm(served, "signing", "init").returncode == 0
+    r = _utm(served, "signing", "backfill")
+    assert r.returncode == 0 and "signed 1 certificate(s)" in r.stdout, r.stderr
+    with factory() as s:
+        from utm.registry import certificates
+
+        jws = certificates.get_certificate(s, certificate_id=cid).jws
+    assert jws is not None
+    (tmp_path / "cert.jwt").write_text(jws)
+    jwks = _utm(served, "signing", "jwks")
+    (tmp_path / "jwks.json").write_text(jwks.stdout)
+    r = _utm(served, "certificates", "verify", str(tmp_path / "cert.jwt"), "--jwks", str(tmp_path / "jwks.json"))
+    assert r.returncode == 0 and "revocation  not checked" in r.stdout, r.stdout
+    r = _utm(served, "certificates", "verify", "-", "--json")  # stdin, and the local keyring's keys
+    assert r.returncode == 2 and "empty" in r.stderr  # nothing on stdin
+    r = subprocess.run(
+        [UTM, "certificates", "verify", "-", "--json"], input=jws, env=env, capture_output=True, text=True, timeout=60
+    )
+    out = json.loads(r.stdout)
+    assert r.returncode == 0 and out["valid"] and out["jwks"].startswith("the local keyring")

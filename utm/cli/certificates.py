@@ -51,6 +51,8 @@ def _read(source: str, what: str) -> str:
 
 def _token(text: str) -> str:
     text = text.strip()
+    if not text:
+        raise _UsageError("the certificate file is empty")
     if text.startswith("{"):
         try:
             doc = json.loads(text)

@@ -4,7 +4,8 @@
 current key (the old one stays published), ``retire`` stops publishing a
 previous key once every certificate it signed has expired (the registry says
 when), ``list`` shows them, ``jwks`` prints the public JWK Set for
-verifiers that get it out of band.  The directory is ``--keys-dir``, else
+verifiers that get it out of band, ``backfill`` signs certificates issued
+before signing existed.  The directory is ``--keys-dir``, else
 ``UTM_SIGNING_KEYS_DIR``, else ``<UTM_DATA_DIR>/signing``.  A running
 service picks up a rotation within a second.
 """
@@ -19,14 +20,17 @@ from typing import Annotated
 import typer
 
 from utm.cli.db import UrlOption, database_url
-from utm.registry.db import create_engine_for, session_factory
-from utm.registry.signatures import last_expiry_signed_by
+from utm.registry.db import create_engine_for, session_factory, unit_of_work
+from utm.registry.signatures import last_expiry_signed_by, sign_unsigned
 from utm.settings import Settings
 from utm.signing import keyring
 from utm.signing.errors import KeyringError
+from utm.signing.jws import KeyringSigner
 from utm.signing.settings import SigningSettings
 
-app = typer.Typer(help="Certificate-signing keys (ES256): init, rotate, retire, list, jwks.", no_args_is_help=True)
+app = typer.Typer(
+    help="Certificate-signing keys (ES256): init, rotate, retire, list, jwks, backfill.", no_args_is_help=True
+)
 
 KeysDirOption = Annotated[
     Path | None,
@@ -138,3 +142,19 @@ def jwks(directory: KeysDirOption = None) -> None:
     except KeyringError as exc:
         raise _fail(exc) from None
     typer.echo(json.dumps(ring.jwks(), indent=2))
+
+
+@app.command("backfill")
+def backfill(directory: KeysDirOption = None, url: UrlOption = None) -> None:
+    """Sign the valid, unexpired certificates issued before signing existed (they have no JWS yet)."""
+    target = keys_dir(directory)
+    engine = create_engine_for(database_url(url))
+    try:
+        signer = KeyringSigner(target, issuer=SigningSettings().resolved_issuer(Settings())).signer()
+        with unit_of_work(session_factory(engine)) as session:
+            n = sign_unsigned(session, signer=signer)
+    except KeyringError as exc:
+        raise _fail(exc) from None
+    finally:
+        engine.dispose()
+    typer.echo(f"signed {n} certificate(s) with key {signer.kid}")

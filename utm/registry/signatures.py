@@ -15,11 +15,11 @@ from sqlalchemy.orm import Session
 
 from utm.registry._common import now_utc
 from utm.registry.models import Certificate
-from utm.registry.pair_records import PairRadius
+from utm.registry.pair_records import PairRadius, canonical_json
 from utm.signing.claims import certificate_claims, encode_claims
 from utm.signing.jws import Signer
 
-__all__ = ["last_expiry_signed_by", "revoked_unexpired", "sign_record"]
+__all__ = ["last_expiry_signed_by", "revoked_unexpired", "sign_record", "sign_unsigned"]
 
 
 def sign_record(
@@ -61,6 +61,58 @@ def sign_record(
         issued_by=issued_by,
     )
     return signer.sign_payload(encode_claims(claims, inputs_json=rec.inputs_json)), signer.kid
+
+
+def sign_unsigned(session: Session, *, signer: Signer, now: dt.datetime | None = None, batch: int = 1000) -> int:
+    """Sign every valid, unexpired certificate that has no JWS (issued before signing); returns how many.
+
+    The claims are the stored row's, exactly as at issue (``iat`` is its ``issued_at``); the JWS is then
+    stored like any other.  Superseded, revoked and expired rows stay unsigned: nobody needs to verify them.
+    """
+    t = now_utc(now)
+    stmt = (
+        select(Certificate)
+        .where(Certificate.jws.is_(None), Certificate.status == "valid", Certificate.expires_at > t)
+        .order_by(Certificate.id)
+        .limit(batch)
+    )
+    done = 0
+    while True:
+        rows = list(session.scalars(stmt))
+        if not rows:
+            return done
+        for row in rows:
+            claims = certificate_claims(
+                issuer=signer.issuer,
+                cert_id=row.id,
+                ownship_id=row.ownship_id,
+                obstacle_id=row.obstacle_id,
+                phase=row.phase,
+                formula_name=row.formula_name,
+                formula_version=row.formula_version,
+                tau_dm_meaning=row.tau_dm_meaning,
+                inputs=row.inputs,
+                inputs_hash=row.inputs_hash,
+                r_v=row.r_v,
+                r_e=row.r_e,
+                r_s=row.r_s,
+                r_s_plus_r_o=row.r_s_plus_r_o,
+                v_o=row.v_o,
+                condition_iii=row.condition_iii,
+                speed_margin=row.speed_margin,
+                cooperative=row.cooperative,
+                n_max=row.n_max,
+                age_bound=row.age_bound,
+                risk_per_hour=row.risk_per_hour,
+                run_probability=row.run_probability,
+                issued_at=row.issued_at,
+                expires_at=row.expires_at,
+                issued_by=row.issued_by,
+            )
+            row.jws = signer.sign_payload(encode_claims(claims, inputs_json=canonical_json(row.inputs)))
+            row.signing_kid = signer.kid
+        session.flush()
+        done += len(rows)
 
 
 def revoked_unexpired(
