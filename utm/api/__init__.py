@@ -4,7 +4,9 @@ Build the app with :func:`utm.api.app.create_app` (the embedded service:
 :func:`utm.api.service.build_service_app`); importing this package starts nothing.
 
 ======================================================  =========================================
-endpoint                                                who (bearer API key; ``/healthz`` needs none)
+endpoint                                                who (bearer API key; ``/healthz``,
+                                                        ``/.well-known/jwks.json`` and
+                                                        ``/v1/certifications/revoked`` need none)
 ======================================================  =========================================
 ``POST /v1/radius``, ``POST /v1/radius/inverse``        any key (formula 2 unless formula 1 is
 ``GET /v1/formulas``                                    named)
@@ -16,7 +18,7 @@ endpoint                                                who (bearer API key; ``/
 ``/v1/vehicles/{id}/links`` (declare, history, current)  as vehicles
 ``POST /v1/certifications``, ``.../fleet``, revoke      authority, admin
 ``GET /v1/certifications`` (by vehicle), ``/{id}``,     read-all roles; an operator when one
-``/in-force?ownship=&obstacle=&at=``                    vehicle of the pair is its own
+``/{id}/jws``, ``/in-force?ownship=&obstacle=&at=``     vehicle of the pair is its own
 ======================================================  =========================================
 
 Errors are RFC 9457 ``application/problem+json`` (:mod:`utm.api.problems`).
