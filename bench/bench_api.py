@@ -3,7 +3,8 @@
 Targets (issue 2), one uvicorn worker:
 
 - ``POST /v1/radius`` at >= 3,000 requests/s with p99 latency < 20 ms;
-- persisted ``POST /v1/certifications`` at >= 1,000 requests/s.
+- persisted ``POST /v1/certifications`` at >= 1,000 requests/s;
+- ``POST /v1/radius`` with the per-identity rate limiter on at >= 0.9x of it off (issue 13).
 
 ``utm serve`` runs in a subprocess on a fresh SQLite file; the load comes from
 ``wrk`` (a C load generator) in another process, with a Lua script that sets the
@@ -12,8 +13,13 @@ Baseline, in the same run and the same way: a bare ASGI app under the same
 uvicorn that answers a fixed JSON body without routing, validation, auth or
 math -- the ceiling of server plus loopback on this machine.
 
+The service runs with the rate limiter on (``UTM_RATE_LIMIT=1000000/second``: every request is counted,
+none is refused, so the figure is the limiter's cost, not its refusals); a second ``utm serve`` on the
+same registry runs with ``UTM_RATE_LIMIT=off``, and ``--rounds`` radius runs alternate between the two
+(off, on, off, on, ...) so that the machine's load drifts into both alike.  The ratio is of the medians.
+
     apt-get install -y wrk        # Debian's wrk 4.x, if `wrk` is missing
-    .venv/bin/python bench/bench_api.py [--duration 5] [--connections 16] [--database-url URL]
+    .venv/bin/python bench/bench_api.py [--duration 5] [--connections 16] [--rounds 3] [--database-url URL]
 
 Writes bench/results/api.json (api_postgresql.json with --database-url) and prints it.  wrk measures latency per
 request on open connections (closed loop), so p99 is a service time under
@@ -182,6 +188,40 @@ async def app(scope, receive, send):
 """
 
 
+LIMITER_ON = "1000000/second"
+"""The rate limit of the measured service: counted on every request, never reached by the load."""
+
+
+def median_run(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The run with the median ``ok_per_s`` (the lower middle one for an even count)."""
+    return sorted(runs, key=lambda run: run["ok_per_s"])[(len(runs) - 1) // 2]
+
+
+def limiter_summary(on_runs: list[dict[str, Any]], off_runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """``/v1/radius`` ok req/s with the rate limiter on and off, each run and the ratio of the medians."""
+    on, off = median_run(on_runs), median_run(off_runs)
+    return {
+        "on_ok_per_s": [run["ok_per_s"] for run in on_runs],
+        "off_ok_per_s": [run["ok_per_s"] for run in off_runs],
+        "on_non_2xx": sum(run["non_2xx"] for run in on_runs),
+        "median_on_ok_per_s": on["ok_per_s"],
+        "median_off_ok_per_s": off["ok_per_s"],
+        "median_on_p99_ms": on["latency_ms"]["p99"],
+        "median_off_p99_ms": off["latency_ms"]["p99"],
+        "on_over_off": round(on["ok_per_s"] / off["ok_per_s"], 3) if off["ok_per_s"] else None,
+        # Requests per second of the server's own CPU: what the limiter costs, less the machine's other load.
+        "on_ok_per_server_cpu_s": [run["ok_per_server_cpu_s"] for run in on_runs],
+        "off_ok_per_server_cpu_s": [run["ok_per_server_cpu_s"] for run in off_runs],
+        "on_over_off_per_server_cpu_s": _ratio_of_medians(on_runs, off_runs, "ok_per_server_cpu_s"),
+    }
+
+
+def _ratio_of_medians(on_runs: list[dict[str, Any]], off_runs: list[dict[str, Any]], key: str) -> float | None:
+    on = sorted(run[key] or 0.0 for run in on_runs)[(len(on_runs) - 1) // 2]
+    off = sorted(run[key] or 0.0 for run in off_runs)[(len(off_runs) - 1) // 2]
+    return round(on / off, 3) if off else None
+
+
 def setup_registry(base: str, admin: str, n_uav: int) -> tuple[str, list[str]]:
     """An authority key and ``n_uav`` UAVs with declared links, created through the API."""
     h = {"Authorization": f"Bearer {admin}"}
@@ -213,6 +253,9 @@ def main() -> None:
         "--uavs", type=int, default=20, help="Vehicles whose pairs the certification run cycles through."
     )
     parser.add_argument(
+        "--rounds", type=int, default=3, help="Radius runs per server, rate limiter on and off, alternating."
+    )
+    parser.add_argument(
         "--database-url",
         default=None,
         help="Run against this registry (an EMPTY PostgreSQL database) instead of a fresh SQLite file.",
@@ -224,6 +267,7 @@ def main() -> None:
     data = Path(tempfile.mkdtemp(prefix="utm-bench-api-"))
     # The API alone: the monitor (which `utm serve` also starts) would share the worker's core.
     env = os.environ | {"UTM_DATA_DIR": str(data), "UTM_MONITOR_ENABLED": "false", "UTM_BUS_DEV": "1"}
+    env["UTM_RATE_LIMIT"] = LIMITER_ON
     env.pop("UTM_DATABASE_URL", None)
     if args.database_url:
         env["UTM_DATABASE_URL"] = args.database_url
@@ -235,6 +279,8 @@ def main() -> None:
             "connections": args.connections,
             "cert_connections": args.cert_connections,
             "workers": 1,
+            "rounds": args.rounds,
+            "rate_limit_on": LIMITER_ON,
             "wrk_threads": 1,
             "monitor": "disabled",
             "registry": "postgresql" if args.database_url else "sqlite file",
@@ -283,7 +329,18 @@ def main() -> None:
             authority, ids = setup_registry(base, admin, args.uavs)
             script = lua_post("/v1/radius", [json.dumps(RADIUS_BODY)], authority)
             run_wrk(base, script, **(load | {"duration": 1}))  # warm-up
-            results["radius"] = run_wrk(base, script, **load)
+            off_port = free_port()
+            off_base = f"http://127.0.0.1:{off_port}"
+            off_env = env | {"UTM_RATE_LIMIT": "off"}
+            with running([*UTM, "serve", "--port", str(off_port)], off_env, f"{off_base}/healthz") as off_proc:
+                off_load = load | {"server_pid": off_proc.pid}
+                run_wrk(off_base, script, **(off_load | {"duration": 1}))  # warm-up
+                on_runs, off_runs = [], []
+                for _ in range(args.rounds):
+                    off_runs.append(run_wrk(off_base, script, **off_load))
+                    on_runs.append(run_wrk(base, script, **load))
+            results["radius"] = median_run(on_runs)
+            results["rate_limiter"] = limiter_summary(on_runs, off_runs)
 
             pairs = [json.dumps({"ownship_id": a, "obstacle_id": b}) for a in ids for b in ids if a != b]
             script = lua_post("/v1/certifications", pairs, authority)
@@ -299,6 +356,7 @@ def main() -> None:
         "radius_rps_ge_3000": r["ok_per_s"] >= 3000,
         "radius_p99_lt_20ms": r["latency_ms"]["p99"] < 20,
         "certifications_rps_ge_1000": cert["ok_per_s"] >= 1000,
+        "radius_rate_limiter_on_ge_0.9x_off": results["rate_limiter"]["on_over_off"] >= 0.9,
     }
     out = RESULTS.with_name("api_postgresql.json") if args.database_url else RESULTS
     out.parent.mkdir(parents=True, exist_ok=True)

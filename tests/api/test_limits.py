@@ -19,6 +19,7 @@ from typing import Any
 
 import httpx
 import pytest
+from fastapi import APIRouter
 from fastapi.testclient import TestClient
 
 import utm.api.routes.radius as radius_routes
@@ -26,6 +27,7 @@ from tests.api.conftest import Api, Template, World
 from tests.api.served import serving
 from tests.api.test_auth_table import RADIUS
 from utm.api import Component, create_app
+from utm.api.deps import PrincipalDep
 from utm.api.models import MAX_FLEET
 from utm.settings import Settings
 
@@ -343,3 +345,24 @@ def test_allow_names_the_paths_own_methods(api: Api) -> None:
     # /v1/certifications/{certificate_id} (GET) matches this path too, but it is not this path's template
     r = api.client.options("/v1/certifications/fleet", headers=api.auth("admin"))
     assert _problem(r, 405) and r.headers["allow"] == "POST"
+
+
+_counted = APIRouter()
+
+
+@_counted.get("/v1/counted")
+async def _counted_route(principal: PrincipalDep) -> str:
+    return principal.key_id
+
+
+def test_every_authenticated_route_counts_a_components_too(seeded: Template, tmp_path: Path) -> None:
+    shutil.copy(seeded.path, tmp_path / "utm.sqlite3")
+    app = create_app(
+        Settings(data_dir=tmp_path, database_url=None, rate_limit="2/minute"),
+        components=[Component("counted", routers=[_counted])],
+    )
+    auth = {"Authorization": f"Bearer {seeded.secrets['auditor']}"}
+    with TestClient(app) as client:
+        assert [client.get("/v1/counted", headers=auth).status_code for _ in range(3)] == [200, 200, 429]
+        assert client.get("/v1/formulas", headers=auth).status_code == 429  # one count per identity
+        assert [client.get("/healthz").status_code for _ in range(3)] == [200, 200, 200]

@@ -8,8 +8,8 @@ checks, so the whole embedded service shares one lifespan and one port.
 
 On start-up, ``UTM_BOOTSTRAP_ADMIN_KEY`` (when set) becomes the first admin
 key of a registry that has none.  Every request body is limited to
-``UTM_MAX_BODY_BYTES`` and every authenticated request of this package's
-routers counts against its identity's ``UTM_RATE_LIMIT`` (:mod:`utm.api.limits`).
+``UTM_MAX_BODY_BYTES`` and every authenticated request counts against its
+identity's ``UTM_RATE_LIMIT`` (:mod:`utm.api.limits`).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from sqlalchemy.orm import Session, sessionmaker
 import utm
 from utm.api.auth import PRINCIPAL_CACHE_TTL_S, PrincipalCache
 from utm.api.certifier import GroupCommitCertifier
-from utm.api.limits import BodyLimitMiddleware, RateLimiter, rate_limited
+from utm.api.limits import BodyLimitMiddleware, RateLimiter
 from utm.api.problems import install_problem_handlers
 from utm.api.routes import PUBLIC_ROUTERS, ROUTERS
 from utm.api.state import Services
@@ -133,7 +133,7 @@ def create_app(
     for router in PUBLIC_ROUTERS:
         app.include_router(router)
     for router in ROUTERS:
-        app.include_router(router, dependencies=[rate_limited])
+        app.include_router(router)
     for component in components:
         for router in component.routers:
             app.include_router(router)

@@ -13,6 +13,7 @@ from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
 from utm.api.auth import STREAM_RECHECK_S, Principal
+from utm.api.limits import RateLimiter
 from utm.api.state import Services
 from utm.errors import AuthenticationError, PermissionDeniedError
 from utm.registry.db import unit_of_work
@@ -124,11 +125,17 @@ class ApiKeyBearer(HTTPBearer):
 
     A security scheme (so OpenAPI documents it) that resolves the whole principal
     itself: one dependency to solve on the hottest path (``/v1/radius``) instead of three.
+    Every request it authenticates counts against the identity's rate limit
+    (:mod:`utm.api.limits`; 429 over it), here rather than in one more dependency.
     """
 
     async def __call__(self, request: Request) -> Principal:  # type: ignore[override]
         services: Services = request.app.state.services
-        return await resolve_principal(services, bearer_value(request))
+        principal = await resolve_principal(services, bearer_value(request))
+        limiter: RateLimiter | None = getattr(request.app.state, "rate_limiter", None)
+        if limiter is not None:
+            await limiter.check(principal.key_id)
+        return principal
 
 
 get_principal = ApiKeyBearer(

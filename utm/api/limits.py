@@ -7,24 +7,24 @@ body is never read whole.  The largest legitimate request, a fleet
 certification of 1,000 ids of 64 characters, is about 70 kB.
 
 Rate limit (``UTM_RATE_LIMIT``, default ``1000/second``; ``off`` disables it):
-every authenticated request counts against its identity (the key id, or the
-token's identity), in windows of the ``limits`` library (``UTM_RATE_LIMIT_STRATEGY``: ``fixed-window``, the
-default and the cheapest, lets up to twice the limit through across a window's edge; ``moving-window`` is
-exact; ``sliding-window-counter`` is between).  Over
-the limit the answer is 429 with ``Retry-After`` (whole seconds).  The
-counters live in ``UTM_RATE_LIMIT_STORAGE`` (default ``memory://``, this
-process only): with several workers or processes, each counts alone, so give
-them one shared store (``redis://host:6379`` with ``limits[redis]`` installed,
-or ``memcached://host:11211`` with ``limits[memcached]``).
+every request that authenticates (:class:`utm.api.deps.ApiKeyBearer`, any route
+that takes the caller) counts against its identity (``Principal.key_id``: the
+key, or the token's ``iss`` + ``sub``), in windows of the ``limits`` library
+(``UTM_RATE_LIMIT_STRATEGY``: ``fixed-window``, the default and the cheapest,
+lets up to twice the limit through across a window's edge; ``moving-window``
+is exact; ``sliding-window-counter`` is between).  Over the limit the answer
+is 429 with ``Retry-After`` (whole seconds).  The counters live in
+``UTM_RATE_LIMIT_STORAGE`` (default ``memory://``, this process only): with
+several workers or processes, each counts alone, so give them one shared
+store (``redis://host:6379`` with ``limits[redis]`` installed, or
+``memcached://host:11211`` with ``limits[memcached]``).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from typing import Annotated
 
-from fastapi import Depends, Request
 from limits import RateLimitItem, parse_many
 from limits.aio.storage import Storage
 from limits.aio.strategies import (
@@ -37,8 +37,6 @@ from limits.storage import storage_from_string
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from utm.api.auth import Principal
-from utm.api.deps import PrincipalDep
 from utm.api.problems import body_too_large_response
 
 __all__ = [
@@ -47,7 +45,6 @@ __all__ = [
     "BodyTooLargeError",
     "RateLimitedError",
     "RateLimiter",
-    "rate_limited",
 ]
 
 
@@ -142,20 +139,3 @@ class RateLimiter:
                 stats = await self._strategy.get_window_stats(item, "utm", identity)
                 retry = max(1, math.ceil(stats.reset_time - time.time()))
                 raise RateLimitedError(identity, str(item), retry)
-
-
-def identity_of(principal: Principal) -> str:
-    """The identity a rate limit counts: the key id (one per API key or token identity)."""
-    return principal.key_id
-
-
-async def _rate_limit(request: Request, principal: PrincipalDep) -> None:
-    limiter: RateLimiter | None = getattr(request.app.state, "rate_limiter", None)
-    if limiter is not None:
-        await limiter.check(identity_of(principal))
-
-
-rate_limited = Depends(_rate_limit)
-"""A router dependency: authenticate (the route's own principal, solved once) and count the request."""
-
-RateLimitedDep = Annotated[None, rate_limited]

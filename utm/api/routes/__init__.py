@@ -1,7 +1,8 @@
 """One APIRouter per resource, in the order the app includes them.
 
-:data:`PUBLIC_ROUTERS` need no credential; every route of :data:`ROUTERS` authenticates
-its caller and counts against the caller's rate limit (:mod:`utm.api.limits`).
+:data:`PUBLIC_ROUTERS` need no credential (and so count against no rate limit); every route
+of :data:`ROUTERS` authenticates its caller, which counts against its identity's rate limit
+(:mod:`utm.api.limits`).
 """
 
 from __future__ import annotations
