@@ -40,6 +40,7 @@ def test_an_unauthenticated_bus_is_refused_with_the_reason_and_the_way_out(servi
             bus_credential=service_cred, zenoh_mode="client", zenoh_connect=["tcp/r:7447"]
         ),
         "no router to connect to": Settings(bus_credential=service_cred, zenoh_mode="client"),
+        "listening on ['tcp/127.0.0.1:7447']": Settings(zenoh_listen=["tcp/127.0.0.1:7447"]),
     }
     for reason, settings in cases.items():
         with pytest.raises(DomainError) as info:
@@ -47,6 +48,7 @@ def test_an_unauthenticated_bus_is_refused_with_the_reason_and_the_way_out(servi
         assert info.value.field == "bus"
         assert reason in str(info.value) and "UTM_BUS_DEV=1" in str(info.value), str(info.value)
         require_secure_bus(settings.with_overrides(bus_dev=True), "utm serve")  # a development run goes ahead
+    require_secure_bus(Settings(), "utm serve")  # no endpoint at all: no bus to refuse (the API alone)
     require_secure_bus(
         Settings(bus_credential=service_cred, zenoh_mode="client", zenoh_connect=["tls/r:7447"]),
         "utm serve",

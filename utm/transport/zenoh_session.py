@@ -159,7 +159,8 @@ _SECURE_LINKS: Final = ("tls/", "quic/")
 def require_secure_bus(settings: Settings, what: str, roles: Sequence[str] = ()) -> None:
     """Refuse an unauthenticated bus for ``what`` (``utm serve``...) unless ``settings.bus_dev``.
 
-    In a deployment the process is a **client of the routers** only: mode
+    A session with no endpoint at all (nothing configured) is no bus and is
+    let through.  In a deployment the process is a **client of the routers** only: mode
     ``client``, no listen endpoint (no multicast scouting either, see
     :func:`build_config`), every connect endpoint TLS, and a credential
     (``UTM_BUS_CREDENTIAL``) so the router's mutual TLS and ACL know who it
@@ -182,6 +183,10 @@ def require_secure_bus(settings: Settings, what: str, roles: Sequence[str] = ())
             raise DomainError(
                 "bus_credential", f"{what} needs a {' or '.join(roles)} credential; {cred.common_name} is {cred.role}"
             )
+    if settings.bus_credential is None and not settings.zenoh_listen and not settings.zenoh_connect:
+        # No endpoint at all: a session nobody can reach and that reaches nobody (the API alone, a laptop).
+        logger.info("%s: no Zenoh endpoint configured: no bus, nothing will be received or published", what)
+        return
     problems = []
     if settings.bus_credential is None:
         problems.append("no bus credential (UTM_BUS_CREDENTIAL, a directory from `utm bus issue`)")
