@@ -366,3 +366,21 @@ def test_every_authenticated_route_counts_a_components_too(seeded: Template, tmp
         assert [client.get("/v1/counted", headers=auth).status_code for _ in range(3)] == [200, 200, 429]
         assert client.get("/v1/formulas", headers=auth).status_code == 429  # one count per identity
         assert [client.get("/healthz").status_code for _ in range(3)] == [200, 200, 200]
+
+
+def test_the_document_states_every_general_problem_of_each_operation() -> None:
+    from utm.api.openapi import export_openapi
+
+    doc = export_openapi()["openapi.json"]
+    for path, ops in doc["paths"].items():
+        for method, op in ops.items():
+            statuses = set(op["responses"])
+            assert "500" in statuses, (method, path)
+            if op.get("security"):
+                assert {"401", "403", "429"} <= statuses, (method, path)
+                assert "Retry-After" in op["responses"]["429"]["headers"], (method, path)
+            if "requestBody" in op:
+                assert {"413", "422"} <= statuses, (method, path)
+            for status, response in op["responses"].items():
+                if status[0] in "45" and (path, status) != ("/healthz", "503"):  # the health document itself
+                    assert list(response["content"]) == ["application/problem+json"], (method, path, status)
