@@ -46,6 +46,14 @@ kind.  Writes bench/results/monitor_ingest_recording.json.
 
     .venv/bin/python bench/bench_monitor.py --ingest --record [--seconds 15]
 
+``--guards``: ingestion (validate and apply one state per vehicle) with the guards of key space v2 —
+the ownership check of each state's key operator and the kinematic plausibility gate — against
+ingestion without them (observations without operator, ``plausibility=False``), same fleet, same
+states, engines stepped in turn; medians and their ratio.  N = ``--n`` (default 10,000 and 100,000).
+Writes bench/results/monitor_guards.json.
+
+    .venv/bin/python bench/bench_monitor.py --guards --repeat 15
+
 ``--thresholds``: the evaluation cycle under ``threshold="fixed"`` (``r_s + r_o``)
 against ``threshold="held_age"`` (Theorem A' with both held ages, the
 default; ``age_margin_s`` 0.1 s as the service sets it), same fleet and
@@ -245,6 +253,56 @@ def run_thresholds(n: int, repeat: int, density: float) -> dict[str, Any]:
         "ratio_cpu_held_age_over_fixed": med_cpu["held_age"] / med_cpu["fixed"],
         "ratio_held_age_over_fixed_unaligned": med["held_age"] / med["fixed_unaligned"],
         "sizes": sizes,
+    }
+
+
+def run_guards(n: int, repeat: int, density: float) -> dict[str, Any]:
+    """Same-run comparison of ingestion with and without the v2 guards (ownership check, plausibility gate).
+
+    ``unguarded`` is ingestion as it was before key space v2: observations without the key's operator
+    (no ownership check) and ``plausibility=False``.  ``guarded`` is today's: every state carries its
+    key's operator, checked against the registry's, and passes the kinematic gate.  Same fleet, same
+    states, engines stepped in turn (order alternated every repeat), medians of the ingest time.
+    """
+    import dataclasses
+
+    snap, pos, vel, side = fleet(n, density)
+    owned = RegistrySnapshot(
+        tuple(dataclasses.replace(v, operator_id=f"op{k % 20}") for k, v in enumerate(snap.vehicles))
+    )
+    half = side / 2 + 1000
+    air = Airspace((-half, half), (-half, half), (0, 1000))
+    engines = {
+        "unguarded": MonitorEngine(MonitorConfig(policy="recompute", airspace=air, plausibility=False), snap),
+        "guarded": MonitorEngine(MonitorConfig(policy="recompute", airspace=air), owned),
+    }
+    from utm.monitor.ingest import OperatorColumn
+
+    ids = [v.vehicle_id for v in snap.vehicles]
+    # as the decoder builds it: distinct operators and an index per state
+    ops = OperatorColumn([f"op{j}" for j in range(20)], np.arange(n, dtype=np.intp) % 20)
+    wall: dict[str, list[float]] = {m: [] for m in engines}
+    for k in range(repeat + 1):
+        plain = batch(ids, k, pos + vel * 0.1 * k, vel)
+        keyed = dataclasses.replace(plain, operator=ops)
+        order = list(engines) if k % 2 == 0 else list(engines)[::-1]
+        for mode in order:
+            obs = keyed if mode == "guarded" else plain
+            t0 = time.perf_counter()
+            res = engines[mode].ingest(obs)
+            dt = time.perf_counter() - t0
+            if k:  # the first cycle creates the tracks
+                wall[mode].append(dt)
+                assert res.accepted.size == n, (mode, res.counts)
+    med = {m: float(np.median(wall[m])) for m in engines}
+    return {
+        "n": n,
+        "repeat": repeat,
+        "ingest_s_median": med,
+        "ingest_s_all": wall,
+        "states_per_s": {m: n / med[m] for m in engines},
+        "ratio_guarded_over_unguarded": med["guarded"] / med["unguarded"],
+        "rejections": {m: dict(e.counters) for m, e in engines.items()},
     }
 
 
@@ -562,6 +620,9 @@ def main() -> None:
     parser.add_argument("--ingest", action="store_true", help="sustained ingestion over Zenoh instead")
     parser.add_argument("--record", action="store_true", help="with --ingest: also a run with the audit recorder")
     parser.add_argument("--thresholds", action="store_true", help="threshold fixed vs held_age, same run")
+    parser.add_argument(
+        "--guards", action="store_true", help="ingestion with vs without ownership check and plausibility gate"
+    )
     parser.add_argument("--vehicles", type=int, default=10_000)
     parser.add_argument("--batch", type=int, default=1000)
     parser.add_argument("--rate", type=float, default=10.0)
@@ -577,6 +638,25 @@ def main() -> None:
         parser.error("--record needs --ingest")
     if args.ingest and args.record:
         run_recording(args)
+        return
+    if args.guards:
+        load_before = list(os.getloadavg())
+        rows_g = [run_guards(n, args.repeat, args.density) for n in (args.n or [10_000, 100_000])]
+        for r in rows_g:
+            m = r["ingest_s_median"]
+            print(
+                f"N={r['n']:>7}: ingest unguarded {m['unguarded'] * 1000:8.2f} ms  "
+                f"guarded {m['guarded'] * 1000:8.2f} ms  ratio {r['ratio_guarded_over_unguarded']:.3f}"
+            )
+        doc_g = {
+            "benchmark": "monitor ingestion with the v2 guards (ownership, plausibility) vs without, same run",
+            "command": f"python bench/bench_monitor.py --guards --repeat {args.repeat}"
+            + (f" --n {' '.join(map(str, args.n))}" if args.n else ""),
+            "density_per_km2": args.density,
+            "machine": machine(load_before),
+            "results": rows_g,
+        }
+        write_results(RESULTS.with_name("monitor_guards.json") if args.out == RESULTS else args.out, doc_g)
         return
     if args.thresholds:
         load_before = list(os.getloadavg())

@@ -2,6 +2,8 @@
 
 Ownship-time alignment is off here (tested in test_history.py): each cycle compares same-time estimates.
 The threshold is the fixed ``r_s + r_o`` so that levels sit at known multiples of it (held_age: test_held_age.py).
+The obstacle jumps between distances from one 0.1 s sample to the next, faster than it can fly: the
+plausibility gate (test_anti_lockout.py) is off here.
 """
 
 from __future__ import annotations
@@ -26,7 +28,9 @@ def run(eng: MonitorEngine, distances: list[float], step_ns: int = S // 10, star
 
 def test_levels_and_one_alert_per_transition() -> None:
     eng = MonitorEngine(
-        MonitorConfig(threshold="fixed", align_ownship_time=False, min_dwell_s=0.0, advisory_frac=0.5),
+        MonitorConfig(
+            threshold="fixed", align_ownship_time=False, plausibility=False, min_dwell_s=0.0, advisory_frac=0.5
+        ),
         RegistrySnapshot(VS, (CERT,)),
     )
     dist = [2 * R] * 3 + [1.2 * R] * 3 + [0.8 * R] * 3 + [1.2 * R] * 3 + [3 * R] * 3
@@ -41,7 +45,9 @@ def test_levels_and_one_alert_per_transition() -> None:
 
 def test_hovering_at_the_edge_does_not_flood() -> None:
     eng = MonitorEngine(
-        MonitorConfig(threshold="fixed", align_ownship_time=False, min_dwell_s=0.0, hysteresis_m=0.5),
+        MonitorConfig(
+            threshold="fixed", align_ownship_time=False, plausibility=False, min_dwell_s=0.0, hysteresis_m=0.5
+        ),
         RegistrySnapshot(VS, (CERT,)),
     )
     wobble = [R - 0.1 if k % 2 else R + 0.1 for k in range(40)]
@@ -51,7 +57,8 @@ def test_hovering_at_the_edge_does_not_flood() -> None:
 
 def test_minimum_dwell_delays_only_deescalation() -> None:
     eng = MonitorEngine(
-        MonitorConfig(threshold="fixed", align_ownship_time=False, min_dwell_s=1.0), RegistrySnapshot(VS, (CERT,))
+        MonitorConfig(threshold="fixed", align_ownship_time=False, plausibility=False, min_dwell_s=1.0),
+        RegistrySnapshot(VS, (CERT,)),
     )
     # 0.1 s per sample: violation at k=1, far away from k=2; clear only after 1 s in state
     alerts = run(eng, [3 * R, 0.5 * R] + [3 * R] * 15)
@@ -62,7 +69,13 @@ def test_minimum_dwell_delays_only_deescalation() -> None:
 
 def test_unregistered_vehicle_near_registered_one_is_uncertified() -> None:
     eng = MonitorEngine(
-        MonitorConfig(threshold="fixed", align_ownship_time=False, min_dwell_s=0.0, uncertified_proximity_m=50.0),
+        MonitorConfig(
+            threshold="fixed",
+            align_ownship_time=False,
+            plausibility=False,
+            min_dwell_s=0.0,
+            uncertified_proximity_m=50.0,
+        ),
         RegistrySnapshot(VS, (CERT,)),
     )
     alerts = []
@@ -86,7 +99,13 @@ def test_vehicle_registered_later_as_an_obstacle_stops_being_judged_as_an_ownshi
     """Broadcasts before the registry knows a vehicle: both directions are uncertified.  Once it is
     registered as a non-cooperative obstacle (certificate u <- o), "o <- u" is no pair to judge: it clears."""
     eng = MonitorEngine(
-        MonitorConfig(threshold="fixed", align_ownship_time=False, min_dwell_s=0.0, uncertified_proximity_m=50.0),
+        MonitorConfig(
+            threshold="fixed",
+            align_ownship_time=False,
+            plausibility=False,
+            min_dwell_s=0.0,
+            uncertified_proximity_m=50.0,
+        ),
         RegistrySnapshot((uav("u"),), ()),
     )
     early = run(eng, [40.0] * 3)
@@ -105,7 +124,8 @@ def test_expired_and_revoked_certificates_leave_the_pair_uncertified() -> None:
     expiring = certify(VS, "u", "o", valid_until_ns=T0 + 5 * S // 10)
     for cert in (expiring, certify(VS, "u", "o", revoked=True)):
         eng = MonitorEngine(
-            MonitorConfig(threshold="fixed", align_ownship_time=False, min_dwell_s=0.0), RegistrySnapshot(VS, (cert,))
+            MonitorConfig(threshold="fixed", align_ownship_time=False, plausibility=False, min_dwell_s=0.0),
+            RegistrySnapshot(VS, (cert,)),
         )
         alerts = run(eng, [0.5 * R] * 10)
         kinds = [a.kind for a in alerts]
@@ -116,7 +136,9 @@ def test_expired_and_revoked_certificates_leave_the_pair_uncertified() -> None:
 def test_incomplete_parameters_cannot_be_judged() -> None:
     vs = (uav("u"), obstacle("o", v_o=None))  # type: ignore[arg-type]
     eng = MonitorEngine(
-        MonitorConfig(threshold="fixed", align_ownship_time=False, min_dwell_s=0.0, policy="recompute"),
+        MonitorConfig(
+            threshold="fixed", align_ownship_time=False, plausibility=False, min_dwell_s=0.0, policy="recompute"
+        ),
         RegistrySnapshot(vs, ()),
     )
     alerts = run(eng, [10.0])
@@ -125,7 +147,9 @@ def test_incomplete_parameters_cannot_be_judged() -> None:
 
 def test_open_conflicts_and_track_expiry() -> None:
     eng = MonitorEngine(
-        MonitorConfig(threshold="fixed", align_ownship_time=False, min_dwell_s=0.0, track_expiry_s=2.0),
+        MonitorConfig(
+            threshold="fixed", align_ownship_time=False, plausibility=False, min_dwell_s=0.0, track_expiry_s=2.0
+        ),
         RegistrySnapshot(VS, (CERT,)),
     )
     run(eng, [0.5 * R])
@@ -140,13 +164,15 @@ def test_same_inputs_same_alerts() -> None:
     dist = [3 * R, 1.3 * R, 0.9 * R, 0.7 * R, 1.6 * R, 3 * R]
     a = run(
         MonitorEngine(
-            MonitorConfig(threshold="fixed", align_ownship_time=False, min_dwell_s=0.0), RegistrySnapshot(VS, (CERT,))
+            MonitorConfig(threshold="fixed", align_ownship_time=False, plausibility=False, min_dwell_s=0.0),
+            RegistrySnapshot(VS, (CERT,)),
         ),
         dist,
     )
     b = run(
         MonitorEngine(
-            MonitorConfig(threshold="fixed", align_ownship_time=False, min_dwell_s=0.0), RegistrySnapshot(VS, (CERT,))
+            MonitorConfig(threshold="fixed", align_ownship_time=False, plausibility=False, min_dwell_s=0.0),
+            RegistrySnapshot(VS, (CERT,)),
         ),
         dist,
     )

@@ -95,8 +95,8 @@ def test_duplicate_within_one_batch_and_newest_wins() -> None:
     row = eng.tracks.index_of("a")
     assert row is not None and eng.tracks.seq[row] == 3 and eng.tracks.pos[row][0] == 3.0
     # seq 1 was accepted in the same batch, so it is remembered
-    assert eng.ingest(obs([("a", 1, T0 + 1, P, V)], recv_ns=T0 + 2 * S)).counts == {"replayed": 1}
-    assert eng.ingest(obs([("a", 2, T0 + 2, P, V)], recv_ns=T0 + 2 * S)).counts == {"reordered": 1}
+    assert eng.ingest(obs([("a", 1, T0 + 1, (1.0, 0, 0), V)], recv_ns=T0 + 2 * S)).counts == {"replayed": 1}
+    assert eng.ingest(obs([("a", 2, T0 + 2, (2.0, 0, 0), V)], recv_ns=T0 + 2 * S)).counts == {"reordered": 1}
 
 
 def test_unknown_vehicle_is_tracked_and_counted() -> None:

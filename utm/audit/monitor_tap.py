@@ -111,6 +111,8 @@ def monitor_config_from(doc: Mapping[str, Any]) -> MonitorConfig:
         d["airspace"] = Airspace(**air_args)
     # recordings made before the held-age threshold existed judged with the fixed radius: replay them so
     d.setdefault("threshold", "fixed")
+    # ... and before the plausibility gate (key space v2) accepted any position: replay them so
+    d.setdefault("plausibility", False)
     names = {f.name for f in dataclasses.fields(MonitorConfig)}
     return MonitorConfig(**{k: v for k, v in d.items() if k in names})
 

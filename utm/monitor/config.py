@@ -119,6 +119,16 @@ class MonitorConfig:
     """Bucket of the track history (s); alignment is exact to within this much hold time."""
     max_rejections_kept: int = 10_000
     """Bound on the rejection records kept for the recorder between two drains."""
+    plausibility: bool = True
+    """Refuse as ``implausible`` a state its held track cannot have reached (docs/monitor.md, "Anti-lockout")."""
+    plausible_speed_mps: float = 150.0
+    """Speed bound (m/s) of the gate for a vehicle without complete registered bounds (unregistered, incomplete)."""
+    plausible_noise_m: float = 100.0
+    """Noise bound (m) of the gate for such a vehicle (HA30m is 30 m; HA0.05NM 92.6 m)."""
+    plausibility_margin_m: float = 10.0
+    """Added to every reach of the gate (m): the monitor's own rounding and conversions."""
+    plausibility_slack: float = 1.2
+    """Factor on the speed terms of the gate: registered bounds are declared, not measured."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -134,6 +144,9 @@ class MonitorConfig:
             "stale_tolerance_s",
             "default_stale_s",
             "age_margin_s",
+            "plausible_speed_mps",
+            "plausible_noise_m",
+            "plausibility_margin_m",
         ):
             value = getattr(self, name)
             if not math.isfinite(value) or value < 0:
@@ -142,6 +155,8 @@ class MonitorConfig:
             raise ValueError(f"policy must be 'certificate' or 'recompute', got {self.policy!r}")
         if self.threshold not in ("held_age", "fixed"):
             raise ValueError(f"threshold must be 'held_age' or 'fixed', got {self.threshold!r}")
+        if not (math.isfinite(self.plausibility_slack) and self.plausibility_slack >= 1):
+            raise ValueError(f"plausibility_slack must be finite and >= 1, got {self.plausibility_slack!r}")
         if not 1 <= self.replay_window <= 64:
             raise ValueError("replay_window must be in [1, 64]")
         if self.link_window < 4:

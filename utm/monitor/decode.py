@@ -23,7 +23,7 @@ from typing import Any, NamedTuple
 import msgspec
 import numpy as np
 
-from utm.monitor.ingest import Observations, Rejection
+from utm.monitor.ingest import Observations, OperatorColumn, Rejection
 from utm.transport import Received
 from utm.wire import VehicleState, WireDecodeError, decode_batch, decode_state, keys
 from utm.wire.codec import NON_FINITE, SCHEMA
@@ -78,7 +78,9 @@ def decode_samples(samples: Iterable[Received], frame: EnuFrame, *, max_bytes: i
     """Decode state and batch samples; everything refused is returned as a :class:`Rejection`."""
     states: list[VehicleState] = []
     recv: list[int] = []
-    ops: list[str] = []
+    op_names: dict[str, int] = {}
+    op_codes: list[int] = []  # per sample that gave states
+    op_counts: list[int] = []
     rejections: list[Rejection] = []
     stamps: list[int | None] = []
     for s in samples:
@@ -106,7 +108,8 @@ def decode_samples(samples: Iterable[Received], frame: EnuFrame, *, max_bytes: i
                     continue
                 states.append(state)
                 recv.append(s.received_at_ns)
-                ops.append(parsed.operator or "")
+                op_codes.append(op_names.setdefault(parsed.operator or "", len(op_names)))
+                op_counts.append(1)
                 stamps[-1] = state.send_time_ns
             elif parsed.kind == "batch":
                 try:
@@ -123,12 +126,14 @@ def decode_samples(samples: Iterable[Received], frame: EnuFrame, *, max_bytes: i
                         )
                 states.extend(batch)
                 recv.extend([s.received_at_ns] * len(batch))
-                ops.extend([parsed.operator or ""] * len(batch))
+                op_codes.append(op_names.setdefault(parsed.operator or "", len(op_names)))
+                op_counts.append(len(batch))
                 stamps[-1] = batch[0].send_time_ns if batch else None
         except WireDecodeError as exc:
             rejections.append(
                 Rejection(exc.reason_kind, "", -1, s.received_at_ns, str(exc)[:500], s.key, len(s.payload))
             )
+    ops = OperatorColumn(list(op_names), np.repeat(np.asarray(op_codes, dtype=np.intp), op_counts))
     return DecodedBatch(_to_observations(states, recv, ops, frame), rejections, stamps)
 
 
@@ -138,7 +143,7 @@ _SEND = operator.attrgetter("send_time_ns")
 _ID = operator.attrgetter("vehicle_id")
 
 
-def _to_observations(states: list[VehicleState], recv: list[int], ops: list[str], frame: EnuFrame) -> Observations:
+def _to_observations(states: list[VehicleState], recv: list[int], ops: OperatorColumn, frame: EnuFrame) -> Observations:
     if not states:
         return Observations.empty()
     n = len(states)

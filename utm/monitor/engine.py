@@ -47,7 +47,7 @@ from utm.monitor.evaluate import (
     possible_ownship,
 )
 from utm.monitor.history import StateHistory
-from utm.monitor.ingest import AcceptResult, Observations, Rejection, validate_and_apply
+from utm.monitor.ingest import AcceptResult, KinematicBounds, Observations, Rejection, validate_and_apply
 from utm.monitor.linkcheck import LinkCheck, LinkChecker
 from utm.monitor.linkhealth import LinkHealth
 from utm.monitor.reach import age_reach, exit_bounds
@@ -97,6 +97,12 @@ class MonitorEngine:
         self._last_eval = PairEvaluation.empty()
         self._last_eval_ns = 0
         self.linkcheck = LinkChecker(self)
+        self._default_kinematic = np.array([self.config.plausible_speed_mps, 0.0, self.config.plausible_noise_m])
+        self._bounds = (
+            KinematicBounds(self._kinematic_bounds, self.config.plausibility_margin_m, self.config.plausibility_slack)
+            if self.config.plausibility
+            else None
+        )
         if snapshot is not None:
             self.load_snapshot(snapshot)
 
@@ -108,6 +114,20 @@ class MonitorEngine:
         self.tracks.set_registry_owners(snapshot.owners())
         self.params.load(snapshot, self.tracks)
         self._certs_dirty = True
+
+    def _kinematic_bounds(
+        self, rows: npt.NDArray[np.intp]
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """Per row: speed bound (``v_m`` of a UAV, ``v_o`` of an obstacle), estimate-error rate and error bounds.
+
+        The error bounds are the larger of the vehicle's own (``v_b``, ``b``) and its broadcast's
+        (``v_bo``, ``b_o``).  Rows without complete registered parameters get the configured defaults.
+        """
+        k = self.params.kinematic[rows]
+        missing = np.isnan(k)
+        if missing.any():
+            k = np.where(missing, self._default_kinematic, k)
+        return k[:, 0], k[:, 1], k[:, 2]
 
     def operator_of(self, vehicle_id: str) -> str | None:
         """Operator of ``vehicle_id``: its track's owner, else the registry's; ``None`` if neither is known.
@@ -141,6 +161,7 @@ class MonitorEngine:
             airspace=cfg.airspace,
             clock_tolerance_s=cfg.clock_tolerance_s,
             replay_window=cfg.replay_window,
+            bounds=self._bounds,
         )
         if res.created_rows:
             self.params.fill(res.created_rows, self.tracks)

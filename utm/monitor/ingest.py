@@ -25,6 +25,14 @@ vehicle id is not its key's); and, here:
   ``state/X/...`` or ``batch/X/...`` with ``X != Y``.  Checked before anything else
   about the vehicle, so it never touches the owner's sequence, replay window or track.
 
+- ``implausible``: a state the held track cannot have reached: farther from the held
+  estimate than ``slack (v + v_b) |dt| + 2 b + margin`` (``dt`` between the two send times,
+  the vehicle's registered speed, speed-noise and noise bounds, or documented defaults for
+  an unregistered or incomplete vehicle; :class:`KinematicBounds`).  Checked before the
+  sequence number, so a forged "next" packet far away neither advances the sequence
+  high-water mark nor marks the replay window: the real packets with those numbers are
+  still accepted.
+
 ``unknown_vehicle`` is counted for states of vehicles absent from the
 registry; those states are still accepted so that ``uncertified``
 proximity can be raised.  A sequence number that falls back by more than
@@ -35,7 +43,9 @@ rejection).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import overload
 
 import numpy as np
 import numpy.typing as npt
@@ -47,7 +57,9 @@ __all__ = [
     "DECODER_KINDS",
     "REJECTION_KINDS",
     "AcceptResult",
+    "KinematicBounds",
     "Observations",
+    "OperatorColumn",
     "Rejection",
     "validate_and_apply",
 ]
@@ -69,10 +81,37 @@ REJECTION_KINDS = (
     "replayed",
     "reordered",
     "foreign_operator",
+    "implausible",
 )
 
 _OK = 0
 _CODES = {kind: code for code, kind in enumerate(REJECTION_KINDS, start=1)}
+
+
+class OperatorColumn(Sequence[str]):
+    """Per-state key operators stored as distinct ``names`` and an index per state (what the decoder builds).
+
+    A sequence of strings like a list, but the ownership check maps the few distinct names and
+    gathers, instead of looking up every state's string.
+    """
+
+    __slots__ = ("idx", "names")
+
+    def __init__(self, names: Sequence[str], idx: npt.NDArray[np.intp]) -> None:
+        self.names = list(names)
+        self.idx = np.asarray(idx, dtype=np.intp)
+
+    def __len__(self) -> int:
+        return int(self.idx.shape[0])
+
+    @overload
+    def __getitem__(self, i: int) -> str: ...
+    @overload
+    def __getitem__(self, i: slice) -> list[str]: ...
+    def __getitem__(self, i: int | slice) -> str | list[str]:
+        if isinstance(i, slice):
+            return [self.names[k] for k in self.idx[i].tolist()]
+        return self.names[int(self.idx[i])]
 
 
 @dataclass(frozen=True)
@@ -90,7 +129,7 @@ class Observations:
     recv_ns: IntArray
     pos: FloatArray
     vel: FloatArray
-    operator: list[str] | None = None
+    operator: Sequence[str] | None = None
 
     def __post_init__(self) -> None:
         n = len(self.vehicle_id)
@@ -141,6 +180,22 @@ class AcceptResult:
     updated_rows: npt.NDArray[np.intp] = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
 
 
+@dataclass(frozen=True)
+class KinematicBounds:
+    """The plausibility gate: how far a vehicle's estimate can move between two of its broadcasts.
+
+    ``per_row(rows)`` gives, for track rows, ``(speed, speed_noise, noise)``: a bound on the
+    true speed (m/s), on the rate of the estimate's error (m/s) and on the error itself (m).
+    A state whose position is farther from the held estimate than
+    ``slack * (speed + speed_noise) * |dt| + 2 * noise + margin_m`` is ``implausible``
+    (``dt``: the two send times, s).
+    """
+
+    per_row: Callable[[npt.NDArray[np.intp]], tuple[FloatArray, FloatArray, FloatArray]]
+    margin_m: float = 10.0
+    slack: float = 1.0
+
+
 def _inside(pos: FloatArray, airspace: Airspace) -> npt.NDArray[np.bool_]:
     e, n, u = pos[:, 0], pos[:, 1], pos[:, 2]
     ok = (
@@ -163,8 +218,11 @@ def validate_and_apply(
     airspace: Airspace,
     clock_tolerance_s: float,
     replay_window: int,
+    bounds: KinematicBounds | None = None,
 ) -> AcceptResult:
     """Check ``obs`` against ``tracks`` and update the tracks with the accepted packets.
+
+    ``bounds``: the plausibility gate (``None``: off).
 
     The track of a vehicle moves to the accepted packet with the highest
     sequence number; ``seen_mask`` records every accepted sequence number
@@ -191,6 +249,8 @@ def validate_and_apply(
     rows[live_idx] = live_rows
     if obs.operator is not None and live_idx.size:
         _check_owner(tracks, code, rows, live_idx, obs.operator)
+    if bounds is not None and live_idx.size:
+        _check_plausible(tracks, code, rows, obs, pos, bounds)
     seq, send = obs.seq, obs.send_ns
     last_seq = tracks.seq[rows]
     last_send = tracks.send_ns[rows]
@@ -288,7 +348,7 @@ def _check_owner(
     code: npt.NDArray[np.int8],
     rows: npt.NDArray[np.intp],
     live_idx: npt.NDArray[np.intp],
-    operator: list[str],
+    operator: Sequence[str],
 ) -> None:
     """Refuse as ``foreign_operator`` every live state whose key's operator does not own its vehicle.
 
@@ -296,7 +356,12 @@ def _check_owner(
     of the batch's live states for it; the batch's others on another
     operator's key are refused with it.
     """
-    key_op = tracks.operator_codes([operator[i] for i in live_idx.tolist()])
+    if isinstance(operator, OperatorColumn):
+        key_op = tracks.operator_codes(operator.names)[operator.idx[live_idx]]
+    elif live_idx.size == len(operator):
+        key_op = tracks.operator_codes(operator)
+    else:
+        key_op = tracks.operator_codes([operator[i] for i in live_idx.tolist()])
     r = rows[live_idx]
     owner = tracks.owner[r]
     unowned = owner < 0
@@ -305,6 +370,53 @@ def _check_owner(
         tracks.owner[first_rows] = key_op[np.flatnonzero(unowned)[first]]
         owner = tracks.owner[r]
     code[live_idx[owner != key_op]] = _CODES["foreign_operator"]
+
+
+def _check_plausible(
+    tracks: TrackTable,
+    code: npt.NDArray[np.int8],
+    rows: npt.NDArray[np.intp],
+    obs: Observations,
+    pos: FloatArray,
+    bounds: KinematicBounds,
+) -> None:
+    """Refuse as ``implausible`` every live state that its vehicle's reference estimate cannot have reached.
+
+    The reference is the held track; for a vehicle without one yet, the first of its live states
+    in this batch (in arrival order): a forgery that answers a first broadcast within the same
+    cycle is judged against it.
+    """
+    live = np.flatnonzero(code == _OK)
+    if live.size == 0:
+        return
+    held = tracks.has_state[rows[live]]
+    if live.size == rows.size and held.all():  # the common cycle: every state valid, every track held
+        speed, speed_noise, noise = bounds.per_row(rows)
+        reach = bounds.slack * (speed + speed_noise) * (np.abs(obs.send_ns - tracks.send_ns[rows]) * 1e-9)
+        reach += 2.0 * noise + bounds.margin_m
+        d = pos - tracks.pos[rows]
+        code[np.einsum("ij,ij->i", d, d) > reach * reach] = _CODES["implausible"]
+        return
+    idx = live[held]
+    ref_pos, ref_send = tracks.pos[rows[idx]], tracks.send_ns[rows[idx]]
+    new = live[~held]
+    if new.size > 1:
+        r_new = rows[new]
+        first_rows, first = np.unique(r_new, return_index=True)
+        if first_rows.size < new.size:
+            ref = new[first[np.searchsorted(first_rows, r_new)]]
+            later = new != ref
+            idx = np.r_[idx, new[later]]
+            ref_pos = np.r_[ref_pos, pos[ref[later]]]
+            ref_send = np.r_[ref_send, obs.send_ns[ref[later]]]
+    if idx.size == 0:
+        return
+    speed, speed_noise, noise = bounds.per_row(rows[idx])
+    dt_s = np.abs(obs.send_ns[idx] - ref_send).astype(np.float64) * 1e-9
+    reach = bounds.slack * (speed + speed_noise) * dt_s + 2.0 * noise + bounds.margin_m
+    d = pos[idx] - ref_pos
+    far = np.einsum("ij,ij->i", d, d) > reach * reach
+    code[idx[far]] = _CODES["implausible"]
 
 
 def _reject_inconsistent_times(

@@ -48,6 +48,11 @@ class MonitorSettings(BaseSettings):
     airspace_floor_m: float = Field(-500.0, description="Lowest accepted ENU up (m).")
     airspace_ceiling_m: float = Field(10_000.0, description="Highest accepted ENU up (m).")
     restart_grace_s: float = Field(10.0, ge=0)
+    plausibility: bool = Field(
+        True, description="Refuse states their held track cannot have reached (anti-lockout, docs/monitor.md)."
+    )
+    plausible_speed_mps: float = Field(150.0, ge=0, description="Gate speed bound without registered bounds (m/s).")
+    plausible_noise_m: float = Field(100.0, ge=0, description="Gate noise bound without registered bounds (m).")
     state_file: Path | None = Field(
         None, description="Open conflicts for restarts; default <data_dir>/monitor-open.json."
     )
@@ -67,6 +72,9 @@ class MonitorSettings(BaseSettings):
             uncertified_proximity_m=self.uncertified_proximity_m,
             clock_tolerance_s=self.clock_tolerance_s,
             track_expiry_s=self.track_expiry_s,
+            plausibility=self.plausibility,
+            plausible_speed_mps=self.plausible_speed_mps,
+            plausible_noise_m=self.plausible_noise_m,
             airspace=Airspace((-r, r), (-r, r), (self.airspace_floor_m, self.airspace_ceiling_m), max_range_m=r),
         )
 

@@ -175,6 +175,10 @@ class ParamTable:
         self.is_uav: npt.NDArray[np.bool_] = np.zeros(0, dtype=bool)
         self.complete: npt.NDArray[np.bool_] = np.zeros(0, dtype=bool)
         self.values: dict[str, FloatArray] = {name: np.zeros(0) for name in _PARAMS}
+        self.kinematic: FloatArray = np.zeros((0, 3))
+        """Per row ``(speed, speed_noise, noise)`` of the plausibility gate; NaN where the parameters are incomplete.
+
+        Speed: ``v_m`` of a UAV, ``v_o`` of an obstacle; ``speed_noise = max(v_b, v_bo)``; ``noise = max(b, b_o)``."""
         self._by_id: dict[str, VehicleParams] = {}
 
     def grow(self, capacity: int) -> None:
@@ -189,6 +193,9 @@ class ParamTable:
             arr = np.full(capacity, _FILL.get(name, 0.0))
             arr[:old] = self.values[name]
             self.values[name] = arr
+        kin = np.full((capacity, 3), np.nan)
+        kin[:old] = self.kinematic
+        self.kinematic = kin
 
     def load(self, snapshot: RegistrySnapshot, tracks: TrackTable) -> None:
         """Replace every row's parameters from ``snapshot``."""
@@ -207,6 +214,15 @@ class ParamTable:
         for name in _PARAMS:
             col = np.array([getattr(p, name) if p is not None else None for p in found], dtype=np.float64)
             self.values[name][idx] = np.where(np.isfinite(col), col, _FILL.get(name, 0.0))
+        v, uav, ok = self.values, self.is_uav[idx], self.complete[idx]
+        kin = np.column_stack(
+            [
+                np.where(uav, v["v_m"][idx], v["v_o"][idx]),
+                np.maximum(v["v_b"][idx], v["v_bo"][idx]),
+                np.maximum(v["b"][idx], v["b_o"][idx]),
+            ]
+        )
+        self.kinematic[idx] = np.where(ok[:, None], kin, np.nan)
 
     def fleet(self, n: int) -> Fleet:
         """The first ``n`` rows as a :class:`utm.core.Fleet` (for :func:`utm.core.certify_pairs`)."""
