@@ -22,6 +22,7 @@ BENCHMARKS: dict[str, list[str]] = {
     "api": ["--duration", "6"],
     "monitor": ["--repeat", "5"],
     "monitor-thresholds": ["--thresholds", "--repeat", "15"],
+    "monitor-guards": ["--guards", "--repeat", "15"],
     "monitor-ingest": ["--ingest", "--vehicles", "10000", "--seconds", "15"],
     "sim": [],
     "monitor-recording": ["--ingest", "--record", "--vehicles", "10000", "--seconds", "15"],
