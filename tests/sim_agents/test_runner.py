@@ -62,6 +62,24 @@ def test_batches_group_by_fleet_and_keep_each_state():
     assert stats.samples == len(batches) < stats.states
 
 
+def test_each_vehicle_publishes_under_its_registered_operator():
+    spec = _spec(duration=0.5)
+    bus = InMemoryBus()
+    states, truth = bus.subscribe(keys.states_all("paper")), bus.subscribe(keys.truth_all("paper"))
+    ScenarioPublisher(Engine(spec), bus, epoch_ns=EPOCH, operator="lab").run(Pacing(speed=None))
+    assert {keys.parse_key(r.key).operator for r in states.drain() + truth.drain()} == {"lab"}
+    # per vehicle: a gateway batch never mixes operators (each operator may put only on its own keys)
+    swarm = random_swarm(40, ((0, 500), (0, 500), (50, 100)), 2, duration=0.5, fleet_size=40)
+    owners = {v.id: ("op-a" if k % 2 else "op-b") for k, v in enumerate(swarm.vehicles)}
+    sub = bus.subscribe(keys.batches_all("sim"))
+    ScenarioPublisher(Engine(swarm), bus, epoch_ns=EPOCH, batch=True, truth=False, operators=owners).run(
+        Pacing(speed=None)
+    )
+    got = [(keys.parse_key(r.key), decode_batch(r.payload)) for r in sub.drain()]
+    assert {p.operator for p, _ in got} == {"op-a", "op-b"}
+    assert all(owners[s.vehicle_id] == p.operator for p, b in got for s in b.states)
+
+
 def test_realtime_pacing_follows_simulated_time_and_rate_limit():
     spec = _spec(duration=0.5)
     now = [0.0]
