@@ -384,3 +384,13 @@ def test_the_document_states_every_general_problem_of_each_operation() -> None:
             for status, response in op["responses"].items():
                 if status[0] in "45" and (path, status) != ("/healthz", "503"):  # the health document itself
                     assert list(response["content"]) == ["application/problem+json"], (method, path, status)
+
+
+@pytest.mark.parametrize("path", ["/v1/radius", "/v1/radius/inverse"])
+def test_a_subnormal_risk_is_refused(api: Api, path: str) -> None:
+    # found by the long schemathesis run: risk_per_hour=5e-324 made formula 2's n_max search take log(0), a 500
+    body = {**RADIUS, "risk_per_hour": 5e-324} | ({"budget": 20.0} if path.endswith("inverse") else {})
+    problem = _problem(api.client.post(path, json=body, headers=api.auth("auditor")), 422)
+    assert problem["field"] == "risk_per_hour"
+    r = api.client.post(path, json=body | {"risk_per_hour": 1e-12}, headers=api.auth("auditor"))
+    assert r.status_code == 200, r.text

@@ -25,6 +25,9 @@ assert set(FORMULAS) == set(FormulaName.__args__)  # type: ignore[attr-defined]
 assert FORMULA2_NAME == "utm/held-age-bound"  # the request's default below
 
 _N_MAX_LIMIT = 100_000  # utm.core.heldage refuses longer runs: a dead link, not a lossy one
+MIN_RISK_PER_HOUR = 1e-12
+"""Smallest accepted risk per flight hour: far below any airworthiness target (1e-9), and far above the
+subnormal numbers whose logarithm the n_max search cannot take."""
 
 
 class FormulaChoiceIn(ApiModel):
@@ -34,7 +37,7 @@ class FormulaChoiceIn(ApiModel):
         default="utm/held-age-bound",
         description=f"{FORMULA2_NAME!r} (default, docs/formula2.md Theorem B) or {FORMULA_NAME!r} (the paper).",
     )
-    risk_per_hour: Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False, strict=True)] | None = Field(
+    risk_per_hour: Annotated[float, Field(ge=MIN_RISK_PER_HOUR, lt=1, allow_inf_nan=False, strict=True)] | None = Field(
         default=None,
         description=(
             f"Formula 2: accepted probability per flight hour of a loss run longer than n_max "
