@@ -201,3 +201,13 @@ def test_formula_2_with_a_given_n_max_or_another_risk_verifies(setup: tuple, ris
     choice = FormulaChoice.of(n_max=3) if risk is None else FormulaChoice.of(risk_per_hour=risk)
     (token,) = issue(factory, signer.signer(), [("a", "balloon")], formula=choice)
     assert _reasons(token, signer) is None
+
+
+def test_out_of_range_times_and_an_empty_jwk_set_are_reasons_not_crashes(setup: tuple) -> None:
+    factory, signer = setup
+    s = signer.signer()
+    (token,) = issue(factory, s, [("a", "balloon")])
+    assert "out of range" in (_reasons(_resign(s, token, exp=1e300), signer) or "")
+    assert "NumericDate" in (_reasons(_resign(s, token, nbf="soon"), signer) or "")
+    v = verify_certificate(token, {"nokeys": []}, at=AT)
+    assert not v.valid and "not a JWK Set" in (v.reason or "")

@@ -30,6 +30,11 @@ def open_signer(settings: Settings, signing: SigningSettings | None = None) -> K
             raise KeyringError(
                 f"no signing keyring in {directory}: run `utm signing init` (UTM_SIGNING_AUTO_INIT=false)"
             )
-        ring = keyring.init(directory)
-        logger.warning("created signing keyring %s with key %s (ES256)", directory, ring.current.kid)
+        try:
+            ring = keyring.init(directory)
+            logger.warning("created signing keyring %s with key %s (ES256)", directory, ring.current.kid)
+        except KeyringError:
+            if not (directory / KEYRING_FILE).exists():
+                raise
+            # another process starting at the same moment made it first: use theirs
     return KeyringSigner(directory, issuer=signing.resolved_issuer(settings))

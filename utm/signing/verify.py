@@ -104,7 +104,10 @@ class RevocationList:
 def _utc(ts: Any, what: str) -> dt.datetime:
     if isinstance(ts, bool) or not isinstance(ts, int | float) or not math.isfinite(ts):
         raise _InvalidError("claims", f"{what} is not a NumericDate: {ts!r}")
-    return dt.datetime.fromtimestamp(ts, dt.UTC)
+    try:
+        return dt.datetime.fromtimestamp(ts, dt.UTC)
+    except (OverflowError, OSError, ValueError):
+        raise _InvalidError("claims", f"{what} is out of range: {ts!r}") from None
 
 
 def _jwks_keys(jwks: Mapping[str, Any]) -> dict[str, Mapping[str, Any]]:
@@ -311,7 +314,11 @@ def verify_certificate(
         verdict.checks.append(Check(exc.check, False, exc.reason))
         verdict.reason = exc.reason
         return verdict
-    except (TypeError, ValueError, KeyError) as exc:  # a claim of the wrong shape
+    except DomainError as exc:  # the JWK Set itself is unusable
+        verdict.checks.append(Check("key", False, exc.message))
+        verdict.reason = exc.message
+        return verdict
+    except (TypeError, ValueError, KeyError, OverflowError) as exc:  # a claim of the wrong shape
         verdict.checks.append(Check(step, False, f"malformed claims: {exc!r}"))
         verdict.reason = f"malformed claims: {exc!r}"
         return verdict
