@@ -157,6 +157,13 @@ def test_n_max_for_risk_refuses_what_means_nothing() -> None:
     assert n_max_for_risk(0.0, 0.1, 1e-6) == (0, 0.0)
 
 
+def test_n_max_for_risk_takes_a_subnormal_risk() -> None:
+    """risk / N underflowed to 0 and the start guess took log(0) (found by the API's long schemathesis run)."""
+    n, stated = n_max_for_risk(0.5, 0.1, 5e-324)
+    assert stated <= 5e-324
+    assert run_probability_bound(0.5, packets_per_hour(0.1), n - 1) > 5e-324
+
+
 # -- the radius -----------------------------------------------------------------------------------
 
 

@@ -206,7 +206,8 @@ def n_max_for_risk(theta_m: float, T_s: float, risk_per_hour: float) -> tuple[in
     if th == 0.0:
         return 0, 0.0
     # the bound falls by about a factor theta per packet: start near the answer, then step
-    guess = max(0, int(math.log(risk / max(1.0, N * (1.0 - th))) / math.log(th)) - 2)
+    # (in logs: the quotient risk / N underflows to 0 for a subnormal risk)
+    guess = max(0, int((math.log(risk) - math.log(max(1.0, N * (1.0 - th)))) / math.log(th)) - 2)
     n = min(guess, _N_MAX_LIMIT)
     while n > 0 and run_probability_bound(th, N, n - 1) <= risk:
         n -= 1
