@@ -157,9 +157,9 @@ def test_verify_offline_revoke_rotate_retire(served: Served, tmp_path: Path) -> 
     assert r.returncode == 1 and "INVALID: revoked at" in r.stdout
 
     # the old key cannot retire while its certificate is within its validity; --force retires it anyway
-    r = _utm(s, "signing", "retire", old_kid)
+    r = _utm(s, "signing", "retire", "--", old_kid)  # a thumbprint kid may start with "-"
     assert r.returncode == 1 and "stays" in r.stdout
-    assert _utm(s, "signing", "retire", old_kid, "--force").returncode == 0
+    assert _utm(s, "signing", "retire", "--force", "--", old_kid).returncode == 0
     listed = _utm(s, "signing", "list").stdout
     assert f"{old_kid}\tES256\tretired" in listed and f"{new_kid}\tES256\tcurrent" in listed
     _published(jwks_url, old_kid, False)
