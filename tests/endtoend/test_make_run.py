@@ -50,3 +50,6 @@ def test_make_run_certifies_by_formula_2_and_flags_case_c(tmp_path: Path) -> Non
     assert result.recordings and all(p.stat().st_size > 0 for p in result.recordings)
     assert result.report_html is not None and result.report_html.is_file()
     assert "audit report of the recordings" in text
+    # every real broadcast of both flights was accepted: case C flies the same ids as case B from other
+    # starting points, and the plausibility gate once refused 316 of its states against case B's old tracks
+    assert result.report is not None and result.report.rejections_by_kind == {}, result.report.rejections_by_kind

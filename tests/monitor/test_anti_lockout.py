@@ -79,15 +79,30 @@ def test_a_forged_late_packet_far_away_does_not_mark_the_replay_window() -> None
 
 
 def test_the_reach_grows_with_the_time_since_the_held_estimate() -> None:
-    """After a long silence the real vehicle may be far away: the gate does not lock it out either."""
+    """After a silence the real vehicle may be far away: the gate does not lock it out either."""
     eng = engine()
     eng.ingest(obs([real(0)], delay_ns=1000, operator=OP))
-    # 100 s later, 900 m away: within v_m 10 m/s x 1.2 x 100 s; the gate's reach is (10 + 3) x 1.2 x 100 + 2 x 3 + 10
-    later = ("a", 1000, T0 + 100 * S, (900.0, 0.0, 100.0), V)
+    # 50 s later (within the 60 s track expiry), 700 m away: the reach is (10 + 3) x 1.2 x 50 + 2 x 3 + 10 = 796 m
+    later = ("a", 1000, T0 + 50 * S, (700.0, 0.0, 100.0), V)
     assert eng.ingest(obs([later], delay_ns=1000, operator=OP)).accepted.size == 1
     # but not 3 km away 0.1 s after that
-    jump = ("a", 1001, T0 + 100 * S + TS, (3900.0, 0.0, 100.0), V)
+    jump = ("a", 1001, T0 + 50 * S + TS, (3700.0, 0.0, 100.0), V)
     assert eng.ingest(obs([jump], delay_ns=1000, operator=OP)).counts == {"implausible": 1}
+
+
+@pytest.mark.parametrize(("silent_s", "kind"), [(1.5, "implausible"), (2.5, None)])
+def test_a_track_silent_past_its_expiry_is_no_reference(silent_s: float, kind: str | None) -> None:
+    """A vehicle that landed and was carried 3 km starts again there; the gate judged it against its old
+    position (make run's case C, flown by the same ids as case B: 316 real states refused, the violation
+    2.7 s late). Past the track expiry the first state seeds the track again, as a new vehicle's does."""
+    eng = engine(track_expiry_s=2.0)
+    eng.ingest(obs([real(0)], delay_ns=1000, operator=OP))
+    again = ("a", 1, T0 + int(silent_s * S), (3000.0, 0.0, 100.0), V)
+    res = eng.ingest(obs([again], delay_ns=1000, operator=OP))
+    assert res.counts == ({} if kind is None else {kind: 1})
+    if kind is None:  # and the new track is the reference from then on
+        jump = ("a", 2, T0 + int(silent_s * S) + TS, (0.0, 0.0, 100.0), V)
+        assert eng.ingest(obs([jump], delay_ns=1000, operator=OP)).counts == {"implausible": 1}
 
 
 @pytest.mark.parametrize(("away_m", "kind"), [(30.0, None), (300.0, "implausible")])

@@ -99,7 +99,12 @@ class MonitorEngine:
         self.linkcheck = LinkChecker(self)
         self._default_kinematic = np.array([self.config.plausible_speed_mps, 0.0, self.config.plausible_noise_m])
         self._bounds = (
-            KinematicBounds(self._kinematic_bounds, self.config.plausibility_margin_m, self.config.plausibility_slack)
+            KinematicBounds(
+                self._kinematic_bounds,
+                self.config.plausibility_margin_m,
+                self.config.plausibility_slack,
+                horizon_s=self.config.track_expiry_s,
+            )
             if self.config.plausibility
             else None
         )

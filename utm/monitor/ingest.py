@@ -28,7 +28,8 @@ vehicle id is not its key's); and, here:
 - ``implausible``: a state the held track cannot have reached: farther from the held
   estimate than ``slack (v + v_b) |dt| + 2 b + margin`` (``dt`` between the two send times,
   the vehicle's registered speed, speed-noise and noise bounds, or documented defaults for
-  an unregistered or incomplete vehicle; :class:`KinematicBounds`).  Checked before the
+  an unregistered or incomplete vehicle; :class:`KinematicBounds`; a held estimate older
+  than the track expiry is no reference).  Checked before the
   sequence number, so a forged "next" packet far away neither advances the sequence
   high-water mark nor marks the replay window: the real packets with those numbers are
   still accepted.
@@ -43,6 +44,7 @@ rejection).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import overload
@@ -189,11 +191,16 @@ class KinematicBounds:
     A state whose position is farther from the held estimate than
     ``slack * (speed + speed_noise) * |dt| + 2 * noise + margin_m`` is ``implausible``
     (``dt``: the two send times, s).
+
+    A held estimate older than ``horizon_s`` (the track expiry) is no reference: the speed
+    bound holds in flight, and a vehicle silent that long may have landed and been carried
+    elsewhere.  The first state after it seeds the track again, as a new vehicle's does.
     """
 
     per_row: Callable[[npt.NDArray[np.intp]], tuple[FloatArray, FloatArray, FloatArray]]
     margin_m: float = 10.0
     slack: float = 1.0
+    horizon_s: float = math.inf
 
 
 def _inside(pos: FloatArray, airspace: Airspace) -> npt.NDArray[np.bool_]:
@@ -389,7 +396,9 @@ def _check_plausible(
     live = np.flatnonzero(code == _OK)
     if live.size == 0:
         return
-    held = tracks.has_state[rows[live]]
+    held = tracks.has_state[rows[live]] & (
+        (obs.send_ns[live] - tracks.send_ns[rows[live]]) * 1e-9 <= bounds.horizon_s
+    )  # a track silent past the horizon is no reference
     if live.size == rows.size and held.all():  # the common cycle: every state valid, every track held
         speed, speed_noise, noise = bounds.per_row(rows)
         reach = bounds.slack * (speed + speed_noise) * (np.abs(obs.send_ns - tracks.send_ns[rows]) * 1e-9)
