@@ -38,6 +38,7 @@ ROUTES: list[tuple[str, str, dict[str, Any] | None, tuple[str, ...]]] = [
     ("GET", "/v1/vehicles/{b1}", None, ("operator",)),
     ("PATCH", "/v1/vehicles/{b1}", {"v_m": 12.0}, ("authority", "auditor", "operator")),
     ("DELETE", "/v1/vehicles/{b1}", None, ("authority", "auditor", "operator")),
+    ("POST", "/v1/vehicles/{b1}/transfer", {"operator_id": "op-a"}, ("authority", "auditor", "operator")),
     ("POST", "/v1/vehicles/{b1}/links", LINK_B, ("authority", "auditor", "operator")),
     ("GET", "/v1/vehicles/{b1}/links", None, ("operator",)),
     ("GET", "/v1/vehicles/{b1}/links/current", None, ("operator",)),

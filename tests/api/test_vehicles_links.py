@@ -93,3 +93,39 @@ def test_declared_link_is_validated(world: World) -> None:
     )
     assert r.status_code == 422
     assert r.json()["field"] == "observed_at"  # a time without a zone is ambiguous
+
+
+def test_transfer_gives_a_vehicle_to_another_operator(world: World) -> None:
+    """Admin only; the version goes up, the certificates stay in force, the new operator owns it from then on."""
+    api = world.api
+    c = api.client
+    url = "/v1/vehicles/b1/transfer"
+    before = c.get("/v1/vehicles/b1", headers=api.auth("admin")).json()
+    assert before["operator_id"] == "op-b"
+    # not the operators themselves (giving away or taking), not the authority
+    for who in ("operator", "operator_b", "authority", "auditor"):
+        assert c.post(url, json={"operator_id": "op-a"}, headers=api.auth(who)).status_code == 403
+    # bad requests change nothing
+    r = c.post(url, json={"operator_id": "op-nobody"}, headers=api.auth("admin"))
+    assert r.status_code == 404, r.text
+    r = c.post(url, json={"operator_id": "op-a", "expected_version": before["version"] + 1}, headers=api.auth("admin"))
+    assert r.status_code == 409, r.text
+    assert c.post(url, json={"operator_id": "bad/id"}, headers=api.auth("admin")).status_code == 422
+    assert (
+        c.post("/v1/vehicles/nope/transfer", json={"operator_id": "op-a"}, headers=api.auth("admin")).status_code == 404
+    )
+    assert c.get("/v1/vehicles/b1", headers=api.auth("admin")).json() == before
+
+    r = c.post(url, json={"operator_id": "op-a", "expected_version": before["version"]}, headers=api.auth("admin"))
+    assert r.status_code == 200, r.text
+    assert (r.json()["operator_id"], r.json()["version"]) == ("op-a", before["version"] + 1)
+    # to its own operator again: nothing written
+    again = c.post(url, json={"operator_id": "op-a"}, headers=api.auth("admin")).json()
+    assert again["version"] == before["version"] + 1
+    # no certified number depends on the operator: its certificate stays in force
+    cert = c.get(f"/v1/certifications/{world.ids['cert_a1_b1']}", headers=api.auth("admin")).json()
+    assert cert["status"] == "valid"
+    # the new operator manages it, the old one no longer sees it
+    assert c.get("/v1/vehicles/b1", headers=api.auth("operator")).status_code == 200
+    assert c.get("/v1/vehicles/b1", headers=api.auth("operator_b")).status_code == 403
+    assert c.patch("/v1/vehicles/b1", json={"v_m": 11.0}, headers=api.auth("operator")).status_code == 200

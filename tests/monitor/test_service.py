@@ -173,8 +173,7 @@ def test_a_transfer_in_the_registry_takes_effect_at_the_next_reload_without_rest
     registry_sessions: sessionmaker[Session], tmp_path: Path
 ) -> None:
     """The registry moves balloon-1 from op1 to op2: the running monitor follows at its next reload."""
-    from utm.registry import operators
-    from utm.registry.models import Vehicle
+    from utm.registry import operators, vehicles
 
     clock = Clock()
     bus = InMemoryBus(clock_ns=clock)
@@ -198,7 +197,7 @@ def test_a_transfer_in_the_registry_takes_effect_at_the_next_reload_without_rest
     assert [(r.reason_kind, r.key) for r in rejected] == [("foreign_operator", keys.state_key(AIR, "op2", "balloon-1"))]
     with unit_of_work(registry_sessions) as s:
         operators.create_operator(s, id="op2", name="Operator 2")
-        s.get_one(Vehicle, "balloon-1").operator_id = "op2"
+        vehicles.transfer_vehicle(s, vehicle_id="balloon-1", operator_id="op2")
     rejected.clear()
     for seq in range(2, 20):  # 1.8 s: the monitor reloads once a second
         fly(seq, "op2")

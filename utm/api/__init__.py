@@ -16,6 +16,7 @@ endpoint                                                who (bearer API key; ``/
 ``/v1/vehicles`` (create, list, get, patch, delete)     operator (own vehicles), admin; authority
                                                         and auditor read
 ``/v1/vehicles/{id}/links`` (declare, history, current)  as vehicles
+``POST /v1/vehicles/{id}/transfer``                     admin
 ``POST /v1/certifications``, ``.../fleet``, revoke      authority, admin
 ``GET /v1/certifications`` (by vehicle), ``/{id}``,     read-all roles; an operator when one
 ``/{id}/jws``, ``/in-force?ownship=&obstacle=&at=``     vehicle of the pair is its own

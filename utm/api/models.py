@@ -75,6 +75,7 @@ __all__ = [
     "VehicleCreate",
     "VehicleOut",
     "VehicleParameters",
+    "VehicleTransfer",
     "VehicleUpdate",
 ]
 
@@ -197,6 +198,18 @@ class VehicleCreate(VehicleParameters):
 class VehicleUpdate(VehicleParameters):
     """Changes to some parameters (a field given as ``null`` is cleared); every certificate using it is superseded."""
 
+    expected_version: int | None = Field(
+        default=None,
+        ge=1,
+        le=MAX_VERSION,
+        description="Refuse (409) unless the stored version is this (optimistic concurrency).",
+    )
+
+
+class VehicleTransfer(ApiModel):
+    """The vehicle's new operator (admin only); its certificates stay in force, its bus keys change."""
+
+    operator_id: Ident = Field(description="The operator the vehicle goes to (404 if unknown).")
     expected_version: int | None = Field(
         default=None,
         ge=1,

@@ -31,6 +31,7 @@ __all__ = [
     "delete_vehicle",
     "get_vehicle",
     "list_vehicles",
+    "transfer_vehicle",
     "update_vehicle",
 ]
 
@@ -149,6 +150,33 @@ def update_vehicle(
     supersede_for_vehicle(
         session, vehicle_id=row.id, now=t, reason=f"vehicle {row.id} changed to version {row.version}"
     )
+    return row
+
+
+def transfer_vehicle(
+    session: Session,
+    *,
+    vehicle_id: str,
+    operator_id: str,
+    expected_version: int | None = None,
+    now: dt.datetime | None = None,
+) -> Vehicle:
+    """Give a vehicle to another operator; ``version`` goes up by one, a transfer to its own operator writes nothing.
+
+    No certified number depends on the operator, so its certificates stay in force.  The owner's
+    bus keys are ``state/<operator>/<vehicle>`` (``docs/wire.md``): the monitor accepts the vehicle's
+    states on the new operator's keys only, from its next registry reload, and no router rule changes.
+    :class:`NotFoundError` for an unknown vehicle or operator, :class:`ConflictError` for a stale version.
+    """
+    row = get_vehicle(session, vehicle_id=vehicle_id)
+    _check_version(row, expected_version)
+    if session.get(Operator, operator_id) is None:
+        raise NotFoundError("operator", operator_id)
+    if row.operator_id == operator_id:
+        return row
+    row.operator_id = operator_id
+    row.updated_at = now_utc(now)
+    session.flush()  # the version counter goes up here
     return row
 
 

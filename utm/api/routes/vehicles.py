@@ -1,7 +1,8 @@
 """``/v1/vehicles``: register, read, update, list and delete vehicles.
 
 Operators manage their own vehicles; admin manages all; authority and auditor read.
-Changing or deleting a vehicle supersedes every certificate that used it.
+Changing or deleting a vehicle supersedes every certificate that used it; a transfer to another
+operator (admin) does not, since no certified number depends on the operator.
 """
 
 from __future__ import annotations
@@ -13,7 +14,15 @@ from fastapi import APIRouter, Query, Response
 from utm.api.access import readable_vehicle, writable_vehicle
 from utm.api.auth import READ_ALL_ROLES, require_role
 from utm.api.deps import IdPath, LimitQuery, OffsetQuery, PrincipalDep, SessionDep, WriteSessionDep
-from utm.api.models import MAX_VERSION, Page, VehicleCreate, VehicleOut, VehicleParameters, VehicleUpdate
+from utm.api.models import (
+    MAX_VERSION,
+    Page,
+    VehicleCreate,
+    VehicleOut,
+    VehicleParameters,
+    VehicleTransfer,
+    VehicleUpdate,
+)
 from utm.api.problems import PROBLEM_RESPONSES
 from utm.errors import DomainError, PermissionDeniedError
 from utm.registry import vehicles
@@ -74,6 +83,22 @@ def update_vehicle(
     changes = body.model_dump(include=set(_PARAMETERS), exclude_unset=True)
     row = vehicles.update_vehicle(
         session, vehicle_id=vehicle_id, changes=changes, expected_version=body.expected_version
+    )
+    return VehicleOut.model_validate(row)
+
+
+@router.post("/{vehicle_id}/transfer", summary="Give a vehicle to another operator (admin)")
+def transfer_vehicle(
+    vehicle_id: IdPath, body: VehicleTransfer, principal: PrincipalDep, session: WriteSessionDep
+) -> VehicleOut:
+    """The vehicle now belongs to ``body.operator_id``: ``version`` goes up, its certificates stay in force.
+
+    On the bus its states are accepted on the new operator's keys only (``state/<operator>/<vehicle>``),
+    from the monitor's next registry reload; no router rule changes (docs/wire.md, docs/bus.md).
+    """
+    require_role(principal, "admin")
+    row = vehicles.transfer_vehicle(
+        session, vehicle_id=vehicle_id, operator_id=body.operator_id, expected_version=body.expected_version
     )
     return VehicleOut.model_validate(row)
 
