@@ -15,11 +15,13 @@ Zenoh JSON5 file (``ops/zenoh/router.json5``); without it, it listens on
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import signal
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from types import FrameType
 from typing import Annotated
@@ -78,6 +80,22 @@ def router(
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
 
+    with _until_sigterm() as stop, open_session(conf) as session:
+        endpoints = json.loads(conf.get_json("listen/endpoints"))
+        logger.info("zenoh router %s listening on %s", session.zid(), ", ".join(endpoints))
+        deadline = None if run_for is None else time.monotonic() + run_for
+        try:
+            while not stop.wait(0.2):
+                if deadline is not None and time.monotonic() >= deadline:
+                    break
+        except KeyboardInterrupt:
+            pass
+    logger.info("zenoh router stopped")
+
+
+@contextlib.contextmanager
+def _until_sigterm() -> Iterator[threading.Event]:
+    """An event that SIGTERM sets while the block runs (the previous handler comes back after it)."""
     stop = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
@@ -85,19 +103,9 @@ def router(
 
     previous = signal.signal(signal.SIGTERM, on_signal)
     try:
-        with open_session(conf) as session:
-            endpoints = json.loads(conf.get_json("listen/endpoints"))
-            logger.info("zenoh router %s listening on %s", session.zid(), ", ".join(endpoints))
-            deadline = None if run_for is None else time.monotonic() + run_for
-            try:
-                while not stop.wait(0.2):
-                    if deadline is not None and time.monotonic() >= deadline:
-                        break
-            except KeyboardInterrupt:
-                pass
+        yield stop
     finally:
         signal.signal(signal.SIGTERM, previous)
-    logger.info("zenoh router stopped")
 
 
 def _secured(
@@ -120,20 +128,15 @@ def _secured(
     except DomainError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    previous = signal.signal(signal.SIGTERM, on_signal)
-    try:
-        logger.info("secured zenoh router on %s (bus %s, reload every %.2f s)", ", ".join(listen), bus_dir, reload_s)
-        runner.run(stop, run_for=run_for)
-    except KeyboardInterrupt:
-        pass
-    except SQLAlchemyError as exc:
-        typer.echo(f"error: registry unreadable ({exc.__class__.__name__}); run `utm db upgrade`? {exc}", err=True)
-        raise typer.Exit(2) from None
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    with _until_sigterm() as stop:
+        try:
+            logger.info(
+                "secured zenoh router on %s (bus %s, reload every %.2f s)", ", ".join(listen), bus_dir, reload_s
+            )
+            runner.run(stop, run_for=run_for)
+        except KeyboardInterrupt:
+            pass
+        except SQLAlchemyError as exc:
+            typer.echo(f"error: registry unreadable ({exc.__class__.__name__}); run `utm db upgrade`? {exc}", err=True)
+            raise typer.Exit(2) from None
     logger.info("zenoh router stopped")
