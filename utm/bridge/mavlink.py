@@ -1,0 +1,282 @@
+"""MAVLink bridge: ``GLOBAL_POSITION_INT`` + ``GPS_RAW_INT`` of each system -> wire ``VehicleState``.
+
+Decoding is pymavlink's (``mavutil``, dialect ``ardupilotmega``, a superset
+of ``common``, MAVLink 1 and 2 frames); this module only maps fields and
+refuses what it cannot map honestly.  Sources: ``.tlog`` files (pymavlink's
+``mavlogfile``; time stamps are the ground station's receive times) and any
+``mavutil`` connection string (``udpin:127.0.0.1:14550``, ``tcp:...``, a
+serial device).
+
+Mapping (per system id; the vehicle id is ``mav-<sysid>`` unless mapped):
+
+- position: ``GLOBAL_POSITION_INT.lat``/``lon`` (degE7).
+- altitude: the wire wants height above the WGS84 ellipsoid, but
+  ``GLOBAL_POSITION_INT.alt`` is MSL (mm).  The geoid separation
+  ``N = GPS_RAW_INT.alt_ellipsoid - GPS_RAW_INT.alt`` is taken from the
+  latest ``GPS_RAW_INT`` of the same system (the GPS receiver's own geoid
+  model, at the same place), and ``alt = GLOBAL_POSITION_INT.alt + N``.
+  Without ``alt_ellipsoid`` (MAVLink 1, or a receiver that leaves the
+  extension at 0) the state is refused as ``altitude_datum``: no geoid model
+  is installed offline (pyproj's grids are not), and ``relative_alt`` is
+  above home, not a datum.
+- velocity: ``vx``/``vy``/``vz`` are NED cm/s -> ``v_east = vy``,
+  ``v_north = vx``, ``v_up = -vz`` in m/s.
+- uncertainty: ``GPS_RAW_INT.h_acc``/``v_acc`` (mm) and ``vel_acc``
+  (mm/s), 0 = unknown.  MAVLink does not say what confidence they are; the
+  declared policy (:data:`K95_H`, :data:`K95_V`, :data:`K95_SPEED`) reads
+  them as one-sigma per axis and scales to 95 % before choosing the F3411
+  category whose bound exceeds the scaled value.
+- send time: ``time_boot_ms`` mapped to UTC with the system's latest
+  ``SYSTEM_TIME`` (``time_unix_usec`` != 0); without one, the receive time
+  (counted ``time_from_receiver``: delay is then not measurable).
+
+Drop reasons (counted on the publisher): ``crc`` (bad checksum),
+``bad_data`` (other framing errors), ``unknown_message`` (id not in the
+dialect), ``no_gps`` (no ``GPS_RAW_INT`` of that system in the last
+:data:`GPS_MAX_AGE_S`), ``no_fix`` (``fix_type`` < 3D or lat/lon 0/0),
+``altitude_datum`` (no ellipsoid height), ``time_backwards``
+(``time_boot_ms`` not increasing for that system).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from typing import Any, Final
+
+from utm.bridge.publish import StatePublisher
+from utm.wire import VehicleState
+
+__all__ = [
+    "GPS_MAX_AGE_S",
+    "K95_H",
+    "K95_SPEED",
+    "K95_V",
+    "Drop",
+    "MavlinkDecoder",
+    "open_source",
+    "run_bridge",
+]
+
+logger = logging.getLogger(__name__)
+
+K95_H: Final = 2.45
+"""Horizontal 95 % radius per one-sigma ``h_acc`` (2-D Gaussian, equal axes: sqrt(-2 ln 0.05))."""
+K95_V: Final = 1.96
+"""Vertical 95 % per one-sigma ``v_acc`` (1-D Gaussian)."""
+K95_SPEED: Final = 2.45
+"""Horizontal speed 95 % per one-sigma ``vel_acc``."""
+GPS_MAX_AGE_S: Final = 2.0
+"""Oldest ``GPS_RAW_INT`` (receive time) whose datum and accuracy a position may borrow."""
+DIALECT: Final = "ardupilotmega"
+
+_H_CATS: Final = (("HA1m", 1.0), ("HA3m", 3.0), ("HA10m", 10.0), ("HA30m", 30.0), ("HA005NM", 92.6))
+_V_CATS: Final = (("VA1m", 1.0), ("VA3m", 3.0), ("VA10m", 10.0), ("VA25m", 25.0), ("VA45m", 45.0), ("VA150m", 150.0))
+_S_CATS: Final = (("SA03mps", 0.3), ("SA1mps", 1.0), ("SA3mps", 3.0), ("SA10mps", 10.0))
+
+_mavutil_lock = threading.Lock()
+
+
+def _mavutil() -> Any:
+    """pymavlink's ``mavutil`` set to the MAVLink 2 parser (which also reads MAVLink 1 frames)."""
+    with _mavutil_lock:
+        os.environ.setdefault("MAVLINK20", "1")  # mavutil chooses its parser from this variable
+        from pymavlink import mavutil
+
+        mavutil.set_dialect(DIALECT)
+        return mavutil
+
+
+def _category(value: float, table: tuple[tuple[str, float], ...], plus: str) -> str:
+    for name, bound in table:
+        if value < bound:
+            return name
+    return plus
+
+
+@dataclass(frozen=True)
+class Drop:
+    """A message the bridge refused, and why (a publisher drop reason)."""
+
+    reason: str
+
+
+@dataclass
+class _Gps:
+    receive_ns: int
+    fix_type: int
+    alt_mm: int
+    alt_ellipsoid_mm: int
+    h_acc_mm: int
+    v_acc_mm: int
+    vel_acc_mmps: int
+
+
+@dataclass
+class _System:
+    gps: _Gps | None = None
+    utc_minus_boot_ns: int | None = None
+    last_boot_ms: int | None = None
+
+
+class MavlinkDecoder:
+    """Per-system state of a MAVLink stream; :meth:`decode` maps one pymavlink message.
+
+    ``vehicle_ids`` maps a system id to a vehicle id (default ``mav-<sysid>``);
+    ``next_seq`` gives the wire ``seq`` of a vehicle (the publisher's).
+    """
+
+    def __init__(self, next_seq: Callable[[str], int], vehicle_ids: dict[int, str] | None = None) -> None:
+        self._next_seq = next_seq
+        self._vehicle_ids = dict(vehicle_ids or {})
+        self._systems: dict[int, _System] = {}
+        self.time_from_receiver = 0
+
+    def vehicle_id(self, sysid: int) -> str:
+        return self._vehicle_ids.get(sysid) or f"mav-{sysid}"
+
+    def decode(self, msg: Any, receive_ns: int) -> VehicleState | Drop | None:
+        """A state, a :class:`Drop`, or ``None`` for a message that only updates the system's state or is unused."""
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            return Drop("crc" if "crc" in str(getattr(msg, "reason", "")).lower() else "bad_data")
+        if kind.startswith("UNKNOWN_"):
+            return Drop("unknown_message")
+        if kind == "GPS_RAW_INT":
+            self._system(msg).gps = _Gps(
+                receive_ns,
+                msg.fix_type,
+                msg.alt,
+                getattr(msg, "alt_ellipsoid", 0),
+                getattr(msg, "h_acc", 0),
+                getattr(msg, "v_acc", 0),
+                getattr(msg, "vel_acc", 0),
+            )
+            return None
+        if kind == "SYSTEM_TIME":
+            if msg.time_unix_usec:
+                self._system(msg).utc_minus_boot_ns = msg.time_unix_usec * 1000 - msg.time_boot_ms * 1_000_000
+            return None
+        if kind == "GLOBAL_POSITION_INT":
+            return self._position(msg, receive_ns)
+        return None
+
+    def _system(self, msg: Any) -> _System:
+        sysid = msg.get_srcSystem()
+        system = self._systems.get(sysid)
+        if system is None:
+            system = self._systems[sysid] = _System()
+        return system
+
+    def _position(self, msg: Any, receive_ns: int) -> VehicleState | Drop:
+        system = self._system(msg)
+        if system.last_boot_ms is not None and msg.time_boot_ms <= system.last_boot_ms:
+            return Drop("time_backwards")
+        system.last_boot_ms = msg.time_boot_ms
+        gps = system.gps
+        if gps is None or abs(receive_ns - gps.receive_ns) > GPS_MAX_AGE_S * 1e9:
+            return Drop("no_gps")
+        if gps.fix_type < 3 or (msg.lat == 0 and msg.lon == 0):
+            return Drop("no_fix")
+        if gps.alt_ellipsoid_mm == 0:
+            return Drop("altitude_datum")
+        geoid_separation_mm = gps.alt_ellipsoid_mm - gps.alt_mm
+        if system.utc_minus_boot_ns is not None:
+            send_ns = msg.time_boot_ms * 1_000_000 + system.utc_minus_boot_ns
+        else:
+            send_ns = receive_ns
+            self.time_from_receiver += 1
+        vehicle_id = self.vehicle_id(msg.get_srcSystem())
+        return VehicleState(
+            vehicle_id=vehicle_id,
+            seq=self._next_seq(vehicle_id),
+            send_time_ns=max(send_ns, 0),
+            lat=msg.lat * 1e-7,
+            lon=msg.lon * 1e-7,
+            alt=(msg.alt + geoid_separation_mm) * 1e-3,
+            v_east=msg.vy * 1e-2,
+            v_north=msg.vx * 1e-2,
+            v_up=-msg.vz * 1e-2,
+            accuracy_h=_category(K95_H * gps.h_acc_mm * 1e-3, _H_CATS, "HA01NM") if gps.h_acc_mm else None,
+            accuracy_v=_category(K95_V * gps.v_acc_mm * 1e-3, _V_CATS, "VA150mPlus") if gps.v_acc_mm else None,
+            speed_accuracy=(
+                _category(K95_SPEED * gps.vel_acc_mmps * 1e-3, _S_CATS, "SA10mpsPlus") if gps.vel_acc_mmps else None
+            ),
+        )
+
+
+def open_source(source: str) -> Any:
+    """A pymavlink connection: a ``.tlog`` path or a ``mavutil`` string (``udpin:127.0.0.1:14550``)."""
+    mavutil = _mavutil()
+    if os.path.isfile(source):
+        # The streaming reader, not mavutil's default mmap index: it hands every bad frame back as BAD_DATA.
+        return mavutil.mavlogfile(source, robust_parsing=True)
+    return mavutil.mavlink_connection(source, dialect=DIALECT, robust_parsing=True)
+
+
+def messages(conn: Any, stop: threading.Event, *, live: bool) -> Iterator[tuple[Any, int]]:
+    """``(message, receive_ns)`` until the end of a file, or until ``stop`` for a live source."""
+    while not stop.is_set():
+        try:
+            msg = conn.recv_match(blocking=live, timeout=0.2 if live else None)
+        except Exception as exc:  # pymavlink raises assorted errors on bytes it cannot frame
+            logger.debug("pymavlink refused input: %s", exc)
+            yield None, time.time_ns()
+            continue
+        if msg is None:
+            if live:
+                continue
+            return
+        stamp = getattr(msg, "_timestamp", None)
+        yield msg, (int(stamp * 1e9) if (not live and stamp) else time.time_ns())
+
+
+def run_bridge(
+    conn: Any,
+    publisher: StatePublisher,
+    stop: threading.Event,
+    *,
+    live: bool,
+    vehicle_ids: dict[int, str] | None = None,
+    speed: float | None = None,
+    on_progress: Callable[[float], None] | None = None,
+) -> None:
+    """Read ``conn`` into ``publisher`` until its end or ``stop``.
+
+    ``speed`` paces a recording (source s per wall s; ``None`` = as fast as
+    possible).  Every message is counted (``messages``); refusals are
+    publisher drops by reason (module docstring).
+    """
+    decoder = MavlinkDecoder(publisher.next_seq, vehicle_ids)
+    t0_wall = t0_src = None
+    for msg, receive_ns in messages(conn, stop, live=live):
+        publisher.count("messages")
+        if msg is None:
+            publisher.drop("bad_data")
+            continue
+        if speed is not None and not live:
+            if t0_src is None:
+                t0_wall, t0_src = time.monotonic(), receive_ns
+            else:
+                assert t0_wall is not None
+                wait = t0_wall + (receive_ns - t0_src) / 1e9 / speed - time.monotonic()
+                if wait > 0 and stop.wait(min(wait, 5.0)):
+                    break
+        try:
+            out = decoder.decode(msg, receive_ns)
+        except (AttributeError, TypeError, ValueError, OverflowError) as exc:
+            logger.debug("message %s not mapped: %s", msg, exc)
+            publisher.drop("bad_data")
+            continue
+        if isinstance(out, Drop):
+            publisher.drop(out.reason)
+        elif out is not None:
+            publisher.publish(out)
+        if on_progress is not None and not live:
+            on_progress(float(getattr(conn, "percent", 0.0)))
+    if decoder.time_from_receiver:
+        publisher.count("time_from_receiver", decoder.time_from_receiver)
