@@ -1,0 +1,112 @@
+"""MAVLink bridge on ``.tlog`` files written with pymavlink's own encoder, into the in-memory bus."""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from tests.bridge import mavlink_frames as mf
+from utm.bridge.mavlink import open_source, run_bridge
+from utm.bridge.publish import StatePublisher
+from utm.transport.bus import InMemoryBus
+from utm.wire import decode_state
+
+
+def _bridge(path: Path, vehicle_ids: dict[int, str] | None = None):
+    bus = InMemoryBus()
+    sub = bus.subscribe("utm/v2/**", capacity=100_000)
+    pub = StatePublisher(bus, airspace="zurich", operator_id="op-1")
+    conn = open_source(str(path))
+    try:
+        run_bridge(conn, pub, threading.Event(), live=False, vehicle_ids=vehicle_ids)
+    finally:
+        conn.close()
+        pub.close()
+    received = sub.drain()
+    return pub.summary(), [(r.key, decode_state(r.payload)) for r in received]
+
+
+def test_fields_datum_velocity_accuracy_and_time(tmp_path):
+    summary, got = _bridge(mf.write_tlog(tmp_path / "a.tlog", mf.flight(3)))
+    assert summary.published == 3 and summary.dropped == {}
+    key, s = got[0]
+    assert key == "utm/v2/zurich/state/op-1/mav-7"
+    assert s.vehicle_id == "mav-7" and [x.seq for _, x in got] == [0, 1, 2]
+    assert s.lat == pytest.approx(47.3977) and s.lon == pytest.approx(8.5456)
+    # MSL 500.1 m + the GPS's own geoid separation (548.0 - 500.0) = ellipsoid 548.1 m
+    assert s.alt == pytest.approx(548.1)
+    assert (s.v_north, s.v_east, s.v_up) == pytest.approx((1.5, -2.5, 0.3))  # NED cm/s -> ENU m/s
+    # policy: 2.45 * 0.8 m = 1.96 m -> HA3m; 1.96 * 1.5 m = 2.94 m -> VA3m; 2.45 * 0.2 m/s -> SA1mps
+    assert (s.accuracy_h, s.accuracy_v, s.speed_accuracy) == ("HA3m", "VA3m", "SA1mps")
+    # SYSTEM_TIME maps time_boot_ms to UTC: boot 1000 ms = T0
+    assert [x.send_time_ns for _, x in got] == [mf.T0_US * 1000 + i * 100_000_000 for i in range(3)]
+
+
+def test_vehicle_id_mapping_and_receiver_time(tmp_path):
+    summary, got = _bridge(mf.write_tlog(tmp_path / "a.tlog", mf.flight(2, with_time=False)), {7: "drone-a"})
+    assert [s.vehicle_id for _, s in got] == ["drone-a", "drone-a"]
+    assert got[1][1].send_time_ns == (mf.T0_US + 100_000) * 1000  # the tlog's receive stamp
+    assert summary.counters["time_from_receiver"] == 2
+
+
+@pytest.mark.parametrize(
+    ("kw", "reason"),
+    [({"alt_ellipsoid": 0}, "altitude_datum"), ({"fix": 2}, "no_fix")],
+)
+def test_refusals_are_counted_by_reason(tmp_path, kw, reason):
+    summary, got = _bridge(mf.write_tlog(tmp_path / "a.tlog", mf.flight(4, **kw)))
+    assert got == [] and summary.dropped == {reason: 4}
+
+
+def test_time_backwards_no_gps_crc_and_unknown_do_not_lose_good_messages(tmp_path):
+    enc = mf.encoder()
+    t = mf.T0_US
+    good = mf.flight(2)
+    bad_crc = bytearray(mf.gpi(5000).pack(enc))
+    bad_crc[-3] ^= 0xFF  # a payload byte: the checksum no longer matches
+    frames = [
+        (t, bytes(mf.gpi(900).pack(mf.encoder(9)))),  # system 9 never sent GPS_RAW_INT
+        *good,
+        (t + 300_000, bytes(mf.gpi(1000).pack(enc))),  # time_boot_ms went back
+        (t + 300_000, bytes(bad_crc)),
+        (t + 300_000, mf.unknown_frame()),
+        (t + 300_000, bytes(mf.gps(t + 300_000).pack(enc))),
+        (t + 300_000, bytes(mf.gpi(1300).pack(enc))),  # still decoded after all of that
+    ]
+    summary, got = _bridge(mf.write_tlog(tmp_path / "a.tlog", frames))
+    assert summary.dropped == {"no_gps": 1, "time_backwards": 1, "crc": 1, "unknown_message": 1}
+    assert [s.seq for _, s in got] == [0, 1, 2]
+    assert got[-1][1].send_time_ns == mf.T0_US * 1000 + 300_000_000
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.binary(max_size=4000))
+def test_fuzz_random_bytes_never_crash_never_publish(tmp_path_factory, data):
+    path = tmp_path_factory.mktemp("fz") / "r.tlog"
+    path.write_bytes(data)
+    summary, got = _bridge(path)
+    assert got == [] and summary.published == 0
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(flips=st.lists(st.tuples(st.integers(0, 10**6), st.integers(1, 255)), min_size=1, max_size=8))
+def test_fuzz_corrupted_tlog_publishes_only_states_of_the_clean_file(tmp_path_factory, flips):
+    d = tmp_path_factory.mktemp("fz")
+    clean = mf.write_tlog(d / "clean.tlog", mf.flight(10))
+    _, expected = _bridge(clean)
+    raw = bytearray(clean.read_bytes())
+    for pos, xor in flips:
+        raw[pos % len(raw)] ^= xor
+    (d / "bad.tlog").write_bytes(bytes(raw))
+    summary, got = _bridge(d / "bad.tlog")
+    fields = {(s.lat, s.lon, s.alt, s.v_east, s.v_north, s.v_up, s.accuracy_h) for _, s in expected}
+    times = {s.send_time_ns for _, s in expected}
+    for _, s in got:
+        assert (s.lat, s.lon, s.alt, s.v_east, s.v_north, s.v_up, s.accuracy_h) in fields
+        # a hit SYSTEM_TIME (or tlog stamp, which no CRC protects) leaves the receive time, and says so
+        assert s.send_time_ns in times or summary.counters.get("time_from_receiver", 0) > 0
+    assert summary.published <= 10
