@@ -9,8 +9,8 @@ from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from pymavlink.dialects.v20 import ardupilotmega as mav2  # noqa: E402
-from pymavlink.dialects.v20 import storm32  # noqa: E402
+from pymavlink.dialects.v20 import ardupilotmega as mav2
+from pymavlink.dialects.v20 import storm32
 
 T0_US = 1_790_000_000_000_000
 
@@ -27,7 +27,9 @@ def gps(t_us: int, *, fix: int = 3, alt_ellipsoid: int = 548_000, h_acc: int = 8
 
 
 def gpi(boot_ms: int) -> Any:
-    return mav2.MAVLink_global_position_int_message(boot_ms, 473_977_000, 85_456_000, 500_100, 20_000, 150, -250, -30, 9000)
+    return mav2.MAVLink_global_position_int_message(
+        boot_ms, 473_977_000, 85_456_000, 500_100, 20_000, 150, -250, -30, 9000
+    )
 
 
 def system_time(unix_us: int, boot_ms: int) -> Any:

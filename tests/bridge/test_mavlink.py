@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import socket
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -22,7 +24,7 @@ def _bridge(path: Path, vehicle_ids: dict[int, str] | None = None):
     pub = StatePublisher(bus, airspace="zurich", operator_id="op-1")
     conn = open_source(str(path))
     try:
-        run_bridge(conn, pub, threading.Event(), live=False, vehicle_ids=vehicle_ids)
+        run_bridge(conn, pub, threading.Event(), vehicle_ids=vehicle_ids)
     finally:
         conn.close()
         pub.close()
@@ -110,3 +112,33 @@ def test_fuzz_corrupted_tlog_publishes_only_states_of_the_clean_file(tmp_path_fa
         # a hit SYSTEM_TIME (or tlog stamp, which no CRC protects) leaves the receive time, and says so
         assert s.send_time_ns in times or summary.counters.get("time_from_receiver", 0) > 0
     assert summary.published <= 10
+
+
+@settings(max_examples=40, deadline=None)
+@given(junk=st.lists(st.binary(min_size=1, max_size=600), min_size=1, max_size=5))
+def test_fuzz_udp_bad_datagrams_never_swallow_the_next_good_ones(junk):
+    from utm.bridge.mavlink import UdpSource
+
+    source = UdpSource("127.0.0.1", 0)
+    port = source._sock.getsockname()[1]
+    enc = mf.encoder(sysid=3)
+    bus = InMemoryBus()
+    sub = bus.subscribe("utm/v2/**")
+    pub = StatePublisher(bus, airspace="zurich", operator_id="op-1")
+    stop = threading.Event()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+        for blob in junk:
+            tx.sendto(blob, ("127.0.0.1", port))
+        tx.sendto(bytes(mf.gps(mf.T0_US).pack(enc)), ("127.0.0.1", port))
+        tx.sendto(bytes(mf.gpi(1000).pack(enc)), ("127.0.0.1", port))
+    worker = threading.Thread(target=run_bridge, args=(source, pub, stop))
+    worker.start()
+    deadline = time.monotonic() + 5.0
+    while pub.published < 1 and time.monotonic() < deadline:
+        time.sleep(0.005)
+    stop.set()
+    worker.join(timeout=5)
+    source.close()
+    states = [decode_state(r.payload) for r in sub.drain()]
+    assert [s.vehicle_id for s in states] == ["mav-3"]
+    assert states[0].alt == pytest.approx(548.1)

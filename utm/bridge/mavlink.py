@@ -35,21 +35,24 @@ Drop reasons (counted on the publisher): ``crc`` (bad checksum),
 dialect), ``no_gps`` (no ``GPS_RAW_INT`` of that system in the last
 :data:`GPS_MAX_AGE_S`), ``no_fix`` (``fix_type`` < 3D or lat/lon 0/0),
 ``altitude_datum`` (no ellipsoid height), ``time_backwards``
-(``time_boot_ms`` not increasing for that system).
+(``time_boot_ms`` not increasing for that system), ``truncated`` (a
+datagram ends inside a frame).
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import Any, Final
+from typing import Any, Final, cast
 
 from utm.bridge.publish import StatePublisher
-from utm.wire import VehicleState
+from utm.wire import HorizontalAccuracy, SpeedAccuracy, VehicleState, VerticalAccuracy
+from utm.wire.accuracy import HORIZONTAL_BOUND_M, SPEED_BOUND_MPS, VERTICAL_BOUND_M
 
 __all__ = [
     "GPS_MAX_AGE_S",
@@ -58,6 +61,9 @@ __all__ = [
     "K95_V",
     "Drop",
     "MavlinkDecoder",
+    "MavutilSource",
+    "TlogSource",
+    "UdpSource",
     "open_source",
     "run_bridge",
 ]
@@ -74,9 +80,13 @@ GPS_MAX_AGE_S: Final = 2.0
 """Oldest ``GPS_RAW_INT`` (receive time) whose datum and accuracy a position may borrow."""
 DIALECT: Final = "ardupilotmega"
 
-_H_CATS: Final = (("HA1m", 1.0), ("HA3m", 3.0), ("HA10m", 10.0), ("HA30m", 30.0), ("HA005NM", 92.6))
-_V_CATS: Final = (("VA1m", 1.0), ("VA3m", 3.0), ("VA10m", 10.0), ("VA25m", 25.0), ("VA45m", 45.0), ("VA150m", 150.0))
-_S_CATS: Final = (("SA03mps", 0.3), ("SA1mps", 1.0), ("SA3mps", 3.0), ("SA10mps", 10.0))
+# F3411 categories, tightest first (utm.wire.accuracy's bounds, so the bridge and the certifier agree).
+_H_CATS: Final = tuple(sorted(HORIZONTAL_BOUND_M.items(), key=lambda kv: kv[1]))
+_V_CATS: Final = tuple(sorted(VERTICAL_BOUND_M.items(), key=lambda kv: kv[1]))
+_S_CATS: Final = tuple(sorted(SPEED_BOUND_MPS.items(), key=lambda kv: kv[1]))
+
+TRUNCATED: Final = object()
+"""Marker a source yields for bytes after the last whole frame of a datagram."""
 
 _mavutil_lock = threading.Lock()
 
@@ -201,46 +211,139 @@ class MavlinkDecoder:
             v_east=msg.vy * 1e-2,
             v_north=msg.vx * 1e-2,
             v_up=-msg.vz * 1e-2,
-            accuracy_h=_category(K95_H * gps.h_acc_mm * 1e-3, _H_CATS, "HA01NM") if gps.h_acc_mm else None,
-            accuracy_v=_category(K95_V * gps.v_acc_mm * 1e-3, _V_CATS, "VA150mPlus") if gps.v_acc_mm else None,
+            accuracy_h=(
+                cast(HorizontalAccuracy, _category(K95_H * gps.h_acc_mm * 1e-3, _H_CATS, "HA10NMPlus"))
+                if gps.h_acc_mm
+                else None
+            ),
+            accuracy_v=(
+                cast(VerticalAccuracy, _category(K95_V * gps.v_acc_mm * 1e-3, _V_CATS, "VA150mPlus"))
+                if gps.v_acc_mm
+                else None
+            ),
             speed_accuracy=(
-                _category(K95_SPEED * gps.vel_acc_mmps * 1e-3, _S_CATS, "SA10mpsPlus") if gps.vel_acc_mmps else None
+                cast(SpeedAccuracy, _category(K95_SPEED * gps.vel_acc_mmps * 1e-3, _S_CATS, "SA10mpsPlus"))
+                if gps.vel_acc_mmps
+                else None
             ),
         )
 
 
-def open_source(source: str) -> Any:
-    """A pymavlink connection: a ``.tlog`` path or a ``mavutil`` string (``udpin:127.0.0.1:14550``)."""
-    mavutil = _mavutil()
-    if os.path.isfile(source):
-        # The streaming reader, not mavutil's default mmap index: it hands every bad frame back as BAD_DATA.
-        return mavutil.mavlogfile(source, robust_parsing=True)
-    return mavutil.mavlink_connection(source, dialect=DIALECT, robust_parsing=True)
+class TlogSource:
+    """A ``.tlog`` file through pymavlink's streaming reader (every bad frame comes back as ``BAD_DATA``).
 
+    Not mavutil's default ``mavmmaplog``, whose index skips bad bytes without a word.  Time stamps are the
+    tlog's (receive times of the ground station that wrote it).
+    """
 
-def messages(conn: Any, stop: threading.Event, *, live: bool) -> Iterator[tuple[Any, int]]:
-    """``(message, receive_ns)`` until the end of a file, or until ``stop`` for a live source."""
-    while not stop.is_set():
-        try:
-            msg = conn.recv_match(blocking=live, timeout=0.2 if live else None)
-        except Exception as exc:  # pymavlink raises assorted errors on bytes it cannot frame
-            logger.debug("pymavlink refused input: %s", exc)
-            yield None, time.time_ns()
-            continue
-        if msg is None:
-            if live:
+    live = False
+
+    def __init__(self, path: str) -> None:
+        self._conn = _mavutil().mavlogfile(path, robust_parsing=True)
+
+    @property
+    def percent(self) -> float:
+        return float(self._conn.percent)
+
+    def messages(self, stop: threading.Event) -> Iterator[tuple[Any, int]]:
+        while not stop.is_set():
+            try:
+                msg = self._conn.recv_msg()
+            except Exception as exc:  # pymavlink raises assorted errors on bytes it cannot frame
+                logger.debug("pymavlink refused input: %s", exc)
+                yield None, 0
                 continue
-            return
-        stamp = getattr(msg, "_timestamp", None)
-        yield msg, (int(stamp * 1e9) if (not live and stamp) else time.time_ns())
+            if msg is None:
+                return
+            yield msg, int(msg._timestamp * 1e9)
+
+    def close(self) -> None:
+        self._conn.close()
+
+
+class UdpSource:
+    """MAVLink over UDP (``udpin:HOST:PORT``): one pymavlink parser per datagram.
+
+    A datagram is a unit on the wire, so bad bytes in one never swallow the
+    frames of the next (pymavlink's stream parser skips a failed frame whole);
+    bytes left in a datagram after its last frame are dropped as ``truncated``.
+    """
+
+    live = True
+    percent = 0.0
+
+    def __init__(self, host: str, port: int) -> None:
+        self._dialect = _mavutil().mavlink
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind((host, port))
+        self._sock.settimeout(0.2)
+
+    def messages(self, stop: threading.Event) -> Iterator[tuple[Any, int]]:
+        while not stop.is_set():
+            try:
+                datagram = self._sock.recv(65536)
+            except TimeoutError:
+                continue
+            receive_ns = time.time_ns()
+            parser = self._dialect.MAVLink(None)
+            parser.robust_parsing = True
+            try:
+                msgs = parser.parse_buffer(datagram) or []
+            except Exception as exc:
+                logger.debug("pymavlink refused a datagram: %s", exc)
+                yield None, receive_ns
+                continue
+            for msg in msgs:
+                yield msg, receive_ns
+            if parser.buf_len() > 0:
+                yield TRUNCATED, receive_ns
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+class MavutilSource:
+    """Any other pymavlink connection string (``tcp:HOST:PORT``, a serial device): receive times are ours."""
+
+    live = True
+    percent = 0.0
+
+    def __init__(self, device: str) -> None:
+        self._conn = _mavutil().mavlink_connection(device, dialect=DIALECT, robust_parsing=True)
+
+    def messages(self, stop: threading.Event) -> Iterator[tuple[Any, int]]:
+        while not stop.is_set():
+            try:
+                msg = self._conn.recv_match(blocking=True, timeout=0.2)
+            except Exception as exc:
+                logger.debug("pymavlink refused input: %s", exc)
+                yield None, time.time_ns()
+                continue
+            if msg is not None:
+                yield msg, time.time_ns()
+
+    def close(self) -> None:
+        self._conn.close()
+
+
+Source = TlogSource | UdpSource | MavutilSource
+
+
+def open_source(source: str) -> Source:
+    """A ``.tlog`` path, ``udpin:HOST:PORT``, or another pymavlink connection string."""
+    if os.path.isfile(source):
+        return TlogSource(source)
+    if source.startswith("udpin:"):
+        host, _, port = source[len("udpin:") :].rpartition(":")
+        return UdpSource(host or "127.0.0.1", int(port))
+    return MavutilSource(source)
 
 
 def run_bridge(
-    conn: Any,
+    source: Source,
     publisher: StatePublisher,
     stop: threading.Event,
     *,
-    live: bool,
     vehicle_ids: dict[int, str] | None = None,
     speed: float | None = None,
     on_progress: Callable[[float], None] | None = None,
@@ -252,11 +355,15 @@ def run_bridge(
     publisher drops by reason (module docstring).
     """
     decoder = MavlinkDecoder(publisher.next_seq, vehicle_ids)
+    live = source.live
     t0_wall = t0_src = None
-    for msg, receive_ns in messages(conn, stop, live=live):
+    for msg, receive_ns in source.messages(stop):
         publisher.count("messages")
         if msg is None:
             publisher.drop("bad_data")
+            continue
+        if msg is TRUNCATED:
+            publisher.drop("truncated")
             continue
         if speed is not None and not live:
             if t0_src is None:
@@ -277,6 +384,6 @@ def run_bridge(
         elif out is not None:
             publisher.publish(out)
         if on_progress is not None and not live:
-            on_progress(float(getattr(conn, "percent", 0.0)))
+            on_progress(source.percent)
     if decoder.time_from_receiver:
         publisher.count("time_from_receiver", decoder.time_from_receiver)

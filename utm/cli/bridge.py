@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import signal
 import threading
-from pathlib import Path
 from types import FrameType
 from typing import Annotated
 
@@ -43,7 +42,9 @@ def mavlink(
     speed: Annotated[
         float | None, typer.Option(min=1e-6, help="Replay a .tlog at this many source s per wall s (default: fast).")
     ] = None,
-    run_for: Annotated[float | None, typer.Option("--for", min=0.0, help="Stop a live source after this many s.")] = None,
+    run_for: Annotated[
+        float | None, typer.Option("--for", min=0.0, help="Stop a live source after this many s.")
+    ] = None,
     connect: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to connect to (repeatable).")] = None,
     listen: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to listen on (repeatable).")] = None,
     mode: Annotated[str | None, typer.Option(help="Zenoh mode: peer or client.")] = None,
@@ -60,10 +61,11 @@ def mavlink(
     from utm.settings import Settings
     from utm.transport import ZenohBus, build_config, open_session, require_secure_bus, tls_from_settings
 
-    live = not Path(source).is_file()
     try:
         vehicle_ids = _vehicle_map(vehicle or [])
-        settings = Settings().with_overrides(zenoh_mode=mode, zenoh_connect=connect, zenoh_listen=listen, bus_dev=dev or None)
+        settings = Settings().with_overrides(
+            zenoh_mode=mode, zenoh_connect=connect, zenoh_listen=listen, bus_dev=dev or None
+        )
         require_secure_bus(settings, "utm bridge mavlink", ("operator",))
         conf = build_config(
             mode=settings.zenoh_mode,
@@ -81,9 +83,13 @@ def mavlink(
         stop.set()
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    timer = threading.Timer(run_for, stop.set) if (run_for is not None and live) else None
-    bar = tqdm(total=100.0, unit="%", disable=live or not progress, leave=False)
-    conn = open_source(source)
+    try:
+        conn = open_source(source)
+    except (OSError, ValueError) as exc:
+        typer.echo(f"error: cannot open {source}: {exc}", err=True)
+        raise typer.Exit(2) from None
+    timer = threading.Timer(run_for, stop.set) if (run_for is not None and conn.live) else None
+    bar = tqdm(total=100.0, unit="%", disable=conn.live or not progress, leave=False)
     try:
         with (
             open_session(conf) as session,
@@ -97,7 +103,7 @@ def mavlink(
                 bar.update(percent - bar.n)
 
             try:
-                run_bridge(conn, pub, stop, live=live, vehicle_ids=vehicle_ids, speed=speed, on_progress=on_progress)
+                run_bridge(conn, pub, stop, vehicle_ids=vehicle_ids, speed=speed, on_progress=on_progress)
             finally:
                 bar.close()
         typer.echo(pub.summary().text())

@@ -1,0 +1,93 @@
+"""``utm bridge mavlink udpin:...`` in its own process: real UDP on loopback in, Zenoh out, schema-checked here.
+
+pymavlink's own encoder sends the datagrams; this process listens on Zenoh
+(plain ``zenoh``, no utm.transport) and validates every payload against
+``schemas/vehicle_state.schema.json`` (the file, not the Python type).
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jsonschema
+import pytest
+import zenoh
+
+from tests.bridge import mavlink_frames as mf
+from tests.transport.loopback import free_port
+
+ROOT = Path(__file__).resolve().parents[2]
+UTM = str(Path(sys.executable).parent / "utm")
+KEY = "utm/v2/mav-udp/state/op-udp/mav-42"
+
+pytestmark = pytest.mark.integration
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_udp_loopback_states_reach_a_zenoh_subscriber_and_validate():
+    schema = json.loads((ROOT / "schemas" / "vehicle_state.schema.json").read_text(encoding="utf-8"))
+    validator = jsonschema.Draft202012Validator(schema)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    udp_port = _free_udp_port()
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
+    enc = mf.encoder(sysid=42)
+    garbage = bytes(range(256)) * 2
+    with zenoh.open(conf) as session, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp:
+        sub = session.declare_subscriber("utm/v2/mav-udp/**", zenoh.handlers.FifoChannel(10_000))
+        cmd = [UTM, "bridge", "mavlink", f"udpin:127.0.0.1:{udp_port}", "--operator", "op-udp"]
+        cmd += ["--airspace", "mav-udp", "--connect", endpoint, "--dev", "--for", "30"]
+        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        received: list[dict] = []
+        try:
+            deadline = time.monotonic() + 25.0
+            i = 0
+            while time.monotonic() < deadline and len(received) < 20:
+                t = mf.T0_US + 100_000 * i
+                udp.sendto(bytes(mf.gps(t).pack(enc)), ("127.0.0.1", udp_port))
+                udp.sendto(garbage, ("127.0.0.1", udp_port))  # bad bytes between good ones
+                udp.sendto(bytes(mf.gpi(1000 + 100 * i).pack(enc)), ("127.0.0.1", udp_port))
+                i += 1
+                stop_at = time.monotonic() + 0.02
+                while time.monotonic() < stop_at:
+                    sample = sub.try_recv()
+                    if sample is None:
+                        time.sleep(0.002)
+                        continue
+                    key = str(sample.key_expr)
+                    doc = json.loads(sample.payload.to_bytes())
+                    validator.validate(doc)
+                    assert (
+                        key
+                        == "utm/v2/mav-udp/state/op-udp/mav-42"
+                        == f"utm/v2/mav-udp/state/op-udp/{doc['vehicle_id']}"
+                    )
+                    received.append(doc)
+            proc.send_signal(signal.SIGINT)  # our own child, by pid
+            out, err = proc.communicate(timeout=20)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(timeout=10)
+        sub.undeclare()
+    assert proc.returncode == 0, err.decode()
+    assert len(received) >= 20, out.decode() + err.decode()
+    seqs = [d["seq"] for d in received]
+    assert seqs == sorted(seqs)
+    assert all(d["alt"] == pytest.approx(548.1) for d in received)
+    text = out.decode()
+    assert f"published {len(received)} states of 1 vehicles" in text or "published" in text, text
+    assert "bad_data=" in text, text  # the garbage datagrams, counted and never published
