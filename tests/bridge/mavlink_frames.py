@@ -58,3 +58,11 @@ def flight(n: int, *, sysid: int = 7, with_time: bool = True, **gps_kw: Any) -> 
 def write_tlog(path: Path, frames: list[tuple[int, bytes]]) -> Path:
     path.write_bytes(b"".join(struct.pack(">Q", t) + buf for t, buf in frames))
     return path
+
+
+def utm_position(t_us: int, *, flags: int = 1 | 2 | 4 | 8 | 16 | 32 | 64, alt: int = 560_000) -> Any:
+    """PX4's UTM_GLOBAL_POSITION (altitude already WGS84 ellipsoid, mm)."""
+    return mav2.MAVLink_utm_global_position_message(
+        t_us, b"UAS-1234".ljust(18, b"\0"), 473_978_000, 85_457_000, alt, 30_000, -100, 400, 50,
+        1200, 2500, 300, 0, 0, 0, 100, 3, flags,
+    )  # fmt: skip

@@ -142,3 +142,33 @@ def test_fuzz_udp_bad_datagrams_never_swallow_the_next_good_ones(junk):
     states = [decode_state(r.payload) for r in sub.drain()]
     assert [s.vehicle_id for s in states] == ["mav-3"]
     assert states[0].alt == pytest.approx(548.1)
+
+
+def test_utm_global_position_is_ellipsoid_and_utc_and_supersedes_global_position_int(tmp_path):
+    enc = mf.encoder(sysid=5)
+    t = mf.T0_US
+    frames = [
+        (t, bytes(mf.gps(t).pack(enc))),
+        (t, bytes(mf.gpi(1000).pack(enc))),  # published: no UTM_GLOBAL_POSITION seen yet
+        (t, bytes(mf.utm_position(t + 50_000).pack(enc))),
+        (t, bytes(mf.gpi(1100).pack(enc))),  # superseded from now on
+        (t, bytes(mf.utm_position(t + 40_000).pack(enc))),  # UTC time went back
+        (t, bytes(mf.utm_position(t + 60_000, flags=1 | 4 | 32 | 64).pack(enc))),  # no altitude
+        (t, bytes(mf.utm_position(t + 70_000, flags=1 | 8 | 32 | 64).pack(enc))),  # no position
+        (t, bytes(mf.utm_position(t + 80_000, flags=1 | 4 | 8).pack(enc))),  # no velocity
+    ]
+    summary, got = _bridge(mf.write_tlog(tmp_path / "u.tlog", frames))
+    assert summary.dropped == {
+        "superseded": 1,
+        "time_backwards": 1,
+        "altitude_datum": 1,
+        "no_fix": 1,
+        "no_velocity": 1,
+    }
+    assert len(got) == 2
+    s = got[1][1]
+    assert (s.seq, s.send_time_ns) == (1, (t + 50_000) * 1000)
+    assert (s.lat, s.lon, s.alt) == pytest.approx((47.3978, 8.5457, 560.0))
+    assert (s.v_north, s.v_east, s.v_up) == pytest.approx((-1.0, 4.0, -0.5))
+    # 2.45 * 1.2 m = 2.94 -> HA3m; 1.96 * 2.5 m = 4.9 -> VA10m; 2.45 * 0.3 m/s = 0.735 -> SA1mps
+    assert (s.accuracy_h, s.accuracy_v, s.speed_accuracy) == ("HA3m", "VA10m", "SA1mps")

@@ -30,6 +30,14 @@ Mapping (per system id; the vehicle id is ``mav-<sysid>`` unless mapped):
   ``SYSTEM_TIME`` (``time_unix_usec`` != 0); without one, the receive time
   (counted ``time_from_receiver``: delay is then not measurable).
 
+``UTM_GLOBAL_POSITION`` (PX4's traffic message) carries the ellipsoid
+altitude, UTC time and the accuracies itself; a system that sends it is
+taken from it alone, and its ``GLOBAL_POSITION_INT`` are dropped as
+``superseded`` (one estimate stream per vehicle).  Its ``flags`` must say
+position, altitude and both velocities are available (else ``no_fix``,
+``altitude_datum``, ``no_velocity``); without ``TIME_VALID`` the receive
+time is used.
+
 Drop reasons (counted on the publisher): ``crc`` (bad checksum),
 ``bad_data`` (other framing errors), ``unknown_message`` (id not in the
 dialect), ``no_gps`` (no ``GPS_RAW_INT`` of that system in the last
@@ -88,6 +96,12 @@ _S_CATS: Final = tuple(sorted(SPEED_BOUND_MPS.items(), key=lambda kv: kv[1]))
 TRUNCATED: Final = object()
 """Marker a source yields for bytes after the last whole frame of a datagram."""
 
+# UTM_DATA_AVAIL_FLAGS (MAVLink common.xml)
+_UTM_TIME_VALID: Final = 1
+_UTM_POSITION: Final = 4
+_UTM_ALTITUDE: Final = 8
+_UTM_VELOCITY: Final = 32 | 64  # horizontal and vertical
+
 _mavutil_lock = threading.Lock()
 
 
@@ -131,6 +145,8 @@ class _System:
     gps: _Gps | None = None
     utc_minus_boot_ns: int | None = None
     last_boot_ms: int | None = None
+    has_utm: bool = False
+    last_utm_time_us: int | None = None
 
 
 class MavlinkDecoder:
@@ -172,7 +188,11 @@ class MavlinkDecoder:
                 self._system(msg).utc_minus_boot_ns = msg.time_unix_usec * 1000 - msg.time_boot_ms * 1_000_000
             return None
         if kind == "GLOBAL_POSITION_INT":
+            if self._system(msg).has_utm:
+                return Drop("superseded")
             return self._position(msg, receive_ns)
+        if kind == "UTM_GLOBAL_POSITION":
+            return self._utm_position(msg, receive_ns)
         return None
 
     def _system(self, msg: Any) -> _System:
@@ -200,30 +220,70 @@ class MavlinkDecoder:
         else:
             send_ns = receive_ns
             self.time_from_receiver += 1
-        vehicle_id = self.vehicle_id(msg.get_srcSystem())
+        return self._state(
+            msg.get_srcSystem(),
+            send_ns,
+            msg,
+            alt_mm=msg.alt + geoid_separation_mm,
+            h_acc_mm=gps.h_acc_mm,
+            v_acc_mm=gps.v_acc_mm,
+            vel_acc_mmps=gps.vel_acc_mmps,
+        )
+
+    def _utm_position(self, msg: Any, receive_ns: int) -> VehicleState | Drop:
+        system = self._system(msg)
+        system.has_utm = True
+        flags = msg.flags
+        if not flags & _UTM_POSITION:
+            return Drop("no_fix")
+        if not flags & _UTM_ALTITUDE:
+            return Drop("altitude_datum")
+        if flags & _UTM_VELOCITY != _UTM_VELOCITY:
+            return Drop("no_velocity")
+        if flags & _UTM_TIME_VALID:
+            if system.last_utm_time_us is not None and msg.time <= system.last_utm_time_us:
+                return Drop("time_backwards")
+            system.last_utm_time_us = msg.time
+            send_ns = msg.time * 1000
+        else:
+            send_ns = receive_ns
+            self.time_from_receiver += 1
+        return self._state(
+            msg.get_srcSystem(),
+            send_ns,
+            msg,
+            alt_mm=msg.alt,  # WGS84 ellipsoid already (MAVLink common.xml, UTM_GLOBAL_POSITION.alt)
+            h_acc_mm=msg.h_acc,
+            v_acc_mm=msg.v_acc,
+            vel_acc_mmps=msg.vel_acc,
+        )
+
+    def _state(
+        self, sysid: int, send_ns: int, msg: Any, *, alt_mm: int, h_acc_mm: int, v_acc_mm: int, vel_acc_mmps: int
+    ) -> VehicleState:
+        """The wire state from degE7 lat/lon, NED cm/s velocity (``msg``) and an ellipsoid altitude in mm."""
+        vehicle_id = self.vehicle_id(sysid)
         return VehicleState(
             vehicle_id=vehicle_id,
             seq=self._next_seq(vehicle_id),
             send_time_ns=max(send_ns, 0),
             lat=msg.lat * 1e-7,
             lon=msg.lon * 1e-7,
-            alt=(msg.alt + geoid_separation_mm) * 1e-3,
+            alt=alt_mm * 1e-3,
             v_east=msg.vy * 1e-2,
             v_north=msg.vx * 1e-2,
             v_up=-msg.vz * 1e-2,
             accuracy_h=(
-                cast(HorizontalAccuracy, _category(K95_H * gps.h_acc_mm * 1e-3, _H_CATS, "HA10NMPlus"))
-                if gps.h_acc_mm
+                cast(HorizontalAccuracy, _category(K95_H * h_acc_mm * 1e-3, _H_CATS, "HA10NMPlus"))
+                if h_acc_mm
                 else None
             ),
             accuracy_v=(
-                cast(VerticalAccuracy, _category(K95_V * gps.v_acc_mm * 1e-3, _V_CATS, "VA150mPlus"))
-                if gps.v_acc_mm
-                else None
+                cast(VerticalAccuracy, _category(K95_V * v_acc_mm * 1e-3, _V_CATS, "VA150mPlus")) if v_acc_mm else None
             ),
             speed_accuracy=(
-                cast(SpeedAccuracy, _category(K95_SPEED * gps.vel_acc_mmps * 1e-3, _S_CATS, "SA10mpsPlus"))
-                if gps.vel_acc_mmps
+                cast(SpeedAccuracy, _category(K95_SPEED * vel_acc_mmps * 1e-3, _S_CATS, "SA10mpsPlus"))
+                if vel_acc_mmps
                 else None
             ),
         )
