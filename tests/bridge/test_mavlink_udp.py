@@ -52,15 +52,18 @@ def test_udp_loopback_states_reach_a_zenoh_subscriber_and_validate():
         cmd += ["--airspace", "mav-udp", "--connect", endpoint, "--dev", "--for", "30"]
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         received: list[dict] = []
+        latencies_ms: list[float] = []
+        boot_ns = time.time_ns() - 1_000_000_000  # the "vehicle" booted 1 s ago
         try:
             deadline = time.monotonic() + 25.0
-            i = 0
-            while time.monotonic() < deadline and len(received) < 20:
-                t = mf.T0_US + 100_000 * i
+            while time.monotonic() < deadline and len(received) < 50:
+                now_ns = time.time_ns()
+                t = now_ns // 1000
+                udp.sendto(bytes(mf.system_time(t, (now_ns - boot_ns) // 1_000_000).pack(enc)), ("127.0.0.1", udp_port))
                 udp.sendto(bytes(mf.gps(t).pack(enc)), ("127.0.0.1", udp_port))
                 udp.sendto(garbage, ("127.0.0.1", udp_port))  # bad bytes between good ones
-                udp.sendto(bytes(mf.gpi(1000 + 100 * i).pack(enc)), ("127.0.0.1", udp_port))
-                i += 1
+                boot_ms = (time.time_ns() - boot_ns) // 1_000_000
+                udp.sendto(bytes(mf.gpi(boot_ms).pack(enc)), ("127.0.0.1", udp_port))
                 stop_at = time.monotonic() + 0.02
                 while time.monotonic() < stop_at:
                     sample = sub.try_recv()
@@ -76,6 +79,8 @@ def test_udp_loopback_states_reach_a_zenoh_subscriber_and_validate():
                         == f"utm/v2/mav-udp/state/op-udp/{doc['vehicle_id']}"
                     )
                     received.append(doc)
+                    # send time is the vehicle clock (SYSTEM_TIME-mapped, ms steps): source stamp -> Zenoh here
+                    latencies_ms.append((time.time_ns() - doc["send_time_ns"]) / 1e6)
             proc.send_signal(signal.SIGINT)  # our own child, by pid
             out, err = proc.communicate(timeout=20)
         finally:
@@ -84,10 +89,14 @@ def test_udp_loopback_states_reach_a_zenoh_subscriber_and_validate():
                 proc.wait(timeout=10)
         sub.undeclare()
     assert proc.returncode == 0, err.decode()
-    assert len(received) >= 20, out.decode() + err.decode()
+    assert len(received) >= 50, out.decode() + err.decode()
     seqs = [d["seq"] for d in received]
     assert seqs == sorted(seqs)
     assert all(d["alt"] == pytest.approx(548.1) for d in received)
     text = out.decode()
     assert f"published {len(received)} states of 1 vehicles" in text or "published" in text, text
     assert "bad_data=" in text, text  # the garbage datagrams, counted and never published
+    latencies_ms.sort()
+    median, p99 = latencies_ms[len(latencies_ms) // 2], latencies_ms[int(0.99 * (len(latencies_ms) - 1))]
+    print(f"source stamp -> Zenoh subscriber: median {median:.2f} ms, p99 {p99:.2f} ms, n={len(latencies_ms)}")
+    assert 0.0 <= median < 50.0
