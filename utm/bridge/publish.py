@@ -1,0 +1,265 @@
+"""The shared publisher of every bridge: ``VehicleState``s of one operator in, ``utm/v2`` keys out.
+
+A bridge (``utm bridge adsb``, ``utm bridge mavlink``, ...) decodes its
+source into :class:`~utm.wire.VehicleState` and hands each one to a
+:class:`StatePublisher`; the publisher owns the key space, the per-vehicle
+sequence numbers, batching, and the counters of what was published and
+what was dropped, by reason.  Usage (the ``mavlink`` bridge calls exactly
+this)::
+
+    from utm.bridge.publish import StatePublisher
+    from utm.transport.bus import ZenohBus          # or InMemoryBus() in unit tests
+
+    with open_session(conf) as session:
+        with StatePublisher(ZenohBus(session), airspace="zurich", operator_id="op-1") as pub:
+            for msg in source:
+                state = decode_somehow(msg)          # the bridge's own decoder
+                if state is None:
+                    pub.drop("crc")                  # count every refusal, by reason
+                    continue
+                pub.publish(state)                   # seq: use pub.next_seq(vehicle_id)
+        print(pub.summary().text())
+
+Interface (stable; reconcile changes with the other bridges):
+
+- ``StatePublisher(bus, *, airspace, operator_id, fleet=None, max_batch=256, validate=True)``:
+  ``bus`` is any :class:`utm.transport.bus.Bus` (``ZenohBus`` or
+  ``InMemoryBus``).  With ``fleet=None`` each state goes on
+  ``utm/v2/<airspace>/state/<operator>/<vehicle_id>``; with a ``fleet`` the
+  states are collected and put as one :class:`~utm.wire.StateBatch` on
+  ``utm/v2/<airspace>/batch/<operator>/<fleet>`` every ``max_batch`` states
+  or at :meth:`StatePublisher.flush` (call it once per source tick) and at
+  :meth:`StatePublisher.close`.
+- :meth:`StatePublisher.next_seq` -> the next ``seq`` of a vehicle (0, 1, 2 ...),
+  so a receiver measures loss only where the *source* lost messages.
+- :meth:`StatePublisher.publish` -> ``True`` if put (or queued in a batch),
+  ``False`` if dropped; it never raises on a bad state.  Its own drop
+  reasons: ``invalid_id`` (vehicle id is not a key chunk) and ``invalid_state``
+  (the state fails the wire schema, e.g. altitude out of range, NaN).
+- :meth:`StatePublisher.drop` counts a drop the *bridge* decided
+  (``crc``, ``cpr_unmatched``, ``no_position``, ``implausible_jump``,
+  ``time_backwards``, ``altitude_datum``...): reasons are lower-case
+  identifiers, so they can be Prometheus label values.
+- :meth:`StatePublisher.count` counts something that is neither published
+  nor dropped (``messages`` read, ``ignored_tc`` ...), for the summary.
+- :meth:`StatePublisher.summary` -> :class:`BridgeSummary` (published,
+  dropped by reason, other counters, vehicles seen, wall time, rate).
+
+Delivery is :attr:`~utm.transport.bus.Delivery.MONITORED` (blocking,
+reliable): states feed the monitor, and a sample dropped by our own
+transport would be charged to the source's measured loss.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from types import TracebackType
+from typing import Final, Self
+
+import msgspec
+
+from utm.transport.bus import Bus, Delivery, PayloadPublisher
+from utm.wire import StateBatch, VehicleState, WireDecodeError, encode, keys
+from utm.wire.keys import InvalidKeyError
+
+__all__ = [
+    "INVALID_ID",
+    "INVALID_STATE",
+    "BridgeSummary",
+    "StatePublisher",
+]
+
+logger = logging.getLogger(__name__)
+
+INVALID_ID: Final = "invalid_id"
+"""Drop reason: the vehicle id is not a safe key chunk."""
+INVALID_STATE: Final = "invalid_state"
+"""Drop reason: the state does not satisfy the wire schema (bounds, NaN, ...)."""
+
+_REASON = re.compile(r"^[a-z][a-z0-9_]{0,63}$")
+
+
+@dataclass(frozen=True)
+class BridgeSummary:
+    """What a bridge did: published states, drops by reason, other counters."""
+
+    published: int
+    dropped: dict[str, int]
+    counters: dict[str, int]
+    vehicles: int
+    puts: int
+    elapsed_s: float
+
+    @property
+    def dropped_total(self) -> int:
+        """All drops, every reason."""
+        return sum(self.dropped.values())
+
+    def text(self) -> str:
+        """A few human-readable lines for the end of a run."""
+        rate = self.published / self.elapsed_s if self.elapsed_s > 0 else 0.0
+        lines = [
+            f"published {self.published} states of {self.vehicles} vehicles in {self.puts} puts "
+            f"({self.elapsed_s:.2f} s, {rate:.0f} states/s)",
+            f"dropped {self.dropped_total}"
+            + (": " + ", ".join(f"{k}={v}" for k, v in sorted(self.dropped.items())) if self.dropped else ""),
+        ]
+        if self.counters:
+            lines.append("counted: " + ", ".join(f"{k}={v}" for k, v in sorted(self.counters.items())))
+        return "\n".join(lines)
+
+
+@dataclass
+class _Counts:
+    published: int = 0
+    puts: int = 0
+    dropped: Counter[str] = field(default_factory=Counter)
+    counters: Counter[str] = field(default_factory=Counter)
+
+
+class StatePublisher:
+    """Put ``VehicleState``s of one operator on the ``utm/v2`` key space, counting every drop.
+
+    See the module docstring for the interface.  Not thread-safe: one
+    bridge loop calls it.
+    """
+
+    def __init__(
+        self,
+        bus: Bus,
+        *,
+        airspace: str,
+        operator_id: str,
+        fleet: str | None = None,
+        max_batch: int = 256,
+        validate: bool = True,
+    ) -> None:
+        keys.check_chunk("airspace", airspace)
+        keys.check_chunk("operator_id", operator_id)
+        if fleet is not None:
+            keys.check_chunk("fleet", fleet)
+        if max_batch < 1:
+            raise ValueError("max_batch must be >= 1")
+        self.bus = bus
+        self.airspace = airspace
+        self.operator_id = operator_id
+        self.fleet = fleet
+        self.max_batch = max_batch
+        self.validate = validate
+        self._publishers: dict[str, PayloadPublisher] = {}
+        self._seq: dict[str, int] = {}
+        self._pending: list[VehicleState] = []
+        self._vehicles: set[str] = set()
+        self._counts = _Counts()
+        self._t0 = time.monotonic()
+        self._closed = False
+
+    # -- sequence numbers ---------------------------------------------------------------
+    def next_seq(self, vehicle_id: str) -> int:
+        """The next ``seq`` of ``vehicle_id``: 0 for the first state, then +1 per call."""
+        seq = self._seq.get(vehicle_id, 0)
+        self._seq[vehicle_id] = seq + 1
+        return seq
+
+    # -- counters -----------------------------------------------------------------------
+    def drop(self, reason: str, n: int = 1) -> None:
+        """Count ``n`` inputs the bridge refused for ``reason`` (a lower-case identifier)."""
+        if _REASON.fullmatch(reason) is None:
+            raise ValueError(f"drop reason {reason!r} must match {_REASON.pattern}")
+        self._counts.dropped[reason] += n
+
+    def count(self, name: str, n: int = 1) -> None:
+        """Count ``n`` of something neither published nor dropped (messages read, ignored types...)."""
+        if _REASON.fullmatch(name) is None:
+            raise ValueError(f"counter name {name!r} must match {_REASON.pattern}")
+        self._counts.counters[name] += n
+
+    @property
+    def published(self) -> int:
+        """States put (or queued in a batch) so far."""
+        return self._counts.published
+
+    @property
+    def dropped(self) -> dict[str, int]:
+        """Drops so far, by reason."""
+        return dict(self._counts.dropped)
+
+    # -- publishing ---------------------------------------------------------------------
+    def _publisher(self, key: str) -> PayloadPublisher:
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self.bus.publisher(key, Delivery.MONITORED)
+            self._publishers[key] = pub
+        return pub
+
+    def publish(self, state: VehicleState) -> bool:
+        """Put ``state`` (or queue it in the batch); ``False`` and a counted drop if it is not valid."""
+        if self._closed:
+            raise RuntimeError("publisher is closed")
+        try:
+            key = keys.state_key(self.airspace, self.operator_id, state.vehicle_id)
+        except InvalidKeyError:
+            self._counts.dropped[INVALID_ID] += 1
+            return False
+        try:
+            payload = encode(state, validate=self.validate)
+        except (WireDecodeError, msgspec.EncodeError) as exc:
+            logger.debug("state of %s refused: %s", state.vehicle_id, exc)
+            self._counts.dropped[INVALID_STATE] += 1
+            return False
+        self._vehicles.add(state.vehicle_id)
+        self._counts.published += 1
+        if self.fleet is None:
+            self._publisher(key).put(payload)
+            self._counts.puts += 1
+        else:
+            self._pending.append(state)
+            if len(self._pending) >= self.max_batch:
+                self.flush()
+        return True
+
+    def flush(self) -> None:
+        """Put the pending batch, if any (no-op without a ``fleet``)."""
+        if self.fleet is None or not self._pending:
+            return
+        batch = StateBatch(fleet=self.fleet, states=self._pending)
+        self._pending = []
+        key = keys.batch_key(self.airspace, self.operator_id, self.fleet)
+        self._publisher(key).put(encode(batch, validate=False))  # members were validated one by one
+        self._counts.puts += 1
+
+    def close(self) -> None:
+        """Flush and undeclare the publishers; idempotent."""
+        if self._closed:
+            return
+        try:
+            self.flush()
+        finally:
+            self._closed = True
+            for pub in self._publishers.values():
+                pub.close()
+            self._publishers.clear()
+
+    def summary(self) -> BridgeSummary:
+        """Counters so far (usable before and after :meth:`close`)."""
+        c = self._counts
+        return BridgeSummary(
+            published=c.published,
+            dropped=dict(c.dropped),
+            counters=dict(c.counters),
+            vehicles=len(self._vehicles),
+            puts=c.puts,
+            elapsed_s=time.monotonic() - self._t0,
+        )
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
