@@ -1,0 +1,344 @@
+"""ADS-B bridge: raw Mode S (AVR text lines, timestamped hex) -> ``VehicleState`` via ``pyModeS`` 3.x.
+
+Decoding is pyModeS's :class:`pyModeS.PipeDecoder` (CRC, even/odd CPR
+pairs within ``pair_window`` = 10 s for a global position, then local
+decoding from the last accepted position, its own motion-consistency
+check).  This module only frames input lines and turns pyModeS's results
+into wire states; it parses no Mode S bits itself.
+
+Inputs (:func:`parse_line`):
+
+- AVR, as dump1090/readsb serve on port 30002 and write with ``--raw``:
+  ``*8D40621D58C382D690C8AC2863A7;`` (no time stamp: the receive time is used);
+- a time stamp then AVR: ``1457996400.5 *8D...;``;
+- pyModeS's sample CSV: ``1457996400,"8D406B90...",406B90,19`` (time, hex, ...).
+
+Policy (``docs/bridges-status-adsb.md``):
+
+- **Vehicle id** ``icao-<address>`` in lower case (``icao-40621d``).
+- **Time**: ``send_time_ns`` is the message's time stamp (receiver time;
+  for AVR without one, the bridge's receive time).  A message older than
+  the last one of the same aircraft is dropped (``time_backwards``).
+- **Altitude**: the wire carries height above the WGS84 ellipsoid.
+  TC 20-22 positions carry GNSS height (HAE in DO-260B) and are used as
+  is.  TC 9-18 positions carry barometric (pressure) altitude; it is
+  converted with the aircraft's own "GNSS minus baro" difference from a
+  TC 19 message no older than ``max_geo_baro_age_s``; without one the state
+  is refused (``altitude_baro_only``), never published as if geometric.
+- **Velocity**: TC 19 subtypes 1/2 (ground speed, track, vertical rate) no
+  older than ``max_velocity_age_s``; airspeed/heading (subtypes 3/4) are not
+  ground velocity and do not count (``no_velocity`` until a ground one comes).
+- **Accuracy**: ``accuracy_h`` from the latest NACp (TC 29/31) with F3411's
+  categories, which follow NACp's table (NACp 0 -> ``HAUnknown``);
+  ``accuracy_v`` from GVA (TC 31 v2); ``speed_accuracy`` from NACv (TC 19).
+  NIC is a containment (integrity) radius, not an accuracy, and is not mapped.
+- **Drops** (counted on the :class:`~utm.bridge.publish.StatePublisher`):
+  ``malformed_line``, ``undecodable`` (pyModeS refused the hex),
+  ``crc``, ``no_position`` (position message without a resolved
+  position yet: unmatched/pending CPR, bootstrap), ``no_velocity``,
+  ``altitude_baro_only``, ``time_backwards``, ``implausible_jump``
+  (implied speed above ``max_speed_mps`` beyond a ``jump_margin_m``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import re
+import socket
+import time
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Final
+
+import msgspec
+import pyModeS
+
+from utm.bridge.publish import INVALID_STATE, StatePublisher
+from utm.wire import VehicleState, WireDecodeError, encode
+from utm.wire.messages import HorizontalAccuracy, SpeedAccuracy, VerticalAccuracy
+
+__all__ = [
+    "AdsbBridge",
+    "RawFrame",
+    "avr_tcp_frames",
+    "parse_line",
+    "recording_frames",
+    "run_lines",
+    "vehicle_id_for",
+]
+
+logger = logging.getLogger(__name__)
+
+_FT: Final = 0.3048
+_KT: Final = 1852.0 / 3600.0
+_FPM: Final = _FT / 60.0
+_EARTH_R: Final = 6_371_008.8
+
+_HEX = re.compile(r"^[0-9A-Fa-f]{14}$|^[0-9A-Fa-f]{28}$")
+_AVR = re.compile(r"^\*([0-9A-Fa-f]+);$")
+
+# F3411 categories follow the NACp / NACv / GVA tables; index = the ADS-B code.
+_NACP_TO_HA: Final[tuple[HorizontalAccuracy, ...]] = (
+    "HAUnknown",  # NACp 0: unknown or >= 10 NM
+    "HA10NM",
+    "HA4NM",
+    "HA2NM",
+    "HA1NM",
+    "HA05NM",
+    "HA03NM",
+    "HA01NM",
+    "HA005NM",
+    "HA30m",
+    "HA10m",
+    "HA3m",
+)
+_NACV_TO_SA: Final[tuple[SpeedAccuracy, ...]] = ("SAUnknown", "SA10mps", "SA3mps", "SA1mps", "SA03mps")
+_GVA_TO_VA: Final[tuple[VerticalAccuracy, ...]] = ("VAUnknown", "VA150m", "VA45m", "VAUnknown")
+
+
+@dataclass(frozen=True, slots=True)
+class RawFrame:
+    """One Mode S message as hex, with the receiver time stamp (s since the Unix epoch) if the source has one."""
+
+    hex: str
+    t: float | None
+
+
+def parse_line(line: str) -> RawFrame | None:
+    """Frame one input line (AVR, ``time AVR``, or ``time,"hex",...``); ``None`` if it is none of them."""
+    s = line.strip()
+    if not s:
+        return None
+    t: float | None = None
+    if "," in s:
+        parts = s.split(",")
+        try:
+            t = float(parts[0])
+        except ValueError:
+            return None
+        s = parts[1].strip().strip('"')
+    elif " " in s:
+        head, _, s = s.partition(" ")
+        try:
+            t = float(head)
+        except ValueError:
+            return None
+        s = s.strip()
+    m = _AVR.match(s)
+    if m is not None:
+        s = m.group(1)
+    if _HEX.match(s) is None or (t is not None and not (math.isfinite(t) and t >= 0)):
+        return None
+    return RawFrame(s.upper(), t)
+
+
+def vehicle_id_for(icao: str) -> str:
+    """``icao-<address>`` in lower case: the wire id of an aircraft's 24-bit address."""
+    return f"icao-{icao.lower()}"
+
+
+@dataclass
+class _Track:
+    last_t: float | None = None
+    velocity: tuple[float, float, float, float] | None = None  # t, v_east, v_north, v_up
+    geo_minus_baro: tuple[float, float] | None = None  # t, metres
+    last_fix: tuple[float, float, float] | None = None  # t, lat, lon
+    accuracy_h: HorizontalAccuracy | None = None
+    accuracy_v: VerticalAccuracy | None = None
+    speed_accuracy: SpeedAccuracy | None = None
+
+
+def _distance_m(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
+    p1, p2 = math.radians(lat1), math.radians(lat2)
+    dp, dl = p2 - p1, math.radians(lon2 - lon1)
+    a = math.sin(dp / 2) ** 2 + math.cos(p1) * math.cos(p2) * math.sin(dl / 2) ** 2
+    return 2 * _EARTH_R * math.asin(min(1.0, math.sqrt(a)))
+
+
+class AdsbBridge:
+    """Feed raw frames in (:meth:`feed`); publishes a ``VehicleState`` per usable position message."""
+
+    def __init__(
+        self,
+        publisher: StatePublisher,
+        *,
+        max_velocity_age_s: float = 10.0,
+        max_geo_baro_age_s: float = 30.0,
+        max_speed_mps: float = 400.0,
+        jump_margin_m: float = 1000.0,
+        clock: Callable[[], float] = time.time,
+    ) -> None:
+        self.publisher = publisher
+        self.max_velocity_age_s = max_velocity_age_s
+        self.max_geo_baro_age_s = max_geo_baro_age_s
+        self.max_speed_mps = max_speed_mps
+        self.jump_margin_m = jump_margin_m
+        self.clock = clock
+        self.decoder = pyModeS.PipeDecoder(pair_window=10.0)
+        self._tracks: dict[str, _Track] = {}
+
+    def feed_line(self, line: str) -> VehicleState | None:
+        """Frame and feed one input line; a line that is no frame is dropped as ``malformed_line``."""
+        self.publisher.count("lines")
+        frame = parse_line(line)
+        if frame is None:
+            if line.strip():
+                self.publisher.drop("malformed_line")
+            return None
+        return self.feed(frame)
+
+    def feed(self, frame: RawFrame) -> VehicleState | None:
+        """Decode one frame; publish and return the state it completes, if any.  Never raises on bad input."""
+        pub = self.publisher
+        pub.count("messages")
+        t = frame.t if frame.t is not None else self.clock()
+        try:
+            r = self.decoder.decode(frame.hex, timestamp=t)
+        except Exception:  # noqa: BLE001  # a decoder bug on hostile bytes must not stop the bridge
+            logger.debug("pyModeS raised on %s", frame.hex, exc_info=True)
+            pub.drop("undecodable")
+            return None
+        if "error" in r:
+            pub.drop("undecodable")
+            return None
+        if r.get("crc_valid") is not True:
+            pub.drop("crc")
+            return None
+        df = r.get("df")
+        if df not in (17, 18) or r.get("icao") is None:
+            pub.count("not_adsb")
+            return None
+        tc = r.get("typecode")
+        tr = self._tracks.setdefault(str(r["icao"]), _Track())
+        if tr.last_t is not None and t < tr.last_t:
+            pub.drop("time_backwards")
+            return None
+        tr.last_t = t
+        if tc == 19:
+            self._take_velocity(tr, r, t)
+            return None
+        if tc in (29, 31):
+            self._take_accuracy(tr, r)
+            pub.count("status_messages")
+            return None
+        if tc is not None and (9 <= tc <= 18 or 20 <= tc <= 22):
+            return self._position(tr, str(r["icao"]), int(tc), r, t)
+        pub.count("other_adsb")
+        return None
+
+    # -- per message type ---------------------------------------------------------------
+    def _take_velocity(self, tr: _Track, r: dict[str, Any], t: float) -> None:
+        nac_v = r.get("nac_v")
+        if isinstance(nac_v, int) and 0 <= nac_v < len(_NACV_TO_SA):
+            tr.speed_accuracy = _NACV_TO_SA[nac_v]
+        diff = r.get("geo_minus_baro")
+        if diff is not None:
+            tr.geo_minus_baro = (t, float(diff) * _FT)
+        gs, trk = r.get("groundspeed"), r.get("track")
+        if gs is None or trk is None:
+            self.publisher.count("velocity_airspeed_only")
+            return
+        vr = r.get("vertical_rate")
+        v = float(gs) * _KT
+        th = math.radians(float(trk))
+        tr.velocity = (t, v * math.sin(th), v * math.cos(th), float(vr) * _FPM if vr is not None else 0.0)
+
+    def _take_accuracy(self, tr: _Track, r: dict[str, Any]) -> None:
+        nac_p = r.get("nac_p")
+        if isinstance(nac_p, int) and 0 <= nac_p < len(_NACP_TO_HA):
+            tr.accuracy_h = _NACP_TO_HA[nac_p]
+        gva = r.get("gva")
+        if isinstance(gva, int) and 0 <= gva < len(_GVA_TO_VA):
+            tr.accuracy_v = _GVA_TO_VA[gva]
+
+    def _position(self, tr: _Track, icao: str, tc: int, r: dict[str, Any], t: float) -> VehicleState | None:
+        pub = self.publisher
+        lat, lon, alt_raw = r.get("latitude"), r.get("longitude"), r.get("altitude")
+        if lat is None or lon is None:
+            pub.drop("no_position")
+            return None
+        if alt_raw is None:
+            pub.drop("no_altitude")
+            return None
+        if tc >= 20:
+            alt = float(alt_raw) * _FT  # GNSS height (HAE)
+        elif tr.geo_minus_baro is not None and t - tr.geo_minus_baro[0] <= self.max_geo_baro_age_s:
+            alt = float(alt_raw) * _FT + tr.geo_minus_baro[1]
+        else:
+            pub.drop("altitude_baro_only")
+            return None
+        if tr.velocity is None or t - tr.velocity[0] > self.max_velocity_age_s:
+            pub.drop("no_velocity")
+            return None
+        lat, lon = float(lat), float(lon)
+        if tr.last_fix is not None:
+            t0, lat0, lon0 = tr.last_fix
+            reach = self.max_speed_mps * max(0.0, t - t0) + self.jump_margin_m
+            if _distance_m(lat0, lon0, lat, lon) > reach:
+                pub.drop("implausible_jump")
+                return None
+        tr.last_fix = (t, lat, lon)
+        vid = vehicle_id_for(icao)
+        _, ve, vn, vu = tr.velocity
+        state = VehicleState(
+            vehicle_id=vid,
+            seq=0,
+            send_time_ns=int(round(t * 1e9)),
+            lat=lat,
+            lon=lon,
+            alt=alt,
+            v_east=ve,
+            v_north=vn,
+            v_up=vu,
+            accuracy_h=tr.accuracy_h,
+            accuracy_v=tr.accuracy_v,
+            speed_accuracy=tr.speed_accuracy,
+        )
+        # seq is taken only by a state that passes the wire schema, so a refused one leaves no gap
+        try:
+            encode(state)
+        except WireDecodeError:
+            pub.drop(INVALID_STATE)
+            return None
+        state = msgspec.structs.replace(state, seq=pub.next_seq(vid))
+        return state if pub.publish(state) else None
+
+
+# -- sources ------------------------------------------------------------------------------
+def recording_frames(path: Path) -> Iterator[str]:
+    """Lines of a recording (AVR, timestamped AVR, or pyModeS CSV); undecodable bytes are replaced, not fatal."""
+    with path.open("r", encoding="ascii", errors="replace") as f:
+        yield from f
+
+
+def avr_tcp_frames(host: str, port: int, *, stop: Callable[[], bool], timeout_s: float = 0.5) -> Iterator[str]:
+    """Lines from a dump1090/readsb AVR port (30002) until ``stop()`` or the peer closes."""
+    with socket.create_connection((host, port), timeout=5.0) as sock:
+        sock.settimeout(timeout_s)
+        buf = b""
+        while not stop():
+            try:
+                chunk = sock.recv(65536)
+            except TimeoutError:
+                continue
+            if not chunk:
+                break
+            buf += chunk
+            *lines, buf = buf.split(b"\n")
+            if len(buf) > 1 << 16:  # no newline in 64 KiB: not AVR; let the line parser count it
+                lines.append(buf)
+                buf = b""
+            for raw in lines:
+                yield raw.decode("ascii", errors="replace")
+        if buf:
+            yield buf.decode("ascii", errors="replace")
+
+
+def run_lines(bridge: AdsbBridge, lines: Iterable[str], *, stop: Callable[[], bool] = lambda: False) -> None:
+    """Feed every line to ``bridge`` until exhausted or ``stop()``."""
+    for line in lines:
+        if stop():
+            break
+        bridge.feed_line(line)
