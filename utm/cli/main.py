@@ -9,6 +9,7 @@ import typer
 
 from utm.cli import (
     audit,
+    bridge,
     bus,
     certificates,
     db,
@@ -38,6 +39,7 @@ app.add_typer(record.app, name="record")
 app.add_typer(audit.app, name="audit")
 app.add_typer(monitor.app, name="monitor")
 app.add_typer(sim.app, name="sim")
+app.add_typer(bridge.app, name="bridge")
 app.add_typer(signing.app, name="signing")
 app.add_typer(certificates.app, name="certificates")
 app.command("run")(run.run)

@@ -1,0 +1,118 @@
+"""``utm bridge <source>``: real inputs onto the Zenoh key space (issue 14)."""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+from pathlib import Path
+from types import FrameType
+from typing import Annotated
+
+import typer
+
+logger = logging.getLogger(__name__)
+
+app = typer.Typer(help="Bridges: real sources (ADS-B ...) published as VehicleStates.", no_args_is_help=True)
+
+
+@app.command("adsb")
+def adsb(
+    recording: Annotated[
+        Path | None, typer.Option(exists=True, dir_okay=False, help="Recorded AVR / timestamped hex / pyModeS CSV.")
+    ] = None,
+    source: Annotated[
+        str | None, typer.Option("--source", help="Live dump1090/readsb AVR port, HOST:PORT (e.g. 127.0.0.1:30002).")
+    ] = None,
+    operator: Annotated[str, typer.Option(help="Operator whose keys the states go out on.")] = "adsb",
+    airspace: Annotated[str | None, typer.Option(help="Airspace key chunk (default: the settings').")] = None,
+    fleet: Annotated[str | None, typer.Option(help="Publish StateBatches on this fleet's batch key.")] = None,
+    realtime: Annotated[bool, typer.Option("--realtime/--fast", help="Pace a recording by its time stamps.")] = False,
+    connect: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to connect to (repeatable).")] = None,
+    listen: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to listen on (repeatable).")] = None,
+    mode: Annotated[str | None, typer.Option(help="Zenoh mode: peer or client.")] = None,
+    wait_subscribers: Annotated[float, typer.Option(min=0.0, help="Wait up to this many s for a subscriber.")] = 0.0,
+    progress: Annotated[bool, typer.Option(help="Progress bar for a recording (on a terminal).")] = True,
+    dev: Annotated[
+        bool, typer.Option("--dev", help="Local development run: allow an unauthenticated bus (UTM_BUS_DEV=1).")
+    ] = False,
+) -> None:
+    """Decode ADS-B (pyModeS) from a recording or a live AVR port; print the summary with drops by reason."""
+    from tqdm import tqdm
+
+    from utm.bridge.adsb import AdsbBridge, avr_tcp_frames, parse_line, recording_frames
+    from utm.bridge.publish import StatePublisher
+    from utm.errors import DomainError
+    from utm.settings import Settings
+    from utm.transport import ZenohBus, build_config, open_session, require_secure_bus, tls_from_settings
+
+    if (recording is None) == (source is None):
+        typer.echo("error: give exactly one of --recording and --source", err=True)
+        raise typer.Exit(2)
+    try:
+        settings = Settings().with_overrides(
+            zenoh_mode=mode, zenoh_connect=connect, zenoh_listen=listen, bus_dev=dev or None
+        )
+        require_secure_bus(settings, "utm bridge adsb", ("operator", "service"))
+        conf = build_config(
+            mode=settings.zenoh_mode,
+            connect=settings.zenoh_connect,
+            listen=settings.zenoh_listen,
+            tls=tls_from_settings(settings),
+        )
+        air = airspace or settings.airspace
+    except DomainError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with open_session(conf) as session:
+            bus = ZenohBus(session)
+            with StatePublisher(bus, airspace=air, operator_id=operator, fleet=fleet) as pub:
+                if wait_subscribers > 0:
+                    from utm.transport.bus import wait_for_subscribers
+                    from utm.wire import keys
+
+                    probe = bus.publisher(keys.state_key(air, operator, "icao-000000"))
+                    wait_for_subscribers(probe, wait_subscribers)
+                    probe.close()
+                bridge = AdsbBridge(pub)
+                if recording is not None:
+                    lines = recording_frames(recording)
+                    bar = tqdm(lines, unit="msg", disable=not progress or None, desc=recording.name)
+                    first: tuple[float, float] | None = None  # (recording t, wall t) for --realtime
+                    for line in bar:
+                        if stop.is_set():
+                            break
+                        if realtime:
+                            fr = parse_line(line)
+                            if fr is not None and fr.t is not None:
+                                if first is None:
+                                    first = (fr.t, time.monotonic())
+                                delay = (fr.t - first[0]) - (time.monotonic() - first[1])
+                                if delay > 0 and stop.wait(delay):
+                                    break
+                        bridge.feed_line(line)
+                        if fleet is not None and pub.published % 64 == 0:
+                            pub.flush()
+                else:
+                    assert source is not None
+                    host, _, port = source.rpartition(":")
+                    try:
+                        for line in avr_tcp_frames(host or "127.0.0.1", int(port), stop=stop.is_set):
+                            bridge.feed_line(line)
+                            pub.flush()
+                    except (OSError, ValueError) as exc:
+                        typer.echo(f"error: source {source}: {exc}", err=True)
+                        raise typer.Exit(1) from None
+            typer.echo(pub.summary().text(), err=True)
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
