@@ -96,7 +96,7 @@ def test_recorded_flight_is_published_with_hae_altitude_and_seq() -> None:
 
 
 def test_time_backwards_and_jumps_are_dropped() -> None:
-    bridge, pub, bus = _bridge()
+    bridge, pub, _bus = _bridge()
     lines = SAMPLE.read_text().splitlines()
     for line in lines:
         bridge.feed_line(line)
@@ -137,7 +137,7 @@ def test_fuzz_garbage_never_crashes_never_publishes(chunks: list[bytes | str]) -
 def test_fuzz_bit_flips_in_real_messages_are_dropped_not_published(nibble: int, bit: int, row: int) -> None:
     """A flipped bit fails the CRC (or is caught downstream); it never becomes a state of its own."""
     lines = SAMPLE.read_text().splitlines()
-    bridge, pub, bus = _bridge()
+    bridge, pub, _bus = _bridge()
     for line in lines[:row]:
         bridge.feed_line(line)
     before = pub.published

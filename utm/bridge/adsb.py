@@ -196,7 +196,7 @@ class AdsbBridge:
         t = frame.t if frame.t is not None else self.clock()
         try:
             r = self.decoder.decode(frame.hex, timestamp=t)
-        except Exception:  # noqa: BLE001  # a decoder bug on hostile bytes must not stop the bridge
+        except Exception:  # a decoder bug on hostile bytes must not stop the bridge
             logger.debug("pyModeS raised on %s", frame.hex, exc_info=True)
             pub.drop("undecodable")
             return None
@@ -285,7 +285,7 @@ class AdsbBridge:
         state = VehicleState(
             vehicle_id=vid,
             seq=0,
-            send_time_ns=int(round(t * 1e9)),
+            send_time_ns=round(t * 1e9),
             lat=lat,
             lon=lon,
             alt=alt,

@@ -1,0 +1,75 @@
+"""End to end: ``utm bridge adsb --dev`` in its own process replays a real recording onto a Zenoh
+peer session on loopback; this process subscribes with plain Zenoh and validates every payload
+against ``schemas/vehicle_state.schema.json`` (the file, not the Python type)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jsonschema
+import pytest
+import zenoh
+
+from tests.transport.loopback import free_port
+
+ROOT = Path(__file__).resolve().parents[2]
+SAMPLE = Path(__file__).parent / "data" / "pymodes_sample_adsb_head80.csv"
+
+
+@pytest.mark.integration
+def test_bridge_replays_recording_onto_zenoh_and_every_state_is_schema_valid() -> None:
+    doc = json.loads((ROOT / "schemas" / "vehicle_state.schema.json").read_text(encoding="utf-8"))
+    validator = jsonschema.Draft202012Validator(doc)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    airspace = "adsb-e2e"
+    cmd = [
+        sys.executable, "-m", "utm", "bridge", "adsb", "--recording", str(SAMPLE), "--dev", "--mode", "peer",
+        "--listen", endpoint, "--airspace", airspace, "--operator", "adsb-rx", "--wait-subscribers", "15",
+        "--no-progress",
+    ]  # fmt: skip
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    received: list[tuple[str, bytes]] = []
+    try:
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"peer"')
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+        conf.insert_json5("connect/timeout_ms", "15000")
+        with zenoh.open(conf) as session:
+            sub = session.declare_subscriber(f"utm/v2/{airspace}/**", zenoh.handlers.FifoChannel(10_000))
+            deadline = time.monotonic() + 40.0
+            while time.monotonic() < deadline:
+                sample = sub.try_recv()
+                if sample is None:
+                    if proc.poll() is not None:
+                        time.sleep(0.3)  # let the last samples arrive
+                        while (s := sub.try_recv()) is not None:
+                            received.append((str(s.key_expr), s.payload.to_bytes()))
+                        break
+                    time.sleep(0.005)
+                    continue
+                received.append((str(sample.key_expr), sample.payload.to_bytes()))
+            sub.undeclare()
+        _, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()  # our own child, by pid
+            proc.wait(timeout=10)
+    assert proc.returncode == 0, err.decode()
+    summary = err.decode()
+    assert "published" in summary and "no_position" in summary
+    published = int(summary.split("published ", 1)[1].split(" ", 1)[0])
+    assert published >= 20
+    assert len(received) == published
+    seqs = []
+    for key, payload in received:
+        state = json.loads(payload)
+        validator.validate(state)
+        assert key == f"utm/v2/{airspace}/state/adsb-rx/{state['vehicle_id']}"
+        assert state["vehicle_id"] == "icao-406b90"
+        seqs.append(state["seq"])
+    assert seqs == list(range(published))
