@@ -5,8 +5,10 @@ against ``schemas/vehicle_state.schema.json`` (the file, not the Python type).""
 from __future__ import annotations
 
 import json
+import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -20,14 +22,53 @@ ROOT = Path(__file__).resolve().parents[2]
 SAMPLE = Path(__file__).parent / "data" / "pymodes_sample_adsb_head80.csv"
 
 
+SPEEDUP = 5.0
+"""The live feed is paced at 5x its recorded time: dump1090's AVR port has no time stamps, so the
+bridge stamps receive time, and an unpaced burst would (rightly) be refused as implausible jumps."""
+
+
+def _avr_server(frames: list[tuple[float, str]]) -> tuple[int, threading.Thread]:
+    """A dump1090-like AVR port on 127.0.0.1: sends ``*hex;`` lines to the first client, paced, then closes."""
+    srv = socket.create_server(("127.0.0.1", 0))
+    srv.settimeout(30.0)
+    port = int(srv.getsockname()[1])
+
+    def serve() -> None:
+        with srv:
+            try:
+                conn, _ = srv.accept()
+            except TimeoutError:
+                return
+            with conn:
+                t0, w0 = frames[0][0], time.monotonic()
+                for t, hexstr in frames:
+                    delay = (t - t0) / SPEEDUP - (time.monotonic() - w0)
+                    if delay > 0:
+                        time.sleep(delay)
+                    line = f"*{hexstr};\n".encode()
+                    conn.sendall(line[:9])  # segments split mid-line, as TCP may
+                    conn.sendall(line[9:])
+
+    th = threading.Thread(target=serve, daemon=True)
+    th.start()
+    return port, th
+
+
 @pytest.mark.integration
-def test_bridge_replays_recording_onto_zenoh_and_every_state_is_schema_valid() -> None:
+@pytest.mark.parametrize("live", [False, True], ids=["recording", "live-avr-tcp"])
+def test_bridge_publishes_onto_zenoh_and_every_state_is_schema_valid(live: bool) -> None:
     doc = json.loads((ROOT / "schemas" / "vehicle_state.schema.json").read_text(encoding="utf-8"))
     validator = jsonschema.Draft202012Validator(doc)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     airspace = "adsb-e2e"
+    if live:  # dump1090's AVR port carries no time stamps: the bridge stamps receive time
+        rows = [line.split(",") for line in SAMPLE.read_text().splitlines()]
+        port, _ = _avr_server([(float(r[0]), r[1].strip('"')) for r in rows])
+        src = ["--source", f"127.0.0.1:{port}"]
+    else:
+        src = ["--recording", str(SAMPLE)]
     cmd = [
-        sys.executable, "-m", "utm", "bridge", "adsb", "--recording", str(SAMPLE), "--dev", "--mode", "peer",
+        sys.executable, "-m", "utm", "bridge", "adsb", *src, "--dev", "--mode", "peer",
         "--listen", endpoint, "--airspace", airspace, "--operator", "adsb-rx", "--wait-subscribers", "15",
         "--no-progress",
     ]  # fmt: skip
