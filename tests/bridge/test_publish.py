@@ -20,17 +20,20 @@ def test_states_go_on_v2_state_keys_and_bad_ones_are_counted() -> None:
     sub = bus.subscribe("utm/v2/**")
     with StatePublisher(bus, airspace="zrh", operator_id="op1") as pub:
         assert pub.next_seq("a") == 0 and pub.next_seq("a") == 1 and pub.next_seq("b") == 0
-        assert pub.publish(_state())
-        assert not pub.publish(_state(vid="bad/id"))
-        assert not pub.publish(_state(alt=float("nan")))
-        assert not pub.publish(_state(alt=1e7))
+        assert pub.publish(_state()) == _state()
+        assert pub.publish(_state(vid="bad/id")) is None
+        assert pub.publish(_state(alt=float("nan")), assign_seq=True) is None
+        assert pub.publish(_state(alt=1e7)) is None
+        put = pub.publish(_state(vid="icao-abcdef", seq=99), assign_seq=True)
+        assert put is not None and put.seq == 0  # the refused NaN state took no seq
         pub.drop("crc", 3)
         pub.count("lines", 7)
     got = sub.drain()
-    assert [r.key for r in got] == ["utm/v2/zrh/state/op1/icao-40621d"]
+    assert [r.key for r in got] == ["utm/v2/zrh/state/op1/icao-40621d", "utm/v2/zrh/state/op1/icao-abcdef"]
     assert decode_state(got[0].payload) == _state()
+    assert decode_state(got[1].payload).seq == 0
     s = pub.summary()
-    assert s.published == 1 and s.puts == 1 and s.vehicles == 1
+    assert s.published == 2 and s.puts == 2 and s.vehicles == 2
     assert s.dropped == {INVALID_ID: 1, INVALID_STATE: 2, "crc": 3}
     assert s.counters == {"lines": 7}
     assert "crc=3" in s.text()

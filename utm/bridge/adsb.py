@@ -52,11 +52,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
 
-import msgspec
 import pyModeS
 
-from utm.bridge.publish import INVALID_STATE, StatePublisher
-from utm.wire import VehicleState, WireDecodeError, encode
+from utm.bridge.publish import StatePublisher
+from utm.wire import VehicleState
 from utm.wire.messages import HorizontalAccuracy, SpeedAccuracy, VerticalAccuracy
 
 __all__ = [
@@ -296,14 +295,7 @@ class AdsbBridge:
             accuracy_v=tr.accuracy_v,
             speed_accuracy=tr.speed_accuracy,
         )
-        # seq is taken only by a state that passes the wire schema, so a refused one leaves no gap
-        try:
-            encode(state)
-        except WireDecodeError:
-            pub.drop(INVALID_STATE)
-            return None
-        state = msgspec.structs.replace(state, seq=pub.next_seq(vid))
-        return state if pub.publish(state) else None
+        return pub.publish(state, assign_seq=True)
 
 
 # -- sources ------------------------------------------------------------------------------

@@ -17,7 +17,7 @@ this)::
                 if state is None:
                     pub.drop("crc")                  # count every refusal, by reason
                     continue
-                pub.publish(state)                   # seq: use pub.next_seq(vehicle_id)
+                pub.publish(state, assign_seq=True)  # or set seq yourself
         print(pub.summary().text())
 
 Interface (stable; reconcile changes with the other bridges):
@@ -32,8 +32,10 @@ Interface (stable; reconcile changes with the other bridges):
   :meth:`StatePublisher.close`.
 - :meth:`StatePublisher.next_seq` -> the next ``seq`` of a vehicle (0, 1, 2 ...),
   so a receiver measures loss only where the *source* lost messages.
-- :meth:`StatePublisher.publish` -> ``True`` if put (or queued in a batch),
-  ``False`` if dropped; it never raises on a bad state.  Its own drop
+- :meth:`StatePublisher.publish` ``(state, *, assign_seq=False)`` -> the state
+  put (or queued in a batch; with ``assign_seq`` its ``seq`` is the publisher's
+  :meth:`~StatePublisher.next_seq`, taken only once the state is valid), or
+  ``None`` if dropped; it never raises on a bad state.  Its own drop
   reasons: ``invalid_id`` (vehicle id is not a key chunk) and ``invalid_state``
   (the state fails the wire schema, e.g. altitude out of range, NaN).
 - :meth:`StatePublisher.drop` counts a drop the *bridge* decided
@@ -196,21 +198,28 @@ class StatePublisher:
             self._publishers[key] = pub
         return pub
 
-    def publish(self, state: VehicleState) -> bool:
-        """Put ``state`` (or queue it in the batch); ``False`` and a counted drop if it is not valid."""
+    def publish(self, state: VehicleState, *, assign_seq: bool = False) -> VehicleState | None:
+        """Put ``state`` (or queue it in the batch); return what was put, or ``None`` after a counted drop.
+
+        With ``assign_seq`` the state's ``seq`` is replaced by :meth:`next_seq`
+        *after* validation, so a refused state leaves no gap in the sequence.
+        """
         if self._closed:
             raise RuntimeError("publisher is closed")
         try:
             key = keys.state_key(self.airspace, self.operator_id, state.vehicle_id)
         except InvalidKeyError:
             self._counts.dropped[INVALID_ID] += 1
-            return False
+            return None
         try:
             payload = encode(state, validate=self.validate)
         except (WireDecodeError, msgspec.EncodeError) as exc:
             logger.debug("state of %s refused: %s", state.vehicle_id, exc)
             self._counts.dropped[INVALID_STATE] += 1
-            return False
+            return None
+        if assign_seq:
+            state = msgspec.structs.replace(state, seq=self.next_seq(state.vehicle_id))
+            payload = encode(state, validate=False)  # only seq changed, within its bounds
         self._vehicles.add(state.vehicle_id)
         self._counts.published += 1
         if self.fleet is None:
@@ -220,7 +229,7 @@ class StatePublisher:
             self._pending.append(state)
             if len(self._pending) >= self.max_batch:
                 self.flush()
-        return True
+        return state
 
     def flush(self) -> None:
         """Put the pending batch, if any (no-op without a ``fleet``)."""
