@@ -27,7 +27,8 @@ Policy (``docs/bridges-status-adsb.md``):
   is refused (``altitude_baro_only``), never published as if geometric.
 - **Velocity**: TC 19 subtypes 1/2 (ground speed, track, vertical rate) no
   older than ``max_velocity_age_s``; airspeed/heading (subtypes 3/4) are not
-  ground velocity and do not count (``no_velocity`` until a ground one comes).
+  ground velocity and do not count (``no_velocity`` until a ground one comes); nor
+  does one without a vertical rate.
 - **Accuracy**: ``accuracy_h`` from the latest NACp (TC 29/31) with F3411's
   categories, which follow NACp's table (NACp 0 -> ``HAUnknown``);
   ``accuracy_v`` from GVA (TC 31 v2); ``speed_accuracy`` from NACv (TC 19).
@@ -240,9 +241,12 @@ class AdsbBridge:
             self.publisher.count("velocity_airspeed_only")
             return
         vr = r.get("vertical_rate")
+        if vr is None:  # not "level": unknown; a guessed v_up would be an unstated assumption
+            self.publisher.count("velocity_no_vertical_rate")
+            return
         v = float(gs) * _KT
         th = math.radians(float(trk))
-        tr.velocity = (t, v * math.sin(th), v * math.cos(th), float(vr) * _FPM if vr is not None else 0.0)
+        tr.velocity = (t, v * math.sin(th), v * math.cos(th), float(vr) * _FPM)
 
     def _take_accuracy(self, tr: _Track, r: dict[str, Any]) -> None:
         nac_p = r.get("nac_p")

@@ -112,6 +112,8 @@ class BridgeSummary:
         ]
         if self.counters:
             lines.append("counted: " + ", ".join(f"{k}={v}" for k, v in sorted(self.counters.items())))
+        if self.counters.get("messages") and self.elapsed_s > 0:
+            lines.append(f"read {self.counters['messages'] / self.elapsed_s:.0f} messages/s")
         return "\n".join(lines)
 
 
