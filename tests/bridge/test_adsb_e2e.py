@@ -55,10 +55,15 @@ def _avr_server(frames: list[tuple[float, str]]) -> tuple[int, threading.Thread]
 
 
 @pytest.mark.integration
-@pytest.mark.parametrize("live", [False, True], ids=["recording", "live-avr-tcp"])
-def test_bridge_publishes_onto_zenoh_and_every_state_is_schema_valid(live: bool) -> None:
-    doc = json.loads((ROOT / "schemas" / "vehicle_state.schema.json").read_text(encoding="utf-8"))
-    validator = jsonschema.Draft202012Validator(doc)
+@pytest.mark.parametrize(
+    ("live", "fleet"), [(False, None), (True, None), (False, "rx-1")], ids=["recording", "live-avr-tcp", "batches"]
+)
+def test_bridge_publishes_onto_zenoh_and_every_state_is_schema_valid(live: bool, fleet: str | None) -> None:
+    def validator_for(name: str) -> jsonschema.Draft202012Validator:
+        return jsonschema.Draft202012Validator(json.loads((ROOT / "schemas" / name).read_text(encoding="utf-8")))
+
+    validator = validator_for("vehicle_state.schema.json")
+    batch_validator = validator_for("state_batch.schema.json")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     airspace = "adsb-e2e"
     if live:  # dump1090's AVR port carries no time stamps: the bridge stamps receive time
@@ -67,6 +72,8 @@ def test_bridge_publishes_onto_zenoh_and_every_state_is_schema_valid(live: bool)
         src = ["--source", f"127.0.0.1:{port}"]
     else:
         src = ["--recording", str(SAMPLE)]
+    if fleet is not None:
+        src += ["--fleet", fleet]
     cmd = [
         sys.executable, "-m", "utm", "bridge", "adsb", *src, "--dev", "--mode", "peer",
         "--listen", endpoint, "--airspace", airspace, "--operator", "adsb-rx", "--wait-subscribers", "15",
@@ -105,12 +112,22 @@ def test_bridge_publishes_onto_zenoh_and_every_state_is_schema_valid(live: bool)
     assert "published" in summary and "no_position" in summary
     published = int(summary.split("published ", 1)[1].split(" ", 1)[0])
     assert published >= 20
-    assert len(received) == published
-    seqs = []
+    states = []
     for key, payload in received:
-        state = json.loads(payload)
+        doc = json.loads(payload)
+        if fleet is None:
+            validator.validate(doc)
+            assert key == f"utm/v2/{airspace}/state/adsb-rx/{doc['vehicle_id']}"
+            states.append(doc)
+        else:
+            batch_validator.validate(doc)
+            assert key == f"utm/v2/{airspace}/batch/adsb-rx/{fleet}"
+            assert doc["fleet"] == fleet
+            states.extend(doc["states"])
+    assert len(states) == published
+    for state in states:
         validator.validate(state)
-        assert key == f"utm/v2/{airspace}/state/adsb-rx/{state['vehicle_id']}"
         assert state["vehicle_id"] == "icao-406b90"
-        seqs.append(state["seq"])
-    assert seqs == list(range(published))
+    assert [s["seq"] for s in states] == list(range(published))
+    if fleet is not None:
+        assert 1 <= len(received) < published
