@@ -172,3 +172,19 @@ def test_utm_global_position_is_ellipsoid_and_utc_and_supersedes_global_position
     assert (s.v_north, s.v_east, s.v_up) == pytest.approx((-1.0, 4.0, -0.5))
     # 2.45 * 1.2 m = 2.94 -> HA3m; 1.96 * 2.5 m = 4.9 -> VA10m; 2.45 * 0.3 m/s = 0.735 -> SA1mps
     assert (s.accuracy_h, s.accuracy_v, s.speed_accuracy) == ("HA3m", "VA10m", "SA1mps")
+
+
+def test_a_state_the_wire_refuses_is_counted_and_leaves_no_seq_gap(tmp_path):
+    enc = mf.encoder()
+    t = mf.T0_US
+    frames = [
+        (t, bytes(mf.gps(t).pack(enc))),
+        (t, bytes(mf.gpi(1000).pack(enc))),
+        (t, bytes(mf.gps(t, alt_ellipsoid=200_000_000).pack(enc))),  # 200 km: outside the wire's altitude bounds
+        (t, bytes(mf.gpi(1100).pack(enc))),
+        (t, bytes(mf.gps(t).pack(enc))),
+        (t, bytes(mf.gpi(1200).pack(enc))),
+    ]
+    summary, got = _bridge(mf.write_tlog(tmp_path / "a.tlog", frames))
+    assert summary.dropped == {"invalid_state": 1}
+    assert [s.seq for _, s in got] == [0, 1]

@@ -82,18 +82,18 @@ def test_udp_loopback_states_reach_a_zenoh_subscriber_and_validate():
                     # send time is the vehicle clock (SYSTEM_TIME-mapped, ms steps): source stamp -> Zenoh here
                     latencies_ms.append((time.time_ns() - doc["send_time_ns"]) / 1e6)
             proc.send_signal(signal.SIGINT)  # our own child, by pid
-            out, err = proc.communicate(timeout=20)
+            _, err = proc.communicate(timeout=20)
         finally:
             if proc.poll() is None:
                 proc.kill()
                 proc.wait(timeout=10)
         sub.undeclare()
     assert proc.returncode == 0, err.decode()
-    assert len(received) >= 50, out.decode() + err.decode()
+    assert len(received) >= 50, err.decode()
     seqs = [d["seq"] for d in received]
     assert seqs == sorted(seqs)
     assert all(d["alt"] == pytest.approx(548.1) for d in received)
-    text = out.decode()
+    text = err.decode()
     assert f"published {len(received)} states of 1 vehicles" in text or "published" in text, text
     assert "bad_data=" in text, text  # the garbage datagrams, counted and never published
     latencies_ms.sort()

@@ -152,12 +152,13 @@ class _System:
 class MavlinkDecoder:
     """Per-system state of a MAVLink stream; :meth:`decode` maps one pymavlink message.
 
-    ``vehicle_ids`` maps a system id to a vehicle id (default ``mav-<sysid>``);
-    ``next_seq`` gives the wire ``seq`` of a vehicle (the publisher's).
+    ``vehicle_ids`` maps a system id to a vehicle id (default ``mav-<sysid>``).
+    States come out with ``seq=0``: the publisher assigns the wire ``seq``
+    (``publish(state, assign_seq=True)``) once a state is valid, so a refused
+    state leaves no gap that a receiver would count as link loss.
     """
 
-    def __init__(self, next_seq: Callable[[str], int], vehicle_ids: dict[int, str] | None = None) -> None:
-        self._next_seq = next_seq
+    def __init__(self, vehicle_ids: dict[int, str] | None = None) -> None:
         self._vehicle_ids = dict(vehicle_ids or {})
         self._systems: dict[int, _System] = {}
         self.time_from_receiver = 0
@@ -265,7 +266,7 @@ class MavlinkDecoder:
         vehicle_id = self.vehicle_id(sysid)
         return VehicleState(
             vehicle_id=vehicle_id,
-            seq=self._next_seq(vehicle_id),
+            seq=0,  # assigned by the publisher
             send_time_ns=max(send_ns, 0),
             lat=msg.lat * 1e-7,
             lon=msg.lon * 1e-7,
@@ -414,7 +415,7 @@ def run_bridge(
     possible).  Every message is counted (``messages``); refusals are
     publisher drops by reason (module docstring).
     """
-    decoder = MavlinkDecoder(publisher.next_seq, vehicle_ids)
+    decoder = MavlinkDecoder(vehicle_ids)
     live = source.live
     t0_wall = t0_src = None
     for msg, receive_ns in source.messages(stop):
@@ -442,7 +443,7 @@ def run_bridge(
         if isinstance(out, Drop):
             publisher.drop(out.reason)
         elif out is not None:
-            publisher.publish(out)
+            publisher.publish(out, assign_seq=True)
         if on_progress is not None and not live:
             on_progress(source.percent)
     if decoder.time_from_receiver:

@@ -1,0 +1,133 @@
+"""End to end: ``utm bridge adsb --dev`` in its own process replays a real recording onto a Zenoh
+peer session on loopback; this process subscribes with plain Zenoh and validates every payload
+against ``schemas/vehicle_state.schema.json`` (the file, not the Python type)."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import jsonschema
+import pytest
+import zenoh
+
+from tests.transport.loopback import free_port
+
+ROOT = Path(__file__).resolve().parents[2]
+SAMPLE = Path(__file__).parent / "data" / "pymodes_sample_adsb_head80.csv"
+
+
+SPEEDUP = 5.0
+"""The live feed is paced at 5x its recorded time: dump1090's AVR port has no time stamps, so the
+bridge stamps receive time, and an unpaced burst would (rightly) be refused as implausible jumps."""
+
+
+def _avr_server(frames: list[tuple[float, str]]) -> tuple[int, threading.Thread]:
+    """A dump1090-like AVR port on 127.0.0.1: sends ``*hex;`` lines to the first client, paced, then closes."""
+    srv = socket.create_server(("127.0.0.1", 0))
+    srv.settimeout(30.0)
+    port = int(srv.getsockname()[1])
+
+    def serve() -> None:
+        with srv:
+            try:
+                conn, _ = srv.accept()
+            except TimeoutError:
+                return
+            with conn:
+                t0, w0 = frames[0][0], time.monotonic()
+                for t, hexstr in frames:
+                    delay = (t - t0) / SPEEDUP - (time.monotonic() - w0)
+                    if delay > 0:
+                        time.sleep(delay)
+                    line = f"*{hexstr};\n".encode()
+                    conn.sendall(line[:9])  # segments split mid-line, as TCP may
+                    conn.sendall(line[9:])
+
+    th = threading.Thread(target=serve, daemon=True)
+    th.start()
+    return port, th
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize(
+    ("live", "fleet"), [(False, None), (True, None), (False, "rx-1")], ids=["recording", "live-avr-tcp", "batches"]
+)
+def test_bridge_publishes_onto_zenoh_and_every_state_is_schema_valid(live: bool, fleet: str | None) -> None:
+    def validator_for(name: str) -> jsonschema.Draft202012Validator:
+        return jsonschema.Draft202012Validator(json.loads((ROOT / "schemas" / name).read_text(encoding="utf-8")))
+
+    validator = validator_for("vehicle_state.schema.json")
+    batch_validator = validator_for("state_batch.schema.json")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    airspace = "adsb-e2e"
+    if live:  # dump1090's AVR port carries no time stamps: the bridge stamps receive time
+        rows = [line.split(",") for line in SAMPLE.read_text().splitlines()]
+        port, _ = _avr_server([(float(r[0]), r[1].strip('"')) for r in rows])
+        src = ["--source", f"127.0.0.1:{port}"]
+    else:
+        src = ["--recording", str(SAMPLE)]
+    if fleet is not None:
+        src += ["--fleet", fleet]
+    cmd = [
+        sys.executable, "-m", "utm", "bridge", "adsb", *src, "--dev", "--mode", "peer",
+        "--listen", endpoint, "--airspace", airspace, "--operator", "adsb-rx", "--wait-subscribers", "15",
+        "--no-progress",
+    ]  # fmt: skip
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    received: list[tuple[str, bytes]] = []
+    try:
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"peer"')
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+        conf.insert_json5("connect/timeout_ms", "15000")
+        with zenoh.open(conf) as session:
+            sub = session.declare_subscriber(f"utm/v2/{airspace}/**", zenoh.handlers.FifoChannel(10_000))
+            deadline = time.monotonic() + 40.0
+            while time.monotonic() < deadline:
+                sample = sub.try_recv()
+                if sample is None:
+                    if proc.poll() is not None:
+                        time.sleep(0.3)  # let the last samples arrive
+                        while (s := sub.try_recv()) is not None:
+                            received.append((str(s.key_expr), s.payload.to_bytes()))
+                        break
+                    time.sleep(0.005)
+                    continue
+                received.append((str(sample.key_expr), sample.payload.to_bytes()))
+            sub.undeclare()
+        _, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()  # our own child, by pid
+            proc.wait(timeout=10)
+    assert proc.returncode == 0, err.decode()
+    summary = err.decode()
+    assert "published" in summary and "no_position" in summary
+    published = int(summary.split("published ", 1)[1].split(" ", 1)[0])
+    assert published >= 20
+    states = []
+    for key, payload in received:
+        doc = json.loads(payload)
+        if fleet is None:
+            validator.validate(doc)
+            assert key == f"utm/v2/{airspace}/state/adsb-rx/{doc['vehicle_id']}"
+            states.append(doc)
+        else:
+            batch_validator.validate(doc)
+            assert key == f"utm/v2/{airspace}/batch/adsb-rx/{fleet}"
+            assert doc["fleet"] == fleet
+            states.extend(doc["states"])
+    assert len(states) == published
+    for state in states:
+        validator.validate(state)
+        assert state["vehicle_id"] == "icao-406b90"
+    assert [s["seq"] for s in states] == list(range(published))
+    if fleet is not None:
+        assert 1 <= len(received) < published
