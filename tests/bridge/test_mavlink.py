@@ -188,3 +188,15 @@ def test_a_state_the_wire_refuses_is_counted_and_leaves_no_seq_gap(tmp_path):
     summary, got = _bridge(mf.write_tlog(tmp_path / "a.tlog", frames))
     assert summary.dropped == {"invalid_state": 1}
     assert [s.seq for _, s in got] == [0, 1]
+
+
+def test_speed_paces_a_recording_by_its_time_stamps(tmp_path):
+    path = mf.write_tlog(tmp_path / "a.tlog", mf.flight(6))  # 0.5 s of source time
+    pub = StatePublisher(InMemoryBus(), airspace="zurich", operator_id="op-1")
+    source = open_source(str(path))
+    t0 = time.monotonic()
+    run_bridge(source, pub, threading.Event(), speed=2.0)
+    elapsed = time.monotonic() - t0
+    source.close()
+    assert pub.published == 6
+    assert 0.24 <= elapsed < 1.5

@@ -409,7 +409,7 @@ def run_bridge(
     speed: float | None = None,
     on_progress: Callable[[float], None] | None = None,
 ) -> None:
-    """Read ``conn`` into ``publisher`` until its end or ``stop``.
+    """Read ``source`` into ``publisher`` until its end or ``stop``.
 
     ``speed`` paces a recording (source s per wall s; ``None`` = as fast as
     possible).  Every message is counted (``messages``); refusals are
@@ -431,8 +431,11 @@ def run_bridge(
                 t0_wall, t0_src = time.monotonic(), receive_ns
             else:
                 assert t0_wall is not None
-                wait = t0_wall + (receive_ns - t0_src) / 1e9 / speed - time.monotonic()
-                if wait > 0 and stop.wait(min(wait, 5.0)):
+                due = t0_wall + (receive_ns - t0_src) / 1e9 / speed
+                while (wait := due - time.monotonic()) > 0:
+                    if stop.wait(min(wait, 0.5)):  # stays responsive to Ctrl-C across long gaps
+                        break
+                if stop.is_set():
                     break
         try:
             out = decoder.decode(msg, receive_ns)
