@@ -66,3 +66,13 @@ def utm_position(t_us: int, *, flags: int = 1 | 2 | 4 | 8 | 16 | 32 | 64, alt: i
         t_us, b"UAS-1234".ljust(18, b"\0"), 473_978_000, 85_457_000, alt, 30_000, -100, 400, 50,
         1200, 2500, 300, 0, 0, 0, 100, 3, flags,
     )  # fmt: skip
+
+
+def odid_location(
+    timestamp: float, *, mac: bytes = b"", alt_geo: float = 520.0, direction: int = 9000, h_acc: int = 10
+) -> Any:
+    """OPEN_DRONE_ID_LOCATION: airborne, track ``direction`` cdeg at 5 m/s, climbing 1 m/s."""
+    return mav2.MAVLink_open_drone_id_location_message(
+        0, 0, list(mac.ljust(20, b"\0")), 2, direction, 500, 100, 473_979_000, 85_458_000, 480.0, alt_geo,
+        0, 40.0, h_acc, 4, 3, 3, timestamp, 1,
+    )  # fmt: skip

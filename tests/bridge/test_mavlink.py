@@ -200,3 +200,42 @@ def test_speed_paces_a_recording_by_its_time_stamps(tmp_path):
     source.close()
     assert pub.published == 6
     assert 0.24 <= elapsed < 1.5
+
+
+def test_open_drone_id_location_track_speed_hour_and_enums(tmp_path):
+    enc = mf.encoder(sysid=8)
+    t = mf.T0_US  # 2026-09-21 ...: its seconds after the full hour
+    after_hour_s = (t // 1_000_000) % 3600
+    mac = bytes.fromhex("a1b2c3d4e5f6")
+    frames = [
+        (t, bytes(mf.odid_location(after_hour_s - 1.5, mac=mac).pack(enc))),  # another aircraft, track 90 deg
+        (t, bytes(mf.odid_location(after_hour_s - 2.0, mac=mac).pack(enc))),  # its time went back
+        (t, bytes(mf.odid_location(after_hour_s, alt_geo=-1000.0).pack(enc))),  # geodetic unknown
+        (t, bytes(mf.odid_location(after_hour_s, direction=36100).pack(enc))),  # track unknown
+        (t, bytes(mf.odid_location(after_hour_s - 1.0, direction=18000, h_acc=0).pack(enc))),  # own, south
+        (t, bytes(mf.gps(t).pack(enc))),
+        (t, bytes(mf.gpi(1000).pack(enc))),
+        (t, bytes(mf.odid_location(after_hour_s).pack(enc))),  # own again, now superseded
+    ]
+    summary, got = _bridge(mf.write_tlog(tmp_path / "o.tlog", frames))
+    assert summary.dropped == {"time_backwards": 1, "altitude_datum": 1, "no_velocity": 1, "superseded": 1}
+    other, own = got[0][1], got[1][1]
+    assert got[0][0] == "utm/v2/zurich/state/op-1/odid-a1b2c3d4e5f6"
+    assert other.send_time_ns == t * 1000 - 1_500_000_000
+    assert (other.lat, other.lon, other.alt) == pytest.approx((47.3979, 8.5458, 520.0))
+    assert (other.v_east, other.v_north, other.v_up) == pytest.approx((5.0, 0.0, 1.0), abs=1e-9)
+    assert (other.accuracy_h, other.accuracy_v, other.speed_accuracy) == ("HA10m", "VA10m", "SA1mps")
+    assert own.vehicle_id == "mav-8" and own.accuracy_h is None
+    assert (own.v_east, own.v_north) == pytest.approx((0.0, -5.0), abs=1e-9)
+    assert [k for k, _ in got].count("utm/v2/zurich/state/op-1/mav-8") == 2  # own ODID, then GLOBAL_POSITION_INT
+
+
+def test_open_drone_id_timestamp_across_the_hour_wrap_is_the_previous_hour():
+    from utm.bridge.mavlink import MavlinkDecoder
+
+    enc = mf.encoder(sysid=8)
+    msg = mf.odid_location(3599.5, mac=b"\x01")
+    msg.pack(enc)  # sets the source system
+    hour_ns = 1_790_000_000 // 3600 * 3600 * 10**9
+    state = MavlinkDecoder().decode(msg, hour_ns + 200_000_000)  # received 0.2 s into the next hour
+    assert state.send_time_ns == hour_ns - 500_000_000

@@ -38,6 +38,16 @@ position, altitude and both velocities are available (else ``no_fix``,
 ``altitude_datum``, ``no_velocity``); without ``TIME_VALID`` the receive
 time is used.
 
+``OPEN_DRONE_ID_LOCATION`` (F3411 Location): ``altitude_geodetic`` is
+WGS84 (unknown -1000 -> ``altitude_datum``; the barometric altitude is
+never used); track (cdeg clockwise from true north) and horizontal speed
+give ``v_east = s sin(track)``, ``v_north = s cos(track)``, vertical speed
+is up-positive; its accuracy enums are F3411's, one to one; ``timestamp``
+(s after the full UTC hour) is placed in the receive time's hour.  With a
+non-zero ``id_or_mac`` it is another aircraft (vehicle ``odid-<hex>``);
+with none it is the system's own broadcast, ``superseded`` once the system
+has sent ``GLOBAL_POSITION_INT``/``UTM_GLOBAL_POSITION``.
+
 Drop reasons (counted on the publisher): ``crc`` (bad checksum),
 ``bad_data`` (other framing errors), ``unknown_message`` (id not in the
 dialect), ``no_gps`` (no ``GPS_RAW_INT`` of that system in the last
@@ -50,6 +60,7 @@ datagram ends inside a frame).
 from __future__ import annotations
 
 import logging
+import math
 import os
 import socket
 import threading
@@ -102,6 +113,20 @@ _UTM_POSITION: Final = 4
 _UTM_ALTITUDE: Final = 8
 _UTM_VELOCITY: Final = 32 | 64  # horizontal and vertical
 
+# OPEN_DRONE_ID_LOCATION (MAVLink common.xml): "unknown" values, and the MAV_ODID_*_ACC enums, whose
+# order is F3411's own (index 0 = unknown), so they map onto the wire's F3411 categories one to one.
+_ODID_ALT_UNKNOWN: Final = -1000.0
+_ODID_DIRECTION_UNKNOWN: Final = 36100
+_ODID_SPEED_UNKNOWN: Final = 25500
+_ODID_VSPEED_UNKNOWN: Final = 6300
+_ODID_TIME_UNKNOWN: Final = 0xFFFF
+_ODID_H: Final = (
+    *("HAUnknown", "HA10NM", "HA4NM", "HA2NM", "HA1NM", "HA05NM", "HA03NM", "HA01NM", "HA005NM"),
+    *("HA30m", "HA10m", "HA3m", "HA1m"),
+)
+_ODID_V: Final = ("VAUnknown", "VA150m", "VA45m", "VA25m", "VA10m", "VA3m", "VA1m")
+_ODID_S: Final = ("SAUnknown", "SA10mps", "SA3mps", "SA1mps", "SA03mps")
+
 _mavutil_lock = threading.Lock()
 
 
@@ -146,6 +171,7 @@ class _System:
     utc_minus_boot_ns: int | None = None
     last_boot_ms: int | None = None
     has_utm: bool = False
+    has_position_stream: bool = False
     last_utm_time_us: int | None = None
 
 
@@ -161,6 +187,7 @@ class MavlinkDecoder:
     def __init__(self, vehicle_ids: dict[int, str] | None = None) -> None:
         self._vehicle_ids = dict(vehicle_ids or {})
         self._systems: dict[int, _System] = {}
+        self._odid_last_ns: dict[str, int] = {}
         self.time_from_receiver = 0
 
     def vehicle_id(self, sysid: int) -> str:
@@ -194,6 +221,8 @@ class MavlinkDecoder:
             return self._position(msg, receive_ns)
         if kind == "UTM_GLOBAL_POSITION":
             return self._utm_position(msg, receive_ns)
+        if kind == "OPEN_DRONE_ID_LOCATION":
+            return self._odid_location(msg, receive_ns)
         return None
 
     def _system(self, msg: Any) -> _System:
@@ -205,6 +234,7 @@ class MavlinkDecoder:
 
     def _position(self, msg: Any, receive_ns: int) -> VehicleState | Drop:
         system = self._system(msg)
+        system.has_position_stream = True
         if system.last_boot_ms is not None and msg.time_boot_ms <= system.last_boot_ms:
             return Drop("time_backwards")
         system.last_boot_ms = msg.time_boot_ms
@@ -233,7 +263,7 @@ class MavlinkDecoder:
 
     def _utm_position(self, msg: Any, receive_ns: int) -> VehicleState | Drop:
         system = self._system(msg)
-        system.has_utm = True
+        system.has_utm = system.has_position_stream = True
         flags = msg.flags
         if not flags & _UTM_POSITION:
             return Drop("no_fix")
@@ -257,6 +287,56 @@ class MavlinkDecoder:
             h_acc_mm=msg.h_acc,
             v_acc_mm=msg.v_acc,
             vel_acc_mmps=msg.vel_acc,
+        )
+
+    def _odid_location(self, msg: Any, receive_ns: int) -> VehicleState | Drop:
+        """ASTM F3411 Location as MAVLink carries it (already in SI-ish units, see common.xml)."""
+        id_bytes = bytes(msg.id_or_mac).rstrip(b"\0")
+        system = self._system(msg)
+        if id_bytes:
+            vehicle_id = "odid-" + id_bytes.hex()  # another aircraft, heard by this system's RID receiver
+        elif system.has_position_stream:
+            return Drop("superseded")  # the system's own RID broadcast repeats what it already sent
+        else:
+            vehicle_id = self.vehicle_id(msg.get_srcSystem())
+        if msg.latitude == 0 and msg.longitude == 0:
+            return Drop("no_fix")
+        if msg.altitude_geodetic <= _ODID_ALT_UNKNOWN:
+            return Drop("altitude_datum")  # the barometric altitude is not a datum we can convert
+        if (
+            msg.direction >= _ODID_DIRECTION_UNKNOWN
+            or msg.speed_horizontal >= _ODID_SPEED_UNKNOWN
+            or msg.speed_vertical >= _ODID_VSPEED_UNKNOWN
+        ):
+            return Drop("no_velocity")
+        if msg.timestamp >= _ODID_TIME_UNKNOWN or not 0.0 <= msg.timestamp < 3600.0:
+            send_ns = receive_ns
+            self.time_from_receiver += 1
+        else:
+            # seconds after the full UTC hour: the hour is the receive time's, or the one before across a wrap
+            hour_ns = receive_ns - receive_ns % 3_600_000_000_000
+            send_ns = hour_ns + round(msg.timestamp * 1e9)
+            if send_ns > receive_ns + 600_000_000_000:
+                send_ns -= 3_600_000_000_000
+        last = self._odid_last_ns.get(vehicle_id)
+        if last is not None and send_ns <= last:
+            return Drop("time_backwards")
+        self._odid_last_ns[vehicle_id] = send_ns
+        track = math.radians(msg.direction / 100.0)
+        speed = msg.speed_horizontal / 100.0
+        return VehicleState(
+            vehicle_id=vehicle_id,
+            seq=0,  # assigned by the publisher
+            send_time_ns=max(send_ns, 0),
+            lat=msg.latitude * 1e-7,
+            lon=msg.longitude * 1e-7,
+            alt=float(msg.altitude_geodetic),
+            v_east=speed * math.sin(track),  # track is clockwise from true north
+            v_north=speed * math.cos(track),
+            v_up=msg.speed_vertical / 100.0,  # up positive in OPEN_DRONE_ID_LOCATION
+            accuracy_h=_ODID_H[msg.horizontal_accuracy] if 0 < msg.horizontal_accuracy < len(_ODID_H) else None,
+            accuracy_v=_ODID_V[msg.vertical_accuracy] if 0 < msg.vertical_accuracy < len(_ODID_V) else None,
+            speed_accuracy=_ODID_S[msg.speed_accuracy] if 0 < msg.speed_accuracy < len(_ODID_S) else None,
         )
 
     def _state(
