@@ -61,14 +61,13 @@ from __future__ import annotations
 
 import logging
 import math
-import os
-import socket
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Final, cast
 
+from utm.bridge.mavlink_source import TRUNCATED, MavutilSource, Source, TlogSource, UdpSource, open_source
 from utm.bridge.publish import StatePublisher
 from utm.wire import HorizontalAccuracy, SpeedAccuracy, VehicleState, VerticalAccuracy
 from utm.wire.accuracy import HORIZONTAL_BOUND_M, SPEED_BOUND_MPS, VERTICAL_BOUND_M
@@ -97,15 +96,11 @@ K95_SPEED: Final = 2.45
 """Horizontal speed 95 % per one-sigma ``vel_acc``."""
 GPS_MAX_AGE_S: Final = 2.0
 """Oldest ``GPS_RAW_INT`` (receive time) whose datum and accuracy a position may borrow."""
-DIALECT: Final = "ardupilotmega"
 
 # F3411 categories, tightest first (utm.wire.accuracy's bounds, so the bridge and the certifier agree).
 _H_CATS: Final = tuple(sorted(HORIZONTAL_BOUND_M.items(), key=lambda kv: kv[1]))
 _V_CATS: Final = tuple(sorted(VERTICAL_BOUND_M.items(), key=lambda kv: kv[1]))
 _S_CATS: Final = tuple(sorted(SPEED_BOUND_MPS.items(), key=lambda kv: kv[1]))
-
-TRUNCATED: Final = object()
-"""Marker a source yields for bytes after the last whole frame of a datagram."""
 
 # UTM_DATA_AVAIL_FLAGS (MAVLink common.xml)
 _UTM_TIME_VALID: Final = 1
@@ -126,18 +121,6 @@ _ODID_H: Final = (
 )
 _ODID_V: Final = ("VAUnknown", "VA150m", "VA45m", "VA25m", "VA10m", "VA3m", "VA1m")
 _ODID_S: Final = ("SAUnknown", "SA10mps", "SA3mps", "SA1mps", "SA03mps")
-
-_mavutil_lock = threading.Lock()
-
-
-def _mavutil() -> Any:
-    """pymavlink's ``mavutil`` set to the MAVLink 2 parser (which also reads MAVLink 1 frames)."""
-    with _mavutil_lock:
-        os.environ.setdefault("MAVLINK20", "1")  # mavutil chooses its parser from this variable
-        from pymavlink import mavutil
-
-        mavutil.set_dialect(DIALECT)
-        return mavutil
 
 
 def _category(value: float, table: tuple[tuple[str, float], ...], plus: str) -> str:
@@ -368,116 +351,6 @@ class MavlinkDecoder:
                 else None
             ),
         )
-
-
-class TlogSource:
-    """A ``.tlog`` file through pymavlink's streaming reader (every bad frame comes back as ``BAD_DATA``).
-
-    Not mavutil's default ``mavmmaplog``, whose index skips bad bytes without a word.  Time stamps are the
-    tlog's (receive times of the ground station that wrote it).
-    """
-
-    live = False
-
-    def __init__(self, path: str) -> None:
-        self._conn = _mavutil().mavlogfile(path, robust_parsing=True)
-
-    @property
-    def percent(self) -> float:
-        return float(self._conn.percent)
-
-    def messages(self, stop: threading.Event) -> Iterator[tuple[Any, int]]:
-        while not stop.is_set():
-            try:
-                msg = self._conn.recv_msg()
-            except Exception as exc:  # pymavlink raises assorted errors on bytes it cannot frame
-                logger.debug("pymavlink refused input: %s", exc)
-                yield None, 0
-                continue
-            if msg is None:
-                return
-            yield msg, int(msg._timestamp * 1e9)
-
-    def close(self) -> None:
-        self._conn.close()
-
-
-class UdpSource:
-    """MAVLink over UDP (``udpin:HOST:PORT``): one pymavlink parser per datagram.
-
-    A datagram is a unit on the wire, so bad bytes in one never swallow the
-    frames of the next (pymavlink's stream parser skips a failed frame whole);
-    bytes left in a datagram after its last frame are dropped as ``truncated``.
-    """
-
-    live = True
-    percent = 0.0
-
-    def __init__(self, host: str, port: int) -> None:
-        self._dialect = _mavutil().mavlink
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.bind((host, port))
-        self._sock.settimeout(0.2)
-
-    def messages(self, stop: threading.Event) -> Iterator[tuple[Any, int]]:
-        while not stop.is_set():
-            try:
-                datagram = self._sock.recv(65536)
-            except TimeoutError:
-                continue
-            receive_ns = time.time_ns()
-            parser = self._dialect.MAVLink(None)
-            parser.robust_parsing = True
-            try:
-                msgs = parser.parse_buffer(datagram) or []
-            except Exception as exc:
-                logger.debug("pymavlink refused a datagram: %s", exc)
-                yield None, receive_ns
-                continue
-            for msg in msgs:
-                yield msg, receive_ns
-            if parser.buf_len() > 0:
-                yield TRUNCATED, receive_ns
-
-    def close(self) -> None:
-        self._sock.close()
-
-
-class MavutilSource:
-    """Any other pymavlink connection string (``tcp:HOST:PORT``, a serial device): receive times are ours."""
-
-    live = True
-    percent = 0.0
-
-    def __init__(self, device: str) -> None:
-        self._conn = _mavutil().mavlink_connection(device, dialect=DIALECT, robust_parsing=True)
-
-    def messages(self, stop: threading.Event) -> Iterator[tuple[Any, int]]:
-        while not stop.is_set():
-            try:
-                msg = self._conn.recv_match(blocking=True, timeout=0.2)
-            except Exception as exc:
-                logger.debug("pymavlink refused input: %s", exc)
-                yield None, time.time_ns()
-                continue
-            if msg is not None:
-                yield msg, time.time_ns()
-
-    def close(self) -> None:
-        self._conn.close()
-
-
-Source = TlogSource | UdpSource | MavutilSource
-
-
-def open_source(source: str) -> Source:
-    """A ``.tlog`` path, ``udpin:HOST:PORT``, or another pymavlink connection string."""
-    if os.path.isfile(source):
-        return TlogSource(source)
-    if source.startswith("udpin:"):
-        host, _, port = source[len("udpin:") :].rpartition(":")
-        return UdpSource(host or "127.0.0.1", int(port))
-    return MavutilSource(source)
 
 
 def run_bridge(
