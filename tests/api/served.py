@@ -1,15 +1,23 @@
-"""A real uvicorn serving an app on a free loopback port, in a thread of the test process (bounded in time)."""
+"""A real service on a free loopback port, bounded in time: uvicorn in a thread of the test process, or
+``utm serve`` as its own process."""
 
 from __future__ import annotations
 
+import signal
 import socket
+import subprocess
+import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
+from pathlib import Path
 
+import httpx
 import uvicorn
 from fastapi import FastAPI
+
+UTM = str(Path(sys.executable).with_name("utm"))
 
 
 def free_port() -> int:
@@ -37,3 +45,38 @@ def serving(app: FastAPI, *, timeout: float = 30.0) -> Iterator[str]:
     finally:
         server.should_exit = True
         thread.join(timeout)
+
+
+@contextmanager
+def serve_process(
+    env: Mapping[str, str], log_path: Path, *, timeout: float = 30.0
+) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
+    """``(base URL, process)`` while ``utm serve`` runs as its own process, once ``/healthz`` answers.
+
+    Its output goes to ``log_path``. On the way out it gets SIGINT (and is killed after 20 s), so after the
+    block ``process.returncode`` is its exit code.
+    """
+    port = free_port()
+    with log_path.open("wb") as log:
+        proc = subprocess.Popen(
+            [UTM, "serve", "--port", str(port)], env=dict(env), stdout=log, stderr=subprocess.STDOUT
+        )
+        base = f"http://127.0.0.1:{port}"
+        try:
+            deadline = time.monotonic() + timeout
+            while True:
+                assert proc.poll() is None, log_path.read_text()
+                try:
+                    httpx.get(f"{base}/healthz", timeout=1)
+                    break
+                except httpx.TransportError:
+                    assert time.monotonic() < deadline, "utm serve did not come up"
+                    time.sleep(0.1)
+            yield base, proc
+        finally:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()

@@ -3,23 +3,13 @@
 from __future__ import annotations
 
 import os
-import signal
-import socket
 import subprocess
-import sys
-import time
 from pathlib import Path
 
 import httpx
 import pytest
 
-UTM = str(Path(sys.executable).with_name("utm"))
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from tests.api.served import UTM, serve_process
 
 
 @pytest.mark.integration
@@ -29,20 +19,8 @@ def test_utm_serve_answers_and_stops_cleanly(tmp_path: Path) -> None:
     secret = subprocess.run(
         [UTM, "keys", "create", "--role", "auditor"], env=env, capture_output=True, text=True, check=True, timeout=60
     ).stdout.strip()
-    port = _free_port()
-    log = (tmp_path / "serve.log").open("wb")
-    proc = subprocess.Popen([UTM, "serve", "--port", str(port)], env=env, stdout=log, stderr=subprocess.STDOUT)
-    base = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 30
-        while True:
-            assert proc.poll() is None, (tmp_path / "serve.log").read_text()
-            try:
-                health = httpx.get(f"{base}/healthz", timeout=1)
-                break
-            except httpx.TransportError:
-                assert time.monotonic() < deadline, "utm serve did not come up"
-                time.sleep(0.1)
+    with serve_process(env, tmp_path / "serve.log") as (base, proc):
+        health = httpx.get(f"{base}/healthz", timeout=1)
         assert health.status_code == 200
         body = {
             "ownship": {"r_m": 5, "l": 5, "v_m": 10, "b": 5, "v_b": 6},
@@ -61,15 +39,6 @@ def test_utm_serve_answers_and_stops_cleanly(tmp_path: Path) -> None:
         )
         assert round(r.json()["r_s"], 2) == 22.31  # Table I case C by the paper's formula
         assert httpx.post(f"{base}/v1/radius", json=body, timeout=5).status_code == 401
-    finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            rc = proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-            raise
-        finally:
-            log.close()
+    rc = proc.returncode
     assert rc == 0, (tmp_path / "serve.log").read_text()
     assert (tmp_path / "utm.sqlite3").exists()

@@ -10,10 +10,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 import os
-import signal
-import socket
 import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -23,15 +20,8 @@ import httpx
 import pytest
 
 from tests.api.conftest import LINK_B, UAV_A
+from tests.api.served import UTM, serve_process
 from tests.signing.helpers import claims_of
-
-UTM = str(Path(sys.executable).with_name("utm"))
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @dataclass
@@ -55,29 +45,8 @@ def served(tmp_path: Path) -> Iterator[Served]:
     secret = subprocess.run(
         [UTM, "keys", "create", "--role", "admin"], env=env, capture_output=True, text=True, check=True, timeout=60
     ).stdout.strip()
-    port = _free_port()
-    log = (tmp_path / "serve.log").open("wb")
-    proc = subprocess.Popen([UTM, "serve", "--port", str(port)], env=env, stdout=log, stderr=subprocess.STDOUT)
-    base = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 30
-        while True:
-            assert proc.poll() is None, (tmp_path / "serve.log").read_text()
-            try:
-                httpx.get(f"{base}/healthz", timeout=1)
-                break
-            except httpx.TransportError:
-                assert time.monotonic() < deadline, "utm serve did not come up"
-                time.sleep(0.1)
+    with serve_process(env, tmp_path / "serve.log") as (base, _):
         yield Served(base, env, {"Authorization": f"Bearer {secret}"}, tmp_path / "signing")
-    finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        log.close()
 
 
 def _utm(served: Served, *args: str) -> subprocess.CompletedProcess[str]:
