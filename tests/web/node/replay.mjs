@@ -31,7 +31,9 @@ try {
   await page.waitForSelector(`#source-select option[value="${recording}"]`, { state: "attached", timeout: 20000 });
   await page.selectOption("#source-select", recording);
   await page.waitForFunction(() => window.utmPage.hello?.source.kind === "replay", null, { timeout: 20000 });
-  await page.selectOption("#speed-select", "5"); // sent to the running replay
+  // sent to the running replay; at 2x case C's 2.1 s violation stays about 1 s in the table (at 5x its
+  // 0.4 s could pass between two frames of a page starved of CPU, and the wait below timed out in one CI run)
+  await page.selectOption("#speed-select", "2");
   out.sourceLabel = await page.textContent("#source-label");
   await page.waitForFunction(() => Number(document.getElementById("vehicle-count").textContent) === 2, null, { timeout: 20000 });
   const rowSel = '#active-alerts tr[data-kind="violation"]';
