@@ -1,6 +1,9 @@
 """End to end: ``utm bridge adsb --dev`` in its own process replays a real recording onto a Zenoh
 peer session on loopback; this process subscribes with plain Zenoh and validates every payload
-against ``schemas/vehicle_state.schema.json`` (the file, not the Python type)."""
+against ``schemas/vehicle_state.schema.json`` (the file, not the Python type).
+
+The recording is 40 s of the real CDG climb-out in ``traffic``'s samples (``tests/bridge/real_flight.py``),
+written at test time in the recording's own JSON-lines format: nothing of it is committed."""
 
 from __future__ import annotations
 
@@ -16,14 +19,13 @@ import jsonschema
 import pytest
 import zenoh
 
+from tests.bridge import real_flight
 from tests.transport.loopback import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
-SAMPLE = Path(__file__).parent / "data" / "pymodes_sample_adsb_head80.csv"
-
-
-SPEEDUP = 5.0
-"""The live feed is paced at 5x its recorded time: dump1090's AVR port has no time stamps, so the
+WINDOW_S = 40.0
+SPEEDUP = 10.0
+"""The live feed is paced at 10x its recorded time: dump1090's AVR port has no time stamps, so the
 bridge stamps receive time, and an unpaced burst would (rightly) be refused as implausible jumps."""
 
 
@@ -58,7 +60,9 @@ def _avr_server(frames: list[tuple[float, str]]) -> tuple[int, threading.Thread]
 @pytest.mark.parametrize(
     ("live", "fleet"), [(False, None), (True, None), (False, "rx-1")], ids=["recording", "live-avr-tcp", "batches"]
 )
-def test_bridge_publishes_onto_zenoh_and_every_state_is_schema_valid(live: bool, fleet: str | None) -> None:
+def test_bridge_publishes_onto_zenoh_and_every_state_is_schema_valid(
+    live: bool, fleet: str | None, tmp_path: Path
+) -> None:
     def validator_for(name: str) -> jsonschema.Draft202012Validator:
         return jsonschema.Draft202012Validator(json.loads((ROOT / "schemas" / name).read_text(encoding="utf-8")))
 
@@ -66,12 +70,14 @@ def test_bridge_publishes_onto_zenoh_and_every_state_is_schema_valid(live: bool,
     batch_validator = validator_for("state_batch.schema.json")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     airspace = "adsb-e2e"
+    frames = real_flight.window(WINDOW_S)
     if live:  # dump1090's AVR port carries no time stamps: the bridge stamps receive time
-        rows = [line.split(",") for line in SAMPLE.read_text().splitlines()]
-        port, _ = _avr_server([(float(r[0]), r[1].strip('"')) for r in rows])
+        port, _ = _avr_server([(r["timestamp"], r["frame"].upper()) for r in frames])
         src = ["--source", f"127.0.0.1:{port}"]
     else:
-        src = ["--recording", str(SAMPLE)]
+        recording = tmp_path / "climb_out.jsonl"
+        recording.write_text("\n".join(real_flight.json_lines(frames)) + "\n", encoding="utf-8")
+        src = ["--recording", str(recording)]
     if fleet is not None:
         src += ["--fleet", fleet]
     cmd = [
@@ -127,7 +133,7 @@ def test_bridge_publishes_onto_zenoh_and_every_state_is_schema_valid(live: bool,
     assert len(states) == published
     for state in states:
         validator.validate(state)
-        assert state["vehicle_id"] == "icao-406b90"
+        assert state["vehicle_id"] == "icao-393322"
     assert [s["seq"] for s in states] == list(range(published))
     if fleet is not None:
         assert 1 <= len(received) < published

@@ -11,7 +11,9 @@ Inputs (:func:`parse_line`):
 - AVR, as dump1090/readsb serve on port 30002 and write with ``--raw``:
   ``*8D40621D58C382D690C8AC2863A7;`` (no time stamp: the receive time is used);
 - a time stamp then AVR: ``1457996400.5 *8D...;``;
-- pyModeS's sample CSV: ``1457996400,"8D406B90...",406B90,19`` (time, hex, ...).
+- CSV with the time then the hex first: ``1457996400,"8D406B90...",406B90,19`` (pyModeS's sample format);
+- JSON lines with ``timestamp`` and ``frame``, as jet1090/rs1090 write them (and as the real flight in
+  ``traffic``'s samples is stored): ``{"timestamp": 1720248189.5, "frame": "8f3933...", ...}``.
 
 Policy (``docs/bridges-status-adsb.md``):
 
@@ -53,6 +55,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
 
+import msgspec
 import pyModeS
 
 from utm.bridge.publish import StatePublisher
@@ -112,6 +115,8 @@ def parse_line(line: str) -> RawFrame | None:
     if not s:
         return None
     t: float | None = None
+    if s[0] == "{":
+        return _parse_json_line(s)
     if "," in s:
         parts = s.split(",")
         try:
@@ -132,6 +137,21 @@ def parse_line(line: str) -> RawFrame | None:
     if _HEX.match(s) is None or (t is not None and not (math.isfinite(t) and t >= 0)):
         return None
     return RawFrame(s.upper(), t)
+
+
+def _parse_json_line(s: str) -> RawFrame | None:
+    try:
+        doc = msgspec.json.decode(s)
+    except msgspec.DecodeError:
+        return None
+    if not isinstance(doc, dict):
+        return None
+    t, frame = doc.get("timestamp"), doc.get("frame")
+    if not isinstance(frame, str) or _HEX.match(frame) is None:
+        return None
+    if t is not None and (isinstance(t, bool) or not isinstance(t, int | float) or not (math.isfinite(t) and t >= 0)):
+        return None
+    return RawFrame(frame.upper(), None if t is None else float(t))
 
 
 def vehicle_id_for(icao: str) -> str:
@@ -203,12 +223,15 @@ class AdsbBridge:
         if "error" in r:
             pub.drop("undecodable")
             return None
+        df = r.get("df")
+        if df not in (17, 18):  # DF 0/4/5/16/20/21: address/parity, no CRC to check here; not ADS-B
+            pub.count("not_adsb")
+            return None
         if r.get("crc_valid") is not True:
             pub.drop("crc")
             return None
-        df = r.get("df")
-        if df not in (17, 18) or r.get("icao") is None:
-            pub.count("not_adsb")
+        if r.get("icao") is None:
+            pub.drop("undecodable")
             return None
         tc = r.get("typecode")
         tr = self._tracks.setdefault(str(r["icao"]), _Track())
