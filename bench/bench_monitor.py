@@ -483,7 +483,10 @@ def run_ingest(
             stats = recorder.stop()
             rec_wall = time.monotonic() - rec_wall0
     lat = np.asarray(res.pop("latencies_s"))
-    hist = monitor.cycle_seconds
+    cycle = [smp for fam in monitor.cycle_seconds.collect() for smp in fam.samples]
+    cycle_sum = next(smp.value for smp in cycle if smp.name.endswith("_sum"))
+    cycle_n = next(smp.value for smp in cycle if smp.name.endswith("_count"))
+    cumulative = [(float(smp.labels["le"]), smp.value) for smp in cycle if smp.name.endswith("_bucket")]
     c = monitor.engine.counters
     row = {
         "vehicles": vehicles,
@@ -498,9 +501,9 @@ def run_ingest(
         "rejections": {k: int(v) for k, v in c.items() if k not in ("accepted", "cycles", "alerts")},
         "subscriber_dropped": sum(s.dropped for s in monitor._subs),
         "cycles": int(c["cycles"]),
-        "cycle_mean_s": hist.total / max(hist.n, 1),
-        "cycle_histogram_s": {
-            f"le_{b:g}": int(x) for b, x in zip((*hist.bounds, float("inf")), hist.counts, strict=True)
+        "cycle_mean_s": cycle_sum / max(cycle_n, 1),
+        "cycle_histogram_s": {  # cycles per bucket (not cumulative), as before prometheus-client
+            f"le_{le:g}": int(x - (cumulative[k - 1][1] if k else 0.0)) for k, (le, x) in enumerate(cumulative)
         },
         "publisher_busy_fraction": res["publisher_busy_s"] / res["elapsed_s"],
         "monitor_process_cpu_cores": monitor_cpu,

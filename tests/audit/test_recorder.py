@@ -12,6 +12,7 @@ import pytest
 from mcap.reader import make_reader
 
 from tests.audit.conftest import AIRSPACE, FRAME, T0, state
+from tests.scrape import sample, types
 from utm.audit import Recorder, RecorderConfig
 from utm.audit.records import CertificateEvent
 from utm.errors import DomainError
@@ -204,7 +205,8 @@ def test_a_failing_disk_stops_recording_but_never_the_producer(tmp_path: Path, m
     assert not any(rec.record(keys.state_key(AIRSPACE, "op", "a"), b"{}", T0, T0) for _ in range(1000))
     assert time.perf_counter() - t < 0.5
     assert rec.stats().dropped == 1000
-    assert "utm_audit_failed 1" in rec.metrics_text() and "utm_audit_dropped_total 1000" in rec.metrics_text()
+    text = rec.metrics_text()
+    assert sample(text, "utm_audit_failed") == 1 and sample(text, "utm_audit_dropped_total") == 1000
     rec.stop()
 
 
@@ -212,8 +214,14 @@ def test_metrics_text_counts(tmp_path: Path) -> None:
     with Recorder(RecorderConfig(out_dir=tmp_path, airspace=AIRSPACE)) as rec:
         _feed(rec, 10)
     text = rec.metrics_text()
-    assert "utm_audit_written_total 10\n" in text and "utm_audit_dropped_total 0\n" in text
-    assert "# TYPE utm_audit_queued gauge" in text
+    assert sample(text, "utm_audit_written_total") == 10 and sample(text, "utm_audit_dropped_total") == 0
+    assert types(text) == {
+        "utm_audit_written": "counter",
+        "utm_audit_dropped": "counter",
+        "utm_audit_queued": "gauge",
+        "utm_audit_files": "counter",
+        "utm_audit_failed": "gauge",
+    }
 
 
 def test_received_batches_and_single_messages_keep_queue_order(tmp_path: Path) -> None:

@@ -13,6 +13,7 @@ from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
 from tests.monitor.test_service import AIR, FRAME, Clock, state
+from tests.scrape import sample, types
 from utm.api import Component, create_app
 from utm.monitor import MonitorConfig, MonitorEngine
 from utm.monitor.api import build_router
@@ -89,8 +90,14 @@ def test_conflicts_history_and_metrics(tmp_path: Path) -> None:
         other = {"Authorization": f"Bearer {secrets['op-b']}"}
         assert client.get("/v1/conflicts", headers=other).json() == []
         assert client.get("/metrics").status_code == 401
-        text = client.get("/metrics", headers=other).text
-        assert "utm_monitor_cycles_total 1" in text and "# TYPE utm_monitor_cycle_seconds histogram" in text
+        resp = client.get("/metrics", headers=other)
+        assert resp.headers["content-type"].startswith("text/plain; version=0.0.4")
+        assert sample(resp.text, "utm_monitor_cycles_total") == 1
+        assert types(resp.text)["utm_monitor_cycle_seconds"] == "histogram"
+        assert sample(resp.text, "utm_monitor_alerts_total", kind="violation") == 1
+        om = client.get("/metrics", headers={**other, "Accept": "application/openmetrics-text; version=1.0.0"})
+        assert om.headers["content-type"].startswith("application/openmetrics-text")
+        assert om.text.endswith("# EOF\n") and "utm_monitor_cycles_total 1.0" in om.text
 
 
 def test_alert_stream_delivers_new_alerts(tmp_path: Path) -> None:

@@ -9,6 +9,7 @@ import jsonschema
 import numpy as np
 from sqlalchemy.orm import Session, sessionmaker
 
+from tests import scrape
 from utm.core import monitor_threshold, separation_core
 from utm.monitor import MonitorConfig, MonitorEngine
 from utm.monitor.registry_source import SqlRegistry, StaticRegistry
@@ -87,8 +88,8 @@ def test_payloads_in_schema_valid_alerts_out_and_links_recorded(
         rows, total = links.list_links(s, vehicle_id="balloon-1", origin="measured")
         assert total >= 1 and rows[0].samples and rows[0].loss_rate == 0.0
     text = mon.metrics_text()
-    assert 'utm_monitor_open_conflicts{kind="violation"} 1' in text
-    assert "utm_monitor_cycle_seconds_count 40" in text
+    assert scrape.sample(text, "utm_monitor_open_conflicts", kind="violation") == 1
+    assert scrape.sample(text, "utm_monitor_cycle_seconds_count") == 40
     mon.stop()
 
 
@@ -114,10 +115,10 @@ def test_bad_payloads_are_counted_and_a_batch_is_salvaged(tmp_path: Path) -> Non
     c = mon.engine.counters
     assert c["malformed"] == 1 and c["schema"] == 2 and c["key_mismatch"] == 1 and c["accepted"] == 2
     text = mon.metrics_text()
-    assert 'utm_monitor_rejections_total{kind="malformed"} 1' in text
+    assert scrape.sample(text, "utm_monitor_rejections_total", kind="malformed") == 1
     first = refused.drain()[0]  # what the audit recorder gets: where, why, how big
     assert (first.reason_kind, first.key, first.payload_size) == ("malformed", keys.state_key(AIR, "op1", "uav-1"), 9)
-    assert 'utm_monitor_rejections_total{kind="unknown_vehicle"} 1' in text
+    assert scrape.sample(text, "utm_monitor_rejections_total", kind="unknown_vehicle") == 1
     mon.stop()
 
 
@@ -165,7 +166,7 @@ def test_slow_consumer_drops_are_counted_not_blocking(tmp_path: Path) -> None:
     mon.step()
     assert len(feed) == 2 and feed.dropped == 3
     assert [r.reason_kind for r in feed.drain()] == ["malformed", "malformed"]
-    assert 'utm_monitor_feed_dropped_total{kind="rejections:slow"} 3' in mon.metrics_text()
+    assert scrape.sample(mon.metrics_text(), "utm_monitor_feed_dropped_total", kind="rejections:slow") == 3
     mon.stop()
 
 

@@ -34,10 +34,12 @@ from typing import IO, Any, Final, NamedTuple, Protocol
 import msgspec
 import numpy as np
 import numpy.typing as npt
+from prometheus_client.registry import Collector
 
 from utm.audit import topics
 from utm.audit.foxglove import RadiusBook
 from utm.audit.logfile import FileInfo, LogFile
+from utm.audit.metrics import RecorderCollector, recorder_metrics_text
 from utm.audit.records import CertificateEvent, RecorderStatus
 from utm.audit.stamps import publish_time_ns, publish_times_ns
 from utm.errors import DomainError
@@ -294,22 +296,13 @@ class Recorder:
         with self._batch_lock:
             return len(self._queue) - self._batch_items + self._batched
 
+    def metrics_collector(self) -> Collector:
+        """The counters as a prometheus-client collector (``utm serve`` adds it to the service's ``/metrics``)."""
+        return RecorderCollector(self)
+
     def metrics_text(self) -> str:
-        """The counters in Prometheus text format (for the service's ``/metrics``)."""
-        st = self.stats()
-        rows = [
-            ("utm_audit_written_total", "counter", "Messages written to MCAP chunks.", st.written),
-            (
-                "utm_audit_dropped_total",
-                "counter",
-                "Messages dropped because the queue was full or closed.",
-                st.dropped,
-            ),
-            ("utm_audit_queued", "gauge", "Messages waiting for the writer thread.", st.queued),
-            ("utm_audit_files_total", "counter", "MCAP files opened (rotation).", len(st.files)),
-            ("utm_audit_failed", "gauge", "1 if the writer thread stopped on an error.", int(st.failed is not None)),
-        ]
-        return "".join(f"# HELP {n} {h}\n# TYPE {n} {t}\n{n} {v}\n" for n, t, h, v in rows)
+        """The counters in Prometheus text format, this recorder alone."""
+        return recorder_metrics_text(self)
 
     def now_ns(self) -> int:
         """The recorder's clock (ns since the Unix epoch): log time for what it stamps itself."""

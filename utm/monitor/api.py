@@ -5,7 +5,9 @@
 - ``GET /v1/alerts/stream``: server-sent events, one ``alert`` event per alert as it is published;
   the stream ends with an ``error`` event once its key or token identity is revoked or its token
   expires (checked every :data:`SSE_RECHECK_S`, so within that of the revocation being seen);
-- ``GET /metrics``: Prometheus text; any valid key (Prometheus sends one with ``authorization: credentials``).
+- ``GET /metrics``: Prometheus text (OpenMetrics if the scraper asks for it) of the monitor, the audit
+  recorder when it runs in the service, and the process; any valid key (Prometheus sends one with
+  ``authorization: credentials``).
 
 Operators see the alerts of pairs with one of their vehicles; read-all
 roles (admin, authority, auditor) see every alert.
@@ -23,7 +25,8 @@ from typing import Annotated
 
 import zenoh
 from fastapi import APIRouter, Depends, FastAPI, Query, Request
-from fastapi.responses import PlainTextResponse, StreamingResponse
+from fastapi.responses import Response, StreamingResponse
+from prometheus_client import ProcessCollector
 from pydantic import BaseModel, Field
 from sqlalchemy import select
 from starlette.concurrency import run_in_threadpool
@@ -36,7 +39,7 @@ from utm.api.state import Services
 from utm.audit.monitor_tap import MonitorTap
 from utm.errors import NotFoundError
 from utm.monitor.engine import MonitorEngine
-from utm.monitor.metrics import CONTENT_TYPE
+from utm.monitor.metrics import exposition
 from utm.monitor.registry_source import SqlRegistry
 from utm.monitor.service import Monitor
 from utm.monitor.settings import MonitorSettings
@@ -168,10 +171,16 @@ def build_router() -> APIRouter:
         "/metrics",
         summary="Prometheus metrics (any valid key)",
         response_model=None,
-        responses={200: {"description": "Prometheus text format 0.0.4", "content": {"text/plain": {}}}},
+        responses={
+            200: {
+                "description": "Prometheus text format 0.0.4, or OpenMetrics on request (Accept)",
+                "content": {"text/plain": {}, "application/openmetrics-text": {}},
+            }
+        },
     )
-    async def metrics(monitor: MonitorDep, principal: PrincipalDep) -> PlainTextResponse:
-        return PlainTextResponse(monitor.metrics_text(), media_type=CONTENT_TYPE)
+    async def metrics(monitor: MonitorDep, principal: PrincipalDep, request: Request) -> Response:
+        body, content_type = await run_in_threadpool(exposition, monitor.metrics, request.headers.get("accept"))
+        return Response(body, media_type=content_type)
 
     return router
 
@@ -196,6 +205,9 @@ def _running_monitor(
     )
     if tap:
         tap.attach(monitor)
+        if tap.recorder is not None:  # one /metrics for the service: the recorder's counters too
+            monitor.metrics.register(tap.recorder.metrics_collector())
+    ProcessCollector(registry=monitor.metrics)  # CPU, memory, open files of the service process
     monitor.start()
     try:
         yield monitor

@@ -28,12 +28,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from prometheus_client import CollectorRegistry
+
 from utm.monitor.convert import to_wire_alert, to_wire_link_report
 from utm.monitor.decode import StampedBatch, decode_samples
 from utm.monitor.engine import MonitorEngine
 from utm.monitor.hooks import FanOut
-from utm.monitor.ingest import REJECTION_KINDS
-from utm.monitor.metrics import Histogram, render
+from utm.monitor.metrics import MonitorCollector, cycle_histogram, exposition
 from utm.monitor.picture import PictureTap
 from utm.monitor.registry_source import RegistryPort
 from utm.monitor.restart import OpenConflictStore
@@ -113,7 +114,10 @@ class Monitor:
         self._stop = threading.Event()
         self._due = {"reload": 0, "check": 0, "publish": 0, "record": 0}
         self.counters: Counter[str] = Counter()
-        self.cycle_seconds = Histogram()
+        self.metrics = CollectorRegistry()
+        """This monitor's Prometheus registry (its ``/metrics``); the recorder in ``utm serve`` joins it."""
+        self.metrics.register(MonitorCollector(self))
+        self.cycle_seconds = cycle_histogram(self.metrics)
         self.stage_cpu: dict[str, float] = {}
         """CPU seconds of the worker thread per stage (decode, ingest, evaluate, links, publish)."""
         self.last_cycle: dict[str, float] = {}
@@ -318,50 +322,5 @@ class Monitor:
     # -- metrics ------------------------------------------------------------------------------
 
     def metrics_text(self) -> str:
-        """Prometheus text of rejections by kind, alerts by kind, cycle time, tracks, candidates, drops."""
-        ec = self.engine.counters
-        rejections = {k: float(ec.get(k, 0)) for k in (*REJECTION_KINDS, "unknown_vehicle", "seq_reset")}
-        alerts = {k.split(":", 1)[1]: float(v) for k, v in self.counters.items() if k.startswith("alert:")}
-        open_by_kind = Counter(a.kind for a in self.engine.open_conflicts())
-        feeds = {
-            f"{fan.kind}:{f.name}": float(f.dropped)
-            for fan in (self.alerts, self.samples, self.rejections, self.link_reports)
-            for f in fan.feeds
-        }
-        lc = self.last_cycle
-        return render(
-            counters={
-                "utm_monitor_rejections_total": ("Inputs refused (or counted) by kind.", rejections),
-                "utm_monitor_alerts_total": ("Alerts published by kind.", alerts),
-                "utm_monitor_accepted_total": ("States accepted into tracks.", float(ec.get("accepted", 0))),
-                "utm_monitor_cycles_total": ("Evaluation cycles run.", float(ec.get("cycles", 0))),
-                "utm_monitor_cycle_errors_total": ("Cycles that raised.", float(self.counters["cycle_errors"])),
-                "utm_monitor_registry_errors_total": (
-                    "Registry reads/writes that failed.",
-                    float(self.counters["registry_errors"]),
-                ),
-                "utm_monitor_subscriber_dropped_total": (
-                    "Samples dropped by full subscriber queues.",
-                    float(sum(s.dropped for s in self._subs)),
-                ),
-                "utm_monitor_feed_dropped_total": ("Items dropped by slow consumers' feeds.", feeds),
-                "utm_monitor_stage_cpu_seconds_total": (
-                    "CPU seconds of the worker thread per cycle stage.",
-                    {k: float(v) for k, v in self.stage_cpu.items()},
-                ),
-            },
-            gauges={
-                "utm_monitor_tracks": ("Vehicles ever tracked.", float(lc.get("tracks", 0))),
-                "utm_monitor_active_tracks": ("Tracks evaluated in the last cycle.", float(lc.get("active", 0))),
-                "utm_monitor_candidates": ("Candidate pairs in the last cycle.", float(lc.get("candidates", 0))),
-                "utm_monitor_directed_pairs": (
-                    "Directed pairs evaluated in the last cycle.",
-                    float(lc.get("directed_pairs", 0)),
-                ),
-                "utm_monitor_open_conflicts": (
-                    "Open pair states by kind.",
-                    {k: float(v) for k, v in open_by_kind.items()},
-                ),
-            },
-            histograms={"utm_monitor_cycle_seconds": ("Wall time of one evaluation cycle.", self.cycle_seconds)},
-        )
+        """Prometheus text (0.0.4) of :attr:`metrics`: rejections and alerts by kind, cycle time, tracks, drops."""
+        return exposition(self.metrics)[0].decode()
