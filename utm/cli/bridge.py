@@ -215,3 +215,131 @@ def mavlink(
         conn.close()
         for s, handler in previous.items():
             signal.signal(s, handler)
+
+
+@app.command("rid")
+def rid(
+    source: Annotated[
+        str,
+        typer.Argument(
+            help="A recording (InterUSS flight record / injection JSON, or JSON Lines of /uss/flights responses), "
+            "or a USS's F3411-22a flights URL (http(s)://.../uss/flights) to poll."
+        ),
+    ],
+    operator: Annotated[str, typer.Option(help="Operator whose keys the states go out on.")],
+    view: Annotated[
+        str | None, typer.Option(help="Live: the area polled, lat1,lng1,lat2,lng2 (F3411: diagonal <= 7 km).")
+    ] = None,
+    interval: Annotated[float, typer.Option(min=0.05, help="Live: seconds between polls.")] = 1.0,
+    token: Annotated[
+        str | None, typer.Option(envvar="UTM_RID_TOKEN", help="Live: bearer token (scope rid.display_provider).")
+    ] = None,
+    record: Annotated[
+        Path | None, typer.Option(dir_okay=False, help="Live: append every response as a JSON line to this file.")
+    ] = None,
+    speed: Annotated[
+        float | None,
+        typer.Option(min=1e-6, help="Replay a recording at this many source s per wall s (default: fast)."),
+    ] = None,
+    retime: Annotated[
+        bool, typer.Option(help="Shift a recording's time stamps so that its first state is now (with --speed 1).")
+    ] = False,
+    run_for: Annotated[
+        float | None, typer.Option("--for", min=0.0, help="Stop a live source after this many s.")
+    ] = None,
+    airspace: Annotated[str | None, typer.Option(help="Airspace key chunk (default UTM_AIRSPACE).")] = None,
+    fleet: Annotated[str | None, typer.Option(help="Publish StateBatches on this fleet's batch key.")] = None,
+    connect: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to connect to (repeatable).")] = None,
+    listen: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to listen on (repeatable).")] = None,
+    mode: Annotated[str | None, typer.Option(help="Zenoh mode: peer or client.")] = None,
+    wait_subscribers: Annotated[float, typer.Option(min=0.0, help="Wait up to this many s for a subscriber.")] = 0.0,
+    progress: Annotated[bool, typer.Option(help="Progress bar for a recording.")] = True,
+    dev: Annotated[
+        bool, typer.Option("--dev", help="Local development run: allow an unauthenticated bus (UTM_BUS_DEV=1).")
+    ] = False,
+) -> None:
+    """Bridge F3411 Remote ID (uas-standards' RIDAircraftState) to wire states; summary with drops at the end."""
+    from tqdm import tqdm
+
+    from utm.bridge.publish import StatePublisher
+    from utm.bridge.rid import RidDecoder
+    from utm.bridge.rid_source import RidItem, UssPoller, read_recording, run_bridge
+    from utm.errors import DomainError
+    from utm.settings import Settings
+    from utm.transport import ZenohBus, build_config, open_session, require_secure_bus, tls_from_settings
+
+    live = source.startswith(("http://", "https://"))
+    if live and view is None:
+        typer.echo("error: a live source needs --view lat1,lng1,lat2,lng2", err=True)
+        raise typer.Exit(2)
+    if not live and not Path(source).is_file():
+        typer.echo(f"error: {source} is neither a file nor an http(s) URL", err=True)
+        raise typer.Exit(2)
+    try:
+        settings = Settings().with_overrides(
+            zenoh_mode=mode, zenoh_connect=connect, zenoh_listen=listen, bus_dev=dev or None
+        )
+        require_secure_bus(settings, "utm bridge rid", ("operator", "service"))
+        conf = build_config(
+            mode=settings.zenoh_mode,
+            connect=settings.zenoh_connect,
+            listen=settings.zenoh_listen,
+            tls=tls_from_settings(settings),
+        )
+        air = airspace or settings.airspace
+        poller = None
+        if live:
+            assert view is not None
+            record_file = record.open("a", encoding="utf-8") if record is not None else None
+            poller = UssPoller(source, view, token=token, interval_s=interval, record=record_file)
+    except (DomainError, ValueError, OSError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    timer = threading.Timer(run_for, stop.set) if (run_for is not None and live) else None
+    bar = None
+    try:
+        with (
+            open_session(conf) as session,
+            StatePublisher(ZenohBus(session), airspace=air, operator_id=operator, fleet=fleet) as pub,
+        ):
+            if wait_subscribers > 0:
+                from utm.transport.bus import wait_for_subscribers
+                from utm.wire import keys
+
+                probe = ZenohBus(session).publisher(keys.state_key(air, operator, "rid-probe"))
+                wait_for_subscribers(probe, wait_subscribers)
+                probe.close()
+            typer.echo(f"bridging F3411 Remote ID from {source} as operator {operator}", err=True)
+            if poller is not None:
+                if timer is not None:
+                    timer.start()
+                run_bridge(poller.items(stop), pub, stop)
+            else:
+                items = list(read_recording(Path(source)))
+                shift = 0
+                if retime:
+                    first = next((it.t_s for it in items if isinstance(it, RidItem) and it.t_s is not None), None)
+                    shift = int((time.time() - first) * 1e9) if first is not None else 0
+                bar = tqdm(total=len(items), unit="state", disable=not progress or None, leave=False)
+                run_bridge(
+                    items, pub, stop, decoder=RidDecoder(shift_ns=shift), speed=speed, on_item=lambda: bar.update()
+                )
+        typer.echo(pub.summary().text(), err=True)
+    finally:
+        if bar is not None:
+            bar.close()
+        if timer is not None:
+            timer.cancel()
+        if poller is not None:
+            poller.close()
+            if poller.record is not None:
+                poller.record.close()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
