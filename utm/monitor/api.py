@@ -41,6 +41,7 @@ from utm.errors import NotFoundError
 from utm.monitor.engine import MonitorEngine
 from utm.monitor.metrics import exposition
 from utm.monitor.registry_source import SqlRegistry
+from utm.monitor.rid_display import build_rid_router
 from utm.monitor.service import Monitor
 from utm.monitor.settings import MonitorSettings
 from utm.registry.db import unit_of_work
@@ -237,4 +238,4 @@ def monitor_component(settings: Settings, msettings: MonitorSettings | None = No
             services.health_checks.pop("monitor", None)
             await run_in_threadpool(stack.close)
 
-    return Component(name="monitor", lifespan=lifespan, routers=(build_router(),))
+    return Component(name="monitor", lifespan=lifespan, routers=(build_router(), build_rid_router()))
