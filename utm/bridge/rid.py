@@ -114,9 +114,15 @@ def _timestamp_ns(state: ImplicitDict, flavour: Flavour) -> int | None:
         return None
     if flavour == "f3411":
         ts = ts.value
-    when: dt.datetime = ts.datetime
-    if when.tzinfo is None:
+    # F3411: "The time zone must be 'Z'".  arrow reads a time without a zone as UTC; a source sending local
+    # time unmarked would be hours off, so such a time is refused rather than guessed.
+    try:
+        naive = dt.datetime.fromisoformat(str(ts)).tzinfo is None
+    except ValueError:
+        naive = False  # a form only arrow reads; arrow gave it a zone or refused it already
+    if naive:
         raise ValueError("timestamp without a time zone")
+    when: dt.datetime = ts.datetime
     delta = when - dt.datetime(1970, 1, 1, tzinfo=dt.UTC)
     return (delta.days * 86_400 + delta.seconds) * 1_000_000_000 + delta.microseconds * 1_000
 
@@ -154,6 +160,11 @@ def decode_state(raw: object, flavour: Flavour, vehicle_id: str) -> VehicleState
     """
     if not isinstance(raw, Mapping):
         return RidDrop("malformed", f"state is a {type(raw).__name__}, not an object")
+    ts = raw.get("timestamp")
+    if isinstance(ts, Mapping) and flavour == "f3411":
+        ts = ts.get("value")
+    if ts is not None and not isinstance(ts, str):  # arrow would read a number as Unix time; F3411 says RFC 3339
+        return RidDrop("schema", f"timestamp is a {type(ts).__name__}, not an RFC 3339 string")
     try:
         state = ImplicitDict.parse(dict(raw), FLAVOURS[flavour])
         t_ns = _timestamp_ns(state, flavour)
