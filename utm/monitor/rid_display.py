@@ -103,9 +103,12 @@ def _rfc3339(t_ns: int) -> str:
 def _f3411_motion(v_east: float, v_north: float, v_up: float) -> tuple[float, float, float]:
     """Velocity at the vehicle -> F3411 ``track`` (deg clockwise from true north), ``speed``, ``vertical_speed``."""
     speed = math.hypot(v_east, v_north)
-    track = math.degrees(math.atan2(v_east, v_north)) % 360.0 if speed >= f3411c.MinSpeedResolution else 361.0
-    if track >= 360.0:  # -0.0 % 360 and rounding can give 360.0; F3411's range is [0, 360)
-        track = 0.0
+    if speed >= f3411c.MinSpeedResolution:
+        track = math.degrees(math.atan2(v_east, v_north)) % 360.0
+        if track >= 360.0:  # a tiny negative angle % 360 rounds to 360.0; F3411's range is [0, 360)
+            track = 0.0
+    else:
+        track = float(f3411c.SpecialTrackDirection)  # F3411: not moving horizontally -> track unknown
     vs = max(-f3411c.MaxAbsVerticalSpeed, min(f3411c.MaxAbsVerticalSpeed, v_up))
     return track, min(speed, f3411c.MaxSpeed), vs
 
