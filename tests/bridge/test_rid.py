@@ -134,6 +134,10 @@ def _state(**over: Any) -> dict[str, Any]:
         ({"position": None}, "no_position"),
         ({"timestamp": "2022-01-01T00:00:04"}, "schema"),  # no time zone
         ({"speed_accuracy": "SA2mps"}, "schema"),
+        ({"speed": True}, "schema"),  # implicitdict would coerce these with float()
+        ({"speed": "5"}, "schema"),
+        ({"position_lat": "47.37"}, "schema"),
+        ({"timestamp": 1640995204}, "schema"),  # arrow would read Unix time
     ],
 )
 def test_refusals(over: dict[str, Any], reason: str) -> None:

@@ -152,6 +152,25 @@ def _velocity(state: ImplicitDict) -> tuple[float, float, float] | RidDrop:
     return speed * math.sin(rad), speed * math.cos(rad), float(vs)
 
 
+_NUMBERS: Final = ("track", "speed", "vertical_speed", "timestamp_accuracy")
+_POSITION_NUMBERS: Final = ("lat", "lng", "alt", "pressure_altitude")
+
+
+def _not_a_number(obj: object, fields: tuple[str, ...]) -> str | None:
+    """The first of ``fields`` of ``obj`` that is present but not a JSON number.
+
+    ``implicitdict`` coerces with ``float(value)``, so ``true`` or ``"5"`` would pass as numbers; the
+    F3411 OpenAPI says ``number``.
+    """
+    if not isinstance(obj, Mapping):
+        return None
+    for name in fields:
+        v = obj.get(name)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int | float)):
+            return name
+    return None
+
+
 def decode_state(raw: object, flavour: Flavour, vehicle_id: str) -> VehicleState | RidDrop:
     """One ``RIDAircraftState`` (parsed JSON) -> a ``VehicleState`` with ``seq`` 0, or why not.
 
@@ -160,6 +179,9 @@ def decode_state(raw: object, flavour: Flavour, vehicle_id: str) -> VehicleState
     """
     if not isinstance(raw, Mapping):
         return RidDrop("malformed", f"state is a {type(raw).__name__}, not an object")
+    bad = _not_a_number(raw, _NUMBERS) or _not_a_number(raw.get("position"), _POSITION_NUMBERS)
+    if bad is not None:
+        return RidDrop("schema", f"{bad} is not a JSON number")
     ts = raw.get("timestamp")
     if isinstance(ts, Mapping) and flavour == "f3411":
         ts = ts.get("value")
