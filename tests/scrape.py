@@ -16,7 +16,7 @@ def samples(text: str) -> dict[tuple[str, frozenset[tuple[str, str]]], float]:
     return out
 
 
-def sample(text: str, name: str, **labels: str) -> float | None:
+def sample(text: str, name: str, /, **labels: str) -> float | None:
     """The value of one sample, ``None`` if absent."""
     return samples(text).get((name, frozenset(labels.items())))
 

@@ -56,6 +56,7 @@ from __future__ import annotations
 
 import logging
 import re
+import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -129,7 +130,8 @@ class StatePublisher:
     """Put ``VehicleState``s of one operator on the ``utm/v2`` key space, counting every drop.
 
     See the module docstring for the interface.  Not thread-safe: one
-    bridge loop calls it.
+    bridge loop calls it; only :meth:`summary` may be called from any thread
+    (the Prometheus exporter, :mod:`utm.bridge.metrics`, does at each scrape).
     """
 
     def __init__(
@@ -159,6 +161,7 @@ class StatePublisher:
         self._pending: list[VehicleState] = []
         self._vehicles: set[str] = set()
         self._counts = _Counts()
+        self._counts_lock = threading.Lock()  # a new reason key must not land while summary() copies
         self._t0 = time.monotonic()
         self._closed = False
 
@@ -174,13 +177,15 @@ class StatePublisher:
         """Count ``n`` inputs the bridge refused for ``reason`` (a lower-case identifier)."""
         if _REASON.fullmatch(reason) is None:
             raise ValueError(f"drop reason {reason!r} must match {_REASON.pattern}")
-        self._counts.dropped[reason] += n
+        with self._counts_lock:
+            self._counts.dropped[reason] += n
 
     def count(self, name: str, n: int = 1) -> None:
         """Count ``n`` of something neither published nor dropped (messages read, ignored types...)."""
         if _REASON.fullmatch(name) is None:
             raise ValueError(f"counter name {name!r} must match {_REASON.pattern}")
-        self._counts.counters[name] += n
+        with self._counts_lock:
+            self._counts.counters[name] += n
 
     @property
     def published(self) -> int:
@@ -190,7 +195,8 @@ class StatePublisher:
     @property
     def dropped(self) -> dict[str, int]:
         """Drops so far, by reason."""
-        return dict(self._counts.dropped)
+        with self._counts_lock:
+            return dict(self._counts.dropped)
 
     # -- publishing ---------------------------------------------------------------------
     def _publisher(self, key: str) -> PayloadPublisher:
@@ -211,13 +217,13 @@ class StatePublisher:
         try:
             key = keys.state_key(self.airspace, self.operator_id, state.vehicle_id)
         except InvalidKeyError:
-            self._counts.dropped[INVALID_ID] += 1
+            self.drop(INVALID_ID)
             return None
         try:
             payload = encode(state, validate=self.validate)
         except (WireDecodeError, msgspec.EncodeError) as exc:
             logger.debug("state of %s refused: %s", state.vehicle_id, exc)
-            self._counts.dropped[INVALID_STATE] += 1
+            self.drop(INVALID_STATE)
             return None
         if assign_seq:
             state = msgspec.structs.replace(state, seq=self.next_seq(state.vehicle_id))
@@ -258,10 +264,12 @@ class StatePublisher:
     def summary(self) -> BridgeSummary:
         """Counters so far (usable before and after :meth:`close`)."""
         c = self._counts
+        with self._counts_lock:
+            dropped, counters = dict(c.dropped), dict(c.counters)
         return BridgeSummary(
             published=c.published,
-            dropped=dict(c.dropped),
-            counters=dict(c.counters),
+            dropped=dropped,
+            counters=counters,
             vehicles=len(self._vehicles),
             puts=c.puts,
             elapsed_s=time.monotonic() - self._t0,

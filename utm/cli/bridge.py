@@ -2,19 +2,52 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import signal
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from types import FrameType
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
+
+if TYPE_CHECKING:
+    from utm.bridge.publish import StatePublisher
 
 logger = logging.getLogger(__name__)
 
 app = typer.Typer(help="Bridges: real sources (ADS-B, MAVLink) published as VehicleStates.", no_args_is_help=True)
+
+# Every bridge command takes these two and enters ``bridge_metrics(pub, "<name>", metrics_port, metrics_host)``.
+MetricsPort = Annotated[
+    int | None,
+    typer.Option(
+        "--metrics-port",
+        min=0,
+        max=65535,
+        help="Serve Prometheus metrics (utm_bridge_*: published, dropped by reason) on this port; 0 = a free one.",
+    ),
+]
+MetricsHost = Annotated[str, typer.Option("--metrics-host", help="Address the metrics are served on.")]
+
+
+@contextlib.contextmanager
+def bridge_metrics(pub: StatePublisher, bridge: str, port: int | None, host: str) -> Iterator[None]:
+    """Serve ``pub``'s metrics while the block runs (nothing without a port); exit 2 if the port cannot be bound."""
+    from utm.bridge.metrics import serve_bridge_metrics
+
+    with contextlib.ExitStack() as stack:
+        try:
+            endpoint = stack.enter_context(serve_bridge_metrics(pub, bridge, port, host))
+        except OSError as exc:
+            typer.echo(f"error: cannot serve metrics on {host}:{port}: {exc}", err=True)
+            raise typer.Exit(2) from None
+        if endpoint is not None:
+            typer.echo(f"metrics on {endpoint.url}", err=True)
+        yield
 
 
 @app.command("adsb")
@@ -34,6 +67,8 @@ def adsb(
     mode: Annotated[str | None, typer.Option(help="Zenoh mode: peer or client.")] = None,
     wait_subscribers: Annotated[float, typer.Option(min=0.0, help="Wait up to this many s for a subscriber.")] = 0.0,
     progress: Annotated[bool, typer.Option(help="Progress bar for a recording (on a terminal).")] = True,
+    metrics_port: MetricsPort = None,
+    metrics_host: MetricsHost = "127.0.0.1",
     dev: Annotated[
         bool, typer.Option("--dev", help="Local development run: allow an unauthenticated bus (UTM_BUS_DEV=1).")
     ] = False,
@@ -75,7 +110,10 @@ def adsb(
     try:
         with open_session(conf) as session:
             bus = ZenohBus(session)
-            with StatePublisher(bus, airspace=air, operator_id=operator, fleet=fleet) as pub:
+            with (
+                StatePublisher(bus, airspace=air, operator_id=operator, fleet=fleet) as pub,
+                bridge_metrics(pub, "adsb", metrics_port, metrics_host),
+            ):
                 if wait_subscribers > 0:
                     from utm.transport.bus import wait_for_subscribers
                     from utm.wire import keys
@@ -150,6 +188,8 @@ def mavlink(
     listen: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to listen on (repeatable).")] = None,
     mode: Annotated[str | None, typer.Option(help="Zenoh mode: peer or client.")] = None,
     progress: Annotated[bool, typer.Option(help="Progress bar for a recording.")] = True,
+    metrics_port: MetricsPort = None,
+    metrics_host: MetricsHost = "127.0.0.1",
     dev: Annotated[
         bool, typer.Option("--dev", help="Local development run: allow an unauthenticated bus (UTM_BUS_DEV=1).")
     ] = False,
@@ -196,6 +236,7 @@ def mavlink(
         with (
             open_session(conf) as session,
             StatePublisher(ZenohBus(session), airspace=airspace or settings.airspace, operator_id=operator) as pub,
+            bridge_metrics(pub, "mavlink", metrics_port, metrics_host),
         ):
             if timer is not None:
                 timer.start()
