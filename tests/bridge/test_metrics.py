@@ -268,3 +268,16 @@ def test_mavlink_udp_bad_datagrams_are_scraped_and_match_the_summary() -> None:
     # nothing was sent after the last scrape: the summary printed at Ctrl-C says the same
     assert f"published {int(published)} states" in summary, summary
     assert f"bad_data={int(bad)}" in summary, summary
+
+
+def test_every_bridge_command_takes_the_metrics_options() -> None:
+    import typer.main
+
+    from utm.cli.bridge import app
+
+    group = typer.main.get_command(app)
+    commands = group.commands  # type: ignore[attr-defined]
+    assert {"adsb", "mavlink"} <= set(commands)
+    for name, command in commands.items():
+        options = {p.name for p in command.params}
+        assert {"metrics_port", "metrics_host"} <= options, f"utm bridge {name} has no --metrics-port"

@@ -295,6 +295,8 @@ def rid(
     mode: Annotated[str | None, typer.Option(help="Zenoh mode: peer or client.")] = None,
     wait_subscribers: Annotated[float, typer.Option(min=0.0, help="Wait up to this many s for a subscriber.")] = 0.0,
     progress: Annotated[bool, typer.Option(help="Progress bar for a recording.")] = True,
+    metrics_port: MetricsPort = None,
+    metrics_host: MetricsHost = "127.0.0.1",
     dev: Annotated[
         bool, typer.Option("--dev", help="Local development run: allow an unauthenticated bus (UTM_BUS_DEV=1).")
     ] = False,
@@ -349,6 +351,7 @@ def rid(
         with (
             open_session(conf) as session,
             StatePublisher(ZenohBus(session), airspace=air, operator_id=operator, fleet=fleet) as pub,
+            bridge_metrics(pub, "rid", metrics_port, metrics_host),
         ):
             if wait_subscribers > 0:
                 from utm.transport.bus import wait_for_subscribers
