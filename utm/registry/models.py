@@ -33,6 +33,7 @@ from sqlalchemy import (
     String,
     Text,
     UniqueConstraint,
+    false,
     text,
 )
 from sqlalchemy.engine import Dialect
@@ -44,7 +45,10 @@ from utm.core.formula2 import FORMULA2_NAME
 __all__ = [
     "BUS_ROLES",
     "CERTIFICATE_STATUSES",
+    "DELAY_BASES",
     "LINK_ORIGINS",
+    "LOSS_BASES",
+    "MEASURERS",
     "PHASES",
     "ROLES",
     "VEHICLE_KINDS",
@@ -61,6 +65,13 @@ __all__ = [
 ROLES = ("admin", "authority", "operator", "auditor")
 VEHICLE_KINDS = ("uav", "obstacle")
 LINK_ORIGINS = ("declared", "measured")
+MEASURERS = ("monitor", "bridge")
+"""Where a measured link row was measured: at the monitor (wire ``send_time_ns`` and ``seq``) or at a bridge."""
+DELAY_BASES = ("source_time", "receive_time", "send_time")
+"""What a measured row's delays are arrival minus: the source's own time stamps; the bridge's receive time
+(the source had none: the delays miss the source-to-bridge part); the wire's ``send_time_ns`` as put."""
+LOSS_BASES = ("source_seq", "wire_seq")
+"""Whose sequence numbers a measured row's loss comes from: the source's own, or the wire's ``seq``."""
 PHASES = ("design", "flight")
 CERTIFICATE_STATUSES = ("valid", "superseded", "revoked")
 BUS_ROLES = ("operator", "dashboard", "simulator", "service", "auditor", "recorder")
@@ -194,6 +205,11 @@ class Vehicle(Base):
     optimistic version counter, so concurrent writers conflict instead of
     overwriting each other).  Deletion is soft (``deleted_at``): certificates
     and audits keep pointing at the row, and its id is never reused.
+
+    ``provisional`` marks an obstacle the service registered itself from what
+    it observed (a crewed aircraft seen on ADS-B, :mod:`utm.registry.provisional`),
+    not one an operator declared; ``provisional_basis`` says from what
+    (table, emitter category, observed speed).
     """
 
     __tablename__ = "vehicles"
@@ -226,6 +242,8 @@ class Vehicle(Base):
     updated_at: Mapped[dt.datetime]
     deleted_at: Mapped[dt.datetime | None]
     version: Mapped[int] = mapped_column(Integer)
+    provisional: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
+    provisional_basis: Mapped[str | None] = mapped_column(Text)
 
     __mapper_args__ = {"version_id_col": version}  # noqa: RUF012 (SQLAlchemy reads it once)
 
@@ -242,6 +260,15 @@ class LinkStatistics(Base):
     measure are NULL, and it adds ``samples``, ``loss_rate``, delay quantiles
     (s) and ``interval_mean`` (s).  ``observed_at`` is when the statistics
     hold (end of the measuring window), ``created_at`` when the row was written.
+
+    A measured row says where it was measured (``measured_by``, one of
+    :data:`MEASURERS`), what its delays are relative to (``delay_basis``,
+    :data:`DELAY_BASES`) and whose sequence numbers its loss counts
+    (``loss_basis``, :data:`LOSS_BASES`); NULL on rows written before they
+    were recorded.  A declared row whose ``b_o``/``v_bo`` the service derived
+    from a source's accuracy figures names the policy it used
+    (``uncertainty_policy``, :data:`utm.wire.uncertainty.POLICY_ID`); NULL
+    when the operator declared them.
     """
 
     __tablename__ = "link_statistics"
@@ -256,6 +283,9 @@ class LinkStatistics(Base):
         CheckConstraint("theta_m IS NULL OR (theta_m >= 0 AND theta_m < 1)", name="theta_m_range"),
         CheckConstraint("loss_rate IS NULL OR (loss_rate >= 0 AND loss_rate <= 1)", name="loss_rate_range"),
         CheckConstraint("samples IS NULL OR samples >= 0", name="samples_nonneg"),
+        CheckConstraint(f"measured_by IS NULL OR {_in('measured_by', MEASURERS)}", name="measured_by"),
+        CheckConstraint(f"delay_basis IS NULL OR {_in('delay_basis', DELAY_BASES)}", name="delay_basis"),
+        CheckConstraint(f"loss_basis IS NULL OR {_in('loss_basis', LOSS_BASES)}", name="loss_basis"),
         *_nonneg("tau_dm", "b_o", "v_bo", "delay_p50", "delay_p99", "delay_max", "interval_mean"),
         Index("ix_link_statistics_vehicle_origin", "vehicle_id", "origin", "id"),
     )
@@ -277,6 +307,10 @@ class LinkStatistics(Base):
     observed_at: Mapped[dt.datetime]
     source: Mapped[str] = mapped_column(String(200))
     created_at: Mapped[dt.datetime]
+    measured_by: Mapped[str | None] = mapped_column(String(16))
+    delay_basis: Mapped[str | None] = mapped_column(String(16))
+    loss_basis: Mapped[str | None] = mapped_column(String(16))
+    uncertainty_policy: Mapped[str | None] = mapped_column(String(100))
 
 
 class Certificate(Base):

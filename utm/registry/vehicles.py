@@ -63,13 +63,16 @@ def create_vehicle(
     operator_id: str,
     kind: str,
     now: dt.datetime | None = None,
+    provisional_basis: str | None = None,
     **params: float | None,
 ) -> Vehicle:
     """Register a vehicle with version 1.
 
     ``params`` are the kind's parameters (``uav``: ``r_m, l, v_m, b, v_b``;
     ``obstacle``: ``r_o, v_o``), SI units; missing ones stay NULL until
-    updated.  :class:`ConflictError` if the id exists or existed (ids of
+    updated.  ``provisional_basis`` registers an obstacle *provisionally*,
+    saying from what the service derived its parameters
+    (:mod:`utm.registry.provisional`).  :class:`ConflictError` if the id exists or existed (ids of
     deleted vehicles are not reused); :class:`NotFoundError` for an unknown
     operator; :class:`DomainError` for a bad value, naming the field.
     """
@@ -82,8 +85,19 @@ def create_vehicle(
     if existing is not None:
         what = "was deleted; vehicle ids are not reused" if existing.deleted_at else "already exists"
         raise ConflictError(f"vehicle {id!r} {what}")
+    if provisional_basis is not None and kind != "obstacle":
+        raise DomainError("kind", "only an obstacle can be registered provisionally")
     t = now_utc(now)
-    row = Vehicle(id=id, operator_id=operator_id, kind=kind, created_at=t, updated_at=t, **values)
+    row = Vehicle(
+        id=id,
+        operator_id=operator_id,
+        kind=kind,
+        created_at=t,
+        updated_at=t,
+        provisional=provisional_basis is not None,
+        provisional_basis=provisional_basis,
+        **values,
+    )
     with conflict_on_integrity(session, f"vehicle {id!r} already exists"):
         session.add(row)
     return row
