@@ -87,6 +87,7 @@ def test_payloads_in_schema_valid_alerts_out_and_links_recorded(
     with unit_of_work(registry_sessions) as s:
         rows, total = links.list_links(s, vehicle_id="balloon-1", origin="measured")
         assert total >= 1 and rows[0].samples and rows[0].loss_rate == 0.0
+        assert (rows[0].measured_by, rows[0].delay_basis, rows[0].loss_basis) == ("monitor", "send_time", "wire_seq")
     text = mon.metrics_text()
     assert scrape.sample(text, "utm_monitor_open_conflicts", kind="violation") == 1
     assert scrape.sample(text, "utm_monitor_cycle_seconds_count") == 40

@@ -46,6 +46,13 @@ Interface (stable; reconcile changes with the other bridges):
   nor dropped (``messages`` read, ``ignored_tc`` ...), for the summary.
 - :meth:`StatePublisher.summary` -> :class:`BridgeSummary` (published,
   dropped by reason, other counters, vehicles seen, wall time, rate).
+- ``link_meter=`` a :class:`~utm.bridge.linkstats.LinkMeter`: every state
+  published is fed to it; ``publish(state, received_ns=T)`` says that
+  ``state.send_time_ns`` is the *source's* time stamp and ``T`` the bridge's
+  receive time (of the same clock domain: a recording's receive stamp, or
+  ``time.time_ns()`` live), so the meter measures the source's delay;
+  without ``received_ns`` the send time is taken as the bridge's own receive
+  time and no delay is measured (marked ``receive_time``).
 
 Delivery is :attr:`~utm.transport.bus.Delivery.MONITORED` (blocking,
 reliable): states feed the monitor, and a sample dropped by our own
@@ -65,6 +72,7 @@ from typing import Final, Self
 
 import msgspec
 
+from utm.bridge.linkstats import LinkMeter
 from utm.transport.bus import Bus, Delivery, PayloadPublisher
 from utm.wire import StateBatch, VehicleState, WireDecodeError, encode, keys
 from utm.wire.keys import InvalidKeyError
@@ -143,6 +151,7 @@ class StatePublisher:
         fleet: str | None = None,
         max_batch: int = 256,
         validate: bool = True,
+        link_meter: LinkMeter | None = None,
     ) -> None:
         keys.check_chunk("airspace", airspace)
         keys.check_chunk("operator_id", operator_id)
@@ -156,6 +165,7 @@ class StatePublisher:
         self.fleet = fleet
         self.max_batch = max_batch
         self.validate = validate
+        self.link_meter = link_meter
         self._publishers: dict[str, PayloadPublisher] = {}
         self._seq: dict[str, int] = {}
         self._pending: list[VehicleState] = []
@@ -206,11 +216,15 @@ class StatePublisher:
             self._publishers[key] = pub
         return pub
 
-    def publish(self, state: VehicleState, *, assign_seq: bool = False) -> VehicleState | None:
+    def publish(
+        self, state: VehicleState, *, assign_seq: bool = False, received_ns: int | None = None
+    ) -> VehicleState | None:
         """Put ``state`` (or queue it in the batch); return what was put, or ``None`` after a counted drop.
 
         With ``assign_seq`` the state's ``seq`` is replaced by :meth:`next_seq`
         *after* validation, so a refused state leaves no gap in the sequence.
+        ``received_ns`` (only where ``send_time_ns`` is a source time stamp)
+        feeds the link meter's delay (module docstring).
         """
         if self._closed:
             raise RuntimeError("publisher is closed")
@@ -230,6 +244,8 @@ class StatePublisher:
             payload = encode(state, validate=False)  # only seq changed, within its bounds
         self._vehicles.add(state.vehicle_id)
         self._counts.published += 1
+        if self.link_meter is not None:
+            self.link_meter.observe_state(state.vehicle_id, state.send_time_ns, received_ns=received_ns)
         if self.fleet is None:
             self._publisher(key).put(payload)
             self._counts.puts += 1

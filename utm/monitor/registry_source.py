@@ -112,6 +112,10 @@ class SqlRegistry:
                         delay_p99=_nonneg(r.delay_p99_s),
                         delay_max=_nonneg(r.delay_max_s),
                         interval_mean=_nonneg(r.interval_mean_s),
+                        # the monitor sees the wire: receive minus send_time_ns, gaps in seq
+                        measured_by="monitor",
+                        delay_basis="send_time",
+                        loss_basis="wire_seq",
                     )
                     written += 1
                 except (NotFoundError, UtmError) as exc:

@@ -19,7 +19,7 @@ from sqlalchemy.orm import Session
 from utm.errors import DomainError, NotFoundError
 from utm.registry._common import check_number, now_utc, paginate
 from utm.registry.certificates import supersede_for_vehicle
-from utm.registry.models import LINK_ORIGINS, LinkStatistics
+from utm.registry.models import DELAY_BASES, LINK_ORIGINS, LOSS_BASES, MEASURERS, LinkStatistics
 from utm.registry.vehicles import get_vehicle
 
 __all__ = [
@@ -39,6 +39,20 @@ def _check_source(source: str) -> str:
     if not isinstance(source, str) or not source.strip() or len(source) > 200:
         raise DomainError("source", "must name who or what wrote the statistics (1-200 characters)")
     return source
+
+
+def _check_choice(field: str, value: str | None, allowed: tuple[str, ...]) -> str | None:
+    if value is not None and value not in allowed:
+        raise DomainError(field, f"must be one of {', '.join(allowed)}, got {value!r}")
+    return value
+
+
+def _check_policy(policy: str | None) -> str | None:
+    if policy is not None and (not isinstance(policy, str) or "@" not in policy or len(policy) > 100):
+        raise DomainError(
+            "uncertainty_policy", f"must name a policy as name@version (<= 100 characters), got {policy!r}"
+        )
+    return policy
 
 
 def _link_values(T_s: Any, tau_dm: Any, theta_m: Any, b_o: Any, v_bo: Any) -> dict[str, float | None]:
@@ -63,14 +77,20 @@ def declare_link(
     source: str,
     observed_at: dt.datetime | None = None,
     now: dt.datetime | None = None,
+    uncertainty_policy: str | None = None,
 ) -> LinkStatistics:
     """Append a declaration of ``vehicle_id``'s link and supersede the certificates that used the old one.
 
     ``T_s`` (s, > 0), ``tau_dm`` (s), ``theta_m`` in ``[0, 1)``, ``b_o``
     (m), ``v_bo`` (m/s) as in Assumption 2 of the paper; all required.
-    ``observed_at`` defaults to ``now``.
+    ``observed_at`` defaults to ``now``.  ``uncertainty_policy``
+    (``name@version``, :data:`utm.wire.uncertainty.POLICY_ID`) says that
+    ``b_o``/``v_bo`` were derived from a source's accuracy figures under
+    that policy rather than declared as hard bounds; every certificate built
+    on the row then names it.
     """
     vehicle = get_vehicle(session, vehicle_id=vehicle_id)
+    policy = _check_policy(uncertainty_policy)
     values = _link_values(T_s, tau_dm, theta_m, b_o, v_bo)
     for name, value in values.items():
         if value is None:
@@ -82,6 +102,7 @@ def declare_link(
         observed_at=now_utc(observed_at, field="observed_at") if observed_at else t,
         source=_check_source(source),
         created_at=t,
+        uncertainty_policy=policy,
         **values,
     )
     session.add(row)
@@ -113,15 +134,37 @@ def record_measured_link(
     delay_p99: float | None = None,
     delay_max: float | None = None,
     interval_mean: float | None = None,
+    measured_by: str | None = None,
+    delay_basis: str | None = None,
+    loss_basis: str | None = None,
     now: dt.datetime | None = None,
 ) -> LinkStatistics:
-    """Append what the monitor measured of ``vehicle_id``'s link; supersedes nothing.
+    """Append what was measured of ``vehicle_id``'s link; supersedes nothing.
 
     Fields it cannot measure stay ``None``.  ``samples`` is the number of
     packets in the window, ``loss_rate`` the fraction lost in ``[0, 1]``,
-    delays and ``interval_mean`` in seconds.
+    delays and ``interval_mean`` in seconds.  Provenance (``None``: not
+    said): ``measured_by`` is ``monitor`` or ``bridge``; ``delay_basis`` is
+    what the delays are arrival minus (``source_time``: the source's own time
+    stamps; ``receive_time``: the bridge's receive time, because the source
+    has none, so the delays miss the source-to-bridge part; ``send_time``:
+    the wire's ``send_time_ns`` as put); ``loss_basis`` whose sequence
+    numbers the loss counts (``source_seq`` or ``wire_seq``).  Delays given
+    with no ``delay_basis``, or a loss with no ``loss_basis``, are refused
+    once ``measured_by`` is given: a measurement that says who took it says
+    what it is relative to.
     """
     vehicle = get_vehicle(session, vehicle_id=vehicle_id, include_deleted=True)
+    provenance = {
+        "measured_by": _check_choice("measured_by", measured_by, MEASURERS),
+        "delay_basis": _check_choice("delay_basis", delay_basis, DELAY_BASES),
+        "loss_basis": _check_choice("loss_basis", loss_basis, LOSS_BASES),
+    }
+    if measured_by is not None:
+        if delay_basis is None and any(d is not None for d in (delay_p50, delay_p99, delay_max)):
+            raise DomainError("delay_basis", "is required with delays: what are they arrival minus?")
+        if loss_basis is None and loss_rate is not None:
+            raise DomainError("loss_basis", "is required with a loss rate: whose sequence numbers?")
     values = _link_values(T_s, tau_dm, theta_m, b_o, v_bo)
     if samples is not None and (isinstance(samples, bool) or not isinstance(samples, int) or samples < 0):
         raise DomainError("samples", f"must be an integer >= 0, got {samples!r}")
@@ -144,6 +187,7 @@ def record_measured_link(
         created_at=now_utc(now),
         **values,
         **measured,
+        **provenance,
     )
     session.add(row)
     session.flush()
