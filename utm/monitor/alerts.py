@@ -40,6 +40,8 @@ class AlertEvent:
     applies; ages are ``eval_time - send_time`` of each estimate (s).  For
     ``assumption_violated``: which ``assumption`` (loss, delay, stale), the
     ``measured`` value and the ``certified`` bound (fraction, or s).
+    ``uncertainty_policy`` is the certificate's, when its bounds came from
+    source accuracy figures (:mod:`utm.wire.uncertainty`).
     """
 
     alert_id: str
@@ -57,6 +59,7 @@ class AlertEvent:
     assumption: str | None = None
     measured: float | None = None
     certified: float | None = None
+    uncertainty_policy: str | None = None
 
 
 def alert_id(kind: str, ownship_id: str, obstacle_id: str, eval_time_ns: int, extra: str = "") -> str:

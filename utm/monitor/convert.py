@@ -33,6 +33,7 @@ def to_wire_alert(a: AlertEvent) -> Alert:
         assumption=a.assumption,  # type: ignore[arg-type]
         measured=_finite(a.measured),
         certified=_finite(a.certified),
+        uncertainty_policy=a.uncertainty_policy,
     )
 
 

@@ -362,6 +362,7 @@ class MonitorEngine:
         cert = int(ev.cert[k])
         radius = float(ev.radius[k])
         r_s = float(ev.r_s[k])
+        rec = self.certs.records[cert] if cert >= 0 else None
         return AlertEvent(
             alert_id=alert_id(kind, ids[own], ids[obs], now_ns, extra),
             kind=kind,
@@ -370,13 +371,14 @@ class MonitorEngine:
             e_o_norm=float(ev.e_norm[k]),
             radius=radius if np.isfinite(radius) else None,
             r_s=r_s if np.isfinite(r_s) else None,
-            certificate_id=self.certs.records[cert].certificate_id if cert >= 0 else None,
+            certificate_id=rec.certificate_id if rec is not None else None,
             ownship_data_age_s=self.age_s(own, now_ns),
             obstacle_data_age_s=(now_ns - int(ev.obs_send_ns[k])) * 1e-9
             if ev.obs_send_ns[k]
             else self.age_s(obs, now_ns),
             eval_time_ns=now_ns,
             detail=detail,
+            uncertainty_policy=rec.uncertainty_policy if rec is not None else None,
         )
 
     def _transition_alert(self, ev: PairEvaluation, k: int, old: int, new: int, now_ns: int) -> AlertEvent:

@@ -314,4 +314,5 @@ class LinkChecker:
             assumption=assumption,
             measured=measured,
             certified=certified,
+            uncertainty_policy=rec.uncertainty_policy,
         )

@@ -183,4 +183,9 @@ def _certificate(c: Certificate) -> CertificateRecord:
         n_max=None if c.n_max is None else int(c.n_max),
         age_bound_s=_opt(c.age_bound),
         run_probability_per_hour=_opt(c.run_probability),
+        uncertainty_policy=_policy(inputs.get("uncertainty_policy")),
     )
+
+
+def _policy(value: object) -> str | None:
+    return value if isinstance(value, str) and 0 < len(value) <= 100 else None

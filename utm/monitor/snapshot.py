@@ -124,6 +124,9 @@ class CertificateRecord:
     n_max: int | None = None
     age_bound_s: float | None = None
     run_probability_per_hour: float | None = None
+    uncertainty_policy: str | None = None
+    """The policy (``name@version``) under which the certificate's bounds came from source accuracy figures;
+    ``None`` when they were declared (:mod:`utm.wire.uncertainty`)."""
 
 
 _CERT_FLOATS = (

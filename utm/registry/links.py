@@ -21,11 +21,13 @@ from utm.registry._common import check_number, now_utc, paginate
 from utm.registry.certificates import supersede_for_vehicle
 from utm.registry.models import DELAY_BASES, LINK_ORIGINS, LOSS_BASES, MEASURERS, LinkStatistics
 from utm.registry.vehicles import get_vehicle
+from utm.wire.uncertainty import POLICY, UncertaintyPolicy
 
 __all__ = [
     "MEASURED_FIELDS",
     "current_declared_link",
     "declare_link",
+    "declare_link_from_accuracy",
     "get_link",
     "list_links",
     "record_measured_link",
@@ -115,6 +117,53 @@ def declare_link(
         as_ownship=False,
     )
     return row
+
+
+def declare_link_from_accuracy(
+    session: Session,
+    *,
+    vehicle_id: str,
+    accuracy_h: str | None,
+    speed_accuracy: str | None,
+    T_s: float,
+    tau_dm: float,
+    theta_m: float,
+    source: str,
+    accuracy_v: str | None = None,
+    policy: UncertaintyPolicy = POLICY,
+    now: dt.datetime | None = None,
+) -> LinkStatistics:
+    """Declare a link whose ``b_o``/``v_bo`` come from the broadcaster's own accuracy categories, under ``policy``.
+
+    For a broadcaster nobody declared (a crewed aircraft on ADS-B, a drone
+    seen on Remote ID): ``b_o = policy.position_bound(accuracy_h,
+    accuracy_v)``, ``v_bo = policy.rate_bound(speed_accuracy)``
+    (:mod:`utm.wire.uncertainty`), and the row names the policy, so every
+    certificate built on it does.  An unknown or open-ended category is a
+    :class:`DomainError` naming it (nothing is written).  When the current
+    declaration already holds the same numbers under the same policy nothing
+    is appended, so a bridge may call this at every update without
+    superseding certificates.
+    """
+    b_o = policy.position_bound(accuracy_h, accuracy_v)
+    v_bo = policy.rate_bound(speed_accuracy)
+    current = current_declared_link(session, vehicle_id=vehicle_id)
+    if current is not None and current.uncertainty_policy == policy.id:
+        same = (current.T_s, current.tau_dm, current.theta_m, current.b_o, current.v_bo)
+        if same == (T_s, tau_dm, theta_m, b_o, v_bo):
+            return current
+    return declare_link(
+        session,
+        vehicle_id=vehicle_id,
+        T_s=T_s,
+        tau_dm=tau_dm,
+        theta_m=theta_m,
+        b_o=b_o,
+        v_bo=v_bo,
+        source=source,
+        now=now,
+        uncertainty_policy=policy.id,
+    )
 
 
 def record_measured_link(

@@ -128,6 +128,12 @@ def _records(
             )
             if held:
                 doc.update(n_max=out["n_max"][k], risk_per_hour=risk)
+            # only where they apply, so certificates on declared inputs keep the inputs (and hashes) they had
+            prov = snap.provenance[j] if snap.provenance else {}
+            if "uncertainty_policy" in prov:
+                doc["uncertainty_policy"] = prov["uncertainty_policy"]
+            if "provisional" in prov:
+                doc["obstacle_provisional"] = prov["provisional"]
             text = canonical_json(doc)
             yield PairRadius(
                 ownship_id=snap.ids[i],

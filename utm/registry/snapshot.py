@@ -7,6 +7,7 @@ start here, so they see the same numbers.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -33,6 +34,10 @@ class FleetSnapshot:
 
     ``fleet`` is indexed like ``ids``; ``versions[k]`` and ``link_ids[k]``
     (``None`` if vehicle ``k`` has no declared link) say which rows were read.
+    ``provenance[k]`` is what a certificate must say of vehicle ``k``'s
+    inputs beyond their numbers: ``uncertainty_policy`` (its link's ``b_o``/
+    ``v_bo`` came from source figures under that policy) and ``provisional``
+    (the service registered it from observation); empty for most vehicles.
     """
 
     ids: list[str]
@@ -41,6 +46,7 @@ class FleetSnapshot:
     versions: list[int]
     link_ids: list[int | None]
     index: dict[str, int]
+    provenance: list[dict[str, str]] = dataclasses.field(default_factory=list)
 
 
 def _role_needs(kind: str, as_ownship: bool, as_obstacle: bool) -> list[tuple[str, str]]:
@@ -122,7 +128,17 @@ def load_fleet(
         versions=[v.version for v in rows],
         link_ids=[links[v.id].id if v.id in links else None for v in rows],
         index={v.id: k for k, v in enumerate(rows)},
+        provenance=[_provenance(v, links.get(v.id)) for v in rows],
     )
+
+
+def _provenance(v: Vehicle, link: LinkStatistics | None) -> dict[str, str]:
+    out: dict[str, str] = {}
+    if link is not None and link.uncertainty_policy is not None:
+        out["uncertainty_policy"] = link.uncertainty_policy
+    if v.provisional:
+        out["provisional"] = v.provisional_basis or "registered provisionally"
+    return out
 
 
 def _live_vehicles_with_links() -> Select[Vehicle, LinkStatistics]:

@@ -184,6 +184,14 @@ class Alert(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     assumption: Annotated[Assumption | None, _d("For assumption_violated: loss, delay or stale.")] = None
     measured: Annotated[Bounded | None, _d("For assumption_violated: measured value (fraction or s).")] = None
     certified: Annotated[Bounded | None, _d("For assumption_violated: certified theta_m, tau_dm or limit (s).")] = None
+    uncertainty_policy: Annotated[
+        Annotated[str, msgspec.Meta(max_length=100)] | None,
+        _d(
+            "The uncertainty policy (name@version, e.g. utm/containment-95@1.0.0) under which the certificate's "
+            "noise bounds came from source accuracy figures (95 % containment, not hard bounds: docs/uncertainty.md); "
+            "null when they were declared."
+        ),
+    ] = None
 
 
 class LinkReport(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
