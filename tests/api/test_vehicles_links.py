@@ -129,3 +129,41 @@ def test_transfer_gives_a_vehicle_to_another_operator(world: World) -> None:
     assert c.get("/v1/vehicles/b1", headers=api.auth("operator")).status_code == 200
     assert c.get("/v1/vehicles/b1", headers=api.auth("operator_b")).status_code == 403
     assert c.patch("/v1/vehicles/b1", json={"v_m": 11.0}, headers=api.auth("operator")).status_code == 200
+
+
+def test_provisional_crewed_aircraft_and_link_provenance_are_visible(api: Api) -> None:
+    import datetime as dt
+
+    from utm.bridge.linkstats import LinkMeter, record_measured
+    from utm.registry.links import declare_link_from_accuracy
+    from utm.registry.provisional import register_crewed
+
+    t0 = dt.datetime(2026, 5, 1, 12, 0, tzinfo=dt.UTC)
+    with api.session() as s:
+        register_crewed(s, vehicle_id="icao-4b1a2c", operator_id="op-a", emitter_category=8, observed_speed_mps=20.0)
+        declare_link_from_accuracy(
+            s, vehicle_id="icao-4b1a2c", accuracy_h="HA30m", speed_accuracy="SA10mps", T_s=0.5, tau_dm=1.0,
+            theta_m=0.2, source="utm bridge adsb", now=t0,
+        )  # fmt: skip
+        meter = LinkMeter()
+        for k in range(3):
+            meter.observe_state("icao-4b1a2c", int(t0.timestamp() * 1e9) + k * 500_000_000)
+        record_measured(s, meter.reports(), source="utm bridge adsb")
+        s.commit()
+    h = api.auth("auditor")
+    v = api.client.get("/v1/vehicles/icao-4b1a2c", headers=h).json()
+    assert (v["kind"], v["provisional"], v["r_o"], v["v_o"]) == ("obstacle", True, 10.0, 90.0)
+    assert "A7" in v["provisional_basis"]
+    items = api.client.get("/v1/vehicles/icao-4b1a2c/links", headers=h).json()["items"]
+    measured = next(r for r in items if r["origin"] == "measured")
+    declared = next(r for r in items if r["origin"] == "declared")
+    assert (measured["measured_by"], measured["delay_basis"], measured["loss_basis"]) == (
+        "bridge",
+        "receive_time",
+        None,
+    )
+    assert (declared["b_o"], declared["v_bo"], declared["uncertainty_policy"]) == (
+        30.0,
+        10.0,
+        "utm/containment-95@1.0.0",
+    )

@@ -234,6 +234,12 @@ class VehicleOut(Stored):
     version: int
     created_at: datetime
     updated_at: datetime
+    provisional: bool = Field(
+        default=False, description="Registered by the service from observation (a crewed aircraft), not by an operator."
+    )
+    provisional_basis: str | None = Field(
+        default=None, description="From what r_o and v_o were derived (table, emitter category, observed speed)."
+    )
 
 
 class LinkDeclare(ApiModel):
@@ -270,6 +276,22 @@ class LinkOut(Stored):
     observed_at: datetime
     source: str
     created_at: datetime
+    measured_by: Literal["monitor", "bridge"] | None = Field(
+        default=None, description="Measured rows: where (null on rows written before it was recorded)."
+    )
+    delay_basis: Literal["source_time", "receive_time", "send_time"] | None = Field(
+        default=None,
+        description="Measured rows: the delays are arrival minus the source's own time stamps (source_time), the "
+        "bridge's receive time because the source has none (receive_time), or the wire's send_time_ns (send_time).",
+    )
+    loss_basis: Literal["source_seq", "wire_seq"] | None = Field(
+        default=None, description="Measured rows: whose sequence numbers the loss counts."
+    )
+    uncertainty_policy: str | None = Field(
+        default=None,
+        description="Declared rows: the policy (name@version) under which b_o and v_bo came from the broadcaster's "
+        "accuracy figures; null when the operator declared them (docs/uncertainty.md).",
+    )
 
 
 class LinkCurrent(BaseModel):
