@@ -62,15 +62,27 @@ from __future__ import annotations
 import logging
 import math
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Final, cast
+from typing import Any, Final
 
-from utm.bridge.mavlink_source import TRUNCATED, MavutilSource, Source, TlogSource, UdpSource, open_source
+from utm.bridge._sigma import K95_H, K95_SPEED, K95_V
+from utm.bridge._sigma import h_category_from_sigma as _h_cat
+from utm.bridge._sigma import speed_category_from_sigma as _s_cat
+from utm.bridge._sigma import v_category_from_sigma as _v_cat
+from utm.bridge.mavlink_source import (
+    IDLE,
+    TRUNCATED,
+    MavutilSource,
+    Source,
+    TcpSource,
+    TlogSource,
+    UdpSource,
+    open_source,
+)
+from utm.bridge.pacing import BatchWindow, Pacer, Retimer
 from utm.bridge.publish import StatePublisher
-from utm.wire import HorizontalAccuracy, SpeedAccuracy, VehicleState, VerticalAccuracy
-from utm.wire.accuracy import HORIZONTAL_BOUND_M, SPEED_BOUND_MPS, VERTICAL_BOUND_M
+from utm.wire import VehicleState
 
 __all__ = [
     "GPS_MAX_AGE_S",
@@ -80,6 +92,7 @@ __all__ = [
     "Drop",
     "MavlinkDecoder",
     "MavutilSource",
+    "TcpSource",
     "TlogSource",
     "UdpSource",
     "open_source",
@@ -88,19 +101,8 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-K95_H: Final = 2.45
-"""Horizontal 95 % radius per one-sigma ``h_acc`` (2-D Gaussian, equal axes: sqrt(-2 ln 0.05))."""
-K95_V: Final = 1.96
-"""Vertical 95 % per one-sigma ``v_acc`` (1-D Gaussian)."""
-K95_SPEED: Final = 2.45
-"""Horizontal speed 95 % per one-sigma ``vel_acc``."""
 GPS_MAX_AGE_S: Final = 2.0
 """Oldest ``GPS_RAW_INT`` (receive time) whose datum and accuracy a position may borrow."""
-
-# F3411 categories, tightest first (utm.wire.accuracy's bounds, so the bridge and the certifier agree).
-_H_CATS: Final = tuple(sorted(HORIZONTAL_BOUND_M.items(), key=lambda kv: kv[1]))
-_V_CATS: Final = tuple(sorted(VERTICAL_BOUND_M.items(), key=lambda kv: kv[1]))
-_S_CATS: Final = tuple(sorted(SPEED_BOUND_MPS.items(), key=lambda kv: kv[1]))
 
 # UTM_DATA_AVAIL_FLAGS (MAVLink common.xml)
 _UTM_TIME_VALID: Final = 1
@@ -121,13 +123,6 @@ _ODID_H: Final = (
 )
 _ODID_V: Final = ("VAUnknown", "VA150m", "VA45m", "VA25m", "VA10m", "VA3m", "VA1m")
 _ODID_S: Final = ("SAUnknown", "SA10mps", "SA3mps", "SA1mps", "SA03mps")
-
-
-def _category(value: float, table: tuple[tuple[str, float], ...], plus: str) -> str:
-    for name, bound in table:
-        if value < bound:
-            return name
-    return plus
 
 
 @dataclass(frozen=True)
@@ -337,19 +332,9 @@ class MavlinkDecoder:
             v_east=msg.vy * 1e-2,
             v_north=msg.vx * 1e-2,
             v_up=-msg.vz * 1e-2,
-            accuracy_h=(
-                cast(HorizontalAccuracy, _category(K95_H * h_acc_mm * 1e-3, _H_CATS, "HA10NMPlus"))
-                if h_acc_mm
-                else None
-            ),
-            accuracy_v=(
-                cast(VerticalAccuracy, _category(K95_V * v_acc_mm * 1e-3, _V_CATS, "VA150mPlus")) if v_acc_mm else None
-            ),
-            speed_accuracy=(
-                cast(SpeedAccuracy, _category(K95_SPEED * vel_acc_mmps * 1e-3, _S_CATS, "SA10mpsPlus"))
-                if vel_acc_mmps
-                else None
-            ),
+            accuracy_h=_h_cat(h_acc_mm * 1e-3),
+            accuracy_v=_v_cat(v_acc_mm * 1e-3),
+            speed_accuracy=_s_cat(vel_acc_mmps * 1e-3),
         )
 
 
@@ -360,18 +345,27 @@ def run_bridge(
     *,
     vehicle_ids: dict[int, str] | None = None,
     speed: float | None = None,
+    retime: bool = False,
     on_progress: Callable[[float], None] | None = None,
 ) -> None:
     """Read ``source`` into ``publisher`` until its end or ``stop``.
 
     ``speed`` paces a recording (source s per wall s; ``None`` = as fast as
-    possible).  Every message is counted (``messages``); refusals are
+    possible); ``retime`` shifts a recording's send times so its first state
+    is sent now.  With a fleet publisher a batch spans one source tick
+    (:class:`~utm.bridge.pacing.BatchWindow`) and is put when a live source
+    goes idle.  Every message is counted (``messages``); refusals are
     publisher drops by reason (module docstring).
     """
     decoder = MavlinkDecoder(vehicle_ids)
     live = source.live
-    t0_wall = t0_src = None
+    pacer = Pacer(None if live else speed, stop)
+    window = BatchWindow(publisher)
+    shift = Retimer(retime and not live)
     for msg, receive_ns in source.messages(stop):
+        if msg is IDLE:
+            window.flush()
+            continue
         publisher.count("messages")
         if msg is None:
             publisher.drop("bad_data")
@@ -379,17 +373,8 @@ def run_bridge(
         if msg is TRUNCATED:
             publisher.drop("truncated")
             continue
-        if speed is not None and not live:
-            if t0_src is None:
-                t0_wall, t0_src = time.monotonic(), receive_ns
-            else:
-                assert t0_wall is not None
-                due = t0_wall + (receive_ns - t0_src) / 1e9 / speed
-                while (wait := due - time.monotonic()) > 0:
-                    if stop.wait(min(wait, 0.5)):  # stays responsive to Ctrl-C across long gaps
-                        break
-                if stop.is_set():
-                    break
+        if not pacer.wait(receive_ns):
+            break
         try:
             out = decoder.decode(msg, receive_ns)
         except (AttributeError, TypeError, ValueError, OverflowError) as exc:
@@ -399,8 +384,12 @@ def run_bridge(
         if isinstance(out, Drop):
             publisher.drop(out.reason)
         elif out is not None:
-            publisher.publish(out, assign_seq=True)
+            window.before_publish(receive_ns)
+            publisher.publish(shift(out), assign_seq=True)
         if on_progress is not None and not live:
             on_progress(source.percent)
+    window.flush()
     if decoder.time_from_receiver:
         publisher.count("time_from_receiver", decoder.time_from_receiver)
+    if isinstance(source, TcpSource) and source.disconnects:
+        publisher.count("disconnects", source.disconnects)
