@@ -199,7 +199,7 @@ def test_speed_paces_a_recording_by_its_time_stamps(tmp_path):
     elapsed = time.monotonic() - t0
     source.close()
     assert pub.published == 6
-    assert 0.24 <= elapsed < 1.5
+    assert elapsed >= 0.25  # 0.5 s of stamps at 2x: it waited (no upper bound: the machine is shared)
 
 
 def test_open_drone_id_location_track_speed_hour_and_enums(tmp_path):

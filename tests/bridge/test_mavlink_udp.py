@@ -52,7 +52,6 @@ def test_udp_loopback_states_reach_a_zenoh_subscriber_and_validate():
         cmd += ["--airspace", "mav-udp", "--connect", endpoint, "--dev", "--for", "30"]
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         received: list[dict] = []
-        latencies_ms: list[float] = []
         boot_ns = time.time_ns() - 1_000_000_000  # the "vehicle" booted 1 s ago
         try:
             deadline = time.monotonic() + 25.0
@@ -79,8 +78,6 @@ def test_udp_loopback_states_reach_a_zenoh_subscriber_and_validate():
                         == f"utm/v2/mav-udp/state/op-udp/{doc['vehicle_id']}"
                     )
                     received.append(doc)
-                    # send time is the vehicle clock (SYSTEM_TIME-mapped, ms steps): source stamp -> Zenoh here
-                    latencies_ms.append((time.time_ns() - doc["send_time_ns"]) / 1e6)
             proc.send_signal(signal.SIGINT)  # our own child, by pid
             _, err = proc.communicate(timeout=20)
         finally:
@@ -94,9 +91,7 @@ def test_udp_loopback_states_reach_a_zenoh_subscriber_and_validate():
     assert seqs == sorted(seqs)
     assert all(d["alt"] == pytest.approx(548.1) for d in received)
     text = err.decode()
-    assert f"published {len(received)} states of 1 vehicles" in text or "published" in text, text
+    assert "published " in text and "states of 1 vehicles" in text, text
     assert "bad_data=" in text, text  # the garbage datagrams, counted and never published
-    latencies_ms.sort()
-    median, p99 = latencies_ms[len(latencies_ms) // 2], latencies_ms[int(0.99 * (len(latencies_ms) - 1))]
-    print(f"source stamp -> Zenoh subscriber: median {median:.2f} ms, p99 {p99:.2f} ms, n={len(latencies_ms)}")
-    assert 0.0 <= median < 50.0
+    # send time is the vehicle clock through SYSTEM_TIME (latency: bench/bench_bridge_mavlink.py)
+    assert all(abs(d["send_time_ns"] - time.time_ns()) < 60e9 for d in received)

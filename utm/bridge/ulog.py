@@ -113,8 +113,9 @@ def load_ulog(path: str | Path) -> Any:
 
     chatter = io.StringIO()  # pyulog prints its corruption notices; they go to our log instead
     try:
-        with contextlib.redirect_stdout(chatter):
-            ulog = ULog(str(path), message_name_filter_list=list(TOPICS))
+        # our own file object: pyulog leaves the one it opens unclosed when it raises
+        with open(path, "rb") as f, contextlib.redirect_stdout(chatter):
+            ulog = ULog(f, message_name_filter_list=list(TOPICS))
     except OSError:
         raise
     except Exception as exc:  # pyulog raises assorted errors (ULogException, struct.error, ...) on bad bytes
