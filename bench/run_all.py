@@ -30,6 +30,8 @@ BENCHMARKS: dict[str, list[str]] = {
     "web": [],
     "registry": ["--n", "1000"],
     "bus": ["--rounds", "10"],
+    "mavlink": [],
+    "ulog": [],
 }
 
 

@@ -93,5 +93,5 @@ def test_udp_loopback_states_reach_a_zenoh_subscriber_and_validate():
     text = err.decode()
     assert "published " in text and "states of 1 vehicles" in text, text
     assert "bad_data=" in text, text  # the garbage datagrams, counted and never published
-    # send time is the vehicle clock through SYSTEM_TIME (latency: bench/bench_bridge_mavlink.py)
+    # send time is the vehicle clock through SYSTEM_TIME (latency: bench/bench_mavlink.py)
     assert all(abs(d["send_time_ns"] - time.time_ns()) < 60e9 for d in received)

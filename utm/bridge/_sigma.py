@@ -32,12 +32,12 @@ def _category(sigma: float | None, k: float, table: tuple[tuple[str, float], ...
 
 
 def h_category_from_sigma(sigma_m: float | None) -> HorizontalAccuracy | None:
-    return cast(HorizontalAccuracy | None, _category(sigma_m, K95_H, _H, "HA10NMPlus"))
+    return cast("HorizontalAccuracy | None", _category(sigma_m, K95_H, _H, "HA10NMPlus"))
 
 
 def v_category_from_sigma(sigma_m: float | None) -> VerticalAccuracy | None:
-    return cast(VerticalAccuracy | None, _category(sigma_m, K95_V, _V, "VA150mPlus"))
+    return cast("VerticalAccuracy | None", _category(sigma_m, K95_V, _V, "VA150mPlus"))
 
 
 def speed_category_from_sigma(sigma_mps: float | None) -> SpeedAccuracy | None:
-    return cast(SpeedAccuracy | None, _category(sigma_mps, K95_SPEED, _S, "SA10mpsPlus"))
+    return cast("SpeedAccuracy | None", _category(sigma_mps, K95_SPEED, _S, "SA10mpsPlus"))
