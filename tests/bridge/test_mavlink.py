@@ -18,13 +18,13 @@ from utm.transport.bus import InMemoryBus
 from utm.wire import decode_state
 
 
-def _bridge(path: Path, vehicle_ids: dict[int, str] | None = None):
+def _bridge(path: Path, vehicle_ids: dict[int, str] | None = None, geoid=None):
     bus = InMemoryBus()
     sub = bus.subscribe("utm/v2/**", capacity=100_000)
     pub = StatePublisher(bus, airspace="zurich", operator_id="op-1")
     conn = open_source(str(path))
     try:
-        run_bridge(conn, pub, threading.Event(), vehicle_ids=vehicle_ids)
+        run_bridge(conn, pub, threading.Event(), vehicle_ids=vehicle_ids, geoid=geoid)
     finally:
         conn.close()
         pub.close()
@@ -62,6 +62,25 @@ def test_vehicle_id_mapping_and_receiver_time(tmp_path):
 def test_refusals_are_counted_by_reason(tmp_path, kw, reason):
     summary, got = _bridge(mf.write_tlog(tmp_path / "a.tlog", mf.flight(4, **kw)))
     assert got == [] and summary.dropped == {reason: 4}
+
+
+def test_msl_without_alt_ellipsoid_goes_through_egm96_or_is_refused_by_name(tmp_path):
+    from utm.bridge.msl import load_geoid_or_error
+    from utm.wire.datum import GeoidGridMissingError, load_geoid
+
+    path = mf.write_tlog(tmp_path / "a.tlog", mf.flight(2, alt_ellipsoid=0))
+    geoid = load_geoid_or_error()
+    if isinstance(geoid, GeoidGridMissingError):
+        pytest.skip(str(geoid))
+    summary, got = _bridge(path, geoid=geoid)
+    assert summary.counters["alt_from_egm96"] == 2 and summary.dropped == {}
+    # MSL 500.1 m + EGM96's N at 47.3977 N 8.5456 E (47.34 m)
+    assert got[0][1].alt == pytest.approx(500.1 + geoid.height(47.3977, 8.5456), abs=1e-3)
+    assert got[0][1].alt == pytest.approx(547.44, abs=0.01)
+    with pytest.raises(GeoidGridMissingError) as missing:
+        load_geoid(tmp_path / "none.gtx")
+    summary, got = _bridge(path, geoid=missing.value)
+    assert got == [] and summary.dropped == {"geoid_grid_missing": 2}
 
 
 def test_time_backwards_no_gps_crc_and_unknown_do_not_lose_good_messages(tmp_path):

@@ -15,10 +15,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from utm.bridge.msl import load_geoid_or_error
 from utm.bridge.publish import StatePublisher
 from utm.bridge.ulog import UlogFileError, decode_ulog, default_vehicle_id, load_ulog, run_bridge
 from utm.transport.bus import InMemoryBus
 from utm.wire import decode_batch, decode_state
+from utm.wire.datum import Geoid, GeoidGridMissingError, load_geoid
 
 DATA = Path(__file__).parent / "data" / "ulog"
 SITL = DATA / "sample_px4_events.ulg"  # vehicle_global_position with alt_ellipsoid (PX4 SITL, Zurich)
@@ -125,6 +127,40 @@ def test_without_any_ellipsoid_height_a_position_is_refused_not_guessed():
     _topic(log, "vehicle_gps_position")["altitude_ellipsoid_m"][:] = 0.0  # receiver gives no ellipsoid height
     summary, samples = _publish(decode_ulog(log, "drone-a"))
     assert samples == [] and summary.dropped == {"altitude_datum": 109}
+
+
+@pytest.fixture(scope="module")
+def egm96():
+    geoid = load_geoid_or_error()
+    if isinstance(geoid, GeoidGridMissingError):
+        pytest.skip(str(geoid))  # .ci/run installs proj-data; a bare machine may not have it
+    return geoid
+
+
+def test_the_real_receivers_geoid_separation_is_egm96(cube, egm96: Geoid):
+    gps = _topic(cube, "vehicle_gps_position")
+    lat, lon = gps["lat"][0] * 1e-7, gps["lon"][0] * 1e-7
+    separation = (int(gps["alt_ellipsoid"][0]) - int(gps["alt"][0])) * 1e-3  # 39.952 m, the Cube's u-blox
+    assert separation == pytest.approx(egm96.height(lat, lon), abs=0.05)  # EGM96 at Trondheim: 39.958 m
+
+
+def test_without_the_ellipsoid_height_msl_goes_through_egm96_and_matches_the_receiver(egm96: Geoid):
+    log = _fresh(CUBE)
+    gps = _topic(log, "vehicle_gps_position")
+    truth = gps["alt_ellipsoid"].astype(float) * 1e-3
+    gps["alt_ellipsoid"][:] = 0  # as a receiver that does not fill it in
+    summary, samples = _publish(decode_ulog(log, "drone-a", egm96))
+    assert summary.counters["alt_from_egm96"] == 32 and summary.dropped == {}
+    assert [s.alt for s in _states(samples)] == pytest.approx(list(truth), abs=0.05)
+
+
+def test_without_the_grid_msl_only_positions_are_refused_by_name(tmp_path):
+    with pytest.raises(GeoidGridMissingError) as info:
+        load_geoid(tmp_path / "none.gtx")
+    log = _fresh(CUBE)
+    _topic(log, "vehicle_gps_position")["alt_ellipsoid"][:] = 0
+    summary, samples = _publish(decode_ulog(log, "drone-a", info.value))
+    assert samples == [] and summary.dropped == {"geoid_grid_missing": 32}
 
 
 def test_a_log_without_gps_utc_is_refused():

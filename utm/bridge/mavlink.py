@@ -2,10 +2,10 @@
 
 Decoding is pymavlink's (``mavutil``, dialect ``ardupilotmega``, a superset
 of ``common``, MAVLink 1 and 2 frames); this module only maps fields and
-refuses what it cannot map honestly.  Sources: ``.tlog`` files (pymavlink's
-``mavlogfile``; time stamps are the ground station's receive times) and any
-``mavutil`` connection string (``udpin:127.0.0.1:14550``, ``tcp:...``, a
-serial device).
+refuses what it cannot map honestly.  Sources (:mod:`utm.bridge.mavlink_source`):
+``.tlog`` files (pymavlink's ``mavlogfile``; time stamps are the ground
+station's receive times), ``udpin:HOST:PORT``, ``tcp:HOST:PORT`` and any
+other ``mavutil`` connection string (a serial device).
 
 Mapping (per system id; the vehicle id is ``mav-<sysid>`` unless mapped):
 
@@ -16,9 +16,10 @@ Mapping (per system id; the vehicle id is ``mav-<sysid>`` unless mapped):
   latest ``GPS_RAW_INT`` of the same system (the GPS receiver's own geoid
   model, at the same place), and ``alt = GLOBAL_POSITION_INT.alt + N``.
   Without ``alt_ellipsoid`` (MAVLink 1, or a receiver that leaves the
-  extension at 0) the state is refused as ``altitude_datum``: no geoid model
-  is installed offline (pyproj's grids are not), and ``relative_alt`` is
-  above home, not a datum.
+  extension at 0) the MSL altitude goes onto the ellipsoid with EGM96
+  (:mod:`utm.bridge.msl`, counted ``alt_from_egm96``), else it is refused
+  (``altitude_datum``, or ``geoid_grid_missing``).  ``relative_alt`` is above
+  home, not a datum, and never used.
 - velocity: ``vx``/``vy``/``vz`` are NED cm/s -> ``v_east = vy``,
   ``v_north = vx``, ``v_up = -vz`` in m/s.
 - uncertainty: ``GPS_RAW_INT.h_acc``/``v_acc`` (mm) and ``vel_acc``
@@ -52,7 +53,7 @@ Drop reasons (counted on the publisher): ``crc`` (bad checksum),
 ``bad_data`` (other framing errors), ``unknown_message`` (id not in the
 dialect), ``no_gps`` (no ``GPS_RAW_INT`` of that system in the last
 :data:`GPS_MAX_AGE_S`), ``no_fix`` (``fix_type`` < 3D or lat/lon 0/0),
-``altitude_datum`` (no ellipsoid height), ``time_backwards``
+``altitude_datum``/``geoid_grid_missing`` (no ellipsoid height), ``time_backwards``
 (``time_boot_ms`` not increasing for that system), ``truncated`` (a
 datagram ends inside a frame).
 """
@@ -80,6 +81,7 @@ from utm.bridge.mavlink_source import (
     UdpSource,
     open_source,
 )
+from utm.bridge.msl import GeoidChoice, ellipsoid_from_msl
 from utm.bridge.pacing import BatchWindow, Pacer, Retimer
 from utm.bridge.publish import StatePublisher
 from utm.wire import VehicleState
@@ -156,14 +158,18 @@ class _System:
 class MavlinkDecoder:
     """Per-system state of a MAVLink stream; :meth:`decode` maps one pymavlink message.
 
-    ``vehicle_ids`` maps a system id to a vehicle id (default ``mav-<sysid>``).
+    ``vehicle_ids`` maps a system id to a vehicle id (default ``mav-<sysid>``);
+    ``geoid`` converts MSL altitudes of receivers without ``alt_ellipsoid``
+    (:mod:`utm.bridge.msl`).
     States come out with ``seq=0``: the publisher assigns the wire ``seq``
     (``publish(state, assign_seq=True)``) once a state is valid, so a refused
     state leaves no gap that a receiver would count as link loss.
     """
 
-    def __init__(self, vehicle_ids: dict[int, str] | None = None) -> None:
+    def __init__(self, vehicle_ids: dict[int, str] | None = None, geoid: GeoidChoice = None) -> None:
         self._vehicle_ids = dict(vehicle_ids or {})
+        self._geoid = geoid
+        self.alt_from_egm96 = 0
         self._systems: dict[int, _System] = {}
         self._odid_last_ns: dict[str, int] = {}
         self.time_from_receiver = 0
@@ -221,9 +227,14 @@ class MavlinkDecoder:
             return Drop("no_gps")
         if gps.fix_type < 3 or (msg.lat == 0 and msg.lon == 0):
             return Drop("no_fix")
-        if gps.alt_ellipsoid_mm == 0:
-            return Drop("altitude_datum")
-        geoid_separation_mm = gps.alt_ellipsoid_mm - gps.alt_mm
+        if gps.alt_ellipsoid_mm != 0:
+            alt_mm = msg.alt + gps.alt_ellipsoid_mm - gps.alt_mm  # the receiver's own geoid separation
+        else:
+            alt = ellipsoid_from_msl(self._geoid, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
+            if isinstance(alt, str):
+                return Drop(alt)
+            alt_mm = round(alt * 1000)
+            self.alt_from_egm96 += 1
         if system.utc_minus_boot_ns is not None:
             send_ns = msg.time_boot_ms * 1_000_000 + system.utc_minus_boot_ns
         else:
@@ -233,7 +244,7 @@ class MavlinkDecoder:
             msg.get_srcSystem(),
             send_ns,
             msg,
-            alt_mm=msg.alt + geoid_separation_mm,
+            alt_mm=alt_mm,
             h_acc_mm=gps.h_acc_mm,
             v_acc_mm=gps.v_acc_mm,
             vel_acc_mmps=gps.vel_acc_mmps,
@@ -344,6 +355,7 @@ def run_bridge(
     stop: threading.Event,
     *,
     vehicle_ids: dict[int, str] | None = None,
+    geoid: GeoidChoice = None,
     speed: float | None = None,
     retime: bool = False,
     on_progress: Callable[[float], None] | None = None,
@@ -357,7 +369,7 @@ def run_bridge(
     goes idle.  Every message is counted (``messages``); refusals are
     publisher drops by reason (module docstring).
     """
-    decoder = MavlinkDecoder(vehicle_ids)
+    decoder = MavlinkDecoder(vehicle_ids, geoid)
     live = source.live
     pacer = Pacer(None if live else speed, stop)
     window = BatchWindow(publisher)
@@ -391,5 +403,7 @@ def run_bridge(
     window.flush()
     if decoder.time_from_receiver:
         publisher.count("time_from_receiver", decoder.time_from_receiver)
+    if decoder.alt_from_egm96:
+        publisher.count("alt_from_egm96", decoder.alt_from_egm96)
     if isinstance(source, TcpSource) and source.disconnects:
         publisher.count("disconnects", source.disconnects)

@@ -11,7 +11,8 @@ Which stream (whatever the log really has, one per vehicle):
   ``lat``/``lon`` (deg), ``alt_ellipsoid`` (m above WGS84) when the log has
   it; otherwise ``alt`` (AMSL) plus the GPS receiver's own geoid separation
   (``vehicle_gps_position.alt_ellipsoid - alt``, no older than
-  :data:`GPS_MAX_AGE_US`), else refused (``altitude_datum``).  ``eph``/``epv``
+  :data:`GPS_MAX_AGE_US`), else plus EGM96's (:mod:`utm.bridge.msl`, counted
+  ``alt_from_egm96``), else refused (``altitude_datum``/``geoid_grid_missing``).  ``eph``/``epv``
   are the estimator's one-sigma errors.  Velocity: the same record's
   ``vel_n``/``vel_e``/``vel_d`` (old PX4), else the latest
   ``vehicle_local_position`` (``vx``/``vy``/``vz`` NED, ``evh`` its one-sigma
@@ -20,7 +21,7 @@ Which stream (whatever the log really has, one per vehicle):
 - otherwise ``vehicle_gps_position`` (logs without the global position):
   ``fix_type`` >= 3D, lat/lon/``alt_ellipsoid`` (both field layouts: the
   old ``lat`` degE7 / ``alt_ellipsoid`` mm and the new ``latitude_deg`` /
-  ``altitude_ellipsoid_m``), ``vel_n_m_s``/``vel_e_m_s``/``vel_d_m_s`` if
+  ``altitude_ellipsoid_m``; without it the MSL ``alt`` with EGM96), ``vel_n_m_s``/``vel_e_m_s``/``vel_d_m_s`` if
   ``vel_ned_valid``, ``eph``/``epv``, ``s_variance_m_s`` (PX4: "GPS speed
   accuracy estimate", one sigma despite its name).
 
@@ -33,7 +34,7 @@ estimate is stamped at its ``timestamp_sample`` (the time it is valid for)
 where the log has one.
 
 Drops (publisher reasons): ``no_fix`` (lat/lon not finite, out of range or
-0/0; GPS fix below 3D), ``altitude_datum``, ``no_velocity``, ``no_utc``,
+0/0; GPS fix below 3D), ``altitude_datum``, ``geoid_grid_missing``, ``no_velocity``, ``no_utc``,
 ``time_backwards`` (a stamp not after the previous one).  Counters:
 ``messages`` (position records read), ``log_dropouts`` (the logger's own
 dropouts in the file), ``file_corruption`` (pyulog detected corruption and
@@ -57,6 +58,7 @@ from pathlib import Path
 from typing import Any, Final
 
 from utm.bridge._sigma import h_category_from_sigma, speed_category_from_sigma, v_category_from_sigma
+from utm.bridge.msl import GeoidChoice, ellipsoid_from_msl
 from utm.bridge.pacing import BatchWindow, Pacer, Retimer
 from utm.bridge.publish import StatePublisher
 from utm.errors import UtmError
@@ -185,6 +187,15 @@ class _Gps:
         offsets = [u - t for u, t in zip(self.utc, self.t, strict=True) if u]
         return round(statistics.median(offsets)) if offsets else None
 
+    def ellipsoid_or_drop(self, i: int, from_msl: Callable[[float, float, float], float | Drop]) -> float | Drop:
+        """Record ``i``'s ellipsoid height: its own, else its MSL altitude through ``from_msl``."""
+        h = self.alt_ell[i] if self.alt_ell is not None else 0.0
+        if h and math.isfinite(h):
+            return h
+        if not math.isfinite(self.alt[i]):
+            return Drop("altitude_datum")
+        return from_msl(self.lat[i], self.lon[i], self.alt[i])
+
     def separation_m(self, t_us: int) -> float | None:
         """The receiver's own ellipsoid-minus-MSL at the latest record no older than :data:`GPS_MAX_AGE_US`."""
         if self.alt_ell is None:
@@ -238,85 +249,101 @@ def _state(
     )
 
 
-def decode_ulog(ulog: Any, vehicle_id: str) -> UlogDecoded:
-    """Map a loaded log (:func:`load_ulog`) to states and drops, in source-time order (module docstring)."""
-    counters = {"log_dropouts": len(ulog.dropouts), "file_corruption": int(bool(ulog.file_corruption))}
-    gps_data, global_data = _dataset(ulog, GPS), _dataset(ulog, GLOBAL)
-    gps = _Gps(gps_data) if gps_data is not None else None
-    offset = gps.utc_offset_us() if gps is not None else None
-    records: list[tuple[int, VehicleState | Drop]] = []
-    last = -1
+class _Out:
+    """The records being built: time order enforced, MSL conversions counted."""
 
-    def add(t_us: int, out: VehicleState | Drop) -> None:
-        nonlocal last
-        if t_us <= last:
+    def __init__(self, geoid: GeoidChoice) -> None:
+        self.records: list[tuple[int, VehicleState | Drop]] = []
+        self.geoid = geoid
+        self.egm96 = 0
+        self._last = -1
+
+    def add(self, t_us: int, out: VehicleState | Drop) -> None:
+        if t_us <= self._last:
             out = Drop("time_backwards")
         else:
-            last = t_us
-        records.append((t_us, out))
+            self._last = t_us
+        self.records.append((t_us, out))
 
+    def from_msl(self, lat: float, lon: float, alt_msl: float) -> float | Drop:
+        alt = ellipsoid_from_msl(self.geoid, lat, lon, alt_msl)
+        if isinstance(alt, str):
+            return Drop(alt)
+        self.egm96 += 1
+        return alt
+
+
+def _from_global(
+    out: _Out, vehicle_id: str, data: dict[str, list[Any]], local: _Local | None, gps: _Gps | None
+) -> None:
+    offset = gps.utc_offset_us() if gps is not None else None
+    own_vel = [data[k] for k in ("vel_n", "vel_e", "vel_d")] if "vel_n" in data else None
+    lat, lon = _field(data, ("lat", 1.0)) or [], _field(data, ("lon", 1.0)) or []
+    alt_msl, alt_ell = _field(data, ("alt", 1.0)) or [], _field(data, ("alt_ellipsoid", 1.0))
+    n = len(lat)
+    eph, epv = data.get("eph", [math.nan] * n), data.get("epv", [math.nan] * n)
+    for i, t in enumerate(_stamps(data)):
+        if offset is None:
+            out.add(t, Drop("no_utc"))
+            continue
+        if not _good_fix(lat[i], lon[i]):
+            out.add(t, Drop("no_fix"))
+            continue
+        alt: float | Drop = alt_ell[i] if alt_ell is not None else math.nan
+        if not isinstance(alt, Drop) and not math.isfinite(alt):
+            sep = gps.separation_m(t) if gps is not None else None
+            alt = alt_msl[i] + sep if sep is not None else out.from_msl(lat[i], lon[i], alt_msl[i])
+        if isinstance(alt, Drop) or not math.isfinite(alt):
+            out.add(t, alt if isinstance(alt, Drop) else Drop("altitude_datum"))
+            continue
+        v: tuple[float, float, float, float] | None
+        if own_vel is not None:
+            v = (float(own_vel[0][i]), float(own_vel[1][i]), float(own_vel[2][i]), math.nan)
+        else:
+            v = local.at(t) if local is not None else None
+        if v is None or not _finite(*v[:3]):
+            out.add(t, Drop("no_velocity"))
+            continue
+        out.add(t, _state(vehicle_id, t + offset, lat[i], lon[i], alt, v[:3], (eph[i], epv[i], v[3])))
+
+
+def _from_gps(out: _Out, vehicle_id: str, gps: _Gps) -> None:
+    offset = gps.utc_offset_us()
+    for i, t in enumerate(gps.t):
+        send = gps.utc[i] or (t + offset if offset is not None else None)
+        if send is None:
+            out.add(t, Drop("no_utc"))
+        elif gps.fix[i] < 3 or not _good_fix(gps.lat[i], gps.lon[i]):
+            out.add(t, Drop("no_fix"))
+        elif not gps.vel_valid[i] or not _finite(*(float(c[i]) for c in gps.vel)):
+            out.add(t, Drop("no_velocity"))
+        elif isinstance(alt := gps.ellipsoid_or_drop(i, out.from_msl), Drop):
+            out.add(t, alt)
+        else:
+            vel = [float(c[i]) for c in gps.vel]
+            sig = (gps.eph[i], gps.epv[i], gps.s_sigma[i])
+            out.add(t, _state(vehicle_id, send, gps.lat[i], gps.lon[i], alt, vel, sig))
+
+
+def decode_ulog(ulog: Any, vehicle_id: str, geoid: GeoidChoice = None) -> UlogDecoded:
+    """Map a loaded log (:func:`load_ulog`) to states and drops, in source-time order (module docstring).
+
+    ``geoid`` converts MSL altitudes the log has no ellipsoid height for (:mod:`utm.bridge.msl`).
+    """
+    counters = {"log_dropouts": len(ulog.dropouts), "file_corruption": int(bool(ulog.file_corruption))}
+    gps_data, global_data, local_data = _dataset(ulog, GPS), _dataset(ulog, GLOBAL), _dataset(ulog, LOCAL)
+    gps = _Gps(gps_data) if gps_data is not None else None
+    out = _Out(geoid)
+    stream: str | None = None
     if global_data is not None:
-        stream: str | None = GLOBAL
-        local_data = _dataset(ulog, LOCAL)
-        local = _Local(local_data) if local_data is not None else None
-        own_vel = [global_data[k] for k in ("vel_n", "vel_e", "vel_d")] if "vel_n" in global_data else None
-        lat, lon = _field(global_data, ("lat", 1.0)) or [], _field(global_data, ("lon", 1.0)) or []
-        alt_msl = _field(global_data, ("alt", 1.0)) or []
-        alt_ell = _field(global_data, ("alt_ellipsoid", 1.0))
-        n = len(lat)
-        eph, epv = global_data.get("eph", [math.nan] * n), global_data.get("epv", [math.nan] * n)
-        for i, t in enumerate(_stamps(global_data)):
-            if offset is None:
-                add(t, Drop("no_utc"))
-                continue
-            if not _good_fix(lat[i], lon[i]):
-                add(t, Drop("no_fix"))
-                continue
-            alt = alt_ell[i] if alt_ell is not None else math.nan
-            if not math.isfinite(alt):
-                sep = gps.separation_m(t) if gps is not None else None
-                alt = alt_msl[i] + sep if sep is not None else math.nan
-            if not math.isfinite(alt):
-                add(t, Drop("altitude_datum"))
-                continue
-            v: tuple[float, float, float, float] | None
-            if own_vel is not None:
-                v = (float(own_vel[0][i]), float(own_vel[1][i]), float(own_vel[2][i]), math.nan)
-            else:
-                v = local.at(t) if local is not None else None
-            if v is None or not _finite(*v[:3]):
-                add(t, Drop("no_velocity"))
-                continue
-            add(t, _state(vehicle_id, t + offset, lat[i], lon[i], alt, v[:3], (eph[i], epv[i], v[3])))
+        stream = GLOBAL
+        _from_global(out, vehicle_id, global_data, _Local(local_data) if local_data is not None else None, gps)
     elif gps is not None:
         stream = GPS
-        for i, t in enumerate(gps.t):
-            send = gps.utc[i] or (t + offset if offset is not None else None)
-            if send is None:
-                add(t, Drop("no_utc"))
-            elif gps.fix[i] < 3 or not _good_fix(gps.lat[i], gps.lon[i]):
-                add(t, Drop("no_fix"))
-            elif gps.alt_ell is None or not gps.alt_ell[i] or not math.isfinite(gps.alt_ell[i]):
-                add(t, Drop("altitude_datum"))
-            elif not gps.vel_valid[i] or not _finite(*(float(c[i]) for c in gps.vel)):
-                add(t, Drop("no_velocity"))
-            else:
-                vel = [float(c[i]) for c in gps.vel]
-                add(
-                    t,
-                    _state(
-                        vehicle_id,
-                        send,
-                        gps.lat[i],
-                        gps.lon[i],
-                        gps.alt_ell[i],
-                        vel,
-                        (gps.eph[i], gps.epv[i], gps.s_sigma[i]),
-                    ),
-                )
-    else:
-        stream = None
-    return UlogDecoded(records, stream, counters)
+        _from_gps(out, vehicle_id, gps)
+    if out.egm96:
+        counters["alt_from_egm96"] = out.egm96
+    return UlogDecoded(out.records, stream, counters)
 
 
 def run_bridge(
