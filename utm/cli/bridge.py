@@ -15,7 +15,9 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 if TYPE_CHECKING:
+    from utm.bridge.msl import GeoidChoice
     from utm.bridge.publish import StatePublisher
+    from utm.transport.bus import Bus
 
 logger = logging.getLogger(__name__)
 
@@ -168,25 +170,65 @@ def _vehicle_map(items: list[str]) -> dict[int, str]:
     return out
 
 
+def _wait_subscribers(bus: Bus, key: str, timeout: float) -> None:
+    """Hold a recording's first state until someone listens on ``key`` (up to ``timeout`` s)."""
+    from utm.transport.bus import wait_for_subscribers
+
+    probe = bus.publisher(key)
+    try:
+        wait_for_subscribers(probe, timeout)
+    finally:
+        probe.close()
+
+
+def _geoid_or_warn() -> GeoidChoice:
+    """EGM96 for MSL-only altitudes; without the grid, say so now (those states are refused, the rest go out)."""
+    from utm.bridge.msl import load_geoid_or_error
+
+    geoid = load_geoid_or_error()
+    if isinstance(geoid, Exception):
+        typer.echo(f"warning: {geoid}", err=True)
+    return geoid
+
+
+def _probe_key(pub: StatePublisher, vehicle_id: str) -> str:
+    """The key a publisher's first state goes out on (its batch key with a fleet)."""
+    from utm.wire import keys
+
+    if pub.fleet is not None:
+        return keys.batch_key(pub.airspace, pub.operator_id, pub.fleet)
+    return keys.state_key(pub.airspace, pub.operator_id, vehicle_id)
+
+
 @app.command("mavlink")
 def mavlink(
     source: Annotated[
-        str, typer.Argument(help="A .tlog file, or a pymavlink connection string (udpin:127.0.0.1:14550, tcp:...).")
+        str,
+        typer.Argument(
+            help="A .tlog file, udpin:HOST:PORT, tcp:HOST:PORT, or another pymavlink connection string (serial)."
+        ),
     ],
     operator: Annotated[str, typer.Option(help="Operator whose keys the states go out on.")],
     airspace: Annotated[str | None, typer.Option(help="Airspace key chunk (default UTM_AIRSPACE).")] = None,
     vehicle: Annotated[
         list[str] | None, typer.Option(help="SYSID=VEHICLE_ID (repeatable); default mav-<sysid>.")
     ] = None,
+    fleet: Annotated[str | None, typer.Option(help="Publish StateBatches on this fleet's batch key.")] = None,
     speed: Annotated[
         float | None, typer.Option(min=1e-6, help="Replay a .tlog at this many source s per wall s (default: fast).")
     ] = None,
+    retime: Annotated[
+        bool, typer.Option("--retime", help="Shift a .tlog's times so its first state is sent now (needs --speed 1).")
+    ] = False,
     run_for: Annotated[
         float | None, typer.Option("--for", min=0.0, help="Stop a live source after this many s.")
     ] = None,
     connect: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to connect to (repeatable).")] = None,
     listen: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to listen on (repeatable).")] = None,
     mode: Annotated[str | None, typer.Option(help="Zenoh mode: peer or client.")] = None,
+    wait_subscribers: Annotated[
+        float, typer.Option(min=0.0, help="Before a .tlog, wait up to this many s for a subscriber.")
+    ] = 0.0,
     progress: Annotated[bool, typer.Option(help="Progress bar for a recording.")] = True,
     metrics_port: MetricsPort = None,
     metrics_host: MetricsHost = "127.0.0.1",
@@ -204,6 +246,8 @@ def mavlink(
     from utm.transport import ZenohBus, build_config, open_session, require_secure_bus, tls_from_settings
 
     try:
+        if retime and speed != 1.0:
+            raise DomainError("retime", "--retime needs --speed 1 (stamps must run at the wall clock's rate)")
         vehicle_ids = _vehicle_map(vehicle or [])
         settings = Settings().with_overrides(
             zenoh_mode=mode, zenoh_connect=connect, zenoh_listen=listen, bus_dev=dev or None
@@ -225,9 +269,10 @@ def mavlink(
         stop.set()
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    geoid = _geoid_or_warn()
     try:
         conn = open_source(source)
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError) as exc:  # a bad port, a refused TCP connection, a missing device
         typer.echo(f"error: cannot open {source}: {exc}", err=True)
         raise typer.Exit(2) from None
     timer = threading.Timer(run_for, stop.set) if (run_for is not None and conn.live) else None
@@ -235,9 +280,13 @@ def mavlink(
     try:
         with (
             open_session(conf) as session,
-            StatePublisher(ZenohBus(session), airspace=airspace or settings.airspace, operator_id=operator) as pub,
+            StatePublisher(
+                ZenohBus(session), airspace=airspace or settings.airspace, operator_id=operator, fleet=fleet
+            ) as pub,
             bridge_metrics(pub, "mavlink", metrics_port, metrics_host),
         ):
+            if wait_subscribers > 0 and not conn.live:
+                _wait_subscribers(pub.bus, _probe_key(pub, "mav-0"), wait_subscribers)
             if timer is not None:
                 timer.start()
             typer.echo(f"bridging MAVLink from {source} as operator {operator}", err=True)
@@ -246,7 +295,16 @@ def mavlink(
                 bar.update(percent - bar.n)
 
             try:
-                run_bridge(conn, pub, stop, vehicle_ids=vehicle_ids, speed=speed, on_progress=on_progress)
+                run_bridge(
+                    conn,
+                    pub,
+                    stop,
+                    vehicle_ids=vehicle_ids,
+                    geoid=geoid,
+                    speed=speed,
+                    retime=retime,
+                    on_progress=on_progress,
+                )
             finally:
                 bar.close()
         typer.echo(pub.summary().text(), err=True)
@@ -385,5 +443,95 @@ def rid(
             poller.close()
             if poller.record is not None:
                 poller.record.close()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+@app.command("ulog")
+def ulog(
+    path: Annotated[Path, typer.Argument(exists=True, dir_okay=False, help="A PX4 .ulg log file.")],
+    operator: Annotated[str, typer.Option(help="Operator whose keys the states go out on.")],
+    vehicle: Annotated[
+        str | None, typer.Option(help="Vehicle id (default px4-<sys_uuid>, or px4-<file stem>).")
+    ] = None,
+    airspace: Annotated[str | None, typer.Option(help="Airspace key chunk (default UTM_AIRSPACE).")] = None,
+    fleet: Annotated[str | None, typer.Option(help="Publish StateBatches on this fleet's batch key.")] = None,
+    speed: Annotated[
+        float | None, typer.Option(min=1e-6, help="Replay at this many log s per wall s (default: fast).")
+    ] = None,
+    retime: Annotated[
+        bool, typer.Option("--retime", help="Shift the log's UTC so its first state is sent now (needs --speed 1).")
+    ] = False,
+    connect: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to connect to (repeatable).")] = None,
+    listen: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to listen on (repeatable).")] = None,
+    mode: Annotated[str | None, typer.Option(help="Zenoh mode: peer or client.")] = None,
+    wait_subscribers: Annotated[float, typer.Option(min=0.0, help="Wait up to this many s for a subscriber.")] = 0.0,
+    progress: Annotated[bool, typer.Option(help="Progress bar.")] = True,
+    metrics_port: MetricsPort = None,
+    metrics_host: MetricsHost = "127.0.0.1",
+    dev: Annotated[
+        bool, typer.Option("--dev", help="Local development run: allow an unauthenticated bus (UTM_BUS_DEV=1).")
+    ] = False,
+) -> None:
+    """Replay a PX4 ULog's position estimates (pyulog) as wire states; summary with drops by reason at the end."""
+    from tqdm import tqdm
+
+    from utm.bridge.publish import StatePublisher
+    from utm.bridge.ulog import UlogFileError, decode_ulog, default_vehicle_id, load_ulog, run_bridge
+    from utm.errors import DomainError
+    from utm.settings import Settings
+    from utm.transport import ZenohBus, build_config, open_session, require_secure_bus, tls_from_settings
+    from utm.wire import keys
+
+    try:
+        if retime and speed != 1.0:
+            raise DomainError("retime", "--retime needs --speed 1 (stamps must run at the wall clock's rate)")
+        settings = Settings().with_overrides(
+            zenoh_mode=mode, zenoh_connect=connect, zenoh_listen=listen, bus_dev=dev or None
+        )
+        require_secure_bus(settings, "utm bridge ulog", ("operator",))
+        conf = build_config(
+            mode=settings.zenoh_mode,
+            connect=settings.zenoh_connect,
+            listen=settings.zenoh_listen,
+            tls=tls_from_settings(settings),
+        )
+        log = load_ulog(path)
+        vehicle_id = keys.check_chunk("vehicle", vehicle or default_vehicle_id(log, path))
+        decoded = decode_ulog(log, vehicle_id, _geoid_or_warn())
+        if decoded.stream is None:
+            raise DomainError("path", f"{path}: no vehicle_global_position or vehicle_gps_position in this log")
+    except (DomainError, UlogFileError, OSError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    bar = tqdm(total=100.0, unit="%", disable=not progress or None, leave=False, desc=path.name)
+    try:
+        with (
+            open_session(conf) as session,
+            StatePublisher(
+                ZenohBus(session), airspace=airspace or settings.airspace, operator_id=operator, fleet=fleet
+            ) as pub,
+            bridge_metrics(pub, "ulog", metrics_port, metrics_host),
+        ):
+            if wait_subscribers > 0:
+                _wait_subscribers(pub.bus, _probe_key(pub, vehicle_id), wait_subscribers)
+            typer.echo(f"bridging {path.name} ({decoded.stream}) as {operator}/{vehicle_id}", err=True)
+
+            def on_progress(percent: float) -> None:
+                bar.update(percent - bar.n)
+
+            try:
+                run_bridge(decoded, pub, stop, speed=speed, retime=retime, on_progress=on_progress)
+            finally:
+                bar.close()
+        typer.echo(pub.summary().text(), err=True)
+    finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
