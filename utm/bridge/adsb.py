@@ -6,7 +6,8 @@ decoding from the last accepted position, its own motion-consistency
 check).  This module only frames input lines and turns pyModeS's results
 into wire states; it parses no Mode S bits itself.
 
-Inputs (:func:`parse_line`):
+Inputs (:func:`parse_line`; Beast binary, SBS, readsb traces and OpenSky state vectors are framed in
+:mod:`utm.bridge.adsb_sources`):
 
 - AVR, as dump1090/readsb serve on port 30002 and write with ``--raw``:
   ``*8D40621D58C382D690C8AC2863A7;`` (no time stamp: the receive time is used);
@@ -48,11 +49,9 @@ from __future__ import annotations
 import logging
 import math
 import re
-import socket
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Final
 
 import msgspec
@@ -65,10 +64,8 @@ from utm.wire.messages import HorizontalAccuracy, SpeedAccuracy, VerticalAccurac
 __all__ = [
     "AdsbBridge",
     "RawFrame",
-    "avr_tcp_frames",
+    "StateVector",
     "parse_line",
-    "recording_frames",
-    "run_lines",
     "vehicle_id_for",
 ]
 
@@ -159,8 +156,33 @@ def vehicle_id_for(icao: str) -> str:
     return f"icao-{icao.lower()}"
 
 
+@dataclass(frozen=True, slots=True)
+class StateVector:
+    """A decoded aircraft state (OpenSky state vector, readsb trace point, SBS message), SI units.
+
+    ``t``: s since the Unix epoch (of the position, where the source says); ``alt_geo``: geometric
+    height (m, taken as WGS84 ellipsoid height, as ADS-B's GNSS height is); ``alt_baro``: pressure
+    altitude (m), used only with the same aircraft's ``geo_minus_baro`` (m); ``track``: degrees
+    clockwise from true north; ``vertical_rate`` up-positive (m/s); ``category``: emitter category
+    (``"A7"``) or OpenSky's number, if the source has it.  A field the source lacks is ``None``.
+    """
+
+    icao: str
+    t: float
+    lat: float | None = None
+    lon: float | None = None
+    alt_geo: float | None = None
+    alt_baro: float | None = None
+    ground_speed: float | None = None
+    track: float | None = None
+    vertical_rate: float | None = None
+    geo_minus_baro: float | None = None
+    category: str | int | None = None
+
+
 @dataclass
 class _Track:
+    emitter_category: str | int | None = None
     last_t: float | None = None
     velocity: tuple[float, float, float, float] | None = None  # t, v_east, v_north, v_up
     geo_minus_baro: tuple[float, float] | None = None  # t, metres
@@ -189,6 +211,8 @@ class AdsbBridge:
         max_speed_mps: float = 400.0,
         jump_margin_m: float = 1000.0,
         clock: Callable[[], float] = time.time,
+        retime: bool = False,
+        on_published: Callable[[VehicleState, str | int | None], None] | None = None,
     ) -> None:
         self.publisher = publisher
         self.max_velocity_age_s = max_velocity_age_s
@@ -198,6 +222,18 @@ class AdsbBridge:
         self.clock = clock
         self.decoder = pyModeS.PipeDecoder(pair_window=10.0)
         self._tracks: dict[str, _Track] = {}
+        self.retime = retime
+        self.time_offset_s = 0.0
+        """Added to every published ``send_time_ns``: with ``retime``, now minus the first message's time stamp."""
+        self.on_published = on_published
+        """Called with each state published and the aircraft's emitter category, if known (registration)."""
+        self._offset_set = False
+
+    def note_time(self, t: float) -> None:
+        """With ``retime``, the first time stamp seen sets :attr:`time_offset_s` (a recording replayed as live)."""
+        if self.retime and not self._offset_set:
+            self.time_offset_s = self.clock() - t
+            self._offset_set = True
 
     def feed_line(self, line: str) -> VehicleState | None:
         """Frame and feed one input line; a line that is no frame is dropped as ``malformed_line``."""
@@ -214,6 +250,7 @@ class AdsbBridge:
         pub = self.publisher
         pub.count("messages")
         t = frame.t if frame.t is not None else self.clock()
+        self.note_time(t)
         try:
             r = self.decoder.decode(frame.hex, timestamp=t)
         except Exception:  # a decoder bug on hostile bytes must not stop the bridge
@@ -248,6 +285,12 @@ class AdsbBridge:
             return None
         if tc is not None and (9 <= tc <= 18 or 20 <= tc <= 22):
             return self._position(tr, str(r["icao"]), int(tc), r, t)
+        if tc is not None and 1 <= tc <= 4:  # identification: the emitter category (DO-260B: TC 4 = set A ...)
+            cat = r.get("category")
+            if isinstance(cat, int) and 0 <= cat <= 7:
+                tr.emitter_category = f"{'DCBA'[tc - 1]}{cat}"
+            pub.count("identification")
+            return None
         pub.count("other_adsb")
         return None
 
@@ -295,10 +338,14 @@ class AdsbBridge:
         else:
             pub.drop("altitude_baro_only")
             return None
+        return self._emit(tr, icao, t, float(lat), float(lon), alt)
+
+    def _emit(self, tr: _Track, icao: str, t: float, lat: float, lon: float, alt: float) -> VehicleState | None:
+        """Publish a position (HAE altitude) with the track's ground velocity, after the plausibility checks."""
+        pub = self.publisher
         if tr.velocity is None or t - tr.velocity[0] > self.max_velocity_age_s:
             pub.drop("no_velocity")
             return None
-        lat, lon = float(lat), float(lon)
         if tr.last_fix is not None:
             t0, lat0, lon0 = tr.last_fix
             reach = self.max_speed_mps * max(0.0, t - t0) + self.jump_margin_m
@@ -311,7 +358,7 @@ class AdsbBridge:
         state = VehicleState(
             vehicle_id=vid,
             seq=0,
-            send_time_ns=round(t * 1e9),
+            send_time_ns=round((t + self.time_offset_s) * 1e9),
             lat=lat,
             lon=lon,
             alt=alt,
@@ -322,42 +369,53 @@ class AdsbBridge:
             accuracy_v=tr.accuracy_v,
             speed_accuracy=tr.speed_accuracy,
         )
-        return pub.publish(state, assign_seq=True)
+        out = pub.publish(state, assign_seq=True)
+        if out is not None and self.on_published is not None:
+            self.on_published(out, tr.emitter_category)
+        return out
 
+    # -- decoded state vectors (OpenSky, readsb traces, SBS) --------------------------------
+    def feed_vector(self, sv: StateVector) -> VehicleState | None:
+        """One decoded state vector (no Mode S bits left to decode): the same checks, then publish."""
+        pub = self.publisher
+        pub.count("messages")
+        self.note_time(sv.t)
+        icao = sv.icao.upper()
+        if re.fullmatch(r"[0-9A-F]{6}", icao) is None:
+            pub.drop("undecodable")
+            return None
+        tr = self._tracks.setdefault(icao, _Track())
+        if tr.last_t is not None and sv.t < tr.last_t:
+            pub.drop("time_backwards")
+            return None
+        tr.last_t = sv.t
+        if sv.category is not None:
+            tr.emitter_category = sv.category
+        if sv.ground_speed is not None and sv.track is not None and sv.vertical_rate is not None:
+            th = math.radians(sv.track)
+            tr.velocity = (sv.t, sv.ground_speed * math.sin(th), sv.ground_speed * math.cos(th), sv.vertical_rate)
+        if sv.geo_minus_baro is not None:
+            tr.geo_minus_baro = (sv.t, sv.geo_minus_baro)
+        if sv.lat is None or sv.lon is None:  # e.g. SBS MSG,4 (velocity only), MSG,1 (callsign)
+            pub.count("no_position_in_message")
+            return None
+        if sv.alt_geo is not None:
+            alt = sv.alt_geo
+        elif sv.alt_baro is None:
+            pub.drop("no_altitude")
+            return None
+        elif tr.geo_minus_baro is not None and sv.t - tr.geo_minus_baro[0] <= self.max_geo_baro_age_s:
+            alt = sv.alt_baro + tr.geo_minus_baro[1]
+        else:
+            pub.drop("altitude_baro_only")
+            return None
+        return self._emit(tr, icao, sv.t, sv.lat, sv.lon, alt)
 
-# -- sources ------------------------------------------------------------------------------
-def recording_frames(path: Path) -> Iterator[str]:
-    """Lines of a recording (AVR, timestamped AVR, or pyModeS CSV); undecodable bytes are replaced, not fatal."""
-    with path.open("r", encoding="ascii", errors="replace") as f:
-        yield from f
-
-
-def avr_tcp_frames(host: str, port: int, *, stop: Callable[[], bool], timeout_s: float = 0.5) -> Iterator[str]:
-    """Lines from a dump1090/readsb AVR port (30002) until ``stop()`` or the peer closes."""
-    with socket.create_connection((host, port), timeout=5.0) as sock:
-        sock.settimeout(timeout_s)
-        buf = b""
-        while not stop():
-            try:
-                chunk = sock.recv(65536)
-            except TimeoutError:
-                continue
-            if not chunk:
-                break
-            buf += chunk
-            *lines, buf = buf.split(b"\n")
-            if len(buf) > 1 << 16:  # no newline in 64 KiB: not AVR; let the line parser count it
-                lines.append(buf)
-                buf = b""
-            for raw in lines:
-                yield raw.decode("ascii", errors="replace")
-        if buf:
-            yield buf.decode("ascii", errors="replace")
-
-
-def run_lines(bridge: AdsbBridge, lines: Iterable[str], *, stop: Callable[[], bool] = lambda: False) -> None:
-    """Feed every line to ``bridge`` until exhausted or ``stop()``."""
-    for line in lines:
-        if stop():
-            break
-        bridge.feed_line(line)
+    def feed_event(self, ev: RawFrame | StateVector | None) -> VehicleState | None:
+        """A raw frame, a state vector, or ``None`` (an input the source's framer could not read)."""
+        if ev is None:
+            self.publisher.drop("malformed_line")
+            return None
+        if isinstance(ev, StateVector):
+            return self.feed_vector(ev)
+        return self.feed(ev)

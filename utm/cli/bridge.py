@@ -55,15 +55,40 @@ def bridge_metrics(pub: StatePublisher, bridge: str, port: int | None, host: str
 @app.command("adsb")
 def adsb(
     recording: Annotated[
-        Path | None, typer.Option(exists=True, dir_okay=False, help="Recorded AVR / timestamped hex / pyModeS CSV.")
+        Path | None,
+        typer.Option(
+            exists=True,
+            dir_okay=False,
+            help="A recording: AVR / time-stamped AVR / CSV / jet1090 JSON lines / SBS lines, Beast binary, "
+            "readsb trace_full JSON, OpenSky state vectors (REST JSON or traffic's records, .json[.gz]).",
+        ),
     ] = None,
     source: Annotated[
-        str | None, typer.Option("--source", help="Live dump1090/readsb AVR port, HOST:PORT (e.g. 127.0.0.1:30002).")
+        str | None,
+        typer.Option("--source", help="Live receiver HOST:PORT (dump1090/readsb: AVR 30002, Beast 30005, SBS 30003)."),
     ] = None,
+    input_format: Annotated[
+        str,
+        typer.Option(
+            "--format",
+            help="auto|lines|beast|sbs|readsb|opensky for a recording (auto sniffs); avr|beast|sbs for --source.",
+        ),
+    ] = "auto",
     operator: Annotated[str, typer.Option(help="Operator whose keys the states go out on.")] = "adsb",
     airspace: Annotated[str | None, typer.Option(help="Airspace key chunk (default: the settings').")] = None,
     fleet: Annotated[str | None, typer.Option(help="Publish StateBatches on this fleet's batch key.")] = None,
     realtime: Annotated[bool, typer.Option("--realtime/--fast", help="Pace a recording by its time stamps.")] = False,
+    retime: Annotated[
+        bool,
+        typer.Option("--retime", help="Shift the time stamps so the first message is now (replay as live)."),
+    ] = False,
+    registry: Annotated[
+        str | None,
+        typer.Option(
+            "--registry",
+            help="Registry database URL: register every aircraft seen as a provisional crewed obstacle.",
+        ),
+    ] = None,
     connect: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to connect to (repeatable).")] = None,
     listen: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to listen on (repeatable).")] = None,
     mode: Annotated[str | None, typer.Option(help="Zenoh mode: peer or client.")] = None,
@@ -75,10 +100,11 @@ def adsb(
         bool, typer.Option("--dev", help="Local development run: allow an unauthenticated bus (UTM_BUS_DEV=1).")
     ] = False,
 ) -> None:
-    """Decode ADS-B (pyModeS) from a recording or a live AVR port; print the summary with drops by reason."""
+    """Decode ADS-B (pyModeS) from a recording or a live receiver port; print the summary with drops by reason."""
     from tqdm import tqdm
 
-    from utm.bridge.adsb import AdsbBridge, avr_tcp_frames, parse_line, recording_frames
+    from utm.bridge.adsb import AdsbBridge, RawFrame, StateVector
+    from utm.bridge.adsb_sources import FORMATS, live_events, read_recording, tcp_chunks
     from utm.bridge.publish import StatePublisher
     from utm.errors import DomainError
     from utm.settings import Settings
@@ -86,6 +112,11 @@ def adsb(
 
     if (recording is None) == (source is None):
         typer.echo("error: give exactly one of --recording and --source", err=True)
+        raise typer.Exit(2)
+    live_formats = ("auto", "avr", "beast", "sbs")
+    if input_format not in (FORMATS if recording is not None else live_formats):
+        allowed = FORMATS if recording is not None else live_formats
+        typer.echo(f"error: --format {input_format!r}: one of {', '.join(allowed)}", err=True)
         raise typer.Exit(2)
     try:
         settings = Settings().with_overrides(
@@ -109,6 +140,7 @@ def adsb(
         stop.set()
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    registrar = None
     try:
         with open_session(conf) as session:
             bus = ZenohBus(session)
@@ -116,6 +148,10 @@ def adsb(
                 StatePublisher(bus, airspace=air, operator_id=operator, fleet=fleet) as pub,
                 bridge_metrics(pub, "adsb", metrics_port, metrics_host),
             ):
+                if registry is not None:
+                    from utm.bridge.adsb_registry import CrewedRegistrar
+
+                    registrar = CrewedRegistrar(registry, operator_id=operator, publisher=pub)
                 if wait_subscribers > 0:
                     from utm.transport.bus import wait_for_subscribers
                     from utm.wire import keys
@@ -123,37 +159,39 @@ def adsb(
                     probe = bus.publisher(keys.state_key(air, operator, "icao-000000"))
                     wait_for_subscribers(probe, wait_subscribers)
                     probe.close()
-                bridge = AdsbBridge(pub)
+                bridge = AdsbBridge(pub, retime=retime, on_published=registrar)
                 if recording is not None:
-                    lines = recording_frames(recording)
-                    bar = tqdm(lines, unit="msg", disable=not progress or None, desc=recording.name)
+                    events = read_recording(recording, input_format, start=time.time())
+                    bar = tqdm(events, unit="msg", disable=not progress or None, desc=recording.name)
                     first: tuple[float, float] | None = None  # (recording t, wall t) for --realtime
-                    for line in bar:
+                    for ev in bar:
                         if stop.is_set():
                             break
-                        if realtime:
-                            fr = parse_line(line)
-                            if fr is not None and fr.t is not None:
-                                if first is None:
-                                    first = (fr.t, time.monotonic())
-                                delay = (fr.t - first[0]) - (time.monotonic() - first[1])
-                                if delay > 0 and stop.wait(delay):
-                                    break
-                        bridge.feed_line(line)
+                        if realtime and isinstance(ev, RawFrame | StateVector) and ev.t is not None:
+                            if first is None:
+                                first = (ev.t, time.monotonic())
+                            delay = (ev.t - first[0]) - (time.monotonic() - first[1])
+                            if delay > 0 and stop.wait(delay):
+                                break
+                        bridge.feed_event(ev)
                         if fleet is not None and pub.published % 64 == 0:
                             pub.flush()
                 else:
                     assert source is not None
                     host, _, port = source.rpartition(":")
+                    fmt = "avr" if input_format == "auto" else input_format
                     try:
-                        for line in avr_tcp_frames(host or "127.0.0.1", int(port), stop=stop.is_set):
-                            bridge.feed_line(line)
+                        chunks = tcp_chunks(host or "127.0.0.1", int(port), stop=stop.is_set)
+                        for ev in live_events(fmt, chunks, clock=time.time):
+                            bridge.feed_event(ev)
                             pub.flush()
                     except (OSError, ValueError) as exc:
                         typer.echo(f"error: source {source}: {exc}", err=True)
                         raise typer.Exit(1) from None
             typer.echo(pub.summary().text(), err=True)
     finally:
+        if registrar is not None:
+            registrar.close()
         for s, handler in previous.items():
             signal.signal(s, handler)
 
