@@ -168,8 +168,16 @@ class Geoid:
         return np.asarray(n, dtype=np.float64)
 
     def height(self, lat: float, lon: float) -> float:
-        """Geoid height ``N`` (m) at one position (deg)."""
-        return float(self.heights(lat, lon)[0])
+        """Geoid height ``N`` (m) at one position (deg).
+
+        Scalars go to PROJ as scalars: through 1-element arrays a call costs
+        about 35x more (``bench/bench_datum.py``), too much for a bridge.
+        """
+        la, lo = float(lat), float(lon)
+        if not (-90.0 <= la <= 90.0 and -180.0 <= lo <= 180.0):  # NaN fails both
+            _check_position(np.array([la]), np.array([lo]))  # raises, naming what is wrong
+        _, _, n = self._transformer.transform(lo, la, 0.0, errcheck=True)
+        return float(n)
 
     def msl_to_ellipsoid(self, lat: float, lon: float, alt_msl: float) -> float:
         """Height above the ellipsoid (m) of an altitude above mean sea level (EGM96), ``h = H + N``."""
