@@ -9,17 +9,12 @@ decoder in this process.
 
 from __future__ import annotations
 
-import contextlib
 import json
-import queue
-import re
 import signal
 import socket
-import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
@@ -27,7 +22,7 @@ import pytest
 import zenoh
 
 from tests.bridge import mavlink_frames as mf
-from tests.scrape import sample, samples, types
+from tests.scrape import metrics_process, sample, samples, scrape_until, types
 from tests.transport.loopback import free_port
 from utm.bridge.metrics import serve_bridge_metrics
 from utm.bridge.publish import INVALID_ID, INVALID_STATE, StatePublisher
@@ -96,54 +91,6 @@ def _zenoh_listener(endpoint: str) -> zenoh.Config:
     return conf
 
 
-@contextlib.contextmanager
-def _bridge(cmd: list[str]) -> Iterator[tuple[subprocess.Popen[bytes], str, list[str]]]:
-    """Start ``cmd`` (ours, ended by pid), yield it with its metrics URL and its stderr lines so far."""
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    lines: queue.Queue[str] = queue.Queue()
-    seen: list[str] = []
-
-    def read() -> None:
-        assert proc.stderr is not None
-        for raw in proc.stderr:
-            lines.put(raw.decode(errors="replace"))
-
-    reader = threading.Thread(target=read, daemon=True)
-    reader.start()
-    try:
-        url = None
-        deadline = time.monotonic() + 30
-        while url is None and time.monotonic() < deadline and proc.poll() is None:
-            with contextlib.suppress(queue.Empty):
-                seen.append(lines.get(timeout=0.5))
-                m = re.search(r"metrics on (http://\S+)", seen[-1])
-                url = m.group(1) if m else None
-        assert url is not None, "".join(seen)
-        yield proc, url, seen
-    finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout=10)
-        reader.join(timeout=10)
-        if proc.stderr is not None:
-            proc.stderr.close()
-        while not lines.empty():
-            seen.append(lines.get())
-
-
-def _scrape_until(url: str, done: callable, timeout_s: float = 30.0) -> str:  # type: ignore[valid-type]
-    deadline = time.monotonic() + timeout_s
-    while True:
-        text = httpx.get(url, timeout=5).text
-        if done(text) or time.monotonic() > deadline:
-            return text
-        time.sleep(0.05)
-
-
 def _adsb_lines() -> list[str]:
     """30 s of the real CDG climb-out as time-stamped AVR lines, with bad lines between good ones."""
     from tests.bridge import real_flight
@@ -198,8 +145,8 @@ def test_adsb_live_source_drops_by_reason_are_scraped() -> None:
         sub = session.declare_subscriber("utm/v2/met/**", lambda s: received.append(str(s.key_expr)))
         cmd = [UTM, "bridge", "adsb", "--source", f"127.0.0.1:{srv.getsockname()[1]}", "--airspace", "met"]
         cmd += ["--connect", endpoint, "--dev", "--metrics-port", "0"]
-        with _bridge(cmd) as (proc, url, err):
-            text = _scrape_until(
+        with metrics_process(cmd) as (proc, url, err):
+            text = scrape_until(
                 url, lambda t: sample(t, "utm_bridge_counted_total", bridge="adsb", what="lines") == len(lines)
             )
             release.set()  # the source closes: the bridge prints its summary and ends
@@ -237,7 +184,7 @@ def test_mavlink_udp_bad_datagrams_are_scraped_and_match_the_summary() -> None:
     ):
         cmd = [UTM, "bridge", "mavlink", f"udpin:127.0.0.1:{udp_port}", "--operator", "op-met"]
         cmd += ["--airspace", "met", "--connect", endpoint, "--dev", "--for", "60", "--metrics-port", "0"]
-        with _bridge(cmd) as (proc, url, err):
+        with metrics_process(cmd) as (proc, url, err):
             boot_ns = time.time_ns() - 1_000_000_000
             sent, text, published = 0, "", 0.0
             # One round at a time, each waited for until its state is published (UDP may lose one:
@@ -252,7 +199,7 @@ def test_mavlink_udp_bad_datagrams_are_scraped_and_match_the_summary() -> None:
                 udp.sendto(bytes(mf.gpi((time.time_ns() - boot_ns) // 1_000_000).pack(enc)), ("127.0.0.1", udp_port))
                 sent += 1
                 before = published
-                text = _scrape_until(
+                text = scrape_until(
                     url,
                     lambda t: (sample(t, "utm_bridge_published_total", bridge="mavlink") or 0) > before,  # noqa: B023
                     timeout_s=5.0,

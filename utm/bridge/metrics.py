@@ -26,22 +26,16 @@ Use::
 from __future__ import annotations
 
 import contextlib
-import logging
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass
 
-from prometheus_client import CollectorRegistry, ProcessCollector, start_http_server
+from prometheus_client import CollectorRegistry
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metric
 from prometheus_client.registry import Collector
 
 from utm.bridge.publish import INVALID_ID, INVALID_STATE, StatePublisher
+from utm.metrics import DEFAULT_METRICS_HOST, MetricsEndpoint, serve_metrics, with_process_metrics
 
 __all__ = ["DEFAULT_METRICS_HOST", "BridgeCollector", "MetricsEndpoint", "bridge_registry", "serve_bridge_metrics"]
-
-logger = logging.getLogger(__name__)
-
-DEFAULT_METRICS_HOST = "127.0.0.1"
-"""Loopback by default: the metrics say what a receiver sees; expose them on purpose, not by accident."""
 
 
 class BridgeCollector(Collector):
@@ -79,21 +73,7 @@ def bridge_registry(publisher: StatePublisher, bridge: str) -> CollectorRegistry
     """A registry of its own (never prometheus-client's global one) with the bridge's and the process's metrics."""
     registry = CollectorRegistry()
     registry.register(BridgeCollector(publisher, bridge))
-    ProcessCollector(registry=registry)
-    return registry
-
-
-@dataclass(frozen=True)
-class MetricsEndpoint:
-    """Where the metrics are served (the port the OS chose when asked for 0)."""
-
-    host: str
-    port: int
-
-    @property
-    def url(self) -> str:
-        host = f"[{self.host}]" if ":" in self.host else self.host
-        return f"http://{host}:{self.port}/metrics"
+    return with_process_metrics(registry)
 
 
 @contextlib.contextmanager
@@ -104,15 +84,5 @@ def serve_bridge_metrics(
 
     Raises ``OSError`` when the port cannot be bound (in use, no such address).
     """
-    if port is None:
-        yield None
-        return
-    server, thread = start_http_server(port, addr=host, registry=bridge_registry(publisher, bridge))
-    try:
-        endpoint = MetricsEndpoint(host, int(server.server_port))
-        logger.debug("bridge metrics on %s", endpoint.url)
+    with serve_metrics(bridge_registry(publisher, bridge), port, host) as endpoint:
         yield endpoint
-    finally:
-        server.shutdown()
-        server.server_close()
-        thread.join(timeout=5)

@@ -14,6 +14,8 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+from utm.cli.metrics_option import MetricsHost, MetricsPort, serving_metrics
+
 if TYPE_CHECKING:
     from utm.bridge.msl import GeoidChoice
     from utm.bridge.publish import StatePublisher
@@ -23,32 +25,16 @@ logger = logging.getLogger(__name__)
 
 app = typer.Typer(help="Bridges: real sources (ADS-B, MAVLink) published as VehicleStates.", no_args_is_help=True)
 
-# Every bridge command takes these two and enters ``bridge_metrics(pub, "<name>", metrics_port, metrics_host)``.
-MetricsPort = Annotated[
-    int | None,
-    typer.Option(
-        "--metrics-port",
-        min=0,
-        max=65535,
-        help="Serve Prometheus metrics (utm_bridge_*: published, dropped by reason) on this port; 0 = a free one.",
-    ),
-]
-MetricsHost = Annotated[str, typer.Option("--metrics-host", help="Address the metrics are served on.")]
+# Every bridge command takes ``metrics_port: MetricsPort = None, metrics_host: MetricsHost = "127.0.0.1"``
+# and enters ``bridge_metrics(pub, "<name>", metrics_port, metrics_host)`` (utm_bridge_*, docs/metrics.md).
 
 
 @contextlib.contextmanager
 def bridge_metrics(pub: StatePublisher, bridge: str, port: int | None, host: str) -> Iterator[None]:
     """Serve ``pub``'s metrics while the block runs (nothing without a port); exit 2 if the port cannot be bound."""
-    from utm.bridge.metrics import serve_bridge_metrics
+    from utm.bridge.metrics import bridge_registry
 
-    with contextlib.ExitStack() as stack:
-        try:
-            endpoint = stack.enter_context(serve_bridge_metrics(pub, bridge, port, host))
-        except OSError as exc:
-            typer.echo(f"error: cannot serve metrics on {host}:{port}: {exc}", err=True)
-            raise typer.Exit(2) from None
-        if endpoint is not None:
-            typer.echo(f"metrics on {endpoint.url}", err=True)
+    with serving_metrics(bridge_registry(pub, bridge), port, host):
         yield
 
 

@@ -18,6 +18,8 @@ from typing import Annotated
 
 import typer
 
+from utm.cli.metrics_option import DEFAULT_METRICS_HOST, MetricsHost, MetricsPort, serving_metrics
+
 __all__ = ["app", "monitor"]
 
 logger = logging.getLogger(__name__)
@@ -35,6 +37,8 @@ def monitor(
     policy: Annotated[str | None, typer.Option(help="Radius policy: certificate or recompute.")] = None,
     period: Annotated[float | None, typer.Option(min=0.001, help="Evaluation period (s).")] = None,
     run_for: Annotated[float | None, typer.Option("--for", min=0.0, help="Stop after this many seconds.")] = None,
+    metrics_port: MetricsPort = None,
+    metrics_host: MetricsHost = DEFAULT_METRICS_HOST,
     dev: Annotated[
         bool, typer.Option("--dev", help="Local development run: allow an unauthenticated bus (UTM_BUS_DEV=1).")
     ] = False,
@@ -43,6 +47,7 @@ def monitor(
     from pydantic import ValidationError
 
     from utm.errors import DomainError
+    from utm.metrics import with_process_metrics
     from utm.monitor.engine import MonitorEngine
     from utm.monitor.registry_source import SqlRegistry
     from utm.monitor.service import Monitor
@@ -91,9 +96,10 @@ def monitor(
             logger.info("monitor on airspace %r, registry %s", settings.airspace, settings.resolved_database_url())
             deadline = None if run_for is None else time.monotonic() + run_for
             try:
-                while not stop.wait(0.2):
-                    if deadline is not None and time.monotonic() >= deadline:
-                        break
+                with serving_metrics(with_process_metrics(mon.metrics), metrics_port, metrics_host):
+                    while not stop.wait(0.2):
+                        if deadline is not None and time.monotonic() >= deadline:
+                            break
             finally:
                 mon.stop()
                 logger.info("monitor stopped after %d cycles", mon.engine.counters["cycles"])

@@ -20,6 +20,7 @@ from typing import Annotated, Any
 
 import typer
 
+from utm.cli.metrics_option import DEFAULT_METRICS_HOST, MetricsHost, MetricsPort, serving_metrics
 from utm.errors import DomainError
 
 __all__ = ["app", "record"]
@@ -54,13 +55,18 @@ def record(
     scene_hz: Annotated[float, typer.Option(min=0.0, help="Foxglove scene rate (0: off).")] = 10.0,
     queue_max: Annotated[int, typer.Option(min=1, help="Messages held in memory before dropping.")] = 1_000_000,
     run_for: Annotated[float | None, typer.Option("--for", min=0.0, help="Stop after this many seconds.")] = None,
+    metrics_port: MetricsPort = None,
+    metrics_host: MetricsHost = DEFAULT_METRICS_HOST,
     dev: Annotated[
         bool, typer.Option("--dev", help="Local development run: allow an unauthenticated bus (UTM_BUS_DEV=1).")
     ] = False,
 ) -> None:
     """Record until Ctrl-C (or ``--for`` seconds); print the files written and the drop count."""
+    from prometheus_client import CollectorRegistry
+
     from utm.audit import Recorder, RecorderConfig
     from utm.audit.feed import ZenohFeed
+    from utm.metrics import with_process_metrics
     from utm.settings import Settings
     from utm.transport import build_config, open_session, require_secure_bus, tls_from_settings
     from utm.wire.geodesy import EnuFrame
@@ -104,8 +110,15 @@ def record(
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     recorder = Recorder(cfg, snapshot=snapshot)
+    metrics = CollectorRegistry()
+    metrics.register(recorder.metrics_collector())
     try:
-        with recorder, open_session(conf) as session, ZenohFeed(session, air, recorder) as feed:
+        with (
+            recorder,
+            open_session(conf) as session,
+            ZenohFeed(session, air, recorder) as feed,
+            serving_metrics(with_process_metrics(metrics), metrics_port, metrics_host),
+        ):
             typer.echo(f"recording {', '.join(feed.key_exprs)} into {out}", err=True)
             stop.wait(run_for)
     finally:
