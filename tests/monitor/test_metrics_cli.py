@@ -1,4 +1,4 @@
-"""``utm monitor`` and ``utm record`` with ``--metrics-port``: their Prometheus metrics scraped over HTTP while they run."""
+"""``utm monitor`` and ``utm record`` with ``--metrics-port``: their metrics scraped over HTTP while they run."""
 
 from __future__ import annotations
 
