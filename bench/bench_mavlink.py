@@ -66,6 +66,7 @@ def write_tlog(path: Path, n_messages: int, n_vehicles: int) -> int:
     def put(t_us: int, enc: Any, msg: Any) -> None:
         nonlocal count
         out.extend(t_us.to_bytes(8, "big") + bytes(msg.pack(enc)))
+        enc.seq = (enc.seq + 1) % 256  # as MAVLink.send numbers frames (pack alone does not)
         count += 1
 
     for enc in encs:

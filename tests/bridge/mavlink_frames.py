@@ -42,16 +42,23 @@ def unknown_frame(sysid: int = 7) -> bytes:
     return bytes(msg.pack(encoder(sysid, storm32)))
 
 
+def frame(enc: Any, msg: Any) -> bytes:
+    """``msg`` packed as ``MAVLink.send`` would: the link's next sequence number, then +1 (``pack`` alone does not)."""
+    buf = bytes(msg.pack(enc))
+    enc.seq = (enc.seq + 1) % 256
+    return buf
+
+
 def flight(n: int, *, sysid: int = 7, with_time: bool = True, **gps_kw: Any) -> list[tuple[int, bytes]]:
-    """``n`` rounds of GPS_RAW_INT + GLOBAL_POSITION_INT at 10 Hz (and one SYSTEM_TIME first)."""
+    """``n`` rounds of GPS_RAW_INT + GLOBAL_POSITION_INT at 10 Hz (and one SYSTEM_TIME first), numbered frames."""
     enc = encoder(sysid)
     out: list[tuple[int, bytes]] = []
     if with_time:
-        out.append((T0_US, bytes(system_time(T0_US, 1000).pack(enc))))
+        out.append((T0_US, frame(enc, system_time(T0_US, 1000))))
     for i in range(n):
         t = T0_US + 100_000 * i
-        out.append((t, bytes(gps(t, **gps_kw).pack(enc))))
-        out.append((t, bytes(gpi(1000 + 100 * i).pack(enc))))
+        out.append((t, frame(enc, gps(t, **gps_kw))))
+        out.append((t, frame(enc, gpi(1000 + 100 * i))))
     return out
 
 

@@ -64,6 +64,27 @@ def test_refusals_are_counted_by_reason(tmp_path, kw, reason):
     assert got == [] and summary.dropped == {reason: 4}
 
 
+def test_link_meter_gets_loss_from_the_autopilots_frame_numbers_and_delay_from_its_clock(tmp_path):
+    from utm.bridge.linkstats import LinkMeter
+
+    frames = mf.flight(20)  # SYSTEM_TIME + 40 frames numbered 0..40 by the autopilot
+    del frames[11:15]  # the link lost 4 frames (2 positions)
+    frames = [(t + 3_000, buf) for t, buf in frames]  # received 3 ms after the vehicle's stamp
+    path = mf.write_tlog(tmp_path / "lossy.tlog", frames)
+    meter = LinkMeter()
+    bus = InMemoryBus()
+    with StatePublisher(bus, airspace="zurich", operator_id="op-1", link_meter=meter) as pub:
+        conn = open_source(str(path))
+        run_bridge(conn, pub, threading.Event())
+        conn.close()
+    report = meter.report("mav-7")
+    assert report is not None and pub.published == 18
+    assert report.loss_basis == "source_seq" and report.loss_rate == pytest.approx(4 / 41)
+    assert report.delay_basis == "source_time" and report.delay_p50_s == pytest.approx(
+        0.003, abs=1e-6
+    )  # tlog stamps are float s
+
+
 def test_msl_without_alt_ellipsoid_goes_through_egm96_or_is_refused_by_name(tmp_path):
     from utm.bridge.msl import load_geoid_or_error
     from utm.wire.datum import GeoidGridMissingError, load_geoid

@@ -24,9 +24,9 @@ Mapping (per system id; the vehicle id is ``mav-<sysid>`` unless mapped):
   ``v_north = vx``, ``v_up = -vz`` in m/s.
 - uncertainty: ``GPS_RAW_INT.h_acc``/``v_acc`` (mm) and ``vel_acc``
   (mm/s), 0 = unknown.  MAVLink does not say what confidence they are; the
-  declared policy (:data:`K95_H`, :data:`K95_V`, :data:`K95_SPEED`) reads
-  them as one-sigma per axis and scales to 95 % before choosing the F3411
-  category whose bound exceeds the scaled value.
+  project policy (:mod:`utm.wire.uncertainty`, ``utm/containment-95``) reads
+  them as one sigma, scales them to 95 % and takes the tightest F3411
+  category that covers that.
 - send time: ``time_boot_ms`` mapped to UTC with the system's latest
   ``SYSTEM_TIME`` (``time_unix_usec`` != 0); without one, the receive time
   (counted ``time_from_receiver``: delay is then not measurable).
@@ -61,16 +61,12 @@ datagram ends inside a frame).
 from __future__ import annotations
 
 import logging
-import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Final
 
-from utm.bridge._sigma import K95_H, K95_SPEED, K95_V
-from utm.bridge._sigma import h_category_from_sigma as _h_cat
-from utm.bridge._sigma import speed_category_from_sigma as _s_cat
-from utm.bridge._sigma import v_category_from_sigma as _v_cat
+from utm.bridge.mavlink_odid import odid_location_state
 from utm.bridge.mavlink_source import (
     IDLE,
     TRUNCATED,
@@ -85,12 +81,10 @@ from utm.bridge.msl import GeoidChoice, ellipsoid_from_msl
 from utm.bridge.pacing import BatchWindow, Pacer, Retimer
 from utm.bridge.publish import StatePublisher
 from utm.wire import VehicleState
+from utm.wire.uncertainty import h_category_from_sigma, speed_category_from_sigma, v_category_from_sigma
 
 __all__ = [
     "GPS_MAX_AGE_S",
-    "K95_H",
-    "K95_SPEED",
-    "K95_V",
     "Drop",
     "MavlinkDecoder",
     "MavutilSource",
@@ -103,6 +97,8 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
+_AUTOPILOT: Final = 1
+"""MAV_COMP_ID_AUTOPILOT1: the component whose frame sequence numbers measure a vehicle's link loss."""
 GPS_MAX_AGE_S: Final = 2.0
 """Oldest ``GPS_RAW_INT`` (receive time) whose datum and accuracy a position may borrow."""
 
@@ -111,20 +107,6 @@ _UTM_TIME_VALID: Final = 1
 _UTM_POSITION: Final = 4
 _UTM_ALTITUDE: Final = 8
 _UTM_VELOCITY: Final = 32 | 64  # horizontal and vertical
-
-# OPEN_DRONE_ID_LOCATION (MAVLink common.xml): "unknown" values, and the MAV_ODID_*_ACC enums, whose
-# order is F3411's own (index 0 = unknown), so they map onto the wire's F3411 categories one to one.
-_ODID_ALT_UNKNOWN: Final = -1000.0
-_ODID_DIRECTION_UNKNOWN: Final = 36100
-_ODID_SPEED_UNKNOWN: Final = 25500
-_ODID_VSPEED_UNKNOWN: Final = 6300
-_ODID_TIME_UNKNOWN: Final = 0xFFFF
-_ODID_H: Final = (
-    *("HAUnknown", "HA10NM", "HA4NM", "HA2NM", "HA1NM", "HA05NM", "HA03NM", "HA01NM", "HA005NM"),
-    *("HA30m", "HA10m", "HA3m", "HA1m"),
-)
-_ODID_V: Final = ("VAUnknown", "VA150m", "VA45m", "VA25m", "VA10m", "VA3m", "VA1m")
-_ODID_S: Final = ("SAUnknown", "SA10mps", "SA3mps", "SA1mps", "SA03mps")
 
 
 @dataclass(frozen=True)
@@ -173,9 +155,17 @@ class MavlinkDecoder:
         self._systems: dict[int, _System] = {}
         self._odid_last_ns: dict[str, int] = {}
         self.time_from_receiver = 0
+        self.source_timed = False
+        """Whether the last state :meth:`decode` returned has a source time stamp (else the receive time)."""
 
     def vehicle_id(self, sysid: int) -> str:
         return self._vehicle_ids.get(sysid) or f"mav-{sysid}"
+
+    def _timed(self, source_timed: bool) -> None:
+        """Record whether the state about to be returned carries a source time stamp (:attr:`source_timed`)."""
+        self.source_timed = source_timed
+        if not source_timed:
+            self.time_from_receiver += 1
 
     def decode(self, msg: Any, receive_ns: int) -> VehicleState | Drop | None:
         """A state, a :class:`Drop`, or ``None`` for a message that only updates the system's state or is unused."""
@@ -239,7 +229,7 @@ class MavlinkDecoder:
             send_ns = msg.time_boot_ms * 1_000_000 + system.utc_minus_boot_ns
         else:
             send_ns = receive_ns
-            self.time_from_receiver += 1
+        self._timed(system.utc_minus_boot_ns is not None)
         return self._state(
             msg.get_srcSystem(),
             send_ns,
@@ -267,7 +257,7 @@ class MavlinkDecoder:
             send_ns = msg.time * 1000
         else:
             send_ns = receive_ns
-            self.time_from_receiver += 1
+        self._timed(bool(flags & _UTM_TIME_VALID))
         return self._state(
             msg.get_srcSystem(),
             send_ns,
@@ -279,7 +269,7 @@ class MavlinkDecoder:
         )
 
     def _odid_location(self, msg: Any, receive_ns: int) -> VehicleState | Drop:
-        """ASTM F3411 Location as MAVLink carries it (already in SI-ish units, see common.xml)."""
+        """F3411 Location (:mod:`utm.bridge.mavlink_odid`): whose it is, and its time order per aircraft."""
         id_bytes = bytes(msg.id_or_mac).rstrip(b"\0")
         system = self._system(msg)
         if id_bytes:
@@ -288,45 +278,16 @@ class MavlinkDecoder:
             return Drop("superseded")  # the system's own RID broadcast repeats what it already sent
         else:
             vehicle_id = self.vehicle_id(msg.get_srcSystem())
-        if msg.latitude == 0 and msg.longitude == 0:
-            return Drop("no_fix")
-        if msg.altitude_geodetic <= _ODID_ALT_UNKNOWN:
-            return Drop("altitude_datum")  # the barometric altitude is not a datum we can convert
-        if (
-            msg.direction >= _ODID_DIRECTION_UNKNOWN
-            or msg.speed_horizontal >= _ODID_SPEED_UNKNOWN
-            or msg.speed_vertical >= _ODID_VSPEED_UNKNOWN
-        ):
-            return Drop("no_velocity")
-        if msg.timestamp >= _ODID_TIME_UNKNOWN or not 0.0 <= msg.timestamp < 3600.0:
-            send_ns = receive_ns
-            self.time_from_receiver += 1
-        else:
-            # seconds after the full UTC hour: the hour is the receive time's, or the one before across a wrap
-            hour_ns = receive_ns - receive_ns % 3_600_000_000_000
-            send_ns = hour_ns + round(msg.timestamp * 1e9)
-            if send_ns > receive_ns + 600_000_000_000:
-                send_ns -= 3_600_000_000_000
+        out = odid_location_state(msg, receive_ns, vehicle_id)
+        if isinstance(out, str):
+            return Drop(out)
+        state, source_timed = out
         last = self._odid_last_ns.get(vehicle_id)
-        if last is not None and send_ns <= last:
+        if last is not None and state.send_time_ns <= last:
             return Drop("time_backwards")
-        self._odid_last_ns[vehicle_id] = send_ns
-        track = math.radians(msg.direction / 100.0)
-        speed = msg.speed_horizontal / 100.0
-        return VehicleState(
-            vehicle_id=vehicle_id,
-            seq=0,  # assigned by the publisher
-            send_time_ns=max(send_ns, 0),
-            lat=msg.latitude * 1e-7,
-            lon=msg.longitude * 1e-7,
-            alt=float(msg.altitude_geodetic),
-            v_east=speed * math.sin(track),  # track is clockwise from true north
-            v_north=speed * math.cos(track),
-            v_up=msg.speed_vertical / 100.0,  # up positive in OPEN_DRONE_ID_LOCATION
-            accuracy_h=_ODID_H[msg.horizontal_accuracy] if 0 < msg.horizontal_accuracy < len(_ODID_H) else None,
-            accuracy_v=_ODID_V[msg.vertical_accuracy] if 0 < msg.vertical_accuracy < len(_ODID_V) else None,
-            speed_accuracy=_ODID_S[msg.speed_accuracy] if 0 < msg.speed_accuracy < len(_ODID_S) else None,
-        )
+        self._odid_last_ns[vehicle_id] = state.send_time_ns
+        self._timed(source_timed)
+        return state
 
     def _state(
         self, sysid: int, send_ns: int, msg: Any, *, alt_mm: int, h_acc_mm: int, v_acc_mm: int, vel_acc_mmps: int
@@ -343,9 +304,10 @@ class MavlinkDecoder:
             v_east=msg.vy * 1e-2,
             v_north=msg.vx * 1e-2,
             v_up=-msg.vz * 1e-2,
-            accuracy_h=_h_cat(h_acc_mm * 1e-3),
-            accuracy_v=_v_cat(v_acc_mm * 1e-3),
-            speed_accuracy=_s_cat(vel_acc_mmps * 1e-3),
+            # MAVLink's 0 is "unknown", not a perfect fix: None before the policy sees it
+            accuracy_h=h_category_from_sigma(h_acc_mm * 1e-3) if h_acc_mm > 0 else None,
+            accuracy_v=v_category_from_sigma(v_acc_mm * 1e-3) if v_acc_mm > 0 else None,
+            speed_accuracy=speed_category_from_sigma(vel_acc_mmps * 1e-3) if vel_acc_mmps > 0 else None,
         )
 
 
@@ -367,7 +329,11 @@ def run_bridge(
     is sent now.  With a fleet publisher a batch spans one source tick
     (:class:`~utm.bridge.pacing.BatchWindow`) and is put when a live source
     goes idle.  Every message is counted (``messages``); refusals are
-    publisher drops by reason (module docstring).
+    publisher drops by reason (module docstring).  A publisher's link meter
+    gets each state with the receive time where the send time is the
+    vehicle's own stamp (delay), and the frame sequence numbers of each
+    system's autopilot (component 1: loss; MAVLink numbers frames per
+    system and component, so other components are a different count).
     """
     decoder = MavlinkDecoder(vehicle_ids, geoid)
     live = source.live
@@ -393,11 +359,17 @@ def run_bridge(
             logger.debug("message %s not mapped: %s", msg, exc)
             publisher.drop("bad_data")
             continue
+        meter = publisher.link_meter
+        if meter is not None and msg.get_srcComponent() == _AUTOPILOT and msg.get_type() != "BAD_DATA":
+            meter.observe_packet(decoder.vehicle_id(msg.get_srcSystem()), msg.get_seq(), arrival_ns=receive_ns)
         if isinstance(out, Drop):
             publisher.drop(out.reason)
         elif out is not None:
             window.before_publish(receive_ns)
-            publisher.publish(shift(out), assign_seq=True)
+            state = shift(out)
+            # the receive time only where the send time is the vehicle's own stamp: then the meter has a delay
+            received = receive_ns + (shift.shift_ns or 0) if decoder.source_timed else None
+            publisher.publish(state, assign_seq=True, received_ns=received)
         if on_progress is not None and not live:
             on_progress(source.percent)
     window.flush()

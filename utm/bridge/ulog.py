@@ -25,6 +25,10 @@ Which stream (whatever the log really has, one per vehicle):
   ``vel_ned_valid``, ``eph``/``epv``, ``s_variance_m_s`` (PX4: "GPS speed
   accuracy estimate", one sigma despite its name).
 
+Accuracy: ``eph``/``epv``/``evh``/``s_variance_m_s`` are one sigma; the project
+policy (:mod:`utm.wire.uncertainty`, ``utm/containment-95``) scales them to
+95 % and takes the tightest F3411 category that covers that.
+
 Time: ULog stamps are the vehicle's boot clock (µs).  UTC is the GPS's:
 ``time_utc_usec - timestamp`` of every ``vehicle_gps_position`` with a UTC
 time, their median (the offset is early by the GPS driver's latency,
@@ -57,12 +61,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
-from utm.bridge._sigma import h_category_from_sigma, speed_category_from_sigma, v_category_from_sigma
 from utm.bridge.msl import GeoidChoice, ellipsoid_from_msl
 from utm.bridge.pacing import BatchWindow, Pacer, Retimer
 from utm.bridge.publish import StatePublisher
 from utm.errors import UtmError
 from utm.wire import VehicleState
+from utm.wire.uncertainty import h_category_from_sigma, speed_category_from_sigma, v_category_from_sigma
 
 __all__ = [
     "GPS_MAX_AGE_US",
@@ -232,7 +236,7 @@ class _Local:
 def _state(
     vehicle_id: str, send_us: int, lat: float, lon: float, alt: float, v_ned: Sequence[float], sig: Sequence[float]
 ) -> VehicleState:
-    eph, epv, s_sigma = sig
+    eph, epv, s_sigma = (float(x) if float(x) > 0.0 else None for x in sig)  # 0 is no figure, NaN stays unknown
     return VehicleState(
         vehicle_id=vehicle_id,
         seq=0,  # assigned by the publisher once valid
@@ -243,9 +247,9 @@ def _state(
         v_east=float(v_ned[1]),
         v_north=float(v_ned[0]),
         v_up=-float(v_ned[2]),
-        accuracy_h=h_category_from_sigma(float(eph)),
-        accuracy_v=v_category_from_sigma(float(epv)),
-        speed_accuracy=speed_category_from_sigma(float(s_sigma)),
+        accuracy_h=h_category_from_sigma(eph),
+        accuracy_v=v_category_from_sigma(epv),
+        speed_accuracy=speed_category_from_sigma(s_sigma),
     )
 
 

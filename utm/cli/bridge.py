@@ -17,6 +17,7 @@ import typer
 from utm.cli.metrics_option import MetricsHost, MetricsPort, serving_metrics
 
 if TYPE_CHECKING:
+    from utm.bridge.linkstats import LinkMeter
     from utm.bridge.msl import GeoidChoice
     from utm.bridge.publish import StatePublisher
     from utm.transport.bus import Bus
@@ -215,6 +216,24 @@ def _geoid_or_warn() -> GeoidChoice:
     return geoid
 
 
+def _link_lines(meter: LinkMeter, limit: int = 20) -> str:
+    """The measured link of each vehicle (the last window): interval, loss and delay, each with its basis."""
+
+    def ms(x: float | None) -> str:
+        return "-" if x is None else f"{x * 1e3:.1f} ms"
+
+    lines = []
+    reports = meter.reports()
+    for r in reports[:limit]:
+        loss = "not measurable" if r.loss_rate is None else f"{100 * r.loss_rate:.1f} % ({r.loss_basis})"
+        interval = "-" if r.interval_mean_s is None else f"{r.interval_mean_s:.3f} s"
+        delay = f"p50 {ms(r.delay_p50_s)} p99 {ms(r.delay_p99_s)}" if r.source_timed else "not measurable"
+        lines.append(f"link {r.vehicle_id}: interval {interval}, loss {loss}, delay {delay} ({r.delay_basis})")
+    if len(reports) > limit:
+        lines.append(f"... and {len(reports) - limit} more vehicles")
+    return "\n".join(lines)
+
+
 def _probe_key(pub: StatePublisher, vehicle_id: str) -> str:
     """The key a publisher's first state goes out on (its batch key with a fleet)."""
     from utm.wire import keys
@@ -263,6 +282,7 @@ def mavlink(
     """Bridge MAVLink GLOBAL_POSITION_INT/GPS_RAW_INT of every system to wire states; summary at the end."""
     from tqdm import tqdm
 
+    from utm.bridge.linkstats import LinkMeter
     from utm.bridge.mavlink import open_source, run_bridge
     from utm.bridge.publish import StatePublisher
     from utm.errors import DomainError
@@ -305,7 +325,11 @@ def mavlink(
         with (
             open_session(conf) as session,
             StatePublisher(
-                ZenohBus(session), airspace=airspace or settings.airspace, operator_id=operator, fleet=fleet
+                ZenohBus(session),
+                airspace=airspace or settings.airspace,
+                operator_id=operator,
+                fleet=fleet,
+                link_meter=LinkMeter(),
             ) as pub,
             bridge_metrics(pub, "mavlink", metrics_port, metrics_host),
         ):
@@ -332,6 +356,8 @@ def mavlink(
             finally:
                 bar.close()
         typer.echo(pub.summary().text(), err=True)
+        if pub.link_meter is not None and (links := _link_lines(pub.link_meter)):
+            typer.echo(links, err=True)
     finally:
         if timer is not None:
             timer.cancel()
@@ -500,6 +526,7 @@ def ulog(
     """Replay a PX4 ULog's position estimates (pyulog) as wire states; summary with drops by reason at the end."""
     from tqdm import tqdm
 
+    from utm.bridge.linkstats import LinkMeter
     from utm.bridge.publish import StatePublisher
     from utm.bridge.ulog import UlogFileError, decode_ulog, default_vehicle_id, load_ulog, run_bridge
     from utm.errors import DomainError
@@ -540,7 +567,11 @@ def ulog(
         with (
             open_session(conf) as session,
             StatePublisher(
-                ZenohBus(session), airspace=airspace or settings.airspace, operator_id=operator, fleet=fleet
+                ZenohBus(session),
+                airspace=airspace or settings.airspace,
+                operator_id=operator,
+                fleet=fleet,
+                link_meter=LinkMeter(),
             ) as pub,
             bridge_metrics(pub, "ulog", metrics_port, metrics_host),
         ):
@@ -556,6 +587,8 @@ def ulog(
             finally:
                 bar.close()
         typer.echo(pub.summary().text(), err=True)
+        if pub.link_meter is not None and (links := _link_lines(pub.link_meter)):
+            typer.echo(links, err=True)
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
