@@ -1,11 +1,14 @@
 """F3411 Remote ID bridge: ``RIDAircraftState`` -> wire ``VehicleState`` (the pure decoder).
 
-Decoding is ``uas_standards``' (InterUSS's models of ASTM F3411-22a and of
-the InterUSS test-data injection API), through ``implicitdict``'s
-``ImplicitDict.parse``: a state that does not satisfy the model (wrong
-type, unknown enum value, a timestamp that is not RFC 3339) is refused as
-``schema``.  This module maps fields and refuses what it cannot map
-honestly; :mod:`utm.bridge.rid_source` reads recordings and live USSs.
+The models are ``uas_standards``' (InterUSS's models of ASTM F3411-22a and
+of the InterUSS test-data injection API).  They are decoded by their msgspec
+twins (:mod:`utm.bridge.rid_models`: built from the library's own type hints
+and defaults, strict on JSON types, ~100 times faster than
+``ImplicitDict.parse``): a state that does not satisfy the model (wrong
+type, unknown enum value, a missing required field) or whose timestamp is
+not RFC 3339 with a time zone is refused as ``schema``.  This module maps
+fields and refuses what it cannot map honestly;
+:mod:`utm.bridge.rid_source` reads recordings and live USSs.
 
 Two flavours of the same ``RIDAircraftState``:
 
@@ -56,7 +59,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import Enum
-from typing import Final, Literal
+from typing import Any, Final, Literal
 
 import msgspec
 from implicitdict import ImplicitDict
@@ -64,10 +67,12 @@ from uas_standards.astm.f3411.v22a import api as f3411
 from uas_standards.astm.f3411.v22a import constants as f3411c
 from uas_standards.interuss.automated_testing.rid.v1 import injection
 
+from utm.bridge.rid_models import F3411State, InjectionState
 from utm.wire import VehicleState
 
 __all__ = [
     "FLAVOURS",
+    "MODELS",
     "VEHICLE_PREFIX",
     "Flavour",
     "RidDecoder",
@@ -81,6 +86,10 @@ FLAVOURS: Final[dict[Flavour, type[ImplicitDict]]] = {
     "f3411": f3411.RIDAircraftState,
     "injection": injection.RIDAircraftState,
 }
+"""The uas_standards model of each flavour."""
+MODELS: Final[dict[Flavour, type[msgspec.Struct]]] = {"f3411": F3411State, "injection": InjectionState}
+"""Their msgspec twins (:mod:`utm.bridge.rid_models`), which decode."""
+_EPOCH: Final = dt.datetime(1970, 1, 1, tzinfo=dt.UTC)
 
 VEHICLE_PREFIX: Final = "rid-"
 """Vehicle ids are ``rid-<F3411 flight id>`` (the publisher refuses an id that is not a key chunk)."""
@@ -108,29 +117,8 @@ def _enum_value(x: object) -> str | None:
     return str(x.value) if isinstance(x, Enum) else str(x)
 
 
-def _timestamp_ns(state: ImplicitDict, flavour: Flavour) -> int | None:
-    ts = state.get("timestamp")
-    if ts is None:
-        return None
-    if flavour == "f3411":
-        ts = ts.value
-    # F3411: "The time zone must be 'Z'".  arrow reads a time without a zone as UTC; a source sending local
-    # time unmarked would be hours off, so such a time is refused rather than guessed.
-    try:
-        naive = dt.datetime.fromisoformat(str(ts)).tzinfo is None
-    except ValueError:
-        naive = False  # a form only arrow reads; arrow gave it a zone or refused it already
-    if naive:
-        raise ValueError("timestamp without a time zone")
-    when: dt.datetime = ts.datetime
-    delta = when - dt.datetime(1970, 1, 1, tzinfo=dt.UTC)
-    return (delta.days * 86_400 + delta.seconds) * 1_000_000_000 + delta.microseconds * 1_000
-
-
-def _velocity(state: ImplicitDict) -> tuple[float, float, float] | RidDrop:
-    track = state.get("track")
-    speed = state.get("speed")
-    vs = state.get("vertical_speed")
+def _velocity(state: Any) -> tuple[float, float, float] | RidDrop:
+    track, speed, vs = state.track, state.speed, state.vertical_speed
     if speed is None or speed == f3411c.SpecialSpeed:
         return RidDrop("no_velocity", "speed unknown")
     if vs is None or vs == f3411c.SpecialVerticalSpeed:
@@ -152,23 +140,17 @@ def _velocity(state: ImplicitDict) -> tuple[float, float, float] | RidDrop:
     return speed * math.sin(rad), speed * math.cos(rad), float(vs)
 
 
-_NUMBERS: Final = ("track", "speed", "vertical_speed", "timestamp_accuracy")
-_POSITION_NUMBERS: Final = ("lat", "lng", "alt", "pressure_altitude")
+def _timestamp_ns(text: str) -> int:
+    """RFC 3339 with a zone -> ns since the epoch; ``ValueError`` otherwise.
 
-
-def _not_a_number(obj: object, fields: tuple[str, ...]) -> str | None:
-    """The first of ``fields`` of ``obj`` that is present but not a JSON number.
-
-    ``implicitdict`` coerces with ``float(value)``, so ``true`` or ``"5"`` would pass as numbers; the
-    F3411 OpenAPI says ``number``.
+    F3411: "The time zone must be 'Z'".  A time without a zone is refused rather than read as UTC: a
+    source sending local time unmarked would be hours off.
     """
-    if not isinstance(obj, Mapping):
-        return None
-    for name in fields:
-        v = obj.get(name)
-        if v is not None and (isinstance(v, bool) or not isinstance(v, int | float)):
-            return name
-    return None
+    when = dt.datetime.fromisoformat(text)
+    if when.tzinfo is None:
+        raise ValueError(f"timestamp {text!r} has no time zone")
+    delta = when - _EPOCH
+    return (delta.days * 86_400 + delta.seconds) * 1_000_000_000 + delta.microseconds * 1_000
 
 
 def decode_state(raw: object, flavour: Flavour, vehicle_id: str) -> VehicleState | RidDrop:
@@ -179,51 +161,41 @@ def decode_state(raw: object, flavour: Flavour, vehicle_id: str) -> VehicleState
     """
     if not isinstance(raw, Mapping):
         return RidDrop("malformed", f"state is a {type(raw).__name__}, not an object")
-    bad = _not_a_number(raw, _NUMBERS) or _not_a_number(raw.get("position"), _POSITION_NUMBERS)
-    if bad is not None:
-        return RidDrop("schema", f"{bad} is not a JSON number")
-    ts = raw.get("timestamp")
-    if isinstance(ts, Mapping) and flavour == "f3411":
-        ts = ts.get("value")
-    if ts is not None and not isinstance(ts, str):  # arrow would read a number as Unix time; F3411 says RFC 3339
-        return RidDrop("schema", f"timestamp is a {type(ts).__name__}, not an RFC 3339 string")
     try:
-        state = ImplicitDict.parse(dict(raw), FLAVOURS[flavour])
-        t_ns = _timestamp_ns(state, flavour)
-    except (ValueError, TypeError, KeyError, AttributeError, OverflowError, RecursionError) as exc:
+        state: Any = msgspec.convert(raw, MODELS[flavour], strict=True)
+    except msgspec.ValidationError as exc:
         return RidDrop("schema", str(exc)[:200])
-    except Exception as exc:  # arrow's ParserError and friends: a bad value, whatever the library raises
-        return RidDrop("schema", f"{type(exc).__name__}: {str(exc)[:200]}")
-    if t_ns is None:
+    ts = state.timestamp.value if flavour == "f3411" else state.timestamp
+    if ts is None:
         return RidDrop("no_timestamp")
-    pos = state.get("position")
-    if pos is None or pos.get("lat") is None or pos.get("lng") is None:
+    try:
+        t_ns = _timestamp_ns(ts)
+    except (ValueError, OverflowError) as exc:
+        return RidDrop("schema", str(exc)[:200])
+    pos = state.position
+    if pos is None or pos.lat is None or pos.lng is None:
         return RidDrop("no_position")
-    if pos.get("extrapolated"):
+    if pos.extrapolated:
         return RidDrop("extrapolated")
-    alt = pos.get("alt")
-    if alt is None or alt == _UNKNOWN_ALT:
+    if pos.alt is None or pos.alt == _UNKNOWN_ALT:
         return RidDrop("altitude_datum", "no geodetic (WGS84) altitude; pressure altitude and height are not used")
     vel = _velocity(state)
     if isinstance(vel, RidDrop):
         return vel
-    try:
-        return VehicleState(
-            vehicle_id=vehicle_id,
-            seq=0,
-            send_time_ns=t_ns,
-            lat=float(pos.lat),
-            lon=float(pos.lng),
-            alt=float(alt),
-            v_east=vel[0],
-            v_north=vel[1],
-            v_up=vel[2],
-            accuracy_h=_enum_value(pos.get("accuracy_h")),  # type: ignore[arg-type]  # same names as the wire's
-            accuracy_v=_enum_value(pos.get("accuracy_v")),  # type: ignore[arg-type]
-            speed_accuracy=_enum_value(state.get("speed_accuracy")),  # type: ignore[arg-type]
-        )
-    except (TypeError, ValueError, OverflowError) as exc:
-        return RidDrop("schema", str(exc)[:200])
+    return VehicleState(
+        vehicle_id=vehicle_id,
+        seq=0,
+        send_time_ns=t_ns,
+        lat=float(pos.lat),
+        lon=float(pos.lng),
+        alt=float(pos.alt),
+        v_east=vel[0],
+        v_north=vel[1],
+        v_up=vel[2],
+        accuracy_h=_enum_value(pos.accuracy_h),  # type: ignore[arg-type]  # same names as the wire's
+        accuracy_v=_enum_value(pos.accuracy_v),  # type: ignore[arg-type]
+        speed_accuracy=_enum_value(state.speed_accuracy),  # type: ignore[arg-type]
+    )
 
 
 class RidDecoder:
