@@ -32,6 +32,7 @@ BENCHMARKS: dict[str, list[str]] = {
     "bus": ["--rounds", "10"],
     "mavlink": [],
     "ulog": [],
+    "rid": [],
 }
 
 

@@ -267,3 +267,23 @@ def test_fuzz_mutated_real_states_publish_only_what_they_say(k: int, field: str,
             assert abs((heading - raw["track"] + 180) % 360 - 180) < 1e-6
         assert s.v_up == raw["vertical_speed"] and abs(s.v_up) < 62
         assert s.send_time_ns == int(np.round(dt.datetime.fromisoformat(str(raw["timestamp"])).timestamp() * 1e9))
+
+
+def test_polled_states_carry_the_receive_time_so_the_link_meter_measures_source_delay() -> None:
+    from utm.bridge.linkstats import LinkMeter
+
+    state = _state()  # 2022-01-01T00:00:04+00:00
+    state["timestamp"] = {"value": state["timestamp"], "format": "RFC3339"}
+    received = _ns("2022-01-01T00:00:04+00:00") + 700_000_000  # the poll got it 0.7 s after its time stamp
+    meter = LinkMeter()
+    pub = StatePublisher(InMemoryBus(), airspace=AIR, operator_id=OP, link_meter=meter)
+    run_bridge(
+        states_of_flights_response({"flights": [{"id": "f", "current_state": state}]}, received), pub, threading.Event()
+    )
+    (report,) = meter.reports()
+    assert (report.delay_basis, report.delay_p50_s) == ("source_time", pytest.approx(0.7))
+    # a recording has no receive times: marked, not guessed
+    meter2 = LinkMeter()
+    pub2 = StatePublisher(InMemoryBus(), airspace=AIR, operator_id=OP, link_meter=meter2)
+    run_bridge(read_recording(ZURICH), pub2, threading.Event())
+    assert {r.delay_basis for r in meter2.reports()} == {"receive_time"}

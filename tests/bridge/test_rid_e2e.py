@@ -90,4 +90,6 @@ def test_rid_bridge_onto_zenoh_every_payload_schema_valid(live: bool) -> None:
         # each state served twice: the repeat is counted, not published; the failed polls are drops
         assert "response_http=1" in summary and "response_malformed=1" in summary
         assert "out_of_range=" in summary and "repeated=" in summary
+        # the F3411 timestamp is the source's own: the bridge measures the delay from it (here years: 2022 data)
+        assert "measured link (source_time" in summary and "utm/containment-95@" in summary
         assert all(k.startswith(f"utm/v2/{air}/state/{op}/rid-") for k in result["keys"])

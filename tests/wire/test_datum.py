@@ -136,9 +136,7 @@ def test_unreadable_grid_is_refused(tmp_path: Path) -> None:
         Geoid(bad)
 
 
-def test_environment_points_at_another_grid(
-    geoid: Geoid, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def test_environment_points_at_another_grid(geoid: Geoid, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     elsewhere = tmp_path / "a folder with spaces" / "egm96 copy.gtx"
     elsewhere.parent.mkdir()
     shutil.copyfile(geoid.path, elsewhere)

@@ -36,14 +36,18 @@ from typing import IO, Any
 
 import httpx
 
+from utm.bridge.linkstats import LinkMeter
 from utm.bridge.publish import StatePublisher
 from utm.bridge.rid import Flavour, RidDecoder, RidDrop
+from utm.wire.uncertainty import CONTAINMENT_95, POLICY
 
 __all__ = [
     "POLL_END",
     "RidItem",
     "UssPoller",
+    "link_summary",
     "parse_view",
+    "policy_line",
     "read_recording",
     "run_bridge",
     "states_of_flights_response",
@@ -63,6 +67,8 @@ class RidItem:
     raw: object
     flavour: Flavour
     t_s: float | None = None
+    received_ns: int | None = None
+    """The bridge's receive time (live polls only): the link meter measures the source's delay against it."""
 
 
 def _time_s(x: object) -> float | None:
@@ -78,8 +84,11 @@ def _time_s(x: object) -> float | None:
     return when.timestamp() if when.tzinfo is not None else None
 
 
-def states_of_flights_response(doc: object) -> Iterator[RidItem | RidDrop | str]:
-    """The current states of one F3411 ``GetFlightsResponse``; ``str`` items are counters."""
+def states_of_flights_response(doc: object, received_ns: int | None = None) -> Iterator[RidItem | RidDrop | str]:
+    """The current states of one F3411 ``GetFlightsResponse``; ``str`` items are counters.
+
+    ``received_ns``: when the bridge received the response (live), else ``None``.
+    """
     if not isinstance(doc, dict) or not isinstance(doc.get("flights", []), list):
         yield RidDrop("response_malformed", "not a GetFlightsResponse")
         return
@@ -94,9 +103,8 @@ def states_of_flights_response(doc: object) -> Iterator[RidItem | RidDrop | str]
         if state is None:
             yield "no_current_state"
             continue
-        yield RidItem(
-            flight.get("id"), state, "f3411", _time_s(state.get("timestamp")) if isinstance(state, dict) else t_s
-        )
+        t = _time_s(state.get("timestamp")) if isinstance(state, dict) else t_s
+        yield RidItem(flight.get("id"), state, "f3411", t, received_ns)
 
 
 def _flight_record_items(doc: dict[str, Any]) -> Iterator[RidItem | RidDrop]:
@@ -195,6 +203,7 @@ class UssPoller:
         self.polls += 1
         try:
             r = self._client.get(self.flights_url, params=self.params)
+            received_ns = time.time_ns()
         except httpx.HTTPError as exc:
             return [RidDrop("response_network", str(exc)[:200]), POLL_END]
         if r.status_code != 200:
@@ -206,7 +215,7 @@ class UssPoller:
         if self.record is not None:
             self.record.write(json.dumps(doc, separators=(",", ":")) + "\n")
             self.record.flush()
-        return [*states_of_flights_response(doc), POLL_END]
+        return [*states_of_flights_response(doc, received_ns), POLL_END]
 
     def items(self, stop: threading.Event) -> Iterator[RidItem | RidDrop | str]:
         """Poll every ``interval_s`` until ``stop``."""
@@ -268,7 +277,28 @@ def run_bridge(
             logger.debug("state of flight %r refused: %s %s", item.flight_id, out.reason, out.detail)
             publisher.drop(out.reason)
         else:
-            publisher.publish(out, assign_seq=True)
+            publisher.publish(out, assign_seq=True, received_ns=item.received_ns if dec.shift_ns == 0 else None)
             if speed is not None:
                 publisher.flush()
     return dec
+
+
+def policy_line() -> str:
+    """What the accuracy categories of this source are, under the project's uncertainty policy."""
+    f = POLICY.source("f3411")
+    kind = "95 % containment figures" if f.kind == CONTAINMENT_95 else f.kind
+    return f"uncertainty: {POLICY.id}: F3411 {'/'.join(f.fields)} are {kind}, carried as they are"
+
+
+def link_summary(meter: LinkMeter) -> str:
+    """One line: the source's delay (receive - F3411 ``timestamp``) measured over the meter's window."""
+    reports = meter.reports()
+    timed = [r for r in reports if r.delay_p50_s is not None]
+    if not timed:
+        return f"measured link: {len(reports)} vehicles, no source-timed states (delay not measured)"
+    p50 = sorted(r.delay_p50_s for r in timed if r.delay_p50_s is not None)[len(timed) // 2]
+    worst = max(r.delay_max_s for r in timed if r.delay_max_s is not None)
+    return (
+        f"measured link ({timed[0].delay_basis}, last {meter.window_s:.0f} s): {len(timed)} vehicles, "
+        f"delay from the F3411 timestamp to the bridge: median of p50 {p50:.3f} s, max {worst:.3f} s"
+    )

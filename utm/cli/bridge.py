@@ -412,9 +412,10 @@ def rid(
     """Bridge F3411 Remote ID (uas-standards' RIDAircraftState) to wire states; summary with drops at the end."""
     from tqdm import tqdm
 
+    from utm.bridge.linkstats import LinkMeter
     from utm.bridge.publish import StatePublisher
     from utm.bridge.rid import RidDecoder
-    from utm.bridge.rid_source import RidItem, UssPoller, read_recording, run_bridge
+    from utm.bridge.rid_source import RidItem, UssPoller, link_summary, policy_line, read_recording, run_bridge
     from utm.errors import DomainError
     from utm.settings import Settings
     from utm.transport import ZenohBus, build_config, open_session, require_secure_bus, tls_from_settings
@@ -455,10 +456,11 @@ def rid(
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     timer = threading.Timer(run_for, stop.set) if (run_for is not None and live) else None
     bar = None
+    meter = LinkMeter()
     try:
         with (
             open_session(conf) as session,
-            StatePublisher(ZenohBus(session), airspace=air, operator_id=operator, fleet=fleet) as pub,
+            StatePublisher(ZenohBus(session), airspace=air, operator_id=operator, fleet=fleet, link_meter=meter) as pub,
             bridge_metrics(pub, "rid", metrics_port, metrics_host),
         ):
             if wait_subscribers > 0:
@@ -469,6 +471,7 @@ def rid(
                 wait_for_subscribers(probe, wait_subscribers)
                 probe.close()
             typer.echo(f"bridging F3411 Remote ID from {source} as operator {operator}", err=True)
+            typer.echo(policy_line(), err=True)
             if poller is not None:
                 if timer is not None:
                     timer.start()
@@ -484,6 +487,7 @@ def rid(
                     items, pub, stop, decoder=RidDecoder(shift_ns=shift), speed=speed, on_item=lambda: bar.update()
                 )
         typer.echo(pub.summary().text(), err=True)
+        typer.echo(link_summary(meter), err=True)
     finally:
         if bar is not None:
             bar.close()

@@ -260,6 +260,4 @@ def to_ellipsoid(
         return _finite_alt(alt)
     if d is Datum.MSL:
         return (geoid if geoid is not None else load_geoid()).msl_to_ellipsoid(lat, lon, alt)
-    return baro_to_ellipsoid(
-        alt, geo_minus_baro=geo_minus_baro, difference_age_s=difference_age_s, max_age_s=max_age_s
-    )
+    return baro_to_ellipsoid(alt, geo_minus_baro=geo_minus_baro, difference_age_s=difference_age_s, max_age_s=max_age_s)
