@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import datetime as dt
 import logging
+import threading
 from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -86,7 +87,8 @@ def _quantile(sorted_values: list[float], q: float) -> float:
 class LinkMeter:
     """Per-vehicle link statistics over a sliding window of arrival times (module docstring).
 
-    Not thread-safe: the bridge loop feeds it (through the publisher).
+    The bridge loop feeds it (through the publisher); a reporter thread may
+    read it (:class:`utm.bridge.registry_feed.RegistryFeed`): one lock.
     """
 
     def __init__(self, *, window_s: float = DEFAULT_WINDOW_S) -> None:
@@ -96,6 +98,7 @@ class LinkMeter:
         self._window_ns = int(window_s * 1e9)
         self._vehicles: dict[str, _Vehicle] = {}
         self._latest_ns = 0
+        self._lock = threading.Lock()
 
     def _vehicle(self, vehicle_id: str) -> _Vehicle:
         v = self._vehicles.get(vehicle_id)
@@ -111,19 +114,26 @@ class LinkMeter:
         """
         arrival = send_time_ns if received_ns is None else received_ns
         delay = None if received_ns is None else received_ns - send_time_ns
-        self._vehicle(vehicle_id).states.append((arrival, send_time_ns, delay))
-        self._latest_ns = max(self._latest_ns, arrival)
+        with self._lock:
+            self._vehicle(vehicle_id).states.append((arrival, send_time_ns, delay))
+            self._latest_ns = max(self._latest_ns, arrival)
 
     def observe_packet(self, vehicle_id: str, seq: int, *, arrival_ns: int, modulus: int = 256) -> None:
         """A packet of any type the source numbered (``seq`` modulo ``modulus``): the basis of the loss rate.
 
-        A step back of more than half the modulus is read as a wrap; a
-        repeated number (duplicate) or a small step back (reordering) adds no
-        packet.
+        A step forward (modulo ``modulus``) of at most half the modulus is new
+        numbers, so a wrap reads right and the numbers skipped count as lost;
+        a larger step is a late (reordered) packet and, like a duplicate,
+        adds no number.  So a run of more than half the modulus lost (128 for
+        MAVLink) is not seen, and after a source restart up to that many
+        packets are not counted until its numbers come round.
         """
         if modulus < 2 or not 0 <= seq < modulus:
             raise ValueError(f"seq {seq!r} must be in [0, {modulus})")
-        v = self._vehicle(vehicle_id)
+        with self._lock:
+            self._packet(self._vehicle(vehicle_id), seq, arrival_ns, modulus)
+
+    def _packet(self, v: _Vehicle, seq: int, arrival_ns: int, modulus: int) -> None:
         if v.last_raw is None:
             v.last_unwrapped = seq
         else:
@@ -144,6 +154,10 @@ class LinkMeter:
 
     def report(self, vehicle_id: str, now_ns: int | None = None) -> MeasuredLink | None:
         """The window ending at ``now_ns`` (default: the latest arrival seen); ``None`` if nothing is in it."""
+        with self._lock:
+            return self._report(vehicle_id, now_ns)
+
+    def _report(self, vehicle_id: str, now_ns: int | None) -> MeasuredLink | None:
         v = self._vehicles.get(vehicle_id)
         now = self._latest_ns if now_ns is None else now_ns
         if v is None:
@@ -176,7 +190,8 @@ class LinkMeter:
 
     def reports(self, now_ns: int | None = None) -> list[MeasuredLink]:
         """:meth:`report` of every vehicle with states in the window, by vehicle id."""
-        out = [self.report(vid, now_ns) for vid in sorted(self._vehicles)]
+        with self._lock:
+            out = [self._report(vid, now_ns) for vid in sorted(self._vehicles)]
         return [r for r in out if r is not None]
 
 
