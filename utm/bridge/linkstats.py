@@ -88,7 +88,7 @@ class LinkMeter:
     """Per-vehicle link statistics over a sliding window of arrival times (module docstring).
 
     The bridge loop feeds it (through the publisher); a reporter thread may
-    read it (:class:`utm.bridge.registry_feed.RegistryFeed`): one lock.
+    read it (:class:`utm.bridge.linkstats_feed.LinkStatsFeed`): one lock.
     """
 
     def __init__(self, *, window_s: float = DEFAULT_WINDOW_S) -> None:

@@ -73,7 +73,8 @@ def adsb(
         str | None,
         typer.Option(
             "--registry",
-            help="Registry database URL: register every aircraft seen as a provisional crewed obstacle.",
+            help="Registry database URL: register every aircraft seen as a provisional crewed obstacle, and record "
+            "the link statistics measured at the bridge (docs/uncertainty.md).",
         ),
     ] = None,
     connect: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to connect to (repeatable).")] = None,
@@ -128,17 +129,26 @@ def adsb(
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     registrar = None
+    link_feed = None
+    meter = None
+    if registry is not None:
+        from utm.bridge.linkstats import LinkMeter
+
+        meter = LinkMeter()
     try:
         with open_session(conf) as session:
             bus = ZenohBus(session)
             with (
-                StatePublisher(bus, airspace=air, operator_id=operator, fleet=fleet) as pub,
+                StatePublisher(bus, airspace=air, operator_id=operator, fleet=fleet, link_meter=meter) as pub,
                 bridge_metrics(pub, "adsb", metrics_port, metrics_host),
             ):
-                if registry is not None:
+                if registry is not None and meter is not None:
                     from utm.bridge.adsb_registry import CrewedRegistrar
+                    from utm.bridge.linkstats_feed import LinkStatsFeed
 
                     registrar = CrewedRegistrar(registry, operator_id=operator, publisher=pub)
+                    # ADS-B numbers nothing and its time stamps are the receiver's: interval only, marked so
+                    link_feed = LinkStatsFeed.open(registry, source=f"utm bridge adsb ({operator})", meter=meter)
                 if wait_subscribers > 0:
                     from utm.transport.bus import wait_for_subscribers
                     from utm.wire import keys
@@ -177,6 +187,8 @@ def adsb(
                         raise typer.Exit(1) from None
             typer.echo(pub.summary().text(), err=True)
     finally:
+        if link_feed is not None:
+            link_feed.close()  # the last reports, after the registrar registered what it saw
         if registrar is not None:
             registrar.close()
         for s, handler in previous.items():
