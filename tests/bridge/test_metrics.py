@@ -108,6 +108,14 @@ def _adsb_lines() -> list[str]:
     return out
 
 
+def _scraped(text: str, bridge: str) -> tuple[float | None, dict[str, float], dict[str, float]]:
+    """Published, non-zero drops by reason, and other counts, as scraped."""
+    got = samples(text)
+    drops = {dict(lb)["reason"]: v for (n, lb), v in got.items() if n == "utm_bridge_dropped_total" and v}
+    counted = {dict(lb)["what"]: v for (n, lb), v in got.items() if n == "utm_bridge_counted_total"}
+    return sample(text, "utm_bridge_published_total", bridge=bridge), drops, counted
+
+
 def _expected_adsb(lines: list[str]) -> tuple[int, dict[str, int], dict[str, int]]:
     from utm.bridge.adsb import AdsbBridge
 
@@ -123,6 +131,8 @@ def _expected_adsb(lines: list[str]) -> tuple[int, dict[str, int], dict[str, int
 def test_adsb_live_source_drops_by_reason_are_scraped() -> None:
     lines = _adsb_lines()
     published, dropped, counters = _expected_adsb(lines)
+    # what the live source must show; "lines" is counted by the line reader of recordings only
+    expected = (published, dropped, {k: v for k, v in counters.items() if k != "lines"})
     assert published > 30 and dropped.get("crc", 0) > 10 and dropped.get("malformed_line", 0) > 2
     srv = socket.create_server(("127.0.0.1", 0))
     srv.settimeout(30.0)
@@ -146,20 +156,12 @@ def test_adsb_live_source_drops_by_reason_are_scraped() -> None:
         cmd = [UTM, "bridge", "adsb", "--source", f"127.0.0.1:{srv.getsockname()[1]}", "--airspace", "met"]
         cmd += ["--connect", endpoint, "--dev", "--metrics-port", "0"]
         with metrics_process(cmd) as (proc, url, err):
-            text = scrape_until(
-                url, lambda t: sample(t, "utm_bridge_counted_total", bridge="adsb", what="lines") == len(lines)
-            )
+            text = scrape_until(url, lambda t: _scraped(t, "adsb") == expected)
             release.set()  # the source closes: the bridge prints its summary and ends
             proc.wait(timeout=30)
         sub.undeclare()
     assert proc.returncode == 0, "".join(err)
-    got = samples(text)
-    scraped_drops = {
-        dict(labels)["reason"]: v for (name, labels), v in got.items() if name == "utm_bridge_dropped_total"
-    }
-    assert {k: v for k, v in scraped_drops.items() if v} == dropped, "".join(err)
-    assert sample(text, "utm_bridge_published_total", bridge="adsb") == published
-    assert sample(text, "utm_bridge_counted_total", bridge="adsb", what="messages") == counters["messages"]
+    assert _scraped(text, "adsb") == expected, "".join(err)
     summary = "".join(err)
     assert f"published {published} states" in summary
     assert f"crc={dropped['crc']}" in summary
