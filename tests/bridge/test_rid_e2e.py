@@ -10,11 +10,15 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import pytest
 
 from tests.transport.loopback import free_port
+from utm.bridge.publish import StatePublisher
+from utm.bridge.rid_source import read_recording, run_bridge
+from utm.transport import InMemoryBus
 
 ROOT = Path(__file__).resolve().parents[2]
 ZURICH = Path(__file__).parent / "data" / "interuss" / "zurich.json"
@@ -39,7 +43,7 @@ def _stop(proc: subprocess.Popen[str]) -> None:
 
 @pytest.mark.integration
 @pytest.mark.parametrize("live", [True, False], ids=["live-uss-http", "recording-batches"])
-def test_rid_bridge_onto_zenoh_every_payload_schema_valid(live: bool) -> None:
+def test_rid_bridge_onto_zenoh_every_payload_schema_valid(live: bool, tmp_path: Path) -> None:
     record = json.loads(ZURICH.read_text())["flights"]
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     air, op = "rid-e2e", "rid-uss"
@@ -56,6 +60,7 @@ def test_rid_bridge_onto_zenoh_every_payload_schema_valid(live: bool) -> None:
             assert uss.stdout is not None
             port = int(uss.stdout.readline())
             src = [f"http://127.0.0.1:{port}/uss/flights", "--view", "47.36,8.48,47.38,8.51", "--interval", "0.05"]
+            src += ["--record", str(tmp_path / "polls.jsonl")]
         else:
             src = [str(ZURICH), "--fleet", "interuss"]
         cmd = ["-m", "utm", "bridge", "rid", *src, "--operator", op, "--airspace", air, "--dev", "--mode", "peer"]
@@ -93,3 +98,7 @@ def test_rid_bridge_onto_zenoh_every_payload_schema_valid(live: bool) -> None:
         # the F3411 timestamp is the source's own: the bridge measures the delay from it (here years: 2022 data)
         assert "measured link (source_time" in summary and "utm/containment-95@" in summary
         assert all(k.startswith(f"utm/v2/{air}/state/{op}/rid-") for k in result["keys"])
+        # --record kept every good response; replayed, it gives the same 30 states (and the broken flight's drops)
+        pub = StatePublisher(InMemoryBus(), airspace=air, operator_id=op)
+        run_bridge(read_recording(tmp_path / "polls.jsonl"), pub, threading.Event())
+        assert pub.published == 30 and set(pub.dropped) == {"out_of_range"}
