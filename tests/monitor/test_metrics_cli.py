@@ -44,8 +44,10 @@ def test_standalone_monitor_serves_its_metrics(tmp_path: Path) -> None:
         _feed(endpoint, "mcli", 5)
         text = scrape_until(
             metrics_url,
-            lambda t: sample(t, "utm_monitor_rejections_total", kind="unknown_vehicle") == 5
-            and sample(t, "utm_monitor_rejections_total", kind="malformed") == 1,
+            lambda t: (
+                sample(t, "utm_monitor_rejections_total", kind="unknown_vehicle") == 5
+                and sample(t, "utm_monitor_rejections_total", kind="malformed") == 1
+            ),
         )
     assert sample(text, "utm_monitor_rejections_total", kind="unknown_vehicle") == 5, "".join(err)
     assert sample(text, "utm_monitor_rejections_total", kind="malformed") == 1, text

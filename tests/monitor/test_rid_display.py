@@ -35,6 +35,7 @@ from utm.registry import keys, operators
 from utm.registry.db import unit_of_work
 from utm.settings import Settings
 from utm.transport import InMemoryBus
+from utm.wire.datum import GeoidGridMissingError, load_geoid
 from utm.wire.geodesy import EnuFrame
 
 ZURICH = Path(__file__).resolve().parents[1] / "bridge" / "data" / "interuss" / "zurich.json"
@@ -111,6 +112,14 @@ def test_display_data_gives_back_what_the_rid_bridge_put_in(tmp_path: Path) -> N
         assert pos.lat == pytest.approx(raw["position"]["lat"], abs=1e-9)
         assert pos.lng == pytest.approx(raw["position"]["lng"], abs=1e-9)
         assert pos.alt == pytest.approx(raw["position"]["alt"], abs=1e-3)
+        try:
+            n = load_geoid().height(pos.lat, pos.lng)
+        except GeoidGridMissingError:
+            assert "msl_alt" not in pos  # no grid, no MSL altitude: left out, not guessed
+        else:
+            assert pos.msl_alt.reference_datum == "EGM96"
+            assert pos.msl_alt.meters == pytest.approx(pos.alt - n, abs=1e-6)
+            assert 45 < n < 52  # EGM96 geoid height around Zurich is about 48 m
         cs = flight.current_state
         assert cs.track == pytest.approx(raw["track"], abs=1e-6)
         assert cs.speed == pytest.approx(raw["speed"], abs=1e-6)

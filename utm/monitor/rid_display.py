@@ -26,9 +26,11 @@ held WGS84 position (height above the ellipsoid), ``current_state`` its
 send time, and its velocity turned back into F3411's terms at the vehicle:
 ``track`` clockwise from true north (361, "unknown", when the ground speed
 is below F3411's 0.25 m/s resolution), ``speed`` capped at 254.25 m/s,
-``vertical_speed`` up-positive capped at +-62 m/s.  What the picture does
-not hold is left out, never invented: accuracies, ``aircraft_type``
-(``NotDeclared``), ``operational_status``, recent paths, MSL altitude.
+``vertical_speed`` up-positive capped at +-62 m/s; ``msl_alt`` is the EGM96
+height (``alt - N``, :mod:`utm.wire.datum`), left out when the grid is not
+installed.  What the picture does not hold is left out, never invented:
+accuracies, ``aircraft_type`` (``NotDeclared``), ``operational_status``,
+recent paths.
 
 Visibility: any valid key, every track (broadcast positions are public, as
 Remote ID; :mod:`utm.web.access`).  Antimeridian-crossing views are not
@@ -39,12 +41,14 @@ from __future__ import annotations
 
 import asyncio
 import datetime as dt
+import logging
 import math
 from typing import Annotated, Any, Final
 
 import numpy as np
 from fastapi import APIRouter, Path, Query, Request
 from fastapi.responses import JSONResponse
+from starlette.concurrency import run_in_threadpool
 from uas_standards.astm.f3411.v22a import constants as f3411c
 from uas_standards.interuss.automated_testing.rid.v1 import observation as obs
 
@@ -53,6 +57,7 @@ from utm.api.problems import problem_response, problem_responses
 from utm.errors import DomainError, NotFoundError
 from utm.monitor.picture import TrackPicture
 from utm.monitor.service import Monitor
+from utm.wire.datum import Geoid, GeoidGridMissingError, load_geoid
 from utm.wire.geodesy import EnuFrame
 
 __all__ = ["CLUSTER_GRID", "PREFIX", "View", "build_rid_router", "details", "display_data", "parse_view"]
@@ -60,6 +65,8 @@ __all__ = ["CLUSTER_GRID", "PREFIX", "View", "build_rid_router", "details", "dis
 PREFIX: Final = "/rid/observation"
 CLUSTER_GRID: Final = 5
 """Cells per side of the cluster grid: each cell's diagonal is 1/5 of the view's (F3411 asks >= 15 %)."""
+logger = logging.getLogger(__name__)
+
 _PICTURE_WAIT_PERIODS: Final = 5.0
 _PICTURE_WAIT_MIN_S: Final = 1.0
 
@@ -123,14 +130,22 @@ def _geodetic(picture: TrackPicture, frame: EnuFrame) -> tuple[np.ndarray, np.nd
     return lat, lon, alt, vel
 
 
-def display_data(picture: TrackPicture, frame: EnuFrame, view: View) -> dict[str, Any]:
-    """``GetDisplayDataResponse`` (as JSON-ready dicts) of the tracks of ``picture`` inside ``view``."""
+def display_data(picture: TrackPicture, frame: EnuFrame, view: View, geoid: Geoid | None = None) -> dict[str, Any]:
+    """``GetDisplayDataResponse`` (as JSON-ready dicts) of the tracks of ``picture`` inside ``view``.
+
+    With a ``geoid``, each position also carries its EGM96 ``msl_alt`` (``alt - N``).
+    """
     lat, lon, alt, vel = _geodetic(picture, frame)
     inside = np.flatnonzero((lat >= view.lat_lo) & (lat <= view.lat_hi) & (lon >= view.lng_lo) & (lon <= view.lng_hi))
     if view.diagonal_m > f3411c.NetDetailsMaxDisplayAreaDiagonalKm * 1000:
         return dict(obs.GetDisplayDataResponse(flights=[], clusters=_clusters(view, lat[inside], lon[inside])))
+    n_geoid = geoid.heights(lat[inside], lon[inside]) if geoid is not None and inside.size else None
     flights = []
-    for k in inside.tolist():
+    for i, k in enumerate(inside.tolist()):
+        position = obs.Position(lat=float(lat[k]), lng=float(lon[k]), alt=float(alt[k]))
+        if n_geoid is not None:
+            meters = float(alt[k] - n_geoid[i])
+            position.msl_alt = obs.MSLAltitude(meters=meters, reference_datum=obs.AltitudeReference.EGM96)
         track, speed, vs = _f3411_motion(float(vel[k, 0]), float(vel[k, 1]), float(vel[k, 2]))
         t_ns = picture.t_ns - round(float(picture.age_s[k]) * 1e9)
         flights.append(
@@ -138,7 +153,7 @@ def display_data(picture: TrackPicture, frame: EnuFrame, view: View) -> dict[str
                 id=picture.ids[int(picture.rows[k])],
                 aircraft_type=obs.UAType.NotDeclared,
                 current_state=obs.CurrentState(timestamp=_rfc3339(t_ns), track=track, speed=speed, vertical_speed=vs),
-                most_recent_position=obs.Position(lat=float(lat[k]), lng=float(lon[k]), alt=float(alt[k])),
+                most_recent_position=position,
             )
         )
     return dict(obs.GetDisplayDataResponse(flights=flights, clusters=[]))
@@ -183,6 +198,21 @@ async def _picture(monitor: Monitor) -> TrackPicture | None:
         return tap.latest
 
 
+_geoid_warned = False
+
+
+def _geoid() -> Geoid | None:
+    """The EGM96 grid for ``msl_alt``, or ``None`` (then ``msl_alt`` is left out) if it is not installed."""
+    global _geoid_warned
+    try:
+        return load_geoid()
+    except GeoidGridMissingError as exc:
+        if not _geoid_warned:
+            _geoid_warned = True
+            logger.warning("display_data without msl_alt: %s", exc)
+        return None
+
+
 def _monitor(request: Request) -> Monitor:
     monitor: Monitor | None = getattr(request.app.state, "monitor", None)
     if monitor is None:
@@ -220,7 +250,8 @@ def build_rid_router() -> APIRouter:
         picture = await _picture(monitor)
         if picture is None:
             return _no_picture(request)
-        return JSONResponse(display_data(picture, monitor.config.frame, box))
+        geoid = await run_in_threadpool(_geoid)
+        return JSONResponse(display_data(picture, monitor.config.frame, box, geoid))
 
     @router.get(
         "/display_data/{id}",
