@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: run test check schemas bench clean
+.PHONY: run demo test check schemas bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -18,10 +18,18 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $@ $(VENV)/.installed
 
+$(VENV)/.installed-demo: pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e '.[demo]'
+	touch $@ $(VENV)/.installed
+
 # `make run RUN_ARGS=--keep-serving` keeps the service up after the flights.
 RUN_ARGS ?=
 run: $(VENV)/.installed
 	$(BIN)/utm run $(RUN_ARGS)
+
+# The real-data demo (docs/bridges.md): recorded Rega helicopter ADS-B among simulated drones near Zurich.
+demo: $(VENV)/.installed-demo
+	$(BIN)/utm run --scenario zurich $(RUN_ARGS)
 
 check: $(VENV)/.installed-test
 	$(BIN)/ruff check utm sim_agents tests bench

@@ -142,6 +142,8 @@ class FlightContext:
     operator: str
     origin: tuple[float, float, float]
     """The airspace's ENU origin (WGS84 lat, lon, height), as the monitor has it."""
+    registry_url: str = ""
+    """The registry's database URL (the service's), for a hook that registers vehicles itself."""
 
 
 @dataclasses.dataclass
@@ -270,6 +272,7 @@ def run_end_to_end(
     formula: str | None = None,
     risk_per_hour: float | None = None,
     during_flight: Callable[[FlightContext], contextlib.AbstractContextManager[object]] | None = None,
+    before_certify: Callable[[FlightContext], list[str]] | None = None,
 ) -> EndToEndRun:
     """Start ``utm serve``, certify and fly ``cases`` of ``scenario``, print live alerts, then audit.
 
@@ -278,7 +281,8 @@ def run_end_to_end(
     An alert counts for a case when it arrives during its flight or the few seconds after; alerts
     between flights (e.g. tracks going stale) are printed but counted for none.
     ``during_flight`` (tests: an attacker) is entered before each case's flight and left after it,
-    with the service still up.
+    with the service still up.  ``before_certify`` (the Zurich demo: a crewed aircraft) is called after
+    the scenario's vehicles are registered; the vehicle ids it returns are certified with them.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     data_dir = out_dir / "data"
@@ -389,6 +393,19 @@ def run_end_to_end(
                     records = registry_records(spec)
                     register_through_api(records, operator, operator_id=None)
                     ids = [rec.vehicle_id for rec in records]
+
+                    def issue(role: str, operator_id: str | None = None) -> Path:
+                        cred = _issue(bus, role, operator_id)
+                        _router_has(bus, [cred], router_proc, out_dir / "router.log")
+                        return cred
+
+                    air = spec.airspace
+                    context = FlightContext(
+                        case, endpoint, air.name, base, admin, issue, OPERATOR, (air.lat0, air.lon0, air.alt0),
+                        bus.registry_url,
+                    )  # fmt: skip
+                    if before_certify is not None:
+                        ids += before_certify(context)
                     order: dict[str, object] = {"vehicle_ids": ids, "validity_s": 3600}
                     if formula is not None:
                         order["formula"] = formula
@@ -407,15 +424,6 @@ def run_end_to_end(
                     time.sleep(2.5)  # the monitor reloads certificates every UTM_MONITOR_RELOAD_S
                     flight = contextlib.ExitStack()
                     if during_flight is not None:
-
-                        def issue(role: str, operator_id: str | None = None) -> Path:
-                            cred = _issue(bus, role, operator_id)
-                            _router_has(bus, [cred], router_proc, out_dir / "router.log")
-                            return cred
-
-                        air = spec.airspace
-                        origin = (air.lat0, air.lon0, air.alt0)
-                        context = FlightContext(case, endpoint, air.name, base, admin, issue, OPERATOR, origin)
                         flight.enter_context(during_flight(context))
                     live.start_ns, live.outcome = time.time_ns(), outcome
                     sim = subprocess.run(

@@ -36,7 +36,7 @@ class _Seen:
 class CrewedRegistrar:
     """Feeds :func:`register_crewed` from published states; one short transaction per call."""
 
-    def __init__(self, database_url: str, *, operator_id: str, publisher: StatePublisher) -> None:
+    def __init__(self, database_url: str, *, operator_id: str, publisher: StatePublisher | None = None) -> None:
         from utm.registry.db import create_engine_for, session_factory
 
         self.operator_id = operator_id
@@ -74,15 +74,19 @@ class CrewedRegistrar:
                 )
         except (DomainError, NotFoundError) as exc:
             logger.warning("provisional registration of %s refused: %s", vehicle_id, exc)
-            self.publisher.count("registration_refused")
+            self._count("registration_refused")
             return None
         except SQLAlchemyError as exc:  # the registry is down: the bridge goes on, the monitor flags uncertified
             logger.warning("provisional registration of %s failed: %s", vehicle_id, exc)
-            self.publisher.count("registration_failed")
+            self._count("registration_failed")
             return None
         self.actions[vehicle_id] = reg.action
-        self.publisher.count(f"registration_{reg.action}")
+        self._count(f"registration_{reg.action}")
         return str(reg.action)
+
+    def _count(self, name: str) -> None:
+        if self.publisher is not None:
+            self.publisher.count(name)
 
     def close(self) -> None:
         self._engine.dispose()

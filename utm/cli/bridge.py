@@ -69,6 +69,9 @@ def adsb(
         bool,
         typer.Option("--retime", help="Shift the time stamps so the first message is now (replay as live)."),
     ] = False,
+    from_s: Annotated[
+        float, typer.Option("--from-s", min=0.0, help="Start this many s (of its time stamps) into a recording.")
+    ] = 0.0,
     registry: Annotated[
         str | None,
         typer.Option(
@@ -161,9 +164,14 @@ def adsb(
                     events = read_recording(recording, input_format, start=time.time())
                     bar = tqdm(events, unit="msg", disable=not progress or None, desc=recording.name)
                     first: tuple[float, float] | None = None  # (recording t, wall t) for --realtime
+                    t_start: float | None = None  # the recording's first time stamp, for --from-s
                     for ev in bar:
                         if stop.is_set():
                             break
+                        if from_s > 0 and isinstance(ev, RawFrame | StateVector) and ev.t is not None:
+                            t_start = ev.t if t_start is None else t_start
+                            if ev.t < t_start + from_s:
+                                continue
                         if realtime and isinstance(ev, RawFrame | StateVector) and ev.t is not None:
                             if first is None:
                                 first = (ev.t, time.monotonic())

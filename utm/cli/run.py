@@ -25,17 +25,31 @@ def run(
         float | None, typer.Option(help="Formula 2: risk per flight hour of a longer loss run (default 1e-6).")
     ] = None,
 ) -> None:
-    """Start utm serve, certify the paper's vehicles over REST, fly them over Zenoh, print live alerts, audit."""
+    """Start utm serve, certify the paper's vehicles over REST, fly them over Zenoh, print live alerts, audit.
+
+    ``--scenario zurich`` is the real-data demo: the recorded Rega helicopter flight of the ``traffic``
+    package's samples replayed by the ADS-B bridge among simulated drones (docs/bridges.md).
+    """
     logging.getLogger("httpx").setLevel(logging.WARNING)  # one line per request would bury the alerts
-    result = run_end_to_end(
-        out or default_out_dir(),
-        scenario=scenario,
-        cases=tuple(c.strip() for c in cases.split(",") if c.strip()),
-        keep_serving=keep_serving,
-        echo=typer.echo,
-        formula=formula,
-        risk_per_hour=risk_per_hour,
-    )
+    if scenario == "zurich":
+        from utm.bridge.samples import SampleDataMissingError
+        from utm.endtoend_zurich import run_zurich
+
+        try:
+            result = run_zurich(out or default_out_dir(), echo=typer.echo, keep_serving=keep_serving)
+        except SampleDataMissingError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(2) from None
+    else:
+        result = run_end_to_end(
+            out or default_out_dir(),
+            scenario=scenario,
+            cases=tuple(c.strip() for c in cases.split(",") if c.strip()),
+            keep_serving=keep_serving,
+            echo=typer.echo,
+            formula=formula,
+            risk_per_hour=risk_per_hour,
+        )
     typer.echo("\n== summary")
     for o in result.outcomes:
         first = f", first at {o.first_violation_s:.2f} s after take-off" if o.first_violation_s is not None else ""
