@@ -33,6 +33,7 @@ BENCHMARKS: dict[str, list[str]] = {
     "mavlink": [],
     "ulog": [],
     "rid": [],
+    "linkstats": [],
 }
 
 

@@ -54,6 +54,7 @@ def test_the_window_slides_on_arrival_time() -> None:
     assert r is not None and r.samples == 6
     assert meter.report("a", now_ns=T0_NS + 100 * S) is None
     assert meter.report("nobody") is None
+    assert meter.reports(now_ns=T0_NS + 100 * S) == [] and not meter._vehicles  # silent vehicles are forgotten
 
 
 def test_loss_counts_gaps_across_the_wrap_and_ignores_duplicates_and_late_packets() -> None:

@@ -189,9 +189,15 @@ class LinkMeter:
         )
 
     def reports(self, now_ns: int | None = None) -> list[MeasuredLink]:
-        """:meth:`report` of every vehicle with states in the window, by vehicle id."""
+        """:meth:`report` of every vehicle with states in the window, by vehicle id; forgets the silent ones.
+
+        A forgotten vehicle starts afresh (its packet numbering too) when it is heard again.
+        """
         with self._lock:
             out = [self._report(vid, now_ns) for vid in sorted(self._vehicles)]
+            # forget vehicles with nothing left in the window: a day of ADS-B sees thousands of aircraft
+            for vid in [vid for vid, v in self._vehicles.items() if not v.states and not v.packets]:
+                del self._vehicles[vid]
         return [r for r in out if r is not None]
 
 
