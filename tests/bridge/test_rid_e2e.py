@@ -18,11 +18,32 @@ import pytest
 from tests.transport.loopback import free_port
 from utm.bridge.publish import StatePublisher
 from utm.bridge.rid_source import read_recording, run_bridge
+from utm.registry import links, operators, vehicles
+from utm.registry.db import create_engine_for, session_factory, unit_of_work, upgrade_to_head
 from utm.transport import InMemoryBus
 
 ROOT = Path(__file__).resolve().parents[2]
 ZURICH = Path(__file__).parent / "data" / "interuss" / "zurich.json"
 TOKEN = "test-token-rid"
+
+
+CIRCLE_ID = "rid-b238e812-7282-49c4-8567-f15da4815430"
+
+
+def _registry_url(tmp_path: Path) -> str:
+    return f"sqlite:///{tmp_path / 'registry.sqlite3'}"
+
+
+def _registry(tmp_path: Path) -> str:
+    """A migrated SQLite registry where the Zurich circle flight is a registered UAV (the U-turn is not)."""
+    url = _registry_url(tmp_path)
+    engine = create_engine_for(url)
+    upgrade_to_head(engine)
+    with unit_of_work(session_factory(engine)) as s:
+        operators.create_operator(s, id="rid-uss", name="RID USS")
+        vehicles.create_vehicle(s, id=CIRCLE_ID, operator_id="rid-uss", kind="uav", r_m=1, l=2, v_m=10, b=3, v_b=1)
+    engine.dispose()
+    return url
 
 
 def _ns(ts: str) -> int:
@@ -60,7 +81,7 @@ def test_rid_bridge_onto_zenoh_every_payload_schema_valid(live: bool, tmp_path: 
             assert uss.stdout is not None
             port = int(uss.stdout.readline())
             src = [f"http://127.0.0.1:{port}/uss/flights", "--view", "47.36,8.48,47.38,8.51", "--interval", "0.05"]
-            src += ["--record", str(tmp_path / "polls.jsonl")]
+            src += ["--record", str(tmp_path / "polls.jsonl"), "--registry", _registry(tmp_path)]
         else:
             src = [str(ZURICH), "--fleet", "interuss"]
         cmd = ["-m", "utm", "bridge", "rid", *src, "--operator", op, "--airspace", air, "--dev", "--mode", "peer"]
@@ -98,6 +119,14 @@ def test_rid_bridge_onto_zenoh_every_payload_schema_valid(live: bool, tmp_path: 
         # the F3411 timestamp is the source's own: the bridge measures the delay from it (here years: 2022 data)
         assert "measured link (source_time" in summary and "utm/containment-95@" in summary
         assert all(k.startswith(f"utm/v2/{air}/state/{op}/rid-") for k in result["keys"])
+        # --registry: the registered drone's link, measured at the bridge from the F3411 timestamps
+        engine = create_engine_for(_registry_url(tmp_path))
+        try:
+            with session_factory(engine)() as s:
+                rows, total = links.list_links(s, vehicle_id=CIRCLE_ID, origin="measured")
+                assert total >= 1 and {(r.measured_by, r.delay_basis) for r in rows} == {("bridge", "source_time")}
+        finally:
+            engine.dispose()
         # --record kept every good response; replayed, it gives the same 30 states (and the broken flight's drops)
         pub = StatePublisher(InMemoryBus(), airspace=air, operator_id=op)
         run_bridge(read_recording(tmp_path / "polls.jsonl"), pub, threading.Event())

@@ -413,6 +413,14 @@ def rid(
     retime: Annotated[
         bool, typer.Option(help="Shift a recording's time stamps so that its first state is now (with --speed 1).")
     ] = False,
+    registry: Annotated[
+        str | None,
+        typer.Option(
+            "--registry",
+            help="Registry database URL: record the links measured at the bridge (delay from the F3411 "
+            "timestamp) for the registered vehicles (docs/uncertainty.md).",
+        ),
+    ] = None,
     run_for: Annotated[
         float | None, typer.Option("--for", min=0.0, help="Stop a live source after this many s.")
     ] = None,
@@ -477,6 +485,7 @@ def rid(
     timer = threading.Timer(run_for, stop.set) if (run_for is not None and live) else None
     bar = None
     meter = LinkMeter()
+    link_feed = None
     try:
         with (
             open_session(conf) as session,
@@ -492,6 +501,10 @@ def rid(
                 probe.close()
             typer.echo(f"bridging F3411 Remote ID from {source} as operator {operator}", err=True)
             typer.echo(policy_line(), err=True)
+            if registry is not None:
+                from utm.bridge.linkstats_feed import LinkStatsFeed
+
+                link_feed = LinkStatsFeed.open(registry, source=f"utm bridge rid ({operator})", meter=meter)
             if poller is not None:
                 if timer is not None:
                     timer.start()
@@ -509,6 +522,9 @@ def rid(
         typer.echo(pub.summary().text(), err=True)
         typer.echo(link_summary(meter), err=True)
     finally:
+        if link_feed is not None:
+            link_feed.close()  # the last reports
+            typer.echo(f"measured links recorded in the registry: {link_feed.links_written}", err=True)
         if bar is not None:
             bar.close()
         if timer is not None:
