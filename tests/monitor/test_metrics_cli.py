@@ -69,3 +69,20 @@ def test_utm_record_serves_its_metrics(tmp_path: Path) -> None:
     assert sample(text, "utm_audit_files_total") == 1
     assert proc.returncode == 0, "".join(err)
     assert "written 21, dropped 0" in "".join(err)
+
+
+def test_a_busy_metrics_port_is_refused_with_exit_2_and_nothing_recorded(tmp_path: Path) -> None:
+    import socket
+
+    from typer.testing import CliRunner
+
+    from utm.cli.main import app
+
+    with socket.create_server(("127.0.0.1", 0)) as busy:
+        port = busy.getsockname()[1]
+        out = tmp_path / "rec"
+        args = ["record", "--out", str(out), "--airspace", "busy", "--listen", f"tcp/127.0.0.1:{free_port()}"]
+        r = CliRunner().invoke(app, [*args, "--dev", "--for", "30", "--metrics-port", str(port)])
+    assert r.exit_code == 2, r.output
+    assert f"error: cannot serve metrics on 127.0.0.1:{port}" in r.stderr
+    assert not out.exists() or not list(out.glob("*.mcap"))  # refused before the recorder opened a file

@@ -113,11 +113,11 @@ def record(
     metrics = CollectorRegistry()
     metrics.register(recorder.metrics_collector())
     try:
-        with (
+        with (  # the metrics port first: a refusal (exit 2) writes nothing
+            serving_metrics(with_process_metrics(metrics), metrics_port, metrics_host),
             recorder,
             open_session(conf) as session,
             ZenohFeed(session, air, recorder) as feed,
-            serving_metrics(with_process_metrics(metrics), metrics_port, metrics_host),
         ):
             typer.echo(f"recording {', '.join(feed.key_exprs)} into {out}", err=True)
             stop.wait(run_for)
