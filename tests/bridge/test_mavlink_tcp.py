@@ -92,3 +92,34 @@ def test_fleet_batches_two_vehicles_per_tick_and_retime_shifts_to_now(tmp_path):
     assert before <= min(s.send_time_ns for s in states) <= time.time_ns()
     t0 = min(s.send_time_ns for s in states)
     assert sorted({s.send_time_ns - t0 for s in states}) == [i * 100_000_000 for i in range(5)]
+
+
+def test_registry_gets_the_measured_link_of_a_registered_vehicle(tmp_path):
+    """``utm bridge mavlink FILE --registry URL``: loss from the frame numbers, delay from the vehicle clock."""
+    from typer.testing import CliRunner
+
+    from tests.registry.data import T0
+    from utm.cli.bridge import app  # the bridge commands alone (utm.cli.main imports every command's modules)
+    from utm.registry import links, operators, vehicles
+    from utm.registry.db import create_engine_for, session_factory, unit_of_work, upgrade_to_head
+
+    url = f"sqlite:///{tmp_path / 'registry.sqlite3'}"
+    engine = create_engine_for(url)
+    upgrade_to_head(engine)
+    with unit_of_work(session_factory(engine)) as s:
+        operators.create_operator(s, id="op-1", name="drones", now=T0)
+        vehicles.create_vehicle(s, id="drone-a", operator_id="op-1", kind="uav", now=T0)
+    frames = mf.flight(20)
+    del frames[11:15]  # 4 frames lost on the link
+    path = mf.write_tlog(tmp_path / "lossy.tlog", [(t + 2_000, buf) for t, buf in frames])
+    args = ["mavlink", str(path), "--operator", "op-1", "--vehicle", "7=drone-a", "--registry", url]
+    result = CliRunner().invoke(app, [*args, "--dev", "--no-progress"])
+    assert result.exit_code == 0, result.stderr
+    assert "registry: 1 measured links recorded" in result.stderr
+    assert "link drone-a: interval 0.112 s, loss 9.8 % (source_seq), delay p50 2.0 ms" in result.stderr
+    with session_factory(engine)() as s:
+        rows, total = links.list_links(s, vehicle_id="drone-a", origin="measured")
+    engine.dispose()
+    assert total == 1
+    row = rows[0]
+    assert (row.measured_by, row.delay_basis, row.loss_basis) == ("bridge", "source_time", "source_seq")

@@ -254,6 +254,28 @@ def _link_lines(meter: LinkMeter, limit: int = 20) -> str:
     return "\n".join(lines)
 
 
+@contextlib.contextmanager
+def _link_feed(registry: str | None, source: str, pub: StatePublisher) -> Iterator[None]:
+    """With ``--registry``, write the publisher's measured links into the registry while the block runs."""
+    if registry is None or pub.link_meter is None:
+        yield
+        return
+    from sqlalchemy.exc import ArgumentError, SQLAlchemyError
+
+    from utm.bridge.linkstats_feed import LinkStatsFeed
+
+    try:
+        feed = LinkStatsFeed.open(registry, source=source, meter=pub.link_meter)
+    except (ArgumentError, SQLAlchemyError, ValueError) as exc:
+        typer.echo(f"error: registry {registry}: {exc}", err=True)
+        raise typer.Exit(2) from None
+    try:
+        yield
+    finally:
+        feed.close()
+        typer.echo(f"registry: {feed.links_written} measured links recorded ({feed.failures} failed writes)", err=True)
+
+
 def _probe_key(pub: StatePublisher, vehicle_id: str) -> str:
     """The key a publisher's first state goes out on (its batch key with a fleet)."""
     from utm.wire import keys
@@ -285,6 +307,13 @@ def mavlink(
     ] = False,
     run_for: Annotated[
         float | None, typer.Option("--for", min=0.0, help="Stop a live source after this many s.")
+    ] = None,
+    registry: Annotated[
+        str | None,
+        typer.Option(
+            "--registry",
+            help="Registry database URL: record the link statistics measured at the bridge for registered vehicles.",
+        ),
     ] = None,
     connect: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to connect to (repeatable).")] = None,
     listen: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to listen on (repeatable).")] = None,
@@ -352,6 +381,7 @@ def mavlink(
                 link_meter=LinkMeter(),
             ) as pub,
             bridge_metrics(pub, "mavlink", metrics_port, metrics_host),
+            _link_feed(registry, f"utm bridge mavlink ({operator})", pub),
         ):
             if wait_subscribers > 0 and not conn.live:
                 _wait_subscribers(pub.bus, _probe_key(pub, "mav-0"), wait_subscribers)
@@ -552,6 +582,13 @@ def ulog(
     retime: Annotated[
         bool, typer.Option("--retime", help="Shift the log's UTC so its first state is sent now (needs --speed 1).")
     ] = False,
+    registry: Annotated[
+        str | None,
+        typer.Option(
+            "--registry",
+            help="Registry database URL: record the link statistics measured at the bridge for registered vehicles.",
+        ),
+    ] = None,
     connect: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to connect to (repeatable).")] = None,
     listen: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to listen on (repeatable).")] = None,
     mode: Annotated[str | None, typer.Option(help="Zenoh mode: peer or client.")] = None,
@@ -614,6 +651,7 @@ def ulog(
                 link_meter=LinkMeter(),
             ) as pub,
             bridge_metrics(pub, "ulog", metrics_port, metrics_host),
+            _link_feed(registry, f"utm bridge ulog ({operator})", pub),
         ):
             if wait_subscribers > 0:
                 _wait_subscribers(pub.bus, _probe_key(pub, vehicle_id), wait_subscribers)
