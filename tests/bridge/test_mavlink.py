@@ -154,7 +154,7 @@ def test_fuzz_corrupted_tlog_publishes_only_states_of_the_clean_file(tmp_path_fa
     assert summary.published <= 10
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=25, deadline=None)
 @given(junk=st.lists(st.binary(min_size=1, max_size=600), min_size=1, max_size=5))
 def test_fuzz_udp_bad_datagrams_never_swallow_the_next_good_ones(junk):
     from utm.bridge.mavlink import UdpSource

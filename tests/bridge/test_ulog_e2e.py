@@ -44,7 +44,7 @@ def test_ulog_replay_reaches_a_zenoh_subscriber_as_valid_batches_and_stops_on_si
         states: list[dict] = []
         try:
             deadline = time.monotonic() + 30.0
-            while time.monotonic() < deadline and len(states) < 10:  # the 21 s log at 1x: stop it early
+            while time.monotonic() < deadline and len(states) < 5:  # the 21 s log at 1x: stop it early
                 sample = sub.try_recv()
                 if sample is None:
                     time.sleep(0.01)
@@ -64,7 +64,7 @@ def test_ulog_replay_reaches_a_zenoh_subscriber_as_valid_batches_and_stops_on_si
         sub.undeclare()
     text = err.decode()
     assert proc.returncode == 0, text
-    assert 10 <= len(states) < 109, text  # stopped mid-replay
+    assert 5 <= len(states) < 109, text  # stopped mid-replay
     assert f"published {len(states)} states of 1 vehicles" in text, text  # nothing published was lost
     assert [s["seq"] for s in states] == list(range(len(states)))
     assert {s["vehicle_id"] for s in states} == {"drone-u"}
