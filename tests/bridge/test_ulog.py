@@ -179,6 +179,16 @@ def test_gps_fix_below_3d_and_invalid_velocity_are_refused():
     assert summary.dropped == {"no_fix": 5, "no_velocity": 1} and len(samples) == 26
 
 
+def test_a_gps_utc_that_goes_back_is_refused_though_the_log_clock_goes_on():
+    log = _fresh(CUBE)
+    gps = _topic(log, "vehicle_gps_position")
+    gps["time_utc_usec"][10] = gps["time_utc_usec"][9]  # the send time would repeat
+    summary, samples = _publish(decode_ulog(log, "drone-a"))
+    assert summary.dropped == {"time_backwards": 1} and len(samples) == 31
+    sends = [s.send_time_ns for s in _states(samples)]
+    assert sends == sorted(set(sends))
+
+
 def test_fleet_batches_span_one_tick_and_retime_starts_now(sitl):
     before = time.time_ns()
     summary, samples = _publish(decode_ulog(sitl, "drone-a"), fleet="fleet-1", retime=True)

@@ -145,12 +145,12 @@ class TcpSource:
     def __init__(self, host: str, port: int, *, connect_timeout_s: float = 5.0) -> None:
         self._dialect = _mavutil().mavlink
         self._addr = (host, port)
-        self._connect_timeout_s = connect_timeout_s
         self.disconnects = 0
-        self._sock: socket.socket | None = self._connect()
+        self._sock: socket.socket | None = self._connect(connect_timeout_s)
 
-    def _connect(self) -> socket.socket:
-        sock = socket.create_connection(self._addr, timeout=self._connect_timeout_s)
+    def _connect(self, timeout_s: float = 1.0) -> socket.socket:
+        """Connect (a reconnect waits at most 1 s, so a stop request is seen soon)."""
+        sock = socket.create_connection(self._addr, timeout=timeout_s)
         sock.settimeout(POLL_S)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         return sock

@@ -261,12 +261,19 @@ class _Out:
         self.geoid = geoid
         self.egm96 = 0
         self._last = -1
+        self._last_send_ns = -1
 
     def add(self, t_us: int, out: VehicleState | Drop) -> None:
+        """Append a record; a log stamp or a send time (the GPS's own UTC) not after the last is ``time_backwards``."""
         if t_us <= self._last:
             out = Drop("time_backwards")
         else:
             self._last = t_us
+        if isinstance(out, VehicleState):
+            if out.send_time_ns <= self._last_send_ns:
+                out = Drop("time_backwards")
+            else:
+                self._last_send_ns = out.send_time_ns
         self.records.append((t_us, out))
 
     def from_msl(self, lat: float, lon: float, alt_msl: float) -> float | Drop:
