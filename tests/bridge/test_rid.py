@@ -287,3 +287,32 @@ def test_polled_states_carry_the_receive_time_so_the_link_meter_measures_source_
     pub2 = StatePublisher(InMemoryBus(), airspace=AIR, operator_id=OP, link_meter=meter2)
     run_bridge(read_recording(ZURICH), pub2, threading.Event())
     assert {r.delay_basis for r in meter2.reports()} == {"receive_time"}
+
+
+def test_recording_forms_are_read_from_the_content(tmp_path: Path) -> None:
+    rec = _record()
+    one_line = tmp_path / "record-one-line.json"
+    one_line.write_text(json.dumps(rec))  # a flight record on one line is not JSON Lines
+    assert _bridge(one_line)[0].published == 30
+    state = _state()
+    state["timestamp"] = {"value": state["timestamp"], "format": "RFC3339"}
+    response = {"flights": [{"id": "p", "current_state": state}]}
+    pretty = tmp_path / "response.json"
+    pretty.write_text(json.dumps(response, indent=2))
+    assert _bridge(pretty)[0].published == 1
+    broken_first = tmp_path / "polls.jsonl"
+    broken_first.write_text("{oops\n" + json.dumps(response) + "\n")
+    pub, _ = _bridge(broken_first)
+    assert (pub.published, pub.dropped) == (1, {"response_malformed": 1})
+    a_list = tmp_path / "list.json"
+    a_list.write_text("[1, 2]")
+    assert _bridge(a_list)[0].dropped == {"response_malformed": 1}
+
+
+def test_a_view_f3411_would_refuse_is_refused_at_start() -> None:
+    from utm.bridge.rid_source import parse_view
+
+    assert parse_view("47.36,8.48,47.38,8.51") == (47.36, 8.48, 47.38, 8.51)  # ~2.9 km
+    for bad in ("47.3,8.4,47.4,8.6", "1,2,3", "91,0,0,0", "x,0,0,0"):
+        with pytest.raises(ValueError):
+            parse_view(bad)

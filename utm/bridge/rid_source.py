@@ -27,6 +27,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -35,10 +36,12 @@ from pathlib import Path
 from typing import IO, Any
 
 import httpx
+from uas_standards.astm.f3411.v22a import constants as f3411c
 
 from utm.bridge.linkstats import LinkMeter
 from utm.bridge.publish import StatePublisher
 from utm.bridge.rid import Flavour, RidDecoder, RidDrop
+from utm.wire.geodesy import EnuFrame
 from utm.wire.uncertainty import CONTAINMENT_95, POLICY
 
 __all__ = [
@@ -131,25 +134,47 @@ def _flight_record_items(doc: dict[str, Any]) -> Iterator[RidItem | RidDrop]:
 
 
 def read_recording(path: Path) -> Iterator[RidItem | RidDrop | str]:
-    """Every state of a recording (module docstring), in time order; drops for what is not readable."""
-    text = path.read_text(encoding="utf-8", errors="replace")
-    try:
-        doc = json.loads(text)
-    except ValueError:
-        doc = None
+    """Every state of a recording (module docstring), in time order; drops for what is not readable.
+
+    JSON Lines are streamed line by line (hours of polls need not fit in
+    memory); a flight record or a single document is read whole.
+    """
+    with path.open(encoding="utf-8", errors="replace") as f:
+        first = f.readline()
+        try:
+            doc = json.loads(first)
+        except ValueError:
+            doc = None
+        if isinstance(doc, dict) and not ("requested_flights" in doc or _is_flight_record(doc)):
+            yield from states_of_flights_response(doc)  # JSON Lines of GetFlightsResponse
+            yield from _lines(f)
+            return
+        if doc is None:
+            text = first + f.read()
+            try:
+                doc = json.loads(text)
+            except ValueError:  # not one document: lines, the first of them broken
+                yield from _lines([first, *text[len(first) :].splitlines()])
+                return
     if isinstance(doc, dict):
         if "requested_flights" in doc or _is_flight_record(doc):
             yield from _flight_record_items(doc)
-        else:  # a single GetFlightsResponse
+        else:  # a single GetFlightsResponse, pretty-printed
             yield from states_of_flights_response(doc)
-        return
-    for line in text.splitlines():
+    else:
+        yield RidDrop("response_malformed", f"a recording of a JSON {type(doc).__name__}")
+
+
+def _lines(lines: Iterable[str]) -> Iterator[RidItem | RidDrop | str]:
+    for line in lines:
         if not line.strip():
             continue
         try:
-            yield from states_of_flights_response(json.loads(line))
+            doc = json.loads(line)
         except ValueError:
             yield RidDrop("response_malformed", "line is not JSON")
+            continue
+        yield from states_of_flights_response(doc)
 
 
 def _is_flight_record(doc: dict[str, Any]) -> bool:
@@ -169,6 +194,14 @@ def parse_view(view: str) -> tuple[float, float, float, float]:
     for lng in (lng1, lng2):
         if not -180.0 <= lng <= 180.0:
             raise ValueError(f"longitude {lng} outside [-180, 180]")
+    corner = EnuFrame(min(lat1, lat2), min(lng1, lng2), 0.0)
+    east, north, _ = corner.to_enu([max(lat1, lat2)], [max(lng1, lng2)], [0.0])[0]
+    diagonal_km = math.hypot(east, north) / 1000
+    if diagonal_km > f3411c.NetMaxDisplayAreaDiagonalKm:
+        raise ValueError(
+            f"view diagonal {diagonal_km:.1f} km is over F3411's {f3411c.NetMaxDisplayAreaDiagonalKm} km: "
+            "a USS answers such a view with 413"
+        )
     return lat1, lng1, lat2, lng2
 
 

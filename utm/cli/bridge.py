@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import itertools
 import logging
 import signal
 import threading
@@ -10,7 +11,7 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 from types import FrameType
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -540,12 +541,17 @@ def rid(
                     timer.start()
                 run_bridge(poller.items(stop), pub, stop)
             else:
-                items = list(read_recording(Path(source)))
+                items: Iterator[Any] = read_recording(Path(source))  # streamed: JSON Lines may be long
                 shift = 0
-                if retime:
-                    first = next((it.t_s for it in items if isinstance(it, RidItem) and it.t_s is not None), None)
-                    shift = int((time.time() - first) * 1e9) if first is not None else 0
-                bar = tqdm(total=len(items), unit="state", disable=not progress or None, leave=False)
+                if retime:  # the first time stamp, without reading the rest
+                    head: list[Any] = []
+                    for it in items:
+                        head.append(it)
+                        if isinstance(it, RidItem) and it.t_s is not None:
+                            shift = int((time.time() - it.t_s) * 1e9)
+                            break
+                    items = itertools.chain(head, items)
+                bar = tqdm(unit="state", disable=not progress or None, leave=False)
                 run_bridge(
                     items, pub, stop, decoder=RidDecoder(shift_ns=shift), speed=speed, on_item=lambda: bar.update()
                 )
