@@ -527,7 +527,8 @@ def rid(
                 from utm.transport.bus import wait_for_subscribers
                 from utm.wire import keys
 
-                probe = ZenohBus(session).publisher(keys.state_key(air, operator, "rid-probe"))
+                key = keys.batch_key(air, operator, fleet) if fleet else keys.state_key(air, operator, "rid-probe")
+                probe = ZenohBus(session).publisher(key)  # where the states will go: batches with --fleet
                 wait_for_subscribers(probe, wait_subscribers)
                 probe.close()
             typer.echo(f"bridging F3411 Remote ID from {source} as operator {operator}", err=True)
