@@ -30,6 +30,7 @@ BENCHMARKS: dict[str, list[str]] = {
     "web": [],
     "registry": ["--n", "1000"],
     "bus": ["--rounds", "10"],
+    "adsb": [],
     "mavlink": [],
     "ulog": [],
     "rid": [],

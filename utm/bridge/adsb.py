@@ -56,6 +56,7 @@ from typing import Any, Final
 
 import msgspec
 import pyModeS
+import pyModeS.util
 
 from utm.bridge.publish import StatePublisher
 from utm.wire import VehicleState
@@ -251,6 +252,11 @@ class AdsbBridge:
         pub.count("messages")
         t = frame.t if frame.t is not None else self.clock()
         self.note_time(t)
+        # pyModeS's DF reader first: three frames in four of a receiver's feed are Comm-B/ACAS/altitude
+        # replies, which carry no ADS-B state; decoding them fully only to drop them costs most of the time
+        if pyModeS.util.df(frame.hex) not in (17, 18):
+            pub.count("not_adsb")
+            return None
         try:
             r = self.decoder.decode(frame.hex, timestamp=t)
         except Exception:  # a decoder bug on hostile bytes must not stop the bridge
