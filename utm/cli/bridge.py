@@ -25,7 +25,10 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-app = typer.Typer(help="Bridges: real sources (ADS-B, MAVLink) published as VehicleStates.", no_args_is_help=True)
+app = typer.Typer(
+    help="Bridges: real sources (ADS-B, MAVLink, PX4 ULog, F3411 Remote ID) published as VehicleStates.",
+    no_args_is_help=True,
+)
 
 # Every bridge command takes ``metrics_port: MetricsPort = None, metrics_host: MetricsHost = "127.0.0.1"``
 # and enters ``bridge_metrics(pub, "<name>", metrics_port, metrics_host)`` (utm_bridge_*, docs/metrics.md).
