@@ -16,7 +16,7 @@ Inputs (:func:`parse_line`; Beast binary, SBS, readsb traces and OpenSky state v
 - JSON lines with ``timestamp`` and ``frame``, as jet1090/rs1090 write them (and as the real flight in
   ``traffic``'s samples is stored): ``{"timestamp": 1720248189.5, "frame": "8f3933...", ...}``.
 
-Policy (``docs/bridges-status-adsb.md``):
+Policy (``docs/bridges.md``):
 
 - **Vehicle id** ``icao-<address>`` in lower case (``icao-40621d``).
 - **Time**: ``send_time_ns`` is the message's time stamp (receiver time;
