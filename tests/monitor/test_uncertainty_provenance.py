@@ -115,3 +115,50 @@ def test_alerts_on_such_a_certificate_carry_the_policy(sessions: sessionmaker[Se
     assert any(a.kind == "violation" for a in heli)
     assert {a.uncertainty_policy for a in heli} == {POLICY_ID}
     assert {a.uncertainty_policy for a in balloon} == {None}
+
+
+def test_a_looser_live_category_than_the_certificate_took_is_an_assumption_violation(
+    sessions: sessionmaker[Session], tmp_path: Path
+) -> None:
+    import msgspec
+
+    with unit_of_work(sessions) as s:
+        certify_pair(s, ownship_id="uav-1", obstacle_id=HELI, issued_by="k", validity=YEARS, now=ISSUED)
+        # the balloon's bounds were declared: its live categories are the operator's business, not checked
+        certify_pair(s, ownship_id="uav-1", obstacle_id="balloon-1", issued_by="k", validity=YEARS, now=ISSUED)
+    clock = Clock()
+    bus = InMemoryBus(clock_ns=clock)
+    out = bus.subscribe(keys.alerts_all(AIR))
+    schema = json.loads((SCHEMAS / "alert.schema.json").read_text())
+    mon = make(bus, SqlRegistry(sessions), clock, tmp_path)
+    mon.start(thread=False)
+    pubs = {
+        "uav-1": bus.publisher(keys.state_key(AIR, "op1", "uav-1")),
+        "balloon-1": bus.publisher(keys.state_key(AIR, "op1", "balloon-1")),
+        HELI: bus.publisher(keys.state_key(AIR, "adsb", HELI)),
+    }
+    # the certificate took HA10m / SA3mps; NACp falls to HA30m for a while, then recovers; the balloon says HA1NM
+    heli_h = ["HA10m"] * 10 + ["HA30m"] * 10 + ["HA10m"] * 10
+    alerts = []
+    for k, h in enumerate(heli_h):
+        clock.now += 100_000_000
+        pubs["uav-1"].put(encode(state("uav-1", k, clock.now, 0.0)))
+        balloon = msgspec.structs.replace(state("balloon-1", k, clock.now, -300.0), accuracy_h="HA1NM")
+        pubs["balloon-1"].put(encode(balloon))
+        heli = msgspec.structs.replace(state(HELI, k, clock.now, 300.0), accuracy_h=h, speed_accuracy="SA3mps")
+        pubs[HELI].put(encode(heli))
+        clock.now += 10_000_000
+        mon.step()
+        for sample in out.drain():
+            jsonschema.validate(json.loads(sample.payload), schema)
+            alerts.append((k, decode_alert(sample.payload)))
+    mon.stop()
+    accuracy = [(k, a) for k, a in alerts if a.assumption == "accuracy"]
+    assert accuracy, [(k, a.kind, a.assumption, a.detail) for k, a in alerts]
+    k_on, first = accuracy[0]
+    assert 10 <= k_on < 20 and first.kind == "assumption_violated" and first.obstacle_id == HELI
+    assert (first.measured, first.certified, first.uncertainty_policy) == (30.0, 10.0, POLICY_ID)
+    assert "under utm/containment-95@1.0.0" in first.detail
+    cleared = [k for k, a in alerts if a.kind == "clear" and a.obstacle_id == HELI and k > k_on]
+    assert cleared and cleared[0] >= 20  # cleared once it reported HA10m again
+    assert not [a for _, a in alerts if a.obstacle_id == "balloon-1" and a.assumption == "accuracy"]

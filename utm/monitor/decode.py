@@ -18,6 +18,7 @@ import logging
 import operator
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from itertools import repeat
 from typing import Any, NamedTuple
 
 import msgspec
@@ -26,6 +27,7 @@ import numpy as np
 from utm.monitor.ingest import Observations, OperatorColumn, Rejection
 from utm.transport import Received
 from utm.wire import VehicleState, WireDecodeError, decode_batch, decode_state, keys
+from utm.wire.accuracy import HORIZONTAL_BOUND_M, SPEED_BOUND_MPS
 from utm.wire.codec import NON_FINITE, SCHEMA
 from utm.wire.geodesy import EnuFrame
 from utm.wire.keys import InvalidKeyError
@@ -74,8 +76,15 @@ def _salvage_batch(payload: bytes) -> tuple[list[VehicleState], list[str]]:
     return good, bad
 
 
-def decode_samples(samples: Iterable[Received], frame: EnuFrame, *, max_bytes: int | None = None) -> DecodedBatch:
-    """Decode state and batch samples; everything refused is returned as a :class:`Rejection`."""
+def decode_samples(
+    samples: Iterable[Received], frame: EnuFrame, *, max_bytes: int | None = None, accuracy: bool = False
+) -> DecodedBatch:
+    """Decode state and batch samples; everything refused is returned as a :class:`Rejection`.
+
+    ``accuracy`` also decodes each state's accuracy categories into bounds
+    (:attr:`Observations.accuracy`); off by default, since only certificates
+    built under an uncertainty policy need them.
+    """
     states: list[VehicleState] = []
     recv: list[int] = []
     op_names: dict[str, int] = {}
@@ -134,16 +143,27 @@ def decode_samples(samples: Iterable[Received], frame: EnuFrame, *, max_bytes: i
                 Rejection(exc.reason_kind, "", -1, s.received_at_ns, str(exc)[:500], s.key, len(s.payload))
             )
     ops = OperatorColumn(list(op_names), np.repeat(np.asarray(op_codes, dtype=np.intp), op_counts))
-    return DecodedBatch(_to_observations(states, recv, ops, frame), rejections, stamps)
+    return DecodedBatch(_to_observations(states, recv, ops, frame, accuracy), rejections, stamps)
 
 
 _KINEMATICS = tuple(operator.attrgetter(f) for f in ("lat", "lon", "alt", "v_east", "v_north", "v_up"))
 _SEQ = operator.attrgetter("seq")
 _SEND = operator.attrgetter("send_time_ns")
 _ID = operator.attrgetter("vehicle_id")
+_NAN = float("nan")
+_INF = float("inf")
+# F3411 category -> its bound; None (not reported) -> NaN; an unbounded category (Unknown, ...Plus) -> infinity
+_H_BOUND: dict[str | None, float] = {None: _NAN}
+_H_BOUND.update(HORIZONTAL_BOUND_M)
+_S_BOUND: dict[str | None, float] = {None: _NAN}
+_S_BOUND.update(SPEED_BOUND_MPS)
+_ACC_H = operator.attrgetter("accuracy_h")
+_ACC_S = operator.attrgetter("speed_accuracy")
 
 
-def _to_observations(states: list[VehicleState], recv: list[int], ops: OperatorColumn, frame: EnuFrame) -> Observations:
+def _to_observations(
+    states: list[VehicleState], recv: list[int], ops: OperatorColumn, frame: EnuFrame, with_accuracy: bool = False
+) -> Observations:
     if not states:
         return Observations.empty()
     n = len(states)
@@ -152,6 +172,14 @@ def _to_observations(states: list[VehicleState], recv: list[int], ops: OperatorC
     send = np.fromiter(map(_SEND, states), dtype=np.int64, count=n)
     pos = frame.to_enu(cols[:, 0], cols[:, 1], cols[:, 2])
     vel = frame.velocity_to_enu(cols[:, 0], cols[:, 1], cols[:, 3:6])
+    accuracy = None
+    if with_accuracy:  # C-level maps only: about the cost of two more kinematic columns
+        accuracy = np.column_stack(
+            [
+                np.fromiter(map(_H_BOUND.get, map(_ACC_H, states), repeat(_INF)), np.float64, n),
+                np.fromiter(map(_S_BOUND.get, map(_ACC_S, states), repeat(_INF)), np.float64, n),
+            ]
+        )
     return Observations(
         vehicle_id=list(map(_ID, states)),
         seq=seq,
@@ -160,4 +188,5 @@ def _to_observations(states: list[VehicleState], recv: list[int], ops: OperatorC
         pos=pos,
         vel=vel,
         operator=ops,
+        accuracy=accuracy,
     )

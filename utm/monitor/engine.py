@@ -93,6 +93,9 @@ class MonitorEngine:
         self.counters: Counter[str] = Counter()
         self.rejections: deque[Rejection] = deque(maxlen=self.config.max_rejections_kept)
         self.snapshot = RegistrySnapshot()
+        self.watches_accuracy = False
+        """Whether a certificate in the snapshot took its bounds from source figures: only then do the states'
+        accuracy categories need decoding (:meth:`utm.monitor.linkcheck.LinkChecker` holds them to those bounds)."""
         self._certs_dirty = True
         self._last_eval = PairEvaluation.empty()
         self._last_eval_ns = 0
@@ -116,6 +119,7 @@ class MonitorEngine:
     def load_snapshot(self, snapshot: RegistrySnapshot) -> None:
         """Use ``snapshot`` (vehicles and certificates) from now on."""
         self.snapshot = snapshot
+        self.watches_accuracy = any(c.uncertainty_policy is not None for c in snapshot.certificates)
         self.tracks.set_registry_owners(snapshot.owners())
         self.params.load(snapshot, self.tracks)
         self._certs_dirty = True

@@ -132,6 +132,10 @@ class Observations:
     pos: FloatArray
     vel: FloatArray
     operator: Sequence[str] | None = None
+    accuracy: FloatArray | None = None
+    """Per state ``(horizontal bound m, speed bound m/s)`` of its F3411 categories
+    (:mod:`utm.wire.accuracy`): NaN when not reported, infinity for an unbounded
+    category; ``None``: not carried (observations built in process)."""
 
     def __post_init__(self) -> None:
         n = len(self.vehicle_id)
@@ -143,6 +147,8 @@ class Observations:
         for name in ("pos", "vel"):
             if np.shape(getattr(self, name)) != (n, 3):
                 raise ValueError(f"{name} must have shape ({n}, 3)")
+        if self.accuracy is not None and np.shape(self.accuracy) != (n, 2):
+            raise ValueError(f"accuracy must have shape ({n}, 2)")
 
     def __len__(self) -> int:
         return len(self.vehicle_id)
@@ -487,6 +493,8 @@ def _apply_newest(
     tracks.recv_ns[nr] = obs.recv_ns[newest]
     tracks.pos[nr] = obs.pos[newest]
     tracks.vel[nr] = obs.vel[newest]
+    if obs.accuracy is not None:
+        tracks.accuracy[nr] = obs.accuracy[newest]
     tracks.has_state[nr] = True
     # every accepted seq within the window of the new latest, including the newest itself
     back = tracks.seq[r] - s

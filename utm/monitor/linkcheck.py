@@ -222,6 +222,7 @@ class LinkChecker:
                     "stale": (float(a.silent_s[u]), float(limit[u])),
                 }
                 current[cert_id] = (c, frozenset(reasons), detail, values)
+        self._accuracy_reasons(current)
         for cert_id, (c, now_reasons, detail, values) in sorted(current.items()):
             held = self.state.get(cert_id)
             for reason in sorted(now_reasons - (held or frozenset())):
@@ -243,6 +244,40 @@ class LinkChecker:
                     self._alert(c, "clear", now_ns, "assumption alert closed: certificate no longer in force")
                 )
         return alerts
+
+    def _accuracy_reasons(
+        self, current: dict[str, tuple[int, frozenset[str], str, dict[str, tuple[float, float]]]]
+    ) -> None:
+        """Add ``accuracy`` where a certificate's bounds came from source figures and the obstacle now reports worse.
+
+        Such a certificate (``uncertainty_policy`` set, :mod:`utm.wire.uncertainty`) took ``b_o`` and
+        ``v_bo`` from the obstacle's own F3411 categories; if its latest state's horizontal or speed
+        category is looser (or unbounded), the certificate's noise bounds no longer describe it.  A
+        state that reports no category says nothing and raises nothing.
+        """
+        eng = self.engine
+        certs, tracks = eng.certs, eng.tracks
+        for cert_id, (c, reasons, detail, values) in list(current.items()):
+            rec = certs.records[c]
+            if rec.uncertainty_policy is None or rec.b_o is None:
+                continue
+            h, sp = (float(x) for x in tracks.accuracy[int(certs.obs_row[c])])
+            bad_h = not math.isnan(h) and h > rec.b_o
+            bad_s = rec.v_bo is not None and not math.isnan(sp) and sp > rec.v_bo
+            if not (bad_h or bad_s):
+                continue
+            measured, certified = (h, rec.b_o) if bad_h else (sp, float(rec.v_bo or 0.0))
+            text = (
+                f"accuracy: the obstacle reports a horizontal bound of {h:g} m and a speed bound of {sp:g} m/s, "
+                f"the certificate's b_o {rec.b_o:g} m and v_bo {rec.v_bo if rec.v_bo is not None else float('nan'):g} "
+                f"m/s came from its figures under {rec.uncertainty_policy}"
+            )
+            current[cert_id] = (
+                c,
+                reasons | {"accuracy"},
+                f"{detail}; {text}",
+                {**values, "accuracy": (measured, certified)},
+            )
 
     def _held_age_reasons(
         self,

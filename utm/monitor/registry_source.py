@@ -183,6 +183,7 @@ def _certificate(c: Certificate) -> CertificateRecord:
         n_max=None if c.n_max is None else int(c.n_max),
         age_bound_s=_opt(c.age_bound),
         run_probability_per_hour=_opt(c.run_probability),
+        v_bo=_opt(inputs.get("v_bo")),
         uncertainty_policy=_policy(inputs.get("uncertainty_policy")),
     )
 

@@ -181,7 +181,7 @@ class Monitor:
         received: list[Received] = []
         for sub in self._subs:
             received.extend(sub.drain())
-        decoded = decode_samples(received, cfg.frame, max_bytes=cfg.max_payload_bytes)
+        decoded = decode_samples(received, cfg.frame, max_bytes=cfg.max_payload_bytes, accuracy=eng.watches_accuracy)
         if received:
             self.samples.publish([StampedBatch(received, decoded.sample_send_ns)])
         lap("decode")

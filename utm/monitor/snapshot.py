@@ -124,6 +124,9 @@ class CertificateRecord:
     n_max: int | None = None
     age_bound_s: float | None = None
     run_probability_per_hour: float | None = None
+    v_bo: float | None = None
+    """The obstacle's noise-rate bound the certificate used (m/s); with ``b_o``, what its live accuracy
+    categories are held to when ``uncertainty_policy`` is set."""
     uncertainty_policy: str | None = None
     """The policy (``name@version``) under which the certificate's bounds came from source accuracy figures;
     ``None`` when they were declared (:mod:`utm.wire.uncertainty`)."""

@@ -37,7 +37,9 @@ class TrackTable:
     - ``send_ns`` / ``recv_ns``: send and receive time of that estimate (ns since the Unix epoch);
     - ``seq``: its sequence number; ``seen_mask``: bit ``d`` set when ``seq - d`` was received
       (the replay window); ``has_state``: whether any packet was accepted yet;
-    - ``owner``: code of the owning operator (``operators[code]``), ``-1`` while unowned.
+    - ``owner``: code of the owning operator (``operators[code]``), ``-1`` while unowned;
+    - ``accuracy`` ``(cap, 2)``: bounds of the estimate's F3411 categories, horizontal (m) and speed
+      (m/s); NaN when the state reported none, infinity for an unbounded category.
     """
 
     def __init__(self, capacity: int = 1024) -> None:
@@ -46,6 +48,7 @@ class TrackTable:
         self.ids: list[str] = []
         self.pos: FloatArray = np.zeros((cap, 3))
         self.vel: FloatArray = np.zeros((cap, 3))
+        self.accuracy: FloatArray = np.full((cap, 2), np.nan)
         self.send_ns: IntArray = np.zeros(cap, dtype=np.int64)
         self.recv_ns: IntArray = np.zeros(cap, dtype=np.int64)
         self.seq: IntArray = np.full(cap, -1, dtype=np.int64)
@@ -145,6 +148,7 @@ class TrackTable:
             cap *= 2
         self.pos = _resize(self.pos, cap)
         self.vel = _resize(self.vel, cap)
+        self.accuracy = _resize(self.accuracy, cap, fill=np.nan)
         self.send_ns = _resize(self.send_ns, cap)
         self.recv_ns = _resize(self.recv_ns, cap)
         self.seq = _resize(self.seq, cap, fill=-1)

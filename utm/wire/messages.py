@@ -138,7 +138,7 @@ class StateBatch(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 AlertKind = Literal["advisory", "violation", "clear", "uncertified", "assumption_violated"]
 ALERT_KINDS: tuple[str, ...] = AlertKind.__args__  # type: ignore[attr-defined]
 
-Assumption = Literal["loss", "delay", "stale"]
+Assumption = Literal["loss", "delay", "stale", "accuracy"]
 ASSUMPTIONS: tuple[str, ...] = Assumption.__args__  # type: ignore[attr-defined]
 
 
@@ -181,9 +181,17 @@ class Alert(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     obstacle_data_age_s: Annotated[Age | None, _d("Age of the obstacle estimate at eval_time_ns (s).")]
     eval_time_ns: Annotated[TimeNs, _d("Evaluation time, ns since the Unix epoch (UTC).")]
     detail: Annotated[Text, _d("Human-readable explanation.")] = ""
-    assumption: Annotated[Assumption | None, _d("For assumption_violated: loss, delay or stale.")] = None
+    assumption: Annotated[
+        Assumption | None,
+        _d(
+            "For assumption_violated: loss, delay, stale, or accuracy (the obstacle now reports accuracy "
+            "categories looser than the bounds its certificate took from them)."
+        ),
+    ] = None
     measured: Annotated[Bounded | None, _d("For assumption_violated: measured value (fraction or s).")] = None
-    certified: Annotated[Bounded | None, _d("For assumption_violated: certified theta_m, tau_dm or limit (s).")] = None
+    certified: Annotated[
+        Bounded | None, _d("For assumption_violated: certified theta_m, tau_dm or limit (s); b_o (m) or v_bo (m/s).")
+    ] = None
     uncertainty_policy: Annotated[
         Annotated[str, msgspec.Meta(max_length=100)] | None,
         _d(
