@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import socket
 import threading
 import time
@@ -92,6 +93,8 @@ def test_msl_without_alt_ellipsoid_goes_through_egm96_or_is_refused_by_name(tmp_
     path = mf.write_tlog(tmp_path / "a.tlog", mf.flight(2, alt_ellipsoid=0))
     geoid = load_geoid_or_error()
     if isinstance(geoid, GeoidGridMissingError):
+        if os.environ.get("UTM_REQUIRE_GEOID") == "1":  # .ci/run installs proj-data and sets it
+            pytest.fail(f"UTM_REQUIRE_GEOID=1 but {geoid}")
         pytest.skip(str(geoid))
     summary, got = _bridge(path, geoid=geoid)
     assert summary.counters["alt_from_egm96"] == 2 and summary.dropped == {}

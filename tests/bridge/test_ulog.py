@@ -6,6 +6,7 @@ a log utm wrote: the bytes stay PX4's.
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from pathlib import Path
@@ -133,7 +134,9 @@ def test_without_any_ellipsoid_height_a_position_is_refused_not_guessed():
 def egm96():
     geoid = load_geoid_or_error()
     if isinstance(geoid, GeoidGridMissingError):
-        pytest.skip(str(geoid))  # .ci/run installs proj-data; a bare machine may not have it
+        if os.environ.get("UTM_REQUIRE_GEOID") == "1":  # .ci/run installs proj-data and sets it
+            pytest.fail(f"UTM_REQUIRE_GEOID=1 but {geoid}")
+        pytest.skip(str(geoid))
     return geoid
 
 
