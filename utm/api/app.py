@@ -33,6 +33,7 @@ from utm.api.state import Services
 from utm.api.tokens import verifier_from_settings
 from utm.registry import keys
 from utm.registry.db import create_engine_for, session_factory, unit_of_work, upgrade_to_head
+from utm.registry.job_runner import FleetJobRunner
 from utm.settings import Settings
 from utm.signing.deployment import open_signer
 from utm.signing.settings import SigningSettings
@@ -103,6 +104,8 @@ def create_app(
             write_lock = asyncio.Lock() if engine.dialect.name == "sqlite" else None
             signing = SigningSettings()
             signer = open_signer(settings, signing)  # every certificate is issued signed (utm.signing)
+            # Fleet certification jobs (/v1/certifications/jobs) run in this process's background thread.
+            job_runner = FleetJobRunner(sessions, signer=lambda: None if signer is None else signer.signer())
             app.state.services = Services(
                 engine=engine,
                 sessions=sessions,
@@ -112,8 +115,11 @@ def create_app(
                 tokens=verifier_from_settings(settings),
                 signer=signer,
                 revocations_ttl=signing.revocations_ttl,
+                jobs=job_runner,
             )
             async with AsyncExitStack() as stack:
+                stack.callback(job_runner.stop)
+                job_runner.start()
                 for component in components:
                     if component.lifespan is not None:
                         logger.info("starting %s", component.name)

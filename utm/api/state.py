@@ -21,6 +21,7 @@ from utm.api.tokens import TokenVerifier, looks_like_jwt
 from utm.errors import AuthenticationError, ConflictError, NotFoundError, PermissionDeniedError
 from utm.registry import keys
 from utm.registry.db import unit_of_work
+from utm.registry.job_runner import FleetJobRunner
 from utm.signing.jws import KeyringSigner
 
 __all__ = ["HealthCheck", "Services"]
@@ -49,6 +50,8 @@ class Services:
     """Signs every certificate issued and the revocation list (:mod:`utm.signing`)."""
     revocations_ttl: dt.timedelta = dt.timedelta(hours=1)
     """Lifetime of a signed revocation list (``UTM_SIGNING_REVOCATIONS_TTL_S``)."""
+    jobs: FleetJobRunner | None = None
+    """Runs fleet certification jobs in the background (``/v1/certifications/jobs``)."""
 
     def authenticate(self, secret: str) -> Principal:
         """The caller behind a bearer value, an API key or an access token (blocking; call from a worker thread).

@@ -13,7 +13,7 @@ transaction.
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from typing import TYPE_CHECKING, Any, cast
 
 from sqlalchemy import Connection, Table, insert
@@ -72,24 +72,38 @@ def _chunks(rows: Iterable[tuple[Any, ...]], size: int) -> Iterator[list[tuple[A
         yield chunk
 
 
+Progress = Callable[[int], None]
+"""Called with the number of rows written so far, after every chunk; raising stops the insert."""
+
+
 def insert_certificates(
     conn: Connection,
     rows: Iterable[tuple[Any, ...]],
     *,
     chunk_size: int = 20_000,
+    progress: Progress | None = None,
 ) -> None:
     """Insert new certificate rows: tuples in :data:`COLUMNS` order, ``inputs`` as canonical JSON text.
 
     Times are aware UTC datetimes, booleans Python bools, as the ORM takes them.
+    ``progress`` (if given) is called after every ``chunk_size`` rows; an
+    exception it raises (a cancelled job) propagates and the caller's
+    transaction rolls the rows back.
     """
     dialect = conn.dialect
     cols = ", ".join(COLUMNS)
     if dialect.name == "postgresql":
         raw: Any = conn.connection.driver_connection
         with raw.cursor() as cur, cur.copy(f"COPY {_table().name} ({cols}) FROM STDIN") as copy:
-            for row in rows:
-                copy.write_row(row)
+            done = 0
+            for chunk in _chunks(rows, chunk_size):
+                for row in chunk:
+                    copy.write_row(row)
+                done += len(chunk)
+                if progress is not None:
+                    progress(done)
         return
+    done = 0
     if dialect.name == "sqlite":
         table = _table()
         procs = [table.c[name].type.bind_processor(dialect) for name in COLUMNS]
@@ -106,6 +120,9 @@ def insert_certificates(
                     converted.append(tuple(values))
                 chunk = converted
             conn.exec_driver_sql(sql, chunk)
+            done += len(chunk)
+            if progress is not None:
+                progress(done)
         return
     stmt = insert(_table())
     for chunk in _chunks(rows, chunk_size):
@@ -113,6 +130,9 @@ def insert_certificates(
         for d in dicts:
             d["inputs"] = json.loads(d["inputs"])
         conn.execute(stmt, dicts)
+        done += len(chunk)
+        if progress is not None:
+            progress(done)
 
 
 def certificate_row(

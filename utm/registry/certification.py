@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import datetime as dt
 import uuid
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -29,7 +29,7 @@ from sqlalchemy.orm import Session
 from utm.core import FORMULA_1, FORMULA_2, RadiusInputs, certify, certify_held_age
 from utm.core import certify_fleet as core_certify_fleet
 from utm.errors import DomainError
-from utm.registry._bulk import certificate_row, insert_certificates
+from utm.registry._bulk import Progress, certificate_row, insert_certificates
 from utm.registry._common import now_utc
 from utm.registry.certificates import supersede_exact_pairs, supersede_pairs
 from utm.registry.models import PHASES, Certificate
@@ -274,12 +274,17 @@ def certify_fleet_bulk(
     chunk_size: int = 20_000,
     formula: FormulaChoice = DEFAULT_CHOICE,
     signer: Signer | None = None,
+    progress: Progress | None = None,
+    on_total: Callable[[int], None] | None = None,
 ) -> FleetCertification:
     """:func:`certify_fleet` for large fleets: the same rows, written by :mod:`utm.registry._bulk`.
 
     One core call computes every pair; rows stream to the database (COPY on
     PostgreSQL), so memory stays bounded.  Everything is in the caller's
     transaction; no ORM objects are built, so the answer is a summary.
+    ``on_total`` is told the number of pairs once the fleet is read and
+    computed, ``progress`` the rows written after every chunk (a background
+    job, :mod:`utm.registry.jobs`, reports both and stops by raising).
     """
     _check_issue(issued_by, validity, phase)
     if chunk_size < 1:
@@ -287,6 +292,8 @@ def certify_fleet_bulk(
     t = now_utc(now)
     expires = t + validity
     snap, records, n = _fleet_records(session, vehicle_ids, formula)
+    if on_total is not None:
+        on_total(n)
     uavs = [vid for vid, kind in zip(snap.ids, snap.kinds, strict=True) if kind == "uav"]
     superseded = supersede_pairs(session, ownship_ids=uavs, obstacle_ids=snap.ids, now=t, reason="reissued")
 
@@ -304,7 +311,7 @@ def certify_fleet_bulk(
         )
 
     rows = (row(rec) for rec in records)
-    insert_certificates(session.connection(), rows, chunk_size=chunk_size)
+    insert_certificates(session.connection(), rows, chunk_size=chunk_size, progress=progress)
     return FleetCertification(issued=n, superseded=superseded, issued_at=t, expires_at=expires)
 
 

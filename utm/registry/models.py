@@ -46,6 +46,7 @@ __all__ = [
     "BUS_ROLES",
     "CERTIFICATE_STATUSES",
     "DELAY_BASES",
+    "JOB_STATUSES",
     "LINK_ORIGINS",
     "LOSS_BASES",
     "MEASURERS",
@@ -56,6 +57,7 @@ __all__ = [
     "Base",
     "BusCredential",
     "Certificate",
+    "CertificationJob",
     "LinkStatistics",
     "Operator",
     "UTCDateTime",
@@ -74,6 +76,8 @@ LOSS_BASES = ("source_seq", "wire_seq")
 """Whose sequence numbers a measured row's loss comes from: the source's own, or the wire's ``seq``."""
 PHASES = ("design", "flight")
 CERTIFICATE_STATUSES = ("valid", "superseded", "revoked")
+JOB_STATUSES = ("queued", "running", "succeeded", "failed", "cancelled")
+"""A certification job's life: queued, running, then one of the three final states."""
 BUS_ROLES = ("operator", "dashboard", "simulator", "service", "auditor", "recorder")
 """Zenoh bus identities (utm.bus): the first three act for one operator, the last three for none."""
 
@@ -436,3 +440,47 @@ class BusCredential(Base):
     not_after: Mapped[dt.datetime]
     issued_at: Mapped[dt.datetime]
     revoked_at: Mapped[dt.datetime | None]
+
+
+class CertificationJob(Base):
+    """A fleet certification run in the background (:mod:`utm.registry.jobs`).
+
+    ``request`` is what was asked (``vehicle_ids``, ``validity_s``, ``phase``, the formula choice);
+    ``issued_by`` the key that asked, which also issues the certificates.  ``status`` is one of
+    :data:`JOB_STATUSES`; ``pairs_total`` is known once the fleet is read, ``pairs_done`` counts the rows
+    written so far (they are committed only with the last one: a job that fails or is cancelled writes no
+    certificate).  ``heartbeat_at`` is renewed while a worker runs it, so another worker can tell a job
+    whose worker died (and take it over); ``cancel_requested_at`` asks the worker to stop.  ``error_field``
+    and ``error`` say why a job failed; ``issued``, ``superseded``, ``issued_at``, ``expires_at`` what a
+    successful one did.  Rows are kept.
+    """
+
+    __tablename__ = "certification_jobs"
+    __table_args__ = (
+        CheckConstraint(_in("status", JOB_STATUSES), name="status"),
+        CheckConstraint("pairs_done >= 0", name="pairs_done_nonneg"),
+        CheckConstraint("attempts >= 0", name="attempts_nonneg"),
+        Index("ix_certification_jobs_status_created", "status", "created_at"),
+    )
+
+    id: Mapped[str] = mapped_column(String(36), primary_key=True)
+    kind: Mapped[str] = mapped_column(String(16), default="fleet")
+    status: Mapped[str] = mapped_column(String(16), default="queued")
+    request: Mapped[dict[str, Any]]
+    issued_by: Mapped[str] = mapped_column(String(64))
+    vehicles: Mapped[int] = mapped_column(Integer)
+    pairs_total: Mapped[int | None] = mapped_column(Integer)
+    pairs_done: Mapped[int] = mapped_column(Integer, default=0)
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    worker: Mapped[str | None] = mapped_column(String(200))
+    created_at: Mapped[dt.datetime]
+    started_at: Mapped[dt.datetime | None]
+    heartbeat_at: Mapped[dt.datetime | None]
+    finished_at: Mapped[dt.datetime | None]
+    cancel_requested_at: Mapped[dt.datetime | None]
+    error_field: Mapped[str | None] = mapped_column(String(100))
+    error: Mapped[str | None] = mapped_column(Text)
+    issued: Mapped[int | None] = mapped_column(Integer)
+    superseded: Mapped[int | None] = mapped_column(Integer)
+    issued_at: Mapped[dt.datetime | None]
+    expires_at: Mapped[dt.datetime | None]

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from utm.api.routes import certifications, health, keys, links, operators, radius, signing, vehicles
+from utm.api.routes import certification_jobs, certifications, health, keys, links, operators, radius, signing, vehicles
 
 __all__ = ["PUBLIC_ROUTERS", "ROUTERS"]
 
@@ -24,5 +24,6 @@ ROUTERS: tuple[APIRouter, ...] = (
     vehicles.router,
     links.router,
     signing.router,
+    certification_jobs.router,  # before certifications: /v1/certifications/jobs is not a certificate id
     certifications.router,
 )
