@@ -87,3 +87,10 @@ def test_world_flows_and_group_commit_on_postgres(pg_api: Api) -> None:
     t = dt.datetime.now(dt.UTC).isoformat().replace("+00:00", "Z")
     now = c.get(f"/v1/certifications/in-force?ownship=a1&obstacle=a2&at={t}", headers=pg_api.auth("auditor"))
     assert now.json()["certificate"]["id"] == again[0].id  # type: ignore[index]
+
+
+def test_fleet_job_on_postgres(pg_api: Api) -> None:
+    """The job flow of tests/api/test_certification_jobs.py, with heartbeats and COPY."""
+    from tests.api.test_certification_jobs import test_a_fleet_job_is_accepted_at_once_and_certifies_every_pair
+
+    test_a_fleet_job_is_accepted_at_once_and_certifies_every_pair(pg_api)

@@ -103,7 +103,7 @@ class FleetJobRunner:
         heartbeat_s: float = 1.0,
         stale_after: dt.timedelta = dt.timedelta(seconds=30),
         poll_s: float = 5.0,
-        chunk_size: int = 20_000,
+        chunk_size: int = 5_000,
         clock: Clock = lambda: dt.datetime.now(dt.UTC),
         on_chunk: Callable[[str, int], None] | None = None,
     ) -> None:
