@@ -30,29 +30,25 @@ import argparse
 import datetime as dt
 import os
 import statistics
-import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
 from typing import Any
 
+from _common import machine, write_results
+from bench_registry import postgres_engine, seed
 from fastapi.testclient import TestClient
 from sqlalchemy import Engine, func, select
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from _common import machine, write_results  # noqa: E402
-from bench_registry import postgres_engine, seed  # noqa: E402
-
-from utm.api import create_app  # noqa: E402
-from utm.registry import jobs, keys  # noqa: E402
-from utm.registry.certification import certify_fleet_bulk  # noqa: E402
-from utm.registry.db import session_factory, unit_of_work, upgrade_to_head  # noqa: E402
-from utm.registry.job_runner import FleetJobRunner  # noqa: E402
-from utm.registry.models import Certificate  # noqa: E402
-from utm.registry.radius_policy import DEFAULT_CHOICE  # noqa: E402
-from utm.settings import Settings  # noqa: E402
+from utm.api import create_app
+from utm.registry import jobs, keys
+from utm.registry.certification import certify_fleet_bulk
+from utm.registry.db import session_factory, unit_of_work, upgrade_to_head
+from utm.registry.job_runner import FleetJobRunner
+from utm.registry.models import Certificate
+from utm.registry.radius_policy import DEFAULT_CHOICE
+from utm.settings import Settings
 
 RESULTS = Path(__file__).parent / "results" / "fleet_job.json"
 UNSIGNED_RESULTS = Path(__file__).parent / "results" / "fleet_job_unsigned.json"
