@@ -29,8 +29,16 @@ SPEEDUP = 10.0
 bridge stamps receive time, and an unpaced burst would (rightly) be refused as implausible jumps."""
 
 
-def _avr_server(frames: list[tuple[float, str]]) -> tuple[int, threading.Thread]:
-    """A dump1090-like AVR port on 127.0.0.1: sends ``*hex;`` lines to the first client, paced, then closes."""
+def _beast(i: int, hexstr: str) -> bytes:
+    """One Beast frame as dump1090's port 30005 sends it: 0x1a, type, 6-byte 12 MHz counter, signal, frame,
+    every 0x1a inside doubled."""
+    raw = bytes.fromhex(hexstr)
+    body = (i * 120_000).to_bytes(6, "big") + b"\x80" + raw
+    return b"\x1a" + (b"3" if len(raw) == 14 else b"2") + body.replace(b"\x1a", b"\x1a\x1a")
+
+
+def _avr_server(frames: list[tuple[float, str]], *, beast: bool = False) -> tuple[int, threading.Thread]:
+    """A dump1090-like AVR (or Beast) port on 127.0.0.1: sends the frames to the first client, paced, then closes."""
     srv = socket.create_server(("127.0.0.1", 0))
     srv.settimeout(30.0)
     port = int(srv.getsockname()[1])
@@ -43,11 +51,11 @@ def _avr_server(frames: list[tuple[float, str]]) -> tuple[int, threading.Thread]
                 return
             with conn:
                 t0, w0 = frames[0][0], time.monotonic()
-                for t, hexstr in frames:
+                for i, (t, hexstr) in enumerate(frames):
                     delay = (t - t0) / SPEEDUP - (time.monotonic() - w0)
                     if delay > 0:
                         time.sleep(delay)
-                    line = f"*{hexstr};\n".encode()
+                    line = _beast(i, hexstr) if beast else f"*{hexstr};\n".encode()
                     conn.sendall(line[:9])  # segments split mid-line, as TCP may
                     conn.sendall(line[9:])
 
@@ -58,10 +66,12 @@ def _avr_server(frames: list[tuple[float, str]]) -> tuple[int, threading.Thread]
 
 @pytest.mark.integration
 @pytest.mark.parametrize(
-    ("live", "fleet"), [(False, None), (True, None), (False, "rx-1")], ids=["recording", "live-avr-tcp", "batches"]
+    ("live", "fleet"),
+    [(None, "rx-1"), ("avr", None), ("beast", None)],
+    ids=["recording-batches", "live-avr-tcp", "live-beast-tcp"],
 )
 def test_bridge_publishes_onto_zenoh_and_every_state_is_schema_valid(
-    live: bool, fleet: str | None, tmp_path: Path
+    live: str | None, fleet: str | None, tmp_path: Path
 ) -> None:
     def validator_for(name: str) -> jsonschema.Draft202012Validator:
         return jsonschema.Draft202012Validator(json.loads((ROOT / "schemas" / name).read_text(encoding="utf-8")))
@@ -72,8 +82,8 @@ def test_bridge_publishes_onto_zenoh_and_every_state_is_schema_valid(
     airspace = "adsb-e2e"
     frames = real_flight.window(WINDOW_S)
     if live:  # dump1090's AVR port carries no time stamps: the bridge stamps receive time
-        port, _ = _avr_server([(r["timestamp"], r["frame"].upper()) for r in frames])
-        src = ["--source", f"127.0.0.1:{port}"]
+        port, _ = _avr_server([(r["timestamp"], r["frame"].upper()) for r in frames], beast=live == "beast")
+        src = ["--source", f"127.0.0.1:{port}", "--format", live]
     else:
         recording = tmp_path / "climb_out.jsonl"
         recording.write_text("\n".join(real_flight.json_lines(frames)) + "\n", encoding="utf-8")

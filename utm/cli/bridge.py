@@ -189,11 +189,20 @@ def adsb(
                     assert source is not None
                     host, _, port = source.rpartition(":")
                     fmt = "avr" if input_format == "auto" else input_format
+                    def flushed(chunks: Iterator[bytes]) -> Iterator[bytes]:
+                        # a batch per received chunk (the source's tick): what a chunk gave is out
+                        # before the bridge waits for more bytes
+                        while True:
+                            pub.flush()
+                            chunk = next(chunks, None)
+                            if chunk is None:
+                                return
+                            yield chunk
+
                     try:
                         chunks = tcp_chunks(host or "127.0.0.1", int(port), stop=stop.is_set)
-                        for ev in live_events(fmt, chunks, clock=time.time):
+                        for ev in live_events(fmt, flushed(chunks), clock=time.time):
                             bridge.feed_event(ev)
-                            pub.flush()
                     except (OSError, ValueError) as exc:
                         typer.echo(f"error: source {source}: {exc}", err=True)
                         raise typer.Exit(1) from None
