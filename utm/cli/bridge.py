@@ -689,3 +689,112 @@ def ulog(
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
+
+
+@app.command("ros2")
+def ros2(
+    operator: Annotated[str, typer.Option(help="Operator whose keys the states go out on.")],
+    vehicle: Annotated[str, typer.Option(help="Vehicle id of the drone (one bridge per drone).")],
+    fix_topic: Annotated[
+        str, typer.Option(help="sensor_msgs/msg/NavSatFix topic (altitude above the WGS84 ellipsoid).")
+    ] = "/mavros/global_position/global",
+    velocity_topic: Annotated[
+        str, typer.Option(help="geometry_msgs/msg/TwistStamped topic, linear velocity in ENU (REP 103).")
+    ] = "/mavros/global_position/raw/gps_vel",
+    domain_id: Annotated[int, typer.Option(envvar="ROS_DOMAIN_ID", min=0, max=232, help="ROS 2 domain id.")] = 0,
+    ros_connect: Annotated[
+        list[str] | None, typer.Option(help="Zenoh endpoint of the ROS 2 network (rmw_zenohd; repeatable).")
+    ] = None,
+    run_for: Annotated[float | None, typer.Option("--for", min=0.0, help="Stop after this many s.")] = None,
+    airspace: Annotated[str | None, typer.Option(help="Airspace key chunk (default UTM_AIRSPACE).")] = None,
+    fleet: Annotated[str | None, typer.Option(help="Publish StateBatches on this fleet's batch key.")] = None,
+    registry: Annotated[
+        str | None,
+        typer.Option(
+            "--registry",
+            help="Registry database URL: record the link statistics measured at the bridge for registered vehicles.",
+        ),
+    ] = None,
+    connect: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to connect to (repeatable).")] = None,
+    listen: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to listen on (repeatable).")] = None,
+    mode: Annotated[str | None, typer.Option(help="Zenoh mode: peer or client.")] = None,
+    metrics_port: MetricsPort = None,
+    metrics_host: MetricsHost = "127.0.0.1",
+    dev: Annotated[
+        bool, typer.Option("--dev", help="Local development run: allow an unauthenticated bus (UTM_BUS_DEV=1).")
+    ] = False,
+) -> None:
+    """Bridge a ROS 2 drone's NavSatFix + TwistStamped over rmw_zenoh to wire states; summary at the end."""
+    import json
+
+    import zenoh
+
+    from utm.bridge.linkstats import LinkMeter
+    from utm.bridge.publish import StatePublisher
+    from utm.bridge.ros2 import run_bridge
+    from utm.errors import DomainError
+    from utm.settings import Settings
+    from utm.transport import ZenohBus, build_config, open_session, require_secure_bus, tls_from_settings
+    from utm.wire import keys
+
+    try:
+        keys.check_chunk("vehicle", vehicle)
+        settings = Settings().with_overrides(
+            zenoh_mode=mode, zenoh_connect=connect, zenoh_listen=listen, bus_dev=dev or None
+        )
+        require_secure_bus(settings, "utm bridge ros2", ("operator",))
+        conf = build_config(
+            mode=settings.zenoh_mode,
+            connect=settings.zenoh_connect,
+            listen=settings.zenoh_listen,
+            tls=tls_from_settings(settings),
+        )
+        ros_conf = zenoh.Config()
+        ros_conf.insert_json5("mode", '"peer"')
+        ros_conf.insert_json5("scouting/multicast/enabled", "false")
+        ros_conf.insert_json5("connect/endpoints", json.dumps(ros_connect or ["tcp/127.0.0.1:7447"]))
+    except (DomainError, zenoh.ZError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    timer = threading.Timer(run_for, stop.set) if run_for is not None else None
+    try:
+        with (
+            zenoh.open(ros_conf) as ros_session,
+            open_session(conf) as session,
+            StatePublisher(
+                ZenohBus(session),
+                airspace=airspace or settings.airspace,
+                operator_id=operator,
+                fleet=fleet,
+                link_meter=LinkMeter(),
+            ) as pub,
+            bridge_metrics(pub, "ros2", metrics_port, metrics_host),
+            _link_feed(registry, f"utm bridge ros2 ({operator})", pub),
+        ):
+            if timer is not None:
+                timer.start()
+            typer.echo(f"bridging ROS 2 {fix_topic} + {velocity_topic} (domain {domain_id}) as {vehicle}", err=True)
+            run_bridge(
+                ros_session,
+                pub,
+                stop,
+                vehicle_id=vehicle,
+                fix_topic=fix_topic,
+                velocity_topic=velocity_topic,
+                domain_id=domain_id,
+            )
+        typer.echo(pub.summary().text(), err=True)
+        if pub.link_meter is not None and (links := _link_lines(pub.link_meter)):
+            typer.echo(links, err=True)
+    finally:
+        if timer is not None:
+            timer.cancel()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
