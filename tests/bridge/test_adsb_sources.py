@@ -184,3 +184,12 @@ def test_fuzz_lines_and_json_never_crash_never_publish(lines: list[str], row: li
     states, _ = _run(events)
     assert states == []
     assert all(e is None or isinstance(e, RawFrame | StateVector) for e in events)
+
+
+def test_a_pressure_altitude_feed_is_refused_whole_not_published_as_geometric() -> None:
+    """traffic's ``noisy/noisy_spoofing`` (OpenSky state vectors in pandas' column layout) has pressure altitude
+    only: every position is refused ``altitude_baro_only``, none published (its spoofed jumps included)."""
+    states, pub = _run(read_recording(traffic_sample("noisy/noisy_spoofing.json.gz"), start=0.0))
+    assert states == []
+    assert pub.dropped == {"altitude_baro_only": 8670}
+    assert pub.summary().counters["messages"] == 8681

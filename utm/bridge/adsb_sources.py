@@ -20,9 +20,9 @@ decoded by pyModeS in :class:`~utm.bridge.adsb.AdsbBridge`) or :class:`~utm.brid
 - **OpenSky state vectors**: the REST ``/states/all`` answer (``{"time": .., "states": [[icao24,
   callsign, country, time_position, last_contact, lon, lat, baro_altitude, on_ground, velocity,
   true_track, vertical_rate, sensors, geo_altitude, squawk, spi, position_source, category]]}``, SI
-  units) and ``traffic``'s records of them (JSON list, ``timestamp``/``last_position`` in ms, feet,
-  knots, ft/min), as in its samples (``ambulances/rega_zh.json.gz``).  ``geo_altitude`` is taken as
-  the aircraft's GNSS height, HAE like ADS-B's.
+  units) and ``traffic``'s records of them (JSON list, or pandas' column layout; ``timestamp``/
+  ``last_position`` in ms, feet, knots, ft/min), as in its samples (``ambulances/rega_zh.json.gz``).
+  ``geo_altitude`` is taken as the aircraft's GNSS height, HAE like ADS-B's.
 """
 
 from __future__ import annotations
@@ -42,6 +42,7 @@ __all__ = [
     "BeastFramer",
     "Event",
     "beast_file_events",
+    "columns_to_rows",
     "line_events",
     "live_events",
     "opensky_rest_events",
@@ -313,6 +314,16 @@ def opensky_rest_events(doc: Any) -> Iterator[Event]:
         )
 
 
+def columns_to_rows(doc: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """pandas' ``to_json`` "columns" layout (``{column: {row: value}}``, as some of traffic's samples are
+    stored) as records, in row order."""
+    index: dict[str, None] = {}
+    for col in doc.values():
+        index.update(dict.fromkeys(col))
+    order = sorted(index, key=lambda k: (0, int(k)) if k.isdigit() else (1, k))
+    return [{name: col.get(k) for name, col in doc.items()} for k in order]
+
+
 def traffic_records_events(rows: Any) -> Iterator[Event]:
     """``traffic``'s state-vector records (ms, ft, kt, ft/min), sorted by time as they are stored."""
     if not isinstance(rows, list):
@@ -379,6 +390,8 @@ def read_recording(path: Path, fmt: str = "auto", *, start: float) -> Iterator[E
             return
         if isinstance(doc, dict) and "trace" in doc:
             yield from readsb_trace_events(doc)
+        elif isinstance(doc, dict) and doc and all(isinstance(v, dict) for v in doc.values()):
+            yield from traffic_records_events(columns_to_rows(doc))
         elif isinstance(doc, dict):
             yield from opensky_rest_events(doc)
         else:
