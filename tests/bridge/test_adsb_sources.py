@@ -193,3 +193,21 @@ def test_a_pressure_altitude_feed_is_refused_whole_not_published_as_geometric() 
     assert states == []
     assert pub.dropped == {"altitude_baro_only": 8670}
     assert pub.summary().counters["messages"] == 8681
+
+
+def test_the_command_refuses_options_that_do_not_fit_its_source_and_starts_nothing() -> None:
+    from typer.testing import CliRunner
+
+    from utm.cli import app
+
+    runner = CliRunner()
+    for args, says in [
+        (["--source", "127.0.0.1:1", "--retime"], "are for a --recording"),
+        (["--source", "127.0.0.1:1", "--from-s", "5"], "are for a --recording"),
+        (["--source", "127.0.0.1:1", "--format", "readsb"], "one of auto, avr, beast, sbs"),
+        (["--recording", str(traffic_sample(BEAST)), "--format", "avr"], "one of auto, lines, beast"),
+        ([], "exactly one of --recording and --source"),
+    ]:
+        result = runner.invoke(app, ["bridge", "adsb", "--dev", *args])
+        assert result.exit_code == 2, (args, result.output)
+        assert says in result.output, (args, result.output)

@@ -108,6 +108,9 @@ def adsb(
     if (recording is None) == (source is None):
         typer.echo("error: give exactly one of --recording and --source", err=True)
         raise typer.Exit(2)
+    if source is not None and (realtime or retime or from_s > 0):
+        typer.echo("error: --realtime, --retime and --from-s are for a --recording", err=True)
+        raise typer.Exit(2)
     live_formats = ("auto", "avr", "beast", "sbs")
     if input_format not in (FORMATS if recording is not None else live_formats):
         allowed = FORMATS if recording is not None else live_formats
