@@ -211,3 +211,31 @@ def test_the_command_refuses_options_that_do_not_fit_its_source_and_starts_nothi
         result = runner.invoke(app, ["bridge", "adsb", "--dev", *args])
         assert result.exit_code == 2, (args, result.output)
         assert says in result.output, (args, result.output)
+
+
+def test_a_live_source_with_its_own_stamps_gives_the_link_meter_a_delay_and_one_without_does_not() -> None:
+    """Time-stamped lines on a live port carry the receiver's stamp: the meter measures receive - stamp
+    (basis ``source_time``); bare AVR/Beast are stamped by the bridge itself: no delay (``receive_time``)."""
+    import time
+
+    from tests.bridge import real_flight
+    from utm.bridge.linkstats import LinkMeter
+
+    frames = [r for r in real_flight.window(60.0) if r["df"] == "17"]
+    t_now = time.time()
+    shift = t_now - frames[-1]["timestamp"] - 0.25  # the last frame was stamped 0.25 s ago
+    for stamped, basis in ((True, "source_time"), (False, "receive_time")):
+        meter = LinkMeter(window_s=600.0)
+        pub = StatePublisher(InMemoryBus(), airspace="test", operator_id="adsb", link_meter=meter)
+        bridge = AdsbBridge(pub, live=True)
+        for r in frames:
+            t = r["timestamp"] + shift
+            bridge.clock = lambda t=t: t  # the bridge's receive time, for the unstamped run
+            bridge.feed(RawFrame(r["frame"].upper(), t if stamped else None))
+        report = meter.report("icao-393322")
+        assert report is not None and report.samples == pub.published > 20
+        assert report.delay_basis == basis
+        if stamped:
+            assert report.delay_p50_s is not None and 0.25 < report.delay_p50_s < 120
+        else:
+            assert report.delay_p50_s is None

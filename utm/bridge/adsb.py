@@ -214,6 +214,7 @@ class AdsbBridge:
         clock: Callable[[], float] = time.time,
         retime: bool = False,
         on_published: Callable[[VehicleState, str | int | None], None] | None = None,
+        live: bool = False,
     ) -> None:
         self.publisher = publisher
         self.max_velocity_age_s = max_velocity_age_s
@@ -229,6 +230,9 @@ class AdsbBridge:
         self.on_published = on_published
         """Called with each state published and the aircraft's emitter category, if known (registration)."""
         self._offset_set = False
+        self.live = live
+        """A live source: a message with its own time stamp then gives the link meter a delay (receive - stamp)."""
+        self._received_ns: int | None = None
 
     def note_time(self, t: float) -> None:
         """With ``retime``, the first time stamp seen sets :attr:`time_offset_s` (a recording replayed as live)."""
@@ -251,6 +255,7 @@ class AdsbBridge:
         pub = self.publisher
         pub.count("messages")
         t = frame.t if frame.t is not None else self.clock()
+        self._received_ns = time.time_ns() if self.live and frame.t is not None else None
         self.note_time(t)
         # pyModeS's DF reader first: three frames in four of a receiver's feed are Comm-B/ACAS/altitude
         # replies, which carry no ADS-B state; decoding them fully only to drop them costs most of the time
@@ -375,7 +380,7 @@ class AdsbBridge:
             accuracy_v=tr.accuracy_v,
             speed_accuracy=tr.speed_accuracy,
         )
-        out = pub.publish(state, assign_seq=True)
+        out = pub.publish(state, assign_seq=True, received_ns=self._received_ns)
         if out is not None and self.on_published is not None:
             self.on_published(out, tr.emitter_category)
         return out
@@ -385,6 +390,7 @@ class AdsbBridge:
         """One decoded state vector (no Mode S bits left to decode): the same checks, then publish."""
         pub = self.publisher
         pub.count("messages")
+        self._received_ns = time.time_ns() if self.live else None
         self.note_time(sv.t)
         icao = sv.icao.upper()
         if re.fullmatch(r"[0-9A-F]{6}", icao) is None:

@@ -151,12 +151,13 @@ def beast_file_events(path: Path, *, start: float, chunk: int = 1 << 16) -> Iter
                 yield RawFrame(hexstr, start + ticks / _BEAST_TICK_HZ)
 
 
-def beast_socket_events(chunks: Iterable[bytes], *, clock: Callable[[], float]) -> Iterator[Event]:
-    """Raw frames of a live Beast stream (port 30005), stamped with the receive time."""
+def beast_socket_events(chunks: Iterable[bytes]) -> Iterator[Event]:
+    """Raw frames of a live Beast stream (port 30005), without a time stamp: the bridge stamps the receive time
+    (the MLAT counter is no clock time, so it is no source time stamp either)."""
     framer = BeastFramer()
     for data in chunks:
         for _counter, _signal, hexstr in framer.feed(data):
-            yield RawFrame(hexstr, clock())
+            yield RawFrame(hexstr, None)
 
 
 def tcp_chunks(host: str, port: int, *, stop: Callable[[], bool], timeout_s: float = 0.5) -> Iterator[bytes]:
@@ -190,10 +191,10 @@ def split_lines(chunks: Iterable[bytes]) -> Iterator[str]:
         yield buf.decode("ascii", errors="replace")
 
 
-def live_events(fmt: str, chunks: Iterable[bytes], *, clock: Callable[[], float]) -> Iterator[Event]:
+def live_events(fmt: str, chunks: Iterable[bytes]) -> Iterator[Event]:
     """Events of a live TCP feed in ``fmt``: ``avr`` (30002), ``beast`` (30005) or ``sbs`` (30003)."""
     if fmt == "beast":
-        yield from beast_socket_events(chunks, clock=clock)
+        yield from beast_socket_events(chunks)
     elif fmt in ("avr", "sbs", "lines"):
         yield from line_events(split_lines(chunks))
     else:

@@ -166,7 +166,7 @@ def adsb(
                     probe = bus.publisher(keys.state_key(air, operator, "icao-000000"))
                     wait_for_subscribers(probe, wait_subscribers)
                     probe.close()
-                bridge = AdsbBridge(pub, retime=retime, on_published=registrar)
+                bridge = AdsbBridge(pub, retime=retime, on_published=registrar, live=source is not None)
                 if recording is not None:
                     events = read_recording(recording, input_format, start=time.time())
                     bar = tqdm(events, unit="msg", disable=not progress or None, desc=recording.name)
@@ -204,7 +204,7 @@ def adsb(
 
                     try:
                         chunks = tcp_chunks(host or "127.0.0.1", int(port), stop=stop.is_set)
-                        for ev in live_events(fmt, flushed(chunks), clock=time.time):
+                        for ev in live_events(fmt, flushed(chunks)):
                             bridge.feed_event(ev)
                     except (OSError, ValueError) as exc:
                         typer.echo(f"error: source {source}: {exc}", err=True)
