@@ -58,7 +58,7 @@ def _rega() -> list[Any]:
         return list(traffic_records_events(json.load(f)))
 
 
-def test_rega_helicopter_is_registered_once_with_the_worst_row_and_bounds_only_grow(tmp_path: Path) -> None:
+def test_rega_helicopter_is_registered_with_the_worst_row_until_its_category_arrives(tmp_path: Path) -> None:
     url = _registry(tmp_path)
     bridge, pub, registrar = _bridge(url)
     try:
@@ -72,12 +72,13 @@ def test_rega_helicopter_is_registered_once_with_the_worst_row_and_bounds_only_g
         row = _row(url, "icao-4b43ac")
         assert row is not None and row.provisional and row.kind == "obstacle" and row.operator_id == "rega-feed"
         assert (row.r_o, row.v_o) == (50.0, 155.0)  # no emitter category in the sample: the worst row
-        # the category arrives (OpenSky 8 = A7 rotorcraft: 10 m, 90 m/s): the stored bounds do not shrink
+        # the category arrives (OpenSky 8 = A7 rotorcraft: 10 m, 90 m/s): the worst row it was registered
+        # under gives way to its category's, once (register_crewed's "refined"; seen at most 51 m/s < 90)
         last: StateVector = _rega()[-1]
         bridge.feed_event(dataclasses.replace(last, t=last.t + 1.0, category=8))
-        assert registrar.actions["icao-4b43ac"] == "unchanged"
+        assert registrar.actions["icao-4b43ac"] == "refined"
         row = _row(url, "icao-4b43ac")
-        assert row is not None and (row.r_o, row.v_o) == (50.0, 155.0)
+        assert row is not None and (row.r_o, row.v_o) == (10.0, 90.0)
     finally:
         registrar.close()
 

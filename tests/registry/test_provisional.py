@@ -218,3 +218,32 @@ def _round_trip(engine: Engine) -> None:
     with factory() as s:
         row = s.get(Vehicle, "icao-1")
         assert row is not None and row.provisional is False  # the mark went with the downgrade
+
+
+def test_an_aircraft_first_seen_without_category_takes_its_row_when_the_category_arrives(
+    factory: sessionmaker[Session],
+) -> None:
+    def reg(s: Session, category: str | None, speed: float) -> tuple[str, float | None, float | None]:
+        r = register_crewed(
+            s, vehicle_id="icao-393322", operator_id="adsb", emitter_category=category, observed_speed_mps=speed, now=T0
+        )
+        return r.action, r.r_o, r.v_o
+
+    with unit_of_work(factory) as s:
+        seed_operator(s, "adsb")
+        seed_operator(s, "op1")
+        seed_uav(s, "drone")
+        # Mode S: positions first, the identification (category A3) a few seconds later
+        assert reg(s, None, 82.3) == ("created", UNKNOWN.r_o, UNKNOWN.v_max)
+        links.declare_link(s, vehicle_id="icao-393322", source="test", now=T0, **LINK_B)
+        cert = certify_pair(s, ownship_id="drone", obstacle_id="icao-393322", issued_by="k", validity=DAY, now=T0)
+        assert reg(s, "A3", 82.3) == ("refined", 30.0, pytest.approx(250 * 1852 / 3600))
+        # "unknown" again is no news: the known row stays, and only a faster sighting raises v_o
+        assert reg(s, None, 82.3)[0] == "unchanged"
+        assert reg(s, None, 120.0) == ("raised", 30.0, pytest.approx(150.0))
+        assert reg(s, "A3", 50.0)[0] == "unchanged"
+    with factory() as s:
+        old = s.get(Certificate, cert.id)
+        assert old is not None and old.status == "superseded"  # built on the worst row; the new one is tighter
+        row = s.get(Vehicle, "icao-393322")
+        assert row is not None and row.provisional_basis is not None and "category A3" in row.provisional_basis

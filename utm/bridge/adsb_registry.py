@@ -2,7 +2,8 @@
 
 A crewed aircraft is a non-cooperative obstacle of the paper; nobody declares it, so the bridge
 registers it itself with :func:`utm.registry.provisional.register_crewed` (engineer D's: ``r_o`` and
-``v_o`` from the emitter category and the observed ground speed, idempotent, bounds only grow,
+``v_o`` from the emitter category and the observed ground speed, idempotent, bounds only grow once
+the category is known,
 ``docs/uncertainty.md``).  The bridge calls it for an aircraft's first published state, and again
 only when what it knows grows: its emitter category arrives (identification message, OpenSky
 ``category``), or it is seen more than 5 % faster than at its last registration.  A refusal (a line

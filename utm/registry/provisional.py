@@ -25,7 +25,11 @@ table :data:`CREWED_TABLE` by emitter category and the observed speed:
 
 Repeated calls are idempotent, and the parameters only grow: each call keeps
 the larger of the stored and the new ``r_o`` and ``v_o`` (an aircraft seen
-slower does not shrink a bound its certificates were built on).  A vehicle
+slower does not shrink a bound its certificates were built on).  One
+exception: an aircraft first registered without a category (the worst row)
+takes its category's row when the category first arrives (Mode S sends the
+identification every few seconds, after the first positions); after that, a
+call without a category keeps the known one.  A vehicle
 an operator registered (not provisional) is never changed.  Repositories
 never commit.
 """
@@ -34,6 +38,7 @@ from __future__ import annotations
 
 import datetime as dt
 import math
+import re
 from dataclasses import dataclass
 from typing import Final, Literal
 
@@ -56,6 +61,7 @@ __all__ = [
     "crewed_obstacle_params",
     "normalize_emitter_category",
     "register_crewed",
+    "stored_category",
 ]
 
 CREWED_TABLE_ID: Final = "utm/crewed-obstacles@1.0.0"
@@ -188,7 +194,7 @@ def crewed_obstacle_params(
     return CrewedObstacleParams(r_o=row.r_o, v_o=v_o, category=code, row=row, basis=basis)
 
 
-Action = Literal["created", "raised", "unchanged", "operator_registered", "deleted"]
+Action = Literal["created", "raised", "refined", "unchanged", "operator_registered", "deleted"]
 
 
 @dataclass(frozen=True)
@@ -197,6 +203,9 @@ class CrewedRegistration:
 
     ``action``: ``created`` (new provisional row), ``raised`` (a provisional
     row's ``r_o``/``v_o`` grew: its certificates were superseded),
+    ``refined`` (registered under an unknown category, its category is now
+    known: the row's bounds are the category's, possibly smaller; its
+    certificates were superseded),
     ``unchanged``, ``operator_registered`` (an operator registered this id:
     left as it is), ``deleted`` (the id was deleted; ids are not reused).
     ``r_o``/``v_o`` are the row's values after the call.
@@ -223,8 +232,9 @@ def register_crewed(
 
     ``vehicle_id`` is the broadcast id (``icao-<hex>``); ``operator_id`` the
     operator whose keys the bridge publishes on (it must exist:
-    :class:`NotFoundError`).  Idempotent; bounds only grow (module
-    docstring).  Bad input is a :class:`DomainError` and writes nothing.
+    :class:`NotFoundError`).  Idempotent; bounds only grow, except when
+    the first category replaces the worst row (module docstring).  Bad
+    input is a :class:`DomainError` and writes nothing.
     """
     check_id("vehicle_id", vehicle_id)
     params = crewed_obstacle_params(emitter_category, observed_speed_mps)
@@ -248,6 +258,17 @@ def register_crewed(
         return _result(row, "deleted", params)
     if not row.provisional:
         return _result(row, "operator_registered", params)
+    stored = stored_category(row.provisional_basis)
+    if params.category is None and stored is not None:
+        # "unknown" is no news about an aircraft whose category is known: keep its row, take the speed
+        params = crewed_obstacle_params(stored, observed_speed_mps)
+    elif params.category is not None and stored is None:
+        # the first news of its category replaces the worst-case row it was registered under (may shrink)
+        if (params.r_o, params.v_o) == (row.r_o, row.v_o):
+            return _result(row, "unchanged", params)
+        row.provisional_basis = params.basis
+        update_vehicle(session, vehicle_id=vehicle_id, changes={"r_o": params.r_o, "v_o": params.v_o}, now=t)
+        return _result(row, "refined", params)
     r_o = max(row.r_o or 0.0, params.r_o)
     v_o = max(row.v_o or 0.0, params.v_o)
     if (r_o, v_o) == (row.r_o, row.v_o):
@@ -260,6 +281,18 @@ def register_crewed(
     )
     update_vehicle(session, vehicle_id=vehicle_id, changes={"r_o": r_o, "v_o": v_o}, now=t)
     return _result(row, "raised", params)
+
+
+_STORED = re.compile(re.escape(CREWED_TABLE_ID) + r": emitter category ([A-D][0-7]|unknown) ")
+
+
+def stored_category(basis: str | None) -> str | None:
+    """The emitter category a provisional row was registered under (from its basis, as this module writes it).
+
+    ``None`` for an unknown category, or a basis this table version did not write.
+    """
+    m = _STORED.match(basis or "")
+    return None if m is None or m.group(1) == "unknown" else m.group(1)
 
 
 def _result(row: Vehicle, action: Action, params: CrewedObstacleParams) -> CrewedRegistration:
