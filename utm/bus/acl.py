@@ -33,6 +33,22 @@ publisher.  Anyone else (no certificate, a certificate utm did not record,
 a revoked or expired one) matches no subject and gets the default: deny.
 Truth keys exist only in a simulation deployment: elsewhere no simulator
 credential can be issued, so no rule lets anyone put them.
+
+**Open conflicts across reconnects** (issue 15, ``docs/deployment.md``): the
+service publishes alerts with Zenoh's advanced publisher (a cache, a
+liveliness token and a queryable under ``<key>/@adv/pub/...``) and readers
+subscribe with the advanced subscriber (history queries and liveliness
+subscriptions under ``<their key expression>/@adv/**``).  ``@adv`` is a
+verbatim chunk that no ``*``/``**`` matches, so these get rules of their own,
+within the same per-operator key expressions: whoever may receive a key may
+query its publishers' caches and be told of their tokens, and only the
+service may answer (``reply``) on alert keys.
+
+**Router meshes**: the routers' certificates (``routers``, their common
+names) get a subject that may exchange everything on ``utm/v2/**`` (and its
+``@adv`` keys) in both directions, so a router forwards to and from the
+other routers of the mesh; the client rules above still apply at each
+router's edge.
 """
 
 from __future__ import annotations
@@ -56,6 +72,26 @@ KEY_ROOT: Final = f"{keys.PREFIX}/{keys.VERSION}"
 """The versioned key space the rules are written for (``utm.wire.keys``, v2: the operator in every key)."""
 
 _ALL: Final = f"{KEY_ROOT}/**"
+ADV: Final = "@adv"
+"""The verbatim chunk under which ``zenoh.ext`` advanced publishers/subscribers declare their tokens and caches."""
+
+_FORWARDED: Final = (
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "reply",
+    "declare_queryable",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+)
+"""Every message kind Zenoh's ACL knows: what one router of the mesh exchanges with another."""
+
+
+def _adv(key_exprs: Sequence[str]) -> list[str]:
+    """The advanced pub/sub keys under each key expression (``.../@adv/**``)."""
+    return [f"{k}/{ADV}/**" for k in key_exprs]
 
 
 @dataclass(frozen=True, order=True)
@@ -102,13 +138,21 @@ def _grants(role: str, operator: str | None, *, simulation: bool) -> tuple[list[
     return [], []
 
 
-def access_control(identities: Iterable[Identity], *, simulation: bool) -> dict[str, Any]:
+def _cached_alerts(role: str) -> list[str]:
+    """Alert keys whose advanced publishers (caches) ``role`` may declare: the service's alerts."""
+    return [_k(keys.ALERTS, "*", "*", "*")] if role == "service" else []
+
+
+def access_control(
+    identities: Iterable[Identity], *, simulation: bool, routers: Iterable[str] = ()
+) -> dict[str, Any]:
     """The ``access_control`` section of a router's configuration (Zenoh 1.x), deny by default.
 
     One subject per (role, operator) listing the common names in force, and
     the rules that subject needs; a (role, operator) with no credential in
     force gets no subject (and so nothing).  The result is deterministic:
     the same identities give the same JSON (:func:`fingerprint`).
+    ``routers`` are the common names of the mesh's router certificates.
     """
     groups: dict[tuple[str, str | None], set[str]] = {}
     for ident in identities:
@@ -126,9 +170,29 @@ def access_control(identities: Iterable[Identity], *, simulation: bool) -> dict[
         if reads:
             rules.append(_rule(f"{sid}.subscribe", ["declare_subscriber"], "ingress", reads))
             rules.append(_rule(f"{sid}.receive", ["put"], "egress", reads))
-            mine += [f"{sid}.subscribe", f"{sid}.receive"]
+            # Advanced subscriber: query the caches, be told of publishers' tokens, get replies and heartbeats.
+            history_in = ["declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"]
+            rules.append(_rule(f"{sid}.history", history_in, "ingress", _adv(reads)))
+            rules.append(_rule(f"{sid}.recover", ["reply", "put", "liveliness_token"], "egress", reads + _adv(reads)))
+            mine += [f"{sid}.subscribe", f"{sid}.receive", f"{sid}.history", f"{sid}.recover"]
+        cached = _cached_alerts(role)
+        if cached:
+            # Advanced publisher: its cache (a queryable), its token, its heartbeats, and the replies it sends.
+            rules.append(
+                _rule(f"{sid}.cache", ["declare_queryable", "liveliness_token", "put"], "ingress", _adv(cached))
+            )
+            rules.append(_rule(f"{sid}.answer", ["reply"], "ingress", cached + _adv(cached)))
+            rules.append(_rule(f"{sid}.asked", ["query"], "egress", _adv([_k(keys.ALERTS, "*", "**")])))
+            mine += [f"{sid}.cache", f"{sid}.answer", f"{sid}.asked"]
         subjects.append({"id": sid, "cert_common_names": sorted(names)})
         policies.append({"id": sid, "rules": mine, "subjects": [sid]})
+    mesh = sorted(set(routers))
+    if mesh:
+        forward = [_ALL, *_adv([_ALL])]
+        rules.append(_rule("router.forward-in", _FORWARDED, "ingress", forward))
+        rules.append(_rule("router.forward-out", _FORWARDED, "egress", forward))
+        subjects.append({"id": "router", "cert_common_names": mesh})
+        policies.append({"id": "router", "rules": ["router.forward-in", "router.forward-out"], "subjects": ["router"]})
     return {
         "enabled": True,
         "default_permission": "deny",

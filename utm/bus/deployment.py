@@ -160,6 +160,11 @@ class BusDir:
     def credentials(self) -> Path:
         return self.path / "credentials"
 
+    @property
+    def router_common_name(self) -> str:
+        """The common name of the routers' certificate (``router/``): the mesh's subject in the ACL."""
+        return load_credential(self.router).common_name
+
     def authority(self) -> Authority:
         return load_authority(self.ca_cert.read_bytes(), self.ca_key.read_bytes())
 

@@ -10,6 +10,13 @@ endpoints**.  Clients (``mode: client``) reconnect by themselves and
 re-declare their subscriptions; a revoked credential's open sessions are
 dropped with the old session and, reconnecting, match no subject.
 
+A **mesh** (``connect``: the other routers' ``tls/`` endpoints): every
+router uses the bus's router certificate (``utm bus init --host`` names
+every router's host), mutual TLS between routers, and the ACL gives that
+certificate's common name the ``router`` subject, which may forward
+everything (:func:`utm.bus.acl.access_control`).  A router retries its
+``connect`` endpoints forever, so a restarted peer is linked again.
+
 The gap (no routing between the close and the clients' reconnection) is
 measured by ``tests/bus/test_router_reload.py`` and written in
 ``docs/bus.md``; every reload logs how long the router itself took.
@@ -30,7 +37,7 @@ from typing import Any
 import zenoh
 from sqlalchemy.exc import SQLAlchemyError
 
-from utm.bus.acl import access_control, fingerprint
+from utm.bus.acl import Identity, access_control, fingerprint
 from utm.bus.deployment import BusDir, identities_in_force
 from utm.errors import DomainError
 from utm.registry.db import create_engine_for, session_factory
@@ -61,25 +68,34 @@ class ReloadingRouter:
         *,
         poll_s: float = 2.0,
         status_file: Path | None = None,
+        connect: Sequence[str] = (),
     ) -> None:
         if not poll_s > 0:
             raise DomainError("reload_s", f"must be > 0, got {poll_s}")
         self.bus = bus
         self.listen = list(listen)
+        self.connect = list(connect)
+        for endpoint in self.connect:
+            if not endpoint.startswith("tls/"):
+                raise DomainError("connect", f"{endpoint!r}: routers of a mesh link over tls/<host>:<port> only")
         self.poll_s = poll_s
         self.status_file = status_file
         self.generation = 0
         self._engine = create_engine_for(registry_url)
         self._sessions = session_factory(self._engine)
-        router_config(bus, self.listen, access_control([], simulation=bus.simulation))  # validates early
+        self.routers = [bus.router_common_name]
+        router_config(bus, self.listen, self._acl([]), self.connect)  # validates early
 
     def current_acl(self) -> dict[str, Any]:
         """The ACL the registry asks for now."""
         with self._sessions() as s:
-            return access_control(identities_in_force(s), simulation=self.bus.simulation)
+            return self._acl(identities_in_force(s))
+
+    def _acl(self, identities: list[Identity]) -> dict[str, Any]:
+        return access_control(identities, simulation=self.bus.simulation, routers=self.routers)
 
     def _open(self, acl: dict[str, Any]) -> zenoh.Session:
-        conf = router_config(self.bus, self.listen, acl)
+        conf = router_config(self.bus, self.listen, acl, self.connect)
         deadline = time.monotonic() + 10.0
         while True:  # the old session's listening socket may take a moment to be released
             try:
@@ -89,7 +105,7 @@ class ReloadingRouter:
                     raise
                 time.sleep(0.05)
 
-    def _write_status(self, acl: dict[str, Any], took_s: float) -> None:
+    def _write_status(self, acl: dict[str, Any], took_s: float, zid: str) -> None:
         names = sorted(n for subject in acl["subjects"] for n in subject["cert_common_names"])
         logger.info(
             "router ACL generation %d (%s): %d subject(s), %d credential(s) in force; opened in %.3f s",
@@ -103,9 +119,11 @@ class ReloadingRouter:
             return
         status = {
             "generation": self.generation,
+            "zid": zid,
             "fingerprint": fingerprint(acl),
             "common_names": names,
             "listen": self.listen,
+            "connect": self.connect,
             "opened_at": dt.datetime.now(dt.UTC).isoformat(),
             "open_s": took_s,
         }
@@ -120,7 +138,7 @@ class ReloadingRouter:
         t0 = time.monotonic()
         session = self._open(acl)
         self.generation = 1
-        self._write_status(acl, time.monotonic() - t0)
+        self._write_status(acl, time.monotonic() - t0, str(session.zid()))
         try:
             while not stop.wait(self.poll_s):
                 if deadline is not None and time.monotonic() >= deadline:
@@ -137,7 +155,7 @@ class ReloadingRouter:
                 session = self._open(new)
                 acl = new
                 self.generation += 1
-                self._write_status(acl, time.monotonic() - t0)
+                self._write_status(acl, time.monotonic() - t0, str(session.zid()))
         finally:
             session.close()  # type: ignore[no-untyped-call]
             self._engine.dispose()

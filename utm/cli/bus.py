@@ -192,7 +192,9 @@ def acl(
     engine = create_engine_for(_url(registry))
     try:
         with session_factory(engine)() as s:
-            section = access_control(identities_in_force(s), simulation=bus.simulation)
+            section = access_control(
+                identities_in_force(s), simulation=bus.simulation, routers=[bus.router_common_name]
+            )
     finally:
         engine.dispose()
     typer.echo(json.dumps(section, indent=2))

@@ -4,7 +4,8 @@
 (default ``tls/127.0.0.1:7447``), mutual TLS with the bus CA, and an
 ``access_control`` generated from the registry's credentials in force, deny
 by default; the router reloads when they change (checked every
-``--reload-s``).  Clients connect with
+``--reload-s``).  ``--connect tls/<host>:<port>`` (repeatable) links it to
+the other routers of a mesh (same bus directory; ``ops/README.md``).  Clients connect with
 ``UTM_ZENOH_MODE=client UTM_ZENOH_CONNECT='["tls/<host>:7447"]' UTM_BUS_CREDENTIAL=<dir>``.
 
 Without ``--bus`` (development only): with ``--config`` the router reads a
@@ -54,6 +55,10 @@ def router(
     status_file: Annotated[
         Path | None, typer.Option(help="Write the ACL generation here after every (re)load (with --bus).")
     ] = None,
+    connect: Annotated[
+        list[str] | None,
+        typer.Option(help="Another router of the mesh to link to, tls/<host>:<port> (repeatable; with --bus)."),
+    ] = None,
 ) -> None:
     """Open a Zenoh session in router mode and keep it open until interrupted."""
     from utm.transport import build_config, load_config_file, open_session
@@ -62,8 +67,11 @@ def router(
         if config is not None:
             typer.echo("error: --config and --bus exclude each other (--bus builds the whole configuration)", err=True)
             raise typer.Exit(2)
-        _secured(bus, listen or ["tls/127.0.0.1:7447"], registry, reload_s, status_file, run_for)
+        _secured(bus, listen or ["tls/127.0.0.1:7447"], registry, reload_s, status_file, run_for, connect or [])
         return
+    if connect:
+        typer.echo("error: --connect links secured routers into a mesh; it needs --bus", err=True)
+        raise typer.Exit(2)
     logger.warning("router without --bus: no TLS, no access control; anyone who reaches it can put any key")
     try:
         if config is None:
@@ -109,7 +117,13 @@ def _until_sigterm() -> Iterator[threading.Event]:
 
 
 def _secured(
-    bus_dir: Path, listen: list[str], registry: str | None, reload_s: float, status: Path | None, run_for: float | None
+    bus_dir: Path,
+    listen: list[str],
+    registry: str | None,
+    reload_s: float,
+    status: Path | None,
+    run_for: float | None,
+    connect: list[str],
 ) -> None:
     from sqlalchemy.exc import SQLAlchemyError
 
@@ -124,6 +138,7 @@ def _secured(
             registry or Settings().resolved_database_url(),
             poll_s=reload_s,
             status_file=status,
+            connect=connect,
         )
     except DomainError as exc:
         typer.echo(f"error: {exc}", err=True)
@@ -131,7 +146,11 @@ def _secured(
     with _until_sigterm() as stop:
         try:
             logger.info(
-                "secured zenoh router on %s (bus %s, reload every %.2f s)", ", ".join(listen), bus_dir, reload_s
+                "secured zenoh router on %s (bus %s, reload every %.2f s%s)",
+                ", ".join(listen),
+                bus_dir,
+                reload_s,
+                f", mesh with {', '.join(connect)}" if connect else "",
             )
             runner.run(stop, run_for=run_for)
         except KeyboardInterrupt:

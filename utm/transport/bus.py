@@ -15,6 +15,16 @@ Delivery policy (congestion control) is chosen by what a key feeds:
   very timing (``T_s``, ``tau_d``) being tested.  A run whose truth must be
   audited (minimum true distance) publishes truth as MONITORED instead.
 
+Open conflicts survive a reconnect (issue 15): alert keys are published with
+an **advanced publisher** (``zenoh.ext``) that keeps its last ``cache``
+samples and announces itself with a liveliness token; a subscriber declared
+with ``history=True`` is an advanced subscriber that queries every publisher
+it discovers, again each time a publisher's token reappears after a router
+restart or a failover (sequence numbers drop what it already has).
+So an alert put while the subscriber's router was away still reaches it once
+both are connected again (``docs/deployment.md``).  Plain subscribers receive
+the same samples as before.
+
 Receiving never blocks Zenoh: the subscriber callback only stamps the
 receive time, copies the payload and offers it to a bounded queue
 (:class:`SampleQueue`).  When the consumer falls behind, the newest samples
@@ -34,6 +44,7 @@ from types import TracebackType
 from typing import Final, NamedTuple, Protocol, Self
 
 import zenoh
+import zenoh.ext
 
 __all__ = [
     "DEFAULT_CAPACITY",
@@ -181,9 +192,13 @@ class Subscription:
 class Bus(Protocol):
     """The transport interface the simulator, monitor and recorder use."""
 
-    def publisher(self, key: str, delivery: Delivery = Delivery.MONITORED) -> PayloadPublisher: ...
+    def publisher(self, key: str, delivery: Delivery = Delivery.MONITORED, *, cache: int = 0) -> PayloadPublisher:
+        """A publisher on ``key``; with ``cache`` > 0 it keeps its last ``cache`` samples for late joiners."""
+        ...
 
-    def subscribe(self, key_expr: str, *, capacity: int = DEFAULT_CAPACITY) -> Subscription: ...
+    def subscribe(self, key_expr: str, *, capacity: int = DEFAULT_CAPACITY, history: bool = False) -> Subscription:
+        """Subscribe to ``key_expr``; with ``history`` also get the cached samples of every publisher found."""
+        ...
 
 
 _CONGESTION: Final = {Delivery.MONITORED: zenoh.CongestionControl.BLOCK, Delivery.DISPLAY: zenoh.CongestionControl.DROP}
@@ -192,15 +207,33 @@ _CONGESTION: Final = {Delivery.MONITORED: zenoh.CongestionControl.BLOCK, Deliver
 class ZenohPublisher:
     """:class:`PayloadPublisher` on a declared Zenoh publisher (JSON encoding, congestion control per delivery)."""
 
-    def __init__(self, session: zenoh.Session, key: str, delivery: Delivery) -> None:
+    def __init__(self, session: zenoh.Session, key: str, delivery: Delivery, cache: int = 0) -> None:
+        if cache < 0:
+            raise ValueError("cache must be >= 0")
         self.key = key
         self.delivery = delivery
-        self._pub = session.declare_publisher(
-            key,
-            encoding=zenoh.Encoding.APPLICATION_JSON,
-            congestion_control=_CONGESTION[delivery],
-            reliability=zenoh.Reliability.RELIABLE,
-        )
+        self.cache = cache
+        self._pub: zenoh.Publisher | zenoh.ext.AdvancedPublisher
+        if cache:
+            # Zenoh's own publication cache: a queryable and a liveliness token under <key>/@adv/pub/...;
+            # sequence numbers let advanced subscribers detect and recover a gap.
+            self._pub = zenoh.ext.declare_advanced_publisher(
+                session,
+                key,
+                encoding=zenoh.Encoding.APPLICATION_JSON,
+                congestion_control=_CONGESTION[delivery],
+                reliability=zenoh.Reliability.RELIABLE,
+                cache=zenoh.ext.CacheConfig(cache),
+                sample_miss_detection=zenoh.ext.MissDetectionConfig(),
+                publisher_detection=True,
+            )
+        else:
+            self._pub = session.declare_publisher(
+                key,
+                encoding=zenoh.Encoding.APPLICATION_JSON,
+                congestion_control=_CONGESTION[delivery],
+                reliability=zenoh.Reliability.RELIABLE,
+            )
 
     @property
     def congestion_control(self) -> zenoh.CongestionControl:
@@ -224,10 +257,10 @@ class ZenohBus:
     def __init__(self, session: zenoh.Session) -> None:
         self.session = session
 
-    def publisher(self, key: str, delivery: Delivery = Delivery.MONITORED) -> PayloadPublisher:
-        return ZenohPublisher(self.session, key, delivery)
+    def publisher(self, key: str, delivery: Delivery = Delivery.MONITORED, *, cache: int = 0) -> PayloadPublisher:
+        return ZenohPublisher(self.session, key, delivery, cache)
 
-    def subscribe(self, key_expr: str, *, capacity: int = DEFAULT_CAPACITY) -> Subscription:
+    def subscribe(self, key_expr: str, *, capacity: int = DEFAULT_CAPACITY, history: bool = False) -> Subscription:
         samples = SampleQueue(capacity)
         put = zenoh.SampleKind.PUT
 
@@ -236,8 +269,21 @@ class ZenohBus:
             if sample.kind == put:
                 samples.offer(Received(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
 
-        subscriber = self.session.declare_subscriber(key_expr, on_sample)
-        return Subscription(key_expr, samples, subscriber.undeclare)
+        if not history:
+            subscriber = self.session.declare_subscriber(key_expr, on_sample)
+            return Subscription(key_expr, samples, subscriber.undeclare)
+        # Zenoh's advanced subscriber: the cached samples of every publisher it discovers (at declaration and
+        # whenever a publisher's liveliness token appears again: after a router restart, a failover, a mesh
+        # link's return).  The publishers' sequence numbers let Zenoh drop samples it already delivered.  No
+        # periodic recovery (heartbeats or polling per publisher): on reliable links a sample is lost only with
+        # the link, and the link's return brings the token back.
+        advanced = zenoh.ext.declare_advanced_subscriber(
+            self.session,
+            key_expr,
+            on_sample,
+            history=zenoh.ext.HistoryConfig(detect_late_publishers=True),
+        )
+        return Subscription(key_expr, samples, advanced.undeclare)
 
 
 class _MemoryPublisher:
@@ -263,10 +309,10 @@ class InMemoryBus:
         self._subs: list[tuple[zenoh.KeyExpr, SampleQueue]] = []
         self._clock_ns = clock_ns
 
-    def publisher(self, key: str, delivery: Delivery = Delivery.MONITORED) -> PayloadPublisher:
-        return _MemoryPublisher(self, key)
+    def publisher(self, key: str, delivery: Delivery = Delivery.MONITORED, *, cache: int = 0) -> PayloadPublisher:
+        return _MemoryPublisher(self, key)  # in-process delivery is never interrupted: nothing to cache
 
-    def subscribe(self, key_expr: str, *, capacity: int = DEFAULT_CAPACITY) -> Subscription:
+    def subscribe(self, key_expr: str, *, capacity: int = DEFAULT_CAPACITY, history: bool = False) -> Subscription:
         entry = (zenoh.KeyExpr(key_expr), SampleQueue(capacity))
         self._subs.append(entry)
         return Subscription(key_expr, entry[1], lambda: self._subs.remove(entry))

@@ -122,9 +122,10 @@ def build_config(
     # Always explicit: Zenoh's own default would listen on every interface (tcp/[::]:0 for a peer).
     conf.insert_json5("listen/endpoints", json.dumps(listen_))
     conf.insert_json5("connect/endpoints", json.dumps(connect_))
-    if mode == "client":
+    if mode == "client" or (mode == "router" and connect_):
         # Reconnect to a restarted or reloading router within 0.1 s (Zenoh's default first retry is after 1 s);
-        # `utm router --bus` reopens its session whenever the ACL changes (docs/bus.md, "Reload").
+        # `utm router --bus` reopens its session whenever the ACL changes (docs/bus.md, "Reload"). A router
+        # of a mesh relinks to a restarted peer as fast.
         conf.insert_json5("connect/retry", json.dumps(_CLIENT_RETRY))
     if tls is not None:
         conf.insert_json5("transport/link/tls", json.dumps(tls.section(mode)))
