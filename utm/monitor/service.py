@@ -68,6 +68,9 @@ class ServiceConfig:
     """Declared Zenoh publishers kept (alert and link keys); the least recently used beyond are closed."""
     links_per_publish: int = 250
     """Link reports put on Zenoh per ``link_publish_s`` round (round robin over broadcasters)."""
+    alert_cache: int = 4
+    """Last alerts each alert key's publisher keeps for subscribers that (re)join (Zenoh's advanced publisher,
+    ``docs/deployment.md``); 0: plain publishers, an alert put while a subscriber reconnects is lost to it."""
 
 
 class _Lap:
@@ -109,6 +112,8 @@ class Monitor:
         self._history_lock = threading.Lock()
         self._subs: list[Subscription] = []
         self._publishers: OrderedDict[str, PayloadPublisher] = OrderedDict()
+        self._open_keys: set[str] = set()
+        """Alert keys whose last alert left the pair open: their publishers (and caches) are never evicted."""
         self._link_cursor = 0
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -244,15 +249,24 @@ class Monitor:
             return  # unchanged: keep the compiled tables
         self.engine.load_snapshot(snap)
 
-    def _publisher(self, key: str) -> PayloadPublisher:
-        """A declared publisher per key, least recently used ones closed beyond ``max_publishers``."""
+    def _publisher(self, key: str, cache: int = 0) -> PayloadPublisher:
+        """A declared publisher per key, least recently used ones closed beyond ``max_publishers``.
+
+        A publisher of an open pair's alerts is never closed: its cache is
+        what a subscriber that (re)joins gets the open conflict from.
+        """
         pub = self._publishers.get(key)
         if pub is None:
-            pub = self.bus.publisher(key, Delivery.MONITORED)
+            pub = self.bus.publisher(key, Delivery.MONITORED, cache=cache)
             self._publishers[key] = pub
-            while len(self._publishers) > self.config.max_publishers:
-                _, old = self._publishers.popitem(last=False)
-                old.close()
+            excess = len(self._publishers) - self.config.max_publishers
+            for old_key in list(self._publishers) if excess > 0 else ():
+                if excess <= 0:
+                    break
+                if old_key in self._open_keys or old_key == key:
+                    continue
+                self._publishers.pop(old_key).close()
+                excess -= 1
         else:
             self._publishers.move_to_end(key)
         return pub
@@ -271,7 +285,12 @@ class Monitor:
             if op is None:  # cannot happen for a tracked ownship; counted rather than sent on a made-up key
                 self.counters["alerts_unrouted"] += 1
             else:
-                self._publisher(keys.alert_key(air, op, a.ownship_id, a.obstacle_id)).put(encode(a, validate=False))
+                key = keys.alert_key(air, op, a.ownship_id, a.obstacle_id)
+                if a.kind == "clear":
+                    self._open_keys.discard(key)
+                elif a.kind != "assumption_violated":  # a link event: the pair's conflict state is unchanged
+                    self._open_keys.add(key)
+                self._publisher(key, self.config.alert_cache).put(encode(a, validate=False))
             self.counters[f"alert:{a.kind}"] += 1
         self.alerts.publish(alerts)
 
