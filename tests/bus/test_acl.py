@@ -98,7 +98,7 @@ def test_rules_are_per_operator_never_per_vehicle() -> None:
             parts = key.split("/")
             assert parts[:2] == KEY_ROOT.split("/") and parts[2] in ("*", "**"), key  # every airspace
             if len(parts) > 4:  # utm/v2/*/<kind>/<operator>/<anything but a vehicle>
-                assert all(p in ("*", "**") for p in parts[5:]), key
+                assert all(p in ("*", "**", "@adv") for p in parts[5:]), key  # @adv: the caches' keys
     # One subject per (role, operator), naming every credential of it.
     ids = [s["id"] for s in acl["subjects"]]
     assert len(ids) == len(set(ids))
@@ -187,3 +187,41 @@ def test_the_keys_the_code_builds_are_the_ones_the_rules_allow() -> None:
     assert reads(acl, "op.opA.1", keys.alerts_for_ownship(a, "opA", "uav-1"))
     assert reads(acl, "dash.opB.7", keys.alerts_for_operator(a, "opB"))
     assert not reads(acl, "op.opA.1", keys.states_for_operator(a, "opB"))
+
+
+def test_readers_may_query_the_caches_they_may_read_and_only_the_service_answers() -> None:
+    acl = access_control(IDENTITIES, simulation=True)
+    a = "zrh"
+    own = f"{keys.alerts_for_operator(a, 'opA')}/@adv/**"  # what an advanced subscriber of opA's alerts queries
+    cache = f"{keys.alert_key(a, 'opA', 'uav-1', 'uav-2')}/@adv/pub/0123abcd/6/_"  # one publisher's cache and token
+    for cn in ("op.opA.1", "service.4", "auditor.6"):
+        assert _allowed(acl, cn, "query", "ingress", own), cn
+        assert _allowed(acl, cn, "declare_liveliness_subscriber", "ingress", own), cn
+        assert _allowed(acl, cn, "liveliness_token", "egress", cache), cn
+        assert _allowed(acl, cn, "reply", "egress", keys.alert_key(a, "opA", "uav-1", "uav-2")), cn
+    for cn in ("op.opB.3", "dash.opB.7", "sim.opA.5"):  # not opA's alerts
+        assert not _allowed(acl, cn, "query", "ingress", own), cn
+        assert not _allowed(acl, cn, "reply", "egress", keys.alert_key(a, "opA", "uav-1", "uav-2")), cn
+    assert _allowed(acl, "dash.opB.7", "query", "ingress", f"{keys.alerts_for_operator(a, 'opB')}/@adv/**")
+    # Only the service declares caches and answers from them.
+    assert _allowed(acl, "service.4", "declare_queryable", "ingress", cache)
+    assert _allowed(acl, "service.4", "liveliness_token", "ingress", cache)
+    assert _allowed(acl, "service.4", "reply", "ingress", keys.alert_key(a, "opA", "uav-1", "uav-2"))
+    assert _allowed(acl, "service.4", "query", "egress", own)
+    for cn in ("op.opA.1", "auditor.6", "sim.opA.5"):
+        assert not _allowed(acl, cn, "declare_queryable", "ingress", cache), cn
+        assert not _allowed(acl, cn, "reply", "ingress", keys.alert_key(a, "opA", "uav-1", "uav-2")), cn
+        assert not _allowed(acl, cn, "liveliness_token", "ingress", cache), cn
+
+
+def test_the_mesh_routers_forward_everything_and_nobody_else_does() -> None:
+    assert all(s["id"] != "router" for s in access_control(IDENTITIES, simulation=True)["subjects"])
+    acl = access_control(IDENTITIES, simulation=True, routers=["router.9", "router.8", "router.9"])
+    assert {"id": "router", "cert_common_names": ["router.8", "router.9"]} in acl["subjects"]
+    cache = f"{keys.alert_key('zrh', 'opA', 'uav-1', 'uav-2')}/@adv/pub/0123abcd/6/_"
+    for key in (keys.state_key("zrh", "opB", "uav-1"), keys.alert_key("zrh", "opA", "uav-1", None), cache):
+        for message in ("put", "declare_subscriber", "query", "reply", "declare_queryable", "liveliness_token"):
+            for flow in ("ingress", "egress"):
+                assert _allowed(acl, "router.9", message, flow, key), (message, flow, key)
+        assert not _allowed(acl, "op.opA.1", "put", "egress", keys.state_key("zrh", "opB", "uav-1"))
+    assert not _allowed(acl, "router.9", "put", "ingress", "elsewhere/key")  # only utm's key space

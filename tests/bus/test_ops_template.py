@@ -26,7 +26,7 @@ def test_the_secured_router_template_is_what_utm_generates() -> None:
     assert isinstance(acl, dict)
     names = {s["id"]: s["cert_common_names"] for s in acl["subjects"]}
     identities = [Identity(names["operator.acme"][0], "operator", "acme"), Identity(names["service"][0], "service")]
-    expected = access_control(identities, simulation=False)
+    expected = access_control(identities, simulation=False, routers=names["router"])
     for section in ("rules", "subjects", "policies"):
         assert [{k: v for k, v in item.items() if v is not None} for item in acl[section]] == expected[section]
     assert acl["enabled"] is True and acl["default_permission"] == "deny"
