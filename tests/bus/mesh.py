@@ -112,7 +112,8 @@ class AlertPublisher:
         if not line.startswith(word):
             self.proc.kill()
             self.proc.wait()
-            raise AssertionError(f"alert publisher said {line!r}: {self.proc.stderr.read() if self.proc.stderr else ''}")
+            err = self.proc.stderr.read() if self.proc.stderr else ""
+            raise AssertionError(f"alert publisher said {line!r}: {err}")
         return line.split(maxsplit=1)[1].strip() if " " in line else ""
 
     def put(self, kind: str, ownship: str, obstacle: str) -> str:

@@ -143,9 +143,7 @@ def _cached_alerts(role: str) -> list[str]:
     return [_k(keys.ALERTS, "*", "*", "*")] if role == "service" else []
 
 
-def access_control(
-    identities: Iterable[Identity], *, simulation: bool, routers: Iterable[str] = ()
-) -> dict[str, Any]:
+def access_control(identities: Iterable[Identity], *, simulation: bool, routers: Iterable[str] = ()) -> dict[str, Any]:
     """The ``access_control`` section of a router's configuration (Zenoh 1.x), deny by default.
 
     One subject per (role, operator) listing the common names in force, and

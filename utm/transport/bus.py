@@ -224,7 +224,7 @@ class ZenohPublisher:
                 congestion_control=_CONGESTION[delivery],
                 reliability=zenoh.Reliability.RELIABLE,
                 cache=zenoh.ext.CacheConfig(cache),
-                sample_miss_detection=zenoh.ext.MissDetectionConfig(),
+                sample_miss_detection=zenoh.ext.MissDetectionConfig(heartbeat=None, sporadic_heartbeat=None),
                 publisher_detection=True,
             )
         else:
@@ -243,6 +243,10 @@ class ZenohPublisher:
         self._pub.put(payload)
 
     def has_subscribers(self) -> bool:
+        if isinstance(self._pub, zenoh.ext.AdvancedPublisher):
+            # No matching status in zenoh.ext 1.10's Python API; nor is one needed: a subscriber that joins
+            # later gets what was put from the cache.
+            return True
         # The 1.x stubs say ``bool``; at run time it is a MatchingStatus whose ``.matching`` is the bool.
         status: object = self._pub.matching_status
         return bool(getattr(status, "matching", status))
