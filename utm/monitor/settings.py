@@ -56,6 +56,12 @@ class MonitorSettings(BaseSettings):
     state_file: Path | None = Field(
         None, description="Open conflicts for restarts; default <data_dir>/monitor-open.json."
     )
+    alert_cache: int = Field(
+        4,
+        ge=0,
+        le=1000,
+        description="Last alerts per alert key kept for subscribers that (re)join (Zenoh advanced publisher); 0: off.",
+    )
 
     def engine_config(self) -> MonitorConfig:
         r = self.airspace_range_m
@@ -89,4 +95,5 @@ class MonitorSettings(BaseSettings):
             link_record_s=self.link_record_s,
             state_file=self.state_file or settings.data_dir / "monitor-open.json",
             restart_grace_s=self.restart_grace_s,
+            alert_cache=self.alert_cache,
         )
