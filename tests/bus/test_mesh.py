@@ -64,6 +64,15 @@ class Alerts:
         return self.pump(lambda: alert_id in self.ids, timeout)
 
 
+def until_flowing(pub: AlertPublisher, plain: Alerts) -> None:
+    """Put warm-up alerts until the plain subscriber gets one: the publisher then knows of the subscription
+    (a Zenoh publisher sends nothing to a subscriber whose declaration has not reached it yet)."""
+    for _ in range(60):
+        if plain.wait(pub.put("advisory", "uav-1", "uav-0"), timeout=0.5):
+            return
+    raise AssertionError("the plain subscriber never got a warm-up alert")
+
+
 def test_an_alert_put_while_the_router_restarts_reaches_a_subscriber_with_history(
     tmp_path: Path, bus: BusDir, registry_url: str, factory: sessionmaker[Session]
 ) -> None:
@@ -78,6 +87,7 @@ def test_an_alert_put_while_the_router_restarts_reaches_a_subscriber_with_histor
                 zb = ZenohBus(session)
                 recovering = Alerts(zb.subscribe(ALERTS, history=True))
                 plain = Alerts(zb.subscribe(ALERTS))
+                until_flowing(pub, plain)
                 first = pub.put("advisory", "uav-1", "uav-2")
                 assert recovering.wait(first) and plain.wait(first)
 
