@@ -23,6 +23,7 @@ Writes bench/results/failover.json (medians and every round).
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import socket
@@ -100,9 +101,7 @@ def _pump(stream: Subscription, seen: list[int], stop: threading.Event) -> None:
             seen.append(r.received_at_ns)
 
 
-def _interrupt(
-    pub_cfg: Any, sub_cfg: Any, kill: Any, after_kill: Any, timeout: float = 30.0
-) -> dict[str, Any]:
+def _interrupt(pub_cfg: Any, sub_cfg: Any, kill: Any, after_kill: Any, timeout: float = 30.0) -> dict[str, Any]:
     """Stream through the routers, ``kill()``, put the cached alert, ``after_kill()``; what the subscribers saw."""
     with open_session(pub_cfg) as ps, open_session(sub_cfg) as ss:
         pub_bus, sub_bus = ZenohBus(ps), ZenohBus(ss)
@@ -144,7 +143,7 @@ def _interrupt(
                 time.sleep(0.005)
             time.sleep(0.5)  # the stream flows again; the plain subscriber has had its chance
             after = [t for t in seen if t > t_kill_ns]
-            gaps = [b - a for a, b in zip(seen, seen[1:], strict=False) if b > t_kill_ns]
+            gaps = [b - a for a, b in itertools.pairwise(seen) if b > t_kill_ns]
             return {
                 "outage_s": max(gaps) / 1e9 if gaps else None,
                 "stream_back_after_kill_s": (after[0] - t_kill_ns) / 1e9 if after else None,
