@@ -157,7 +157,7 @@ def adsb(
                     from utm.bridge.linkstats_feed import LinkStatsFeed
 
                     registrar = CrewedRegistrar(registry, operator_id=operator, publisher=pub)
-                    # ADS-B numbers nothing and its time stamps are the receiver's: interval only, marked so
+                    # ADS-B numbers nothing (no loss); delays only where the receiver stamped the frames
                     link_feed = LinkStatsFeed.open(registry, source=f"utm bridge adsb ({operator})", meter=meter)
                 if wait_subscribers > 0:
                     from utm.transport.bus import wait_for_subscribers
