@@ -18,7 +18,11 @@ Conventions (DESIGN.md §3):
   is an error, not a silently missing value.  Additions go to a new message
   version (and a new version of the key space), never silently into ``v1``.
   The key space is at ``utm/v2`` (the operator chunk, :mod:`utm.wire.keys`);
-  the messages did not change with it and are still ``v1``.
+  the messages did not change with it and are still ``v1``.  One exception,
+  not versioned (issue 14): ``Alert.uncertainty_policy`` (optional, null by
+  default) and the assumption ``accuracy``; an older v1 reader refuses alerts
+  carrying them, so the monitor and its alert readers upgrade together
+  (docs/wire.md).
 
 Struct construction does not validate (msgspec's design); values are checked
 when decoded, and :func:`utm.wire.codec.encode` checks by default.
