@@ -1,7 +1,8 @@
 """The monitor's view of the registry: read vehicles, links and certificates; write measured links.
 
 :class:`SqlRegistry` reads through the registry's SQLAlchemy models (one
-read-only unit of work per load) and writes measured link statistics with
+read-only unit of work per load, after the first only what the registry's
+change feed names since the last one) and writes measured link statistics with
 :func:`utm.registry.links.record_measured_link`.  Unlike certification, the
 monitor must tolerate incomplete vehicles (they are tracked and flagged
 ``uncertified``), so it reads rows directly instead of
@@ -16,13 +17,14 @@ import logging
 from collections.abc import Sequence
 from typing import Protocol
 
-from sqlalchemy import func, select
+from sqlalchemy import func, or_, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from utm.core import separation_core
 from utm.errors import NotFoundError, UtmError
 from utm.monitor.linkcheck import LinkReportRecord
 from utm.monitor.snapshot import CertificateRecord, RegistrySnapshot, VehicleParams
+from utm.registry import changes
 from utm.registry.db import unit_of_work
 from utm.registry.links import record_measured_link
 from utm.registry.models import Certificate, LinkStatistics, Vehicle
@@ -64,32 +66,121 @@ class StaticRegistry:
 
 
 class SqlRegistry:
-    """:class:`RegistryPort` over the registry database."""
+    """:class:`RegistryPort` over the registry database, read incrementally.
 
-    def __init__(self, sessions: sessionmaker[Session]) -> None:
+    The first :meth:`load` reads every live vehicle, its latest declared link and every
+    valid, unexpired certificate; later ones read only what the change feed
+    (:mod:`utm.registry.changes`) names since the version last applied: the changed
+    vehicles, and the certificates naming a vehicle whose certificates changed.  The
+    result is the snapshot a full read would give.  A full read is done again every
+    ``full_every`` loads (a net under writes that bypass the sessions, e.g. SQL by hand)
+    and when more than ``max_changes`` feed rows are waiting.  ``incremental=False``
+    reads in full every time.
+    """
+
+    def __init__(
+        self,
+        sessions: sessionmaker[Session],
+        *,
+        incremental: bool = True,
+        full_every: int = 120,
+        max_changes: int = 10_000,
+    ) -> None:
         self.sessions = sessions
+        self.incremental = incremental
+        self.full_every = full_every
+        self.max_changes = max_changes
+        self.full_loads = 0
+        """Loads that read the whole registry (for tests and metrics)."""
+        self.incremental_loads = 0
+        """Loads that read only the changes."""
+        self._version: int | None = None
+        self._since_full = 0
+        self._vehicles: dict[str, VehicleParams] = {}
+        self._certs: dict[str, CertificateRecord] = {}
+        self._next_expiry = 0
+        self._snapshot: RegistrySnapshot | None = None
 
     def load(self, now_ns: int) -> RegistrySnapshot:
         """Live vehicles with their latest declared links, and every valid, unexpired certificate."""
         now = dt.datetime.fromtimestamp(now_ns / 1e9, tz=dt.UTC)
+        changed = False
         with unit_of_work(self.sessions) as session:
-            vehicles = list(session.scalars(select(Vehicle).where(Vehicle.deleted_at.is_(None))))
-            latest = (
-                select(func.max(LinkStatistics.id))
-                .where(LinkStatistics.origin == "declared")
-                .group_by(LinkStatistics.vehicle_id)
-                .scalar_subquery()
-            )
-            links = {
-                r.vehicle_id: r for r in session.scalars(select(LinkStatistics).where(LinkStatistics.id.in_(latest)))
+            feed = None
+            if self.incremental and self._version is not None and self._since_full < self.full_every:
+                feed = changes.since(session, self._version, limit=self.max_changes)
+            if feed is None:
+                self._full(session, now)
+                changed = True
+            else:
+                self._since_full += 1
+                self.incremental_loads += 1
+                if not feed.empty:
+                    self._apply(session, feed, now)
+                    changed = True
+                self._version = feed.version
+        if now_ns >= self._next_expiry and self._certs:
+            kept = {k: c for k, c in self._certs.items() if _until(c) > now_ns}
+            changed = changed or len(kept) != len(self._certs)
+            self._certs = kept
+            self._next_expiry = min((_until(c) for c in kept.values()), default=0)
+        if changed or self._snapshot is None:
+            self._snapshot = self._build()
+        return self._snapshot
+
+    def _full(self, session: Session, now: dt.datetime) -> None:
+        self._version = changes.head(session)  # first: what is read next includes at least this
+        self._since_full = 0
+        self.full_loads += 1
+        vehicles = list(session.scalars(select(Vehicle).where(Vehicle.deleted_at.is_(None))))
+        links = self._links(session, None)
+        self._vehicles = {v.id: _vehicle(v, links.get(v.id)) for v in vehicles}
+        certs = session.scalars(select(Certificate).where(Certificate.status == "valid", Certificate.expires_at > now))
+        self._certs = {c.id: _certificate(c) for c in certs}
+        self._next_expiry = min((_until(c) for c in self._certs.values()), default=0)
+
+    def _apply(self, session: Session, feed: changes.ChangeSet, now: dt.datetime) -> None:
+        if feed.vehicles:
+            ids = list(feed.vehicles)
+            rows = {
+                v.id: v
+                for v in session.scalars(select(Vehicle).where(Vehicle.id.in_(ids), Vehicle.deleted_at.is_(None)))
             }
-            certs = list(
-                session.scalars(select(Certificate).where(Certificate.status == "valid", Certificate.expires_at > now))
+            links = self._links(session, ids)
+            for vid in ids:
+                row = rows.get(vid)
+                if row is None:
+                    self._vehicles.pop(vid, None)  # deleted (or never committed)
+                else:
+                    self._vehicles[vid] = _vehicle(row, links.get(vid))
+        if feed.certificates:
+            ids = list(feed.certificates)
+            named = feed.certificates
+            self._certs = {
+                k: c for k, c in self._certs.items() if c.ownship_id not in named and c.obstacle_id not in named
+            }
+            stmt = select(Certificate).where(
+                Certificate.status == "valid",
+                Certificate.expires_at > now,
+                or_(Certificate.ownship_id.in_(ids), Certificate.obstacle_id.in_(ids)),
             )
-            params = tuple(_vehicle(v, links.get(v.id)) for v in vehicles)
-            records = tuple(_certificate(c) for c in certs)
-        version = f"{len(params)}:{len(records)}:{max((r.valid_from_ns for r in records), default=0)}"
-        return RegistrySnapshot(vehicles=params, certificates=records, version=version)
+            for c in session.scalars(stmt):
+                self._certs[c.id] = _certificate(c)
+            self._next_expiry = min((_until(c) for c in self._certs.values()), default=0)
+
+    @staticmethod
+    def _links(session: Session, ids: list[str] | None) -> dict[str, LinkStatistics]:
+        latest = select(func.max(LinkStatistics.id)).where(LinkStatistics.origin == "declared")
+        if ids is not None:
+            latest = latest.where(LinkStatistics.vehicle_id.in_(ids))
+        sub = latest.group_by(LinkStatistics.vehicle_id).scalar_subquery()
+        return {r.vehicle_id: r for r in session.scalars(select(LinkStatistics).where(LinkStatistics.id.in_(sub)))}
+
+    def _build(self) -> RegistrySnapshot:
+        vehicles = tuple(self._vehicles[k] for k in sorted(self._vehicles))
+        records = tuple(self._certs[k] for k in sorted(self._certs))
+        version = f"{self._version}:{len(vehicles)}:{len(records)}:{self._next_expiry}"
+        return RegistrySnapshot(vehicles=vehicles, certificates=records, version=version)
 
     def record_links(self, reports: Sequence[LinkReportRecord], source: str) -> int:
         """Append one measured row per registered broadcaster; returns how many were written."""
@@ -121,6 +212,11 @@ class SqlRegistry:
                 except (NotFoundError, UtmError) as exc:
                     logger.warning("measured link of %s not recorded: %s", r.vehicle_id, exc)
         return written
+
+
+def _until(c: CertificateRecord) -> int:
+    """When ``c`` stops being in force (ns); a record without an end never does."""
+    return c.valid_until_ns if c.valid_until_ns is not None else 2**63 - 1
 
 
 def _nonneg(x: float | None) -> float | None:

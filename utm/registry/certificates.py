@@ -23,6 +23,7 @@ from sqlalchemy.orm import Session
 from sqlalchemy.orm.attributes import set_committed_value
 
 from utm.errors import ConflictError, DomainError, NotFoundError
+from utm.registry import changes
 from utm.registry._common import check_id, now_utc, paginate
 from utm.registry.models import CERTIFICATE_STATUSES, Certificate
 
@@ -159,8 +160,17 @@ def _supersede_one_pair() -> Update:
     return _supersede_stmt(and_(c.ownship_id == bindparam("own"), c.obstacle_id == bindparam("obs")))
 
 
-def _run_supersede(session: Session, stmt: Update, params: dict[str, Any], match: Callable[[Certificate], bool]) -> int:
-    """Execute a Core UPDATE (no per-row ORM bookkeeping) and mirror it on the certificates the session holds."""
+def _run_supersede(
+    session: Session,
+    stmt: Update,
+    params: dict[str, Any],
+    match: Callable[[Certificate], bool],
+    vehicles: Collection[str],
+) -> int:
+    """Execute a Core UPDATE (no per-row ORM bookkeeping) and mirror it on the certificates the session holds.
+
+    ``vehicles`` (those the statement's certificates may name) go to the change feed if a row changed.
+    """
     result = session.execute(stmt, params)
     now = params["now"]
     for obj in list(session.identity_map.values()):
@@ -173,7 +183,10 @@ def _run_supersede(session: Session, stmt: Update, params: dict[str, Any], match
             set_committed_value(obj, "status", "superseded")
             set_committed_value(obj, "superseded_at", now)
             set_committed_value(obj, "superseded_reason", params["reason"])
-    return int(getattr(result, "rowcount", 0) or 0)
+    n = int(getattr(result, "rowcount", 0) or 0)
+    if n:
+        changes.note(session, certificates=vehicles)
+    return n
 
 
 def supersede_for_vehicle(
@@ -199,7 +212,7 @@ def supersede_for_vehicle(
     def match(cert: Certificate) -> bool:
         return (as_ownship and cert.ownship_id == vehicle_id) or (as_obstacle and cert.obstacle_id == vehicle_id)
 
-    return _run_supersede(session, _supersede_stmt(or_(*conds)), params, match)
+    return _run_supersede(session, _supersede_stmt(or_(*conds)), params, match, [vehicle_id])
 
 
 def supersede_exact_pairs(
@@ -217,6 +230,7 @@ def supersede_exact_pairs(
             _supersede_one_pair(),
             {**params, "own": own, "obs": obs},
             lambda c: (c.ownship_id, c.obstacle_id) == (own, obs),
+            (own, obs),
         )
     # OR of (ownship = ? AND obstacle = ?): SQLite scans the whole table for a row-value IN,
     # but searches the pair index once per term here; chunks keep the expression shallow.
@@ -227,7 +241,11 @@ def supersede_exact_pairs(
         chunk = wanted[start : start + _PAIRS_PER_STATEMENT]
         cond = or_(*(and_(c.ownship_id == own, c.obstacle_id == obs) for own, obs in chunk))
         done += _run_supersede(
-            session, _supersede_stmt(cond), params, lambda cert: (cert.ownship_id, cert.obstacle_id) in members
+            session,
+            _supersede_stmt(cond),
+            params,
+            lambda cert: (cert.ownship_id, cert.obstacle_id) in members,
+            {v for pair in chunk for v in pair},
         )
     return done
 
@@ -249,4 +267,5 @@ def supersede_pairs(
         stmt,
         {"now": now_utc(now), "reason": reason},
         lambda cert: cert.ownship_id in owns and cert.obstacle_id in obss,
+        owns | obss,
     )

@@ -29,6 +29,7 @@ from sqlalchemy.orm import Session
 from utm.core import FORMULA_1, FORMULA_2, RadiusInputs, certify, certify_held_age
 from utm.core import certify_fleet as core_certify_fleet
 from utm.errors import DomainError
+from utm.registry import changes
 from utm.registry._bulk import Progress, certificate_row, insert_certificates
 from utm.registry._common import now_utc
 from utm.registry.certificates import supersede_exact_pairs, supersede_pairs
@@ -312,6 +313,8 @@ def certify_fleet_bulk(
 
     rows = (row(rec) for rec in records)
     insert_certificates(session.connection(), rows, chunk_size=chunk_size, progress=progress)
+    if n:
+        changes.note(session, certificates=snap.ids)
     return FleetCertification(issued=n, superseded=superseded, issued_at=t, expires_at=expires)
 
 

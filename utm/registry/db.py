@@ -25,6 +25,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from sqlalchemy.orm.exc import StaleDataError
 
 from utm.errors import ConflictError
+from utm.registry import changes
 
 __all__ = [
     "MIGRATIONS_DIR",
@@ -91,8 +92,10 @@ def _sqlite_pragmas(dbapi_conn: Any, _record: Any) -> None:
 
 
 def session_factory(engine: Engine) -> sessionmaker[Session]:
-    """Sessions bound to ``engine``; objects stay readable after commit."""
-    return sessionmaker(bind=engine, expire_on_commit=False, autoflush=True)
+    """Sessions bound to ``engine``; objects stay readable after commit; every commit writes the change feed."""
+    factory = sessionmaker(bind=engine, expire_on_commit=False, autoflush=True)
+    changes.install(factory)
+    return factory
 
 
 def alembic_config(engine_or_url: Engine | str | URL | None = None) -> Config:

@@ -45,6 +45,7 @@ from utm.core.formula2 import FORMULA2_NAME
 __all__ = [
     "BUS_ROLES",
     "CERTIFICATE_STATUSES",
+    "CHANGE_KINDS",
     "DELAY_BASES",
     "JOB_STATUSES",
     "LINK_ORIGINS",
@@ -60,6 +61,7 @@ __all__ = [
     "CertificationJob",
     "LinkStatistics",
     "Operator",
+    "RegistryChange",
     "UTCDateTime",
     "Vehicle",
 ]
@@ -76,6 +78,8 @@ LOSS_BASES = ("source_seq", "wire_seq")
 """Whose sequence numbers a measured row's loss comes from: the source's own, or the wire's ``seq``."""
 PHASES = ("design", "flight")
 CERTIFICATE_STATUSES = ("valid", "superseded", "revoked")
+CHANGE_KINDS = ("vehicle", "certificates")
+"""What a change-feed row says changed: a vehicle (row or declared link), or certificates naming it."""
 JOB_STATUSES = ("queued", "running", "succeeded", "failed", "cancelled")
 """A certification job's life: queued, running, then one of the three final states."""
 BUS_ROLES = ("operator", "dashboard", "simulator", "service", "auditor", "recorder")
@@ -484,3 +488,20 @@ class CertificationJob(Base):
     superseded: Mapped[int | None] = mapped_column(Integer)
     issued_at: Mapped[dt.datetime | None]
     expires_at: Mapped[dt.datetime | None]
+
+
+class RegistryChange(Base):
+    """One row of the change feed (:mod:`utm.registry.changes`): what a committed transaction changed.
+
+    ``version`` increases in commit order; ``kind`` (:data:`CHANGE_KINDS`) says whether the vehicle
+    ``vehicle_id`` itself changed (its row or its declared link) or certificates naming it did.  No
+    foreign key: the feed only names what to read again.
+    """
+
+    __tablename__ = "registry_changes"
+    __table_args__ = (CheckConstraint(_in("kind", CHANGE_KINDS), name="kind"),)
+
+    version: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    vehicle_id: Mapped[str] = mapped_column(String(64))
+    kind: Mapped[str] = mapped_column(String(16))
+    at: Mapped[dt.datetime]
