@@ -3,6 +3,7 @@ the generated ACL, the alert publisher in its own process (the monitor's publish
 
 - the issue's case: an ``assumption_violated`` alert put while the router restarts (killed, started again on
   the same port) reaches a subscriber with history once both are back; a plain subscriber never gets it;
+  a subscriber that joins afterwards gets every pair's last alert;
 - two routers linked over mutual TLS forward alerts from a publisher on one to a subscriber on the other
   (the ACL's ``router`` subject), and a subscriber whose router is killed fails over to the other and gets
   the alert put meanwhile;
@@ -100,6 +101,9 @@ def test_an_alert_put_while_the_router_restarts_reaches_a_subscriber_with_histor
                 assert plain.wait(after) and recovering.wait(after)
                 assert lost not in plain.ids
                 assert recovering.ids.count(first) == 1 and recovering.ids.count(lost) == 1
+                # A subscriber that joins now gets the open conflicts from the caches: every pair's last alert.
+                late = Alerts(zb.subscribe(ALERTS, history=True))
+                assert late.pump(lambda: {first, lost, after} <= set(late.ids), timeout=30), late.ids
 
             # Another operator's credential: the router denies it the owner's caches.
             with open_session(client([router.endpoint], other)) as session:  # type: ignore[arg-type]
