@@ -5,6 +5,11 @@ registry is the database at ``--registry-url`` (default ``UTM_DATABASE_URL``
 or the embedded SQLite file); Zenoh endpoints and airspace come from
 ``UTM_*`` settings unless given here; thresholds from ``UTM_MONITOR_*``.
 Runs until Ctrl-C / SIGTERM, or for ``--for`` seconds.
+
+``--worker ID`` (opt-in) makes it one of several monitor workers: it reads the
+tiled ``utm/v3`` state keys of the regions it owns (rendezvous hashing over
+the workers alive on Zenoh, ``docs/monitor.md`` "Tiles and workers") and
+publishes the alerts of the ownships there.
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ import logging
 import signal
 import threading
 import time
+from dataclasses import replace
 from types import FrameType
 from typing import Annotated
 
@@ -39,6 +45,17 @@ def monitor(
     run_for: Annotated[float | None, typer.Option("--for", min=0.0, help="Stop after this many seconds.")] = None,
     metrics_port: MetricsPort = None,
     metrics_host: MetricsHost = DEFAULT_METRICS_HOST,
+    worker: Annotated[
+        str | None,
+        typer.Option(help="Run as monitor worker ID over the tiled v3 keys (liveliness + rendezvous hashing)."),
+    ] = None,
+    max_held_age: Annotated[
+        float, typer.Option(min=0.0, help="Worker: largest held age (s) the interaction distance covers.")
+    ] = 5.0,
+    interaction_distance: Annotated[
+        float | None,
+        typer.Option(min=0.0, help="Worker: interaction distance (m); default derived from the registry."),
+    ] = None,
     dev: Annotated[
         bool, typer.Option("--dev", help="Local development run: allow an unauthenticated bus (UTM_BUS_DEV=1).")
     ] = False,
@@ -52,9 +69,12 @@ def monitor(
     from utm.monitor.registry_source import SqlRegistry
     from utm.monitor.service import Monitor
     from utm.monitor.settings import MonitorSettings
+    from utm.monitor.tiles import derive
+    from utm.monitor.workers import LiveWorkers, TileScope, airspace_regions
     from utm.registry.db import create_engine_for, session_factory
     from utm.settings import Settings
     from utm.transport import ZenohBus, open_session, require_secure_bus
+    from utm.wire.keys import check_chunk
 
     try:
         settings = Settings().with_overrides(
@@ -72,6 +92,8 @@ def monitor(
         if period is not None:
             mupdate["period_s"] = period
         msettings = MonitorSettings.model_validate({**MonitorSettings().model_dump(), **mupdate})
+        if worker is not None:
+            check_chunk("worker_id", worker)
     except (ValidationError, DomainError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
@@ -86,14 +108,49 @@ def monitor(
     engine = create_engine_for(settings.resolved_database_url())
     try:
         with open_session(settings) as session:
+            registry = SqlRegistry(session_factory(engine))
+            service_config = msettings.service_config(settings)
+            engine_config = msettings.engine_config()
+            live: LiveWorkers | None = None
+            scope: TileScope | None = None
+            distance: float | None = None
+            if worker is not None:
+                # the open conflicts of a worker's regions are re-announced by their next owner, not reconciled
+                # from a file: a restarted worker's regions may belong to another worker by then
+                service_config = replace(service_config, state_file=None)
+                derived = derive(
+                    engine_config,
+                    registry.load(time.time_ns()),
+                    time.time_ns(),
+                    max_held_age_s=max_held_age,
+                    period_s=service_config.period_s,
+                )
+                distance = derived.distance_m if interaction_distance is None else interaction_distance
+                regions = airspace_regions(service_config.frame, msettings.airspace_range_m)
+                scope = TileScope(worker, settings.airspace, service_config.frame, regions, distance)
+                typer.echo(
+                    f"worker {worker}: interaction distance {distance:.0f} m "
+                    f"({'given' if interaction_distance is not None else 'derived'}; derived terms "
+                    + ", ".join(f"{k} {v:.3g}" for k, v in derived.as_dict().items())
+                    + f"), halo {scope.halo_rings} ring(s) of tiles, {len(regions)} region(s) in the airspace",
+                    err=True,
+                )
+                live = LiveWorkers(session, settings.airspace, worker)
             mon = Monitor(
-                MonitorEngine(msettings.engine_config()),
+                MonitorEngine(engine_config),
                 ZenohBus(session),
-                SqlRegistry(session_factory(engine)),
-                msettings.service_config(settings),
+                registry,
+                service_config,
+                tiles=scope,
+                live=live,
+                interaction_distance_m=distance,
             )
             mon.start()
             logger.info("monitor on airspace %r, registry %s", settings.airspace, settings.resolved_database_url())
+            if scope is not None:
+                typer.echo(
+                    f"worker {worker}: owns {len(scope.owned)} region(s) of {len(scope.live)} worker(s)", err=True
+                )
             deadline = None if run_for is None else time.monotonic() + run_for
             try:
                 with serving_metrics(with_process_metrics(mon.metrics), metrics_port, metrics_host):
@@ -102,6 +159,8 @@ def monitor(
                             break
             finally:
                 mon.stop()
+                if live is not None:
+                    live.close()
                 logger.info("monitor stopped after %d cycles", mon.engine.counters["cycles"])
     finally:
         engine.dispose()

@@ -96,6 +96,22 @@ class MonitorCollector(Collector):
         )
         yield counter("utm_monitor_accepted_total", "States accepted into tracks.", ec.get("accepted", 0))
         yield counter("utm_monitor_cycles_total", "Evaluation cycles run.", ec.get("cycles", 0))
+        if mon.tiles is not None:  # a monitor worker (utm monitor --worker)
+            yield gauge("utm_monitor_worker_regions", "Regions this worker owns.", len(mon.tiles.owned))
+            yield gauge(
+                "utm_monitor_worker_halo_tiles", "Tiles subscribed around the owned regions.", len(mon.tiles.halo)
+            )
+            yield gauge("utm_monitor_workers_live", "Live monitor workers this worker sees.", len(mon.tiles.live))
+            yield counter(
+                "utm_monitor_interaction_exceeded_total",
+                "Cycles whose search needed more than the interaction distance.",
+                own.get("interaction_exceeded", 0),
+            )
+            yield counter(
+                "utm_monitor_reannounced_total",
+                "Open conflicts re-announced on taking regions over.",
+                own.get("reannounced", 0),
+            )
         yield counter("utm_monitor_cycle_errors_total", "Cycles that raised.", own.get("cycle_errors", 0))
         yield counter(
             "utm_monitor_registry_errors_total", "Registry reads/writes that failed.", own.get("registry_errors", 0)
@@ -103,7 +119,7 @@ class MonitorCollector(Collector):
         yield counter(
             "utm_monitor_subscriber_dropped_total",
             "Samples dropped by full subscriber queues.",
-            sum(s.dropped for s in mon._subs),
+            sum(s.dropped for s in mon._subs) + mon._tile_queue.dropped,
         )
         yield counter(
             "utm_monitor_feed_dropped_total",

@@ -10,6 +10,12 @@ control).  Certificates and
 vehicles are reloaded every ``reload_s``; measured link statistics are
 written to the registry every ``link_record_s``.
 
+Tiles (opt-in, ``utm monitor --worker``): with a :class:`utm.monitor.workers.TileScope`
+and a live-worker source the monitor subscribes to the ``utm/v3`` keys of the
+regions it owns and their halo instead of the whole airspace, publishes only
+the alerts and link reports of ownships in its regions, and re-announces the
+open conflicts of regions it takes over (:mod:`utm.monitor.workers`).
+
 Restart (policy "persist and reconcile"): the set of open conflicts is
 written to ``state_file`` whenever it changes.  A restarted monitor reloads
 certificates, rebuilds its tracks from the next broadcasts and announces
@@ -25,9 +31,11 @@ import threading
 import time
 from collections import Counter, OrderedDict, deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING, Protocol
 
+import numpy as np
 from prometheus_client import CollectorRegistry
 
 from utm.monitor.convert import to_wire_alert, to_wire_link_report
@@ -38,11 +46,23 @@ from utm.monitor.metrics import MonitorCollector, cycle_histogram, exposition
 from utm.monitor.picture import PictureTap
 from utm.monitor.registry_source import RegistryPort
 from utm.monitor.restart import OpenConflictStore
-from utm.transport import Bus, Delivery, PayloadPublisher, Received, Subscription
+from utm.transport import Bus, Delivery, PayloadPublisher, Received, SampleQueue, Subscription
 from utm.wire import Alert, LinkReport, Rejection, encode, keys
 from utm.wire.geodesy import EnuFrame
 
-__all__ = ["Monitor", "ServiceConfig"]
+if TYPE_CHECKING:
+    from utm.monitor.alerts import AlertEvent
+    from utm.monitor.linkcheck import LinkReportRecord
+    from utm.monitor.workers import TileScope
+
+__all__ = ["LiveSource", "Monitor", "ServiceConfig"]
+
+
+class LiveSource(Protocol):
+    """The live monitor workers (:class:`utm.monitor.workers.LiveWorkers`)."""
+
+    def snapshot(self) -> tuple[frozenset[str], int]: ...
+
 
 logger = logging.getLogger(__name__)
 
@@ -96,8 +116,23 @@ class Monitor:
         registry: RegistryPort,
         config: ServiceConfig,
         clock_ns: Callable[[], int] = time.time_ns,
+        *,
+        tiles: TileScope | None = None,
+        live: LiveSource | None = None,
+        interaction_distance_m: float | None = None,
     ) -> None:
         self.engine = engine
+        self.tiles = tiles
+        self.live = live
+        self.interaction_distance_m = interaction_distance_m
+        self._tile_subs: dict[str, Subscription] = {}
+        self._tile_queue = SampleQueue(config.subscription_capacity)
+        """One hand-off for every tile subscription: a cycle drains it once, however many tiles."""
+        self._live_seen = -1
+        self._reannounce: set[str] = set()
+        self._required_m = 0.0
+        self.takeovers: deque[dict[str, float]] = deque(maxlen=100)
+        """Per change of the live set: when it was seen and applied (ns), regions gained and lost."""
         self.bus = bus
         self.registry = registry
         self.config = config
@@ -134,10 +169,13 @@ class Monitor:
         """Subscribe, load the registry, restore restart state, and (by default) start the worker thread."""
         air = self.config.airspace
         cap = self.config.subscription_capacity
-        self._subs = [
-            self.bus.subscribe(keys.states_all(air), capacity=cap),
-            self.bus.subscribe(keys.batches_all(air), capacity=cap),
-        ]
+        if self.tiles is None:
+            self._subs = [
+                self.bus.subscribe(keys.states_all(air), capacity=cap),
+                self.bus.subscribe(keys.batches_all(air), capacity=cap),
+            ]
+        else:
+            self._apply_live(force=True)
         now = self.clock_ns()
         self._reload(now)
         self.open_store.restore(now)
@@ -151,9 +189,10 @@ class Monitor:
         if self._thread is not None:
             self._thread.join(timeout=60)
             self._thread = None
-        for sub in self._subs:
+        for sub in [*self._subs, *self._tile_subs.values()]:
             sub.close()
         self._subs = []
+        self._tile_subs = {}
         for pub in list(self._publishers.values()):
             pub.close()
         self._publishers.clear()
@@ -183,9 +222,13 @@ class Monitor:
         t0 = time.perf_counter()
         lap = _Lap(self.stage_cpu)
         cfg, eng = self.config, self.engine
+        if self.tiles is not None:
+            self._apply_live()
         received: list[Received] = []
         for sub in self._subs:
             received.extend(sub.drain())
+        if self.tiles is not None:
+            received.extend(self._tile_queue.drain())
         decoded = decode_samples(received, cfg.frame, max_bytes=cfg.max_payload_bytes, accuracy=eng.watches_accuracy)
         if received:
             self.samples.publish([StampedBatch(received, decoded.sample_send_ns)])
@@ -200,17 +243,21 @@ class Monitor:
         result = eng.evaluate(now)
         lap("evaluate")
         events = list(result.alerts)
+        if self.tiles is not None:
+            self._check_interaction(result.query_radius_m)
+            events = self._owned_events(events, now)
         if now >= self._due["check"]:
             self._due["check"] = now + int(cfg.link_check_s * 1e9)
             check = eng.check_links(now)
-            events += check.alerts
+            events += check.alerts if self.tiles is None else self._owned_events(check.alerts, now)
             if now >= self._due["publish"]:
                 self._due["publish"] = now + int(cfg.link_publish_s * 1e9)
-                self._publish_links([to_wire_link_report(r) for r in check.reports])
+                self._publish_links([to_wire_link_report(r) for r in self._owned_reports(check.reports)])
             if now >= self._due["record"]:
                 self._due["record"] = now + int(cfg.link_record_s * 1e9)
                 try:
-                    self.counters["links_recorded"] += self.registry.record_links(check.reports, cfg.source)
+                    reports = self._owned_reports(check.reports)
+                    self.counters["links_recorded"] += self.registry.record_links(reports, cfg.source)
                 except Exception:
                     self.counters["registry_errors"] += 1
                     logger.exception("writing measured links to the registry failed")
@@ -234,7 +281,130 @@ class Monitor:
             "received": len(received),
             "seconds": dt_s,
         }
+        if self.tiles is not None:
+            self.last_cycle["required_distance_m"] = self._required_m
         return alerts
+
+    # -- tiles (monitor workers) ------------------------------------------------------------
+
+    def _apply_live(self, *, force: bool = False) -> None:
+        """Follow the live set: new assignment, subscriptions diffed, gained regions queued for re-announcement."""
+        assert self.tiles is not None
+        seen_ns = time.time_ns()
+        if self.live is None:
+            live, changes = frozenset({self.tiles.worker_id}), 0
+        else:
+            live, changes = self.live.snapshot()
+        if not force and changes == self._live_seen:
+            return
+        self._live_seen = changes
+        gained, lost = self.tiles.update(live)
+        wanted = self.tiles.key_exprs()
+        cap = self.config.subscription_capacity
+        for key in sorted(wanted - self._tile_subs.keys()):
+            self._tile_subs[key] = self.bus.subscribe(key, capacity=cap, samples=self._tile_queue)
+        for key in sorted(self._tile_subs.keys() - wanted):
+            self._tile_subs.pop(key).close()
+        if not force:
+            self._reannounce |= gained
+        self._reannounce -= lost
+        self.counters["live_changes"] += 1
+        self.takeovers.append(
+            {
+                "seen_ns": float(seen_ns),
+                "applied_ns": float(time.time_ns()),
+                "workers": float(len(live)),
+                "gained": float(len(gained)),
+                "lost": float(len(lost)),
+                "owned": float(len(self.tiles.owned)),
+                "subscriptions": float(len(self._tile_subs)),
+            }
+        )
+        logger.info(
+            "worker %s: %d live, owns %d region(s) (+%d -%d), %d halo tile(s), %d subscriptions",
+            self.tiles.worker_id,
+            len(live),
+            len(self.tiles.owned),
+            len(gained),
+            len(lost),
+            len(self.tiles.halo),
+            len(self._tile_subs),
+        )
+
+    def _ownship_pos(self, vehicle_id: str) -> np.ndarray | None:
+        row = self.engine.tracks.index_of(vehicle_id)
+        if row is None or not self.engine.tracks.has_state[row]:
+            return None
+        return np.asarray(self.engine.tracks.pos[row])
+
+    def _owned_events(self, events: list[AlertEvent], now: int) -> list[AlertEvent]:
+        """The events whose ownship this worker's regions hold, plus re-announcements of regions just taken over."""
+        assert self.tiles is not None
+        out: list[AlertEvent] = []
+        for e in events:
+            pos = self._ownship_pos(e.ownship_id)
+            if pos is not None and self.tiles.owns(pos):
+                out.append(e)
+            else:
+                self.counters["alerts_not_owned"] += 1
+        if self._reannounce:
+            gained, self._reannounce = self._reannounce, set()
+            pending = {(e.ownship_id, e.obstacle_id) for e in out}
+            for e in self.engine.open_conflicts():
+                pos = self._ownship_pos(e.ownship_id)
+                if pos is None or (e.ownship_id, e.obstacle_id) in pending:
+                    continue
+                region = self.tiles.region_at(pos)
+                if region in gained and self.tiles.owns(pos):
+                    out.append(replace(e, detail=f"re-announced by worker {self.tiles.worker_id}: {e.detail}"))
+                    self.counters["reannounced"] += 1
+        return out
+
+    def _owned_reports(self, reports: list[LinkReportRecord]) -> list[LinkReportRecord]:
+        if self.tiles is None or not reports:
+            return reports
+        tracks = self.engine.tracks
+        keep: list[int] = []
+        rows: list[int] = []
+        for i, r in enumerate(reports):
+            row = tracks.index_of(r.vehicle_id)
+            if row is not None and tracks.has_state[row]:
+                keep.append(i)
+                rows.append(row)
+        if not keep:
+            return []
+        mask = self.tiles.owns_many(tracks.pos[np.asarray(rows, dtype=np.intp)])
+        return [reports[i] for i, m in zip(keep, mask.tolist(), strict=True) if m]
+
+    def _check_interaction(self, query_radius_m: float) -> None:
+        """Count (and log, at most once a minute) a cycle whose search needed more than the interaction distance."""
+        from utm.monitor.tiles import required_distance
+
+        d = self.interaction_distance_m
+        if d is None:
+            return
+        eng = self.engine
+        n = len(eng.tracks)
+        if n == 0:
+            return
+        speed = float(np.sqrt((eng.tracks.vel[:n] ** 2).sum(axis=1)).max(initial=0.0))
+        p = eng.params
+        uav = p.is_uav[:n] & p.complete[:n]
+        inv_l = float((1.0 / p.values["l"][:n][uav]).max(initial=0.0)) if uav.any() else 0.0
+        need = required_distance(query_radius_m, speed, inv_l, self.config.period_s)
+        self._required_m = need
+        if need > d:
+            self.counters["interaction_exceeded"] += 1
+            t = time.monotonic()
+            if t - self._due.get("warned", 0) >= 60:
+                self._due["warned"] = int(t)
+                logger.warning(
+                    "worker %s: this cycle needed pairs up to %.0f m apart, beyond the interaction distance %.0f m: "
+                    "pairs across a region border farther apart than that may be missed (docs/monitor.md)",
+                    self.tiles.worker_id if self.tiles else "",
+                    need,
+                    d,
+                )
 
     def _reload(self, now: int) -> None:
         self._due["reload"] = now + int(self.config.reload_s * 1e9)

@@ -196,8 +196,18 @@ class Bus(Protocol):
         """A publisher on ``key``; with ``cache`` > 0 it keeps its last ``cache`` samples for late joiners."""
         ...
 
-    def subscribe(self, key_expr: str, *, capacity: int = DEFAULT_CAPACITY, history: bool = False) -> Subscription:
-        """Subscribe to ``key_expr``; with ``history`` also get the cached samples of every publisher found."""
+    def subscribe(
+        self,
+        key_expr: str,
+        *,
+        capacity: int = DEFAULT_CAPACITY,
+        history: bool = False,
+        samples: SampleQueue | None = None,
+    ) -> Subscription:
+        """Subscribe to ``key_expr``; with ``history`` also get the cached samples of every publisher found.
+
+        ``samples`` shares one hand-off between many subscriptions (``capacity`` is then unused).
+        """
         ...
 
 
@@ -264,18 +274,25 @@ class ZenohBus:
     def publisher(self, key: str, delivery: Delivery = Delivery.MONITORED, *, cache: int = 0) -> PayloadPublisher:
         return ZenohPublisher(self.session, key, delivery, cache)
 
-    def subscribe(self, key_expr: str, *, capacity: int = DEFAULT_CAPACITY, history: bool = False) -> Subscription:
-        samples = SampleQueue(capacity)
+    def subscribe(
+        self,
+        key_expr: str,
+        *,
+        capacity: int = DEFAULT_CAPACITY,
+        history: bool = False,
+        samples: SampleQueue | None = None,
+    ) -> Subscription:
+        hand_off = samples if samples is not None else SampleQueue(capacity)
         put = zenoh.SampleKind.PUT
 
         def on_sample(sample: zenoh.Sample) -> None:
             # Runs on a Zenoh-owned thread: stamp, copy, hand over; nothing that can block.
             if sample.kind == put:
-                samples.offer(Received(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+                hand_off.offer(Received(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
 
         if not history:
             subscriber = self.session.declare_subscriber(key_expr, on_sample)
-            return Subscription(key_expr, samples, subscriber.undeclare)
+            return Subscription(key_expr, hand_off, subscriber.undeclare)
         # Zenoh's advanced subscriber: the cached samples of every publisher it discovers (at declaration and
         # whenever a publisher's liveliness token appears again: after a router restart, a failover, a mesh
         # link's return).  The publishers' sequence numbers let Zenoh drop samples it already delivered.  No
@@ -287,7 +304,7 @@ class ZenohBus:
             on_sample,
             history=zenoh.ext.HistoryConfig(detect_late_publishers=True),
         )
-        return Subscription(key_expr, samples, advanced.undeclare)
+        return Subscription(key_expr, hand_off, advanced.undeclare)
 
 
 class _MemoryPublisher:
@@ -312,20 +329,36 @@ class InMemoryBus:
     def __init__(self, clock_ns: Callable[[], int] = time.time_ns) -> None:
         self._subs: list[tuple[zenoh.KeyExpr, SampleQueue]] = []
         self._clock_ns = clock_ns
+        self._routes: dict[str, list[SampleQueue]] = {}  # key -> matching queues, until the subscriptions change
 
     def publisher(self, key: str, delivery: Delivery = Delivery.MONITORED, *, cache: int = 0) -> PayloadPublisher:
         return _MemoryPublisher(self, key)  # in-process delivery is never interrupted: nothing to cache
 
-    def subscribe(self, key_expr: str, *, capacity: int = DEFAULT_CAPACITY, history: bool = False) -> Subscription:
-        entry = (zenoh.KeyExpr(key_expr), SampleQueue(capacity))
+    def subscribe(
+        self,
+        key_expr: str,
+        *,
+        capacity: int = DEFAULT_CAPACITY,
+        history: bool = False,
+        samples: SampleQueue | None = None,
+    ) -> Subscription:
+        entry = (zenoh.KeyExpr(key_expr), samples if samples is not None else SampleQueue(capacity))
         self._subs.append(entry)
-        return Subscription(key_expr, entry[1], lambda: self._subs.remove(entry))
+        self._routes.clear()
+
+        def undeclare() -> None:
+            self._subs.remove(entry)
+            self._routes.clear()
+
+        return Subscription(key_expr, entry[1], undeclare)
 
     def _matches(self, key_expr: zenoh.KeyExpr) -> bool:
         return any(pattern.intersects(key_expr) for pattern, _ in self._subs)
 
     def _deliver(self, key_expr: zenoh.KeyExpr, key: str, payload: bytes) -> None:
         now = self._clock_ns()
-        for pattern, samples in list(self._subs):
-            if pattern.intersects(key_expr):
-                samples.offer(Received(key, payload, now))
+        route = self._routes.get(key)
+        if route is None:
+            route = self._routes[key] = [q for pattern, q in self._subs if pattern.intersects(key_expr)]
+        for samples in route:
+            samples.offer(Received(key, payload, now))

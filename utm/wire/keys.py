@@ -23,6 +23,17 @@ Every variable part is one chunk matching :data:`utm.wire.messages.ID_PATTERN`
 raise :class:`InvalidKeyError` otherwise, so a hostile id can never widen a
 subscription or publish outside its key.
 
+Version ``v3`` (beside v2, opt-in: monitor workers, ``docs/monitor.md`` "Tiles and workers") adds the
+tile of the state's position to the *input* keys only, after the operator, so the router's access
+control stays one rule per operator (``utm/v3/*/state/<op>/**``)::
+
+    utm/v3/<airspace>/state/<operator>/<region>/<tile>/<vehicle_id>   VehicleState
+    utm/v3/<airspace>/batch/<operator>/<region>/<tile>/<fleet>        StateBatch, the fleet's states in one tile
+    utm/v3/<airspace>/workers/<worker_id>                             liveliness token of a monitor worker
+
+``<tile>`` is the H3 cell (resolution 8) of the position, ``<region>`` its parent (resolution 5),
+:mod:`utm.wire.tiles`.  Alerts and link reports keep their v2 keys: their subscribers see no change.
+
 Version ``v1`` (no operator chunk) is no longer published or subscribed;
 :func:`parse_v1_key` and :func:`upgrade_v1_key` read the keys (MCAP topics)
 of recordings made with it.
@@ -36,6 +47,7 @@ from typing import Final, Literal
 
 from utm.errors import DomainError
 from utm.wire.messages import ID_PATTERN
+from utm.wire.tiles import is_region, is_tile, region_of
 
 __all__ = [
     "ALERTS",
@@ -47,7 +59,9 @@ __all__ = [
     "STATE",
     "TRUTH",
     "V1",
+    "V3",
     "VERSION",
+    "WORKERS",
     "InvalidKeyError",
     "KeyKind",
     "ParsedKey",
@@ -57,9 +71,17 @@ __all__ = [
     "alerts_for_operator",
     "alerts_for_ownship",
     "batch_key",
+    "batch_key_v3",
     "batches_all",
     "batches_for_operator",
+    "batches_in_region",
+    "batches_in_tile",
+    "batches_v3_all",
     "check_chunk",
+    "check_region",
+    "check_tile",
+    "inputs_in_region",
+    "inputs_in_tile",
     "kind_for_operator",
     "link_key",
     "links_all",
@@ -67,17 +89,26 @@ __all__ = [
     "parse_key",
     "parse_v1_key",
     "state_key",
+    "state_key_v3",
     "states_all",
     "states_for_operator",
+    "states_in_region",
+    "states_in_tile",
+    "states_v3_all",
     "truth_all",
     "truth_for_operator",
     "truth_key",
     "upgrade_v1_key",
+    "worker_token",
+    "workers_all",
 ]
 
 PREFIX: Final = "utm"
 VERSION: Final = "v2"
 V1: Final = "v1"
+V3: Final = "v3"
+"""Tiled input keys (state, batch) and worker liveliness, beside v2 (``utm.wire.tiles``)."""
+WORKERS: Final = "workers"
 """The previous layout (no operator chunk), read only from recordings."""
 STATE: Final = "state"
 BATCH: Final = "batch"
@@ -211,6 +242,95 @@ def truth_for_operator(airspace: str, operator_id: str) -> str:
     return f"{_kind_op(airspace, TRUTH, operator_id)}/*"
 
 
+# -- v3: tiled inputs -----------------------------------------------------------------------
+
+
+def check_tile(value: str) -> str:
+    """Return ``value`` if it is an H3 cell at the tile resolution, else raise :class:`InvalidKeyError`."""
+    if not isinstance(value, str) or not is_tile(value):
+        raise InvalidKeyError("tile", f"{value!r} is not an H3 cell at the tile resolution")
+    return value
+
+
+def check_region(value: str) -> str:
+    """Return ``value`` if it is an H3 cell at the region resolution, else raise :class:`InvalidKeyError`."""
+    if not isinstance(value, str) or not is_region(value):
+        raise InvalidKeyError("region", f"{value!r} is not an H3 cell at the region resolution")
+    return value
+
+
+def _base3(airspace: str) -> str:
+    return f"{PREFIX}/{V3}/{check_chunk('airspace', airspace)}"
+
+
+def _tiled(airspace: str, kind: str, operator_id: str, tile: str) -> str:
+    check_tile(tile)
+    return f"{_base3(airspace)}/{kind}/{check_chunk('operator_id', operator_id)}/{region_of(tile)}/{tile}"
+
+
+def state_key_v3(airspace: str, operator_id: str, tile: str, vehicle_id: str) -> str:
+    """``utm/v3/<airspace>/state/<operator>/<region>/<tile>/<vehicle_id>``."""
+    return f"{_tiled(airspace, STATE, operator_id, tile)}/{check_chunk('vehicle_id', vehicle_id)}"
+
+
+def batch_key_v3(airspace: str, operator_id: str, tile: str, fleet: str) -> str:
+    """``utm/v3/<airspace>/batch/<operator>/<region>/<tile>/<fleet>`` (the fleet's states in that tile)."""
+    return f"{_tiled(airspace, BATCH, operator_id, tile)}/{check_chunk('fleet', fleet)}"
+
+
+def states_v3_all(airspace: str) -> str:
+    """Every tiled state: ``utm/v3/<airspace>/state/*/*/*/*``."""
+    return f"{_base3(airspace)}/{STATE}/*/*/*/*"
+
+
+def batches_v3_all(airspace: str) -> str:
+    """Every tiled batch: ``utm/v3/<airspace>/batch/*/*/*/*``."""
+    return f"{_base3(airspace)}/{BATCH}/*/*/*/*"
+
+
+def states_in_region(airspace: str, region: str) -> str:
+    """States in one region, every operator: ``utm/v3/<airspace>/state/*/<region>/*/*``."""
+    return f"{_base3(airspace)}/{STATE}/*/{check_region(region)}/*/*"
+
+
+def batches_in_region(airspace: str, region: str) -> str:
+    """Batches in one region, every operator: ``utm/v3/<airspace>/batch/*/<region>/*/*``."""
+    return f"{_base3(airspace)}/{BATCH}/*/{check_region(region)}/*/*"
+
+
+def states_in_tile(airspace: str, tile: str) -> str:
+    """States in one tile, every operator: ``utm/v3/<airspace>/state/*/<region>/<tile>/*``."""
+    return f"{_base3(airspace)}/{STATE}/*/{region_of(check_tile(tile))}/{tile}/*"
+
+
+def batches_in_tile(airspace: str, tile: str) -> str:
+    """Batches in one tile, every operator: ``utm/v3/<airspace>/batch/*/<region>/<tile>/*``."""
+    return f"{_base3(airspace)}/{BATCH}/*/{region_of(check_tile(tile))}/{tile}/*"
+
+
+def inputs_in_region(airspace: str, region: str) -> str:
+    """States and batches in one region (one subscription): ``utm/v3/<airspace>/*/*/<region>/*/*``.
+
+    Only the ``state`` and ``batch`` kinds have that many chunks in ``v3``.
+    """
+    return f"{_base3(airspace)}/*/*/{check_region(region)}/*/*"
+
+
+def inputs_in_tile(airspace: str, tile: str) -> str:
+    """States and batches in one tile (one subscription): ``utm/v3/<airspace>/*/*/<region>/<tile>/*``."""
+    return f"{_base3(airspace)}/*/*/{region_of(check_tile(tile))}/{tile}/*"
+
+
+def worker_token(airspace: str, worker_id: str) -> str:
+    """Liveliness token of a monitor worker: ``utm/v3/<airspace>/workers/<worker_id>``."""
+    return f"{_base3(airspace)}/{WORKERS}/{check_chunk('worker_id', worker_id)}"
+
+
+def workers_all(airspace: str) -> str:
+    """Every monitor worker's liveliness token: ``utm/v3/<airspace>/workers/*``."""
+    return f"{_base3(airspace)}/{WORKERS}/*"
+
+
 @dataclass(frozen=True, slots=True)
 class ParsedKey:
     """A received key split into its parts.
@@ -226,6 +346,8 @@ class ParsedKey:
     kind: KeyKind
     operator: str | None
     ids: tuple[str | None, ...]
+    tile: str | None = None
+    """The H3 tile of a ``v3`` state or batch key; ``None`` for v2."""
 
 
 _ARITY: Final = {STATE: 1, BATCH: 1, ALERTS: 2, LINKS: 1, TRUTH: 1}
@@ -251,8 +373,23 @@ def _parse(key: str, version: str, with_operator: bool) -> ParsedKey:
     return ParsedKey(airspace, kind, operator, (check_chunk("id", ids[0]),))  # type: ignore[arg-type]
 
 
+def _parse_v3(key: str) -> ParsedKey:
+    parts = str(key).split("/")
+    if len(parts) != 8 or parts[3] not in (STATE, BATCH):
+        raise InvalidKeyError("key", f"{key!r}: a {V3} key is utm/v3/<airspace>/state|batch/<op>/<region>/<tile>/<id>")
+    airspace = check_chunk("airspace", parts[2])
+    operator = check_chunk("operator_id", parts[4])
+    tile = check_tile(parts[6])
+    if parts[5] != region_of(tile):
+        raise InvalidKeyError("key", f"{key!r}: region {parts[5]!r} is not the parent of tile {tile}")
+    kind: KeyKind = "state" if parts[3] == STATE else "batch"
+    return ParsedKey(airspace, kind, operator, (check_chunk("id", parts[7]),), tile)
+
+
 def parse_key(key: str) -> ParsedKey:
-    """Split a concrete received ``utm/v2`` key (no wildcards) or raise :class:`InvalidKeyError`."""
+    """Split a concrete received ``utm/v2`` or ``utm/v3`` (state, batch) key or raise :class:`InvalidKeyError`."""
+    if str(key).startswith(f"{PREFIX}/{V3}/"):
+        return _parse_v3(key)
     return _parse(key, VERSION, with_operator=True)
 
 

@@ -1,0 +1,262 @@
+"""Benchmark: monitor workers (1, 2, 4) against the single-process monitor on the same traffic, same run.
+
+Every part is its own process on 127.0.0.1: a ``utm router`` (plain TCP,
+development bus), the monitors (``utm monitor`` for the baseline, ``utm
+monitor --worker wK`` for the workers, each with ``--metrics-port``) and
+this script, which publishes ``--vehicles`` simulated vehicles (straight
+lines at 5-25 m/s, uniform over a disk of ``--radius`` m) at ``--rate`` Hz
+for ``--seconds``: one ``StateBatch`` of everything on the v2 key for the
+baseline, one batch per H3 tile on the v3 keys for the workers.  The
+monitors' counters are scraped before and after: accepted states, cycles,
+cycle seconds, process CPU.
+
+Reported per arm: states/s published and accepted (the workers' sum counts
+the halo twice: ``duplication``), mean and largest cycle time of a worker,
+CPU cores used, CPU per million published states, and
+
+- ``cycle_speedup``: baseline cycle time / the slowest worker's;
+- ``cpu_efficiency``: baseline CPU / the arm's CPU for the same traffic
+  (1.0 = the split costs nothing; below 1 is the halo and per-process overhead);
+- ``parallel_efficiency``: ``cycle_speedup / min(workers, cores)``: against
+  the cores there are (2 here), not the workers.
+
+    .venv/bin/python bench/bench_tiles.py [--vehicles 20000] [--rate 1] [--seconds 20] [--workers 1 2 4]
+
+Writes bench/results/tiles.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.request
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from _common import machine, write_results  # bench/ is on sys.path when a script runs
+from prometheus_client.parser import text_string_to_metric_families
+
+from utm.registry.db import create_engine_for, upgrade_to_head
+from utm.transport import build_config, open_session
+from utm.wire import StateBatch, VehicleState, encode, keys
+from utm.wire.geodesy import EnuFrame
+from utm.wire.tiles import split_by_tile
+
+RESULTS = Path(__file__).parent / "results" / "tiles.json"
+UTM = str(Path(sys.executable).with_name("utm"))
+FRAME = EnuFrame(47.0, 8.0, 0.0)
+OP = "op-bench"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def wait_port(port: int, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.1)
+    raise SystemExit(f"nothing listening on {port}")
+
+
+def scrape(port: int) -> dict[str, float]:
+    text = urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=10).read().decode()
+    out: dict[str, float] = {}
+    for fam in text_string_to_metric_families(text):
+        for s in fam.samples:
+            if s.name in (
+                "utm_monitor_accepted_total",
+                "utm_monitor_cycles_total",
+                "utm_monitor_cycle_seconds_sum",
+                "utm_monitor_cycle_seconds_count",
+                "process_cpu_seconds_total",
+                "utm_monitor_subscriber_dropped_total",
+                "utm_monitor_worker_regions",
+                "utm_monitor_worker_halo_tiles",
+            ):
+                out[s.name] = out.get(s.name, 0.0) + float(s.value)
+    return out
+
+
+class Traffic:
+    def __init__(self, n: int, radius: float, seed: int = 5) -> None:
+        rng = np.random.default_rng(seed)
+        r = radius * np.sqrt(rng.uniform(0, 1, n))
+        a = rng.uniform(0, 2 * math.pi, n)
+        self.p0 = np.c_[r * np.cos(a), r * np.sin(a), rng.uniform(50, 300, n)]
+        hd = rng.uniform(0, 2 * math.pi, n)
+        sp = rng.uniform(5, 25, n)
+        self.v = np.c_[sp * np.cos(hd), sp * np.sin(hd), np.zeros(n)]
+        self.ids = [f"v{k}" for k in range(n)]
+
+    def states(self, t: float, seq: int, send_ns: int) -> list[VehicleState]:
+        p = self.p0 + self.v * t
+        lat, lon, alt = FRAME.to_geodetic(p)
+        v = self.v
+        return [
+            VehicleState(i, seq, send_ns, la, lo, al, ve, vn, 0.0)
+            for i, la, lo, al, ve, vn in zip(
+                self.ids, lat.tolist(), lon.tolist(), alt.tolist(), v[:, 0].tolist(), v[:, 1].tolist(), strict=True
+            )
+        ]
+
+
+def run_arm(
+    name: str, workers: int, traffic: Traffic, args: argparse.Namespace, endpoint: str, url: str, tmp: Path
+) -> dict[str, Any]:
+    env = {
+        **os.environ,
+        "UTM_DATA_DIR": str(tmp),
+        "UTM_AIRSPACE_LAT0": str(FRAME.lat0),
+        "UTM_AIRSPACE_LON0": str(FRAME.lon0),
+        "UTM_AIRSPACE_ALT0": "0",
+        "UTM_BUS_DEV": "1",
+        "UTM_MONITOR_TRACK_EXPIRY_S": "5",
+        "UTM_MONITOR_AIRSPACE_RANGE_M": str(args.radius + 5000),
+    }
+    airspace = f"bench{name}"
+    base = [UTM, "monitor", "--registry-url", url, "--connect", endpoint, "--mode", "client", "--dev"]
+    base += ["--airspace", airspace, "--period", str(args.period), "--for", str(args.seconds + 120)]
+    ports: list[int] = []
+    procs: list[subprocess.Popen[bytes]] = []
+    logs = []
+    ids = [None] if workers == 0 else [f"w{k + 1}" for k in range(workers)]
+    for wid in ids:
+        port = free_port()
+        ports.append(port)
+        cmd = [*base, "--metrics-port", str(port)] + ([] if wid is None else ["--worker", wid])
+        log = (tmp / f"{name}-{wid}.log").open("wb")
+        logs.append(log)
+        procs.append(subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT))
+    try:
+        for p in ports:
+            wait_port(p, 120)
+        time.sleep(2.0)  # subscriptions and (workers) the live set settle
+        before = [scrape(p) for p in ports]
+        with open_session(build_config(connect=[endpoint], mode="client")) as session:
+            t0 = time.monotonic()
+            ticks = int(args.seconds * args.rate)
+            published = 0
+            late = 0
+            for k in range(ticks):
+                t = k / args.rate
+                states = traffic.states(t, k, time.time_ns())
+                if workers == 0:
+                    session.put(keys.batch_key(airspace, OP, "fleet"), encode(StateBatch("fleet", states), validate=False))
+                else:
+                    for tile, group in split_by_tile(states, [(s.lat, s.lon) for s in states]).items():
+                        payload = encode(StateBatch("fleet", group), validate=False)
+                        session.put(keys.batch_key_v3(airspace, OP, tile, "fleet"), payload)
+                published += len(states)
+                wait = t0 + (k + 1) / args.rate - time.monotonic()
+                late += wait < 0
+                time.sleep(max(0.0, wait))
+            elapsed = time.monotonic() - t0
+        time.sleep(1.0)  # the last tick drained
+        after = [scrape(p) for p in ports]
+    finally:
+        for p in procs:
+            p.send_signal(signal.SIGINT)
+        for p in procs:
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=10)
+        for log in logs:
+            log.close()
+    d = [{k: a.get(k, 0.0) - b.get(k, 0.0) for k in a} for a, b in zip(after, before, strict=True)]
+    cycles = [x["utm_monitor_cycle_seconds_sum"] / max(1.0, x["utm_monitor_cycle_seconds_count"]) for x in d]
+    cpu = sum(x["process_cpu_seconds_total"] for x in d)
+    accepted = sum(x["utm_monitor_accepted_total"] for x in d)
+    return {
+        "arm": name,
+        "workers": workers,
+        "seconds": elapsed,
+        "published_states_per_s": published / elapsed,
+        "accepted_states_per_s": accepted / elapsed,
+        "duplication": accepted / published if published else None,
+        "cycle_mean_s": float(np.mean(cycles)),
+        "cycle_slowest_worker_s": float(max(cycles)),
+        "cpu_cores": cpu / elapsed,
+        "cpu_s_per_million_states": cpu / published * 1e6 if published else None,
+        "dropped": sum(x.get("utm_monitor_subscriber_dropped_total", 0.0) for x in d),
+        "regions_per_worker": [a.get("utm_monitor_worker_regions") for a in after] if workers else None,
+        "halo_tiles_per_worker": [a.get("utm_monitor_worker_halo_tiles") for a in after] if workers else None,
+        "publisher_late_ticks": late,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--vehicles", type=int, default=20_000)
+    parser.add_argument("--rate", type=float, default=1.0, help="broadcasts per vehicle per second")
+    parser.add_argument("--seconds", type=float, default=20.0)
+    parser.add_argument("--radius", type=float, default=20_000.0, help="traffic disk radius (m)")
+    parser.add_argument("--period", type=float, default=0.1)
+    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2, 4])
+    args = parser.parse_args()
+    load = list(os.getloadavg())
+    traffic = Traffic(args.vehicles, args.radius)
+    arms: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory(prefix="utm-bench-tiles-") as tmpdir:
+        tmp = Path(tmpdir)
+        url = f"sqlite:///{tmp / 'registry.sqlite3'}"
+        eng = create_engine_for(url)
+        upgrade_to_head(eng)
+        eng.dispose()
+        port = free_port()
+        endpoint = f"tcp/127.0.0.1:{port}"
+        router_log = (tmp / "router.log").open("wb")
+        router = subprocess.Popen(
+            [UTM, "router", "--listen", endpoint], env={**os.environ, "UTM_BUS_DEV": "1"}, stdout=router_log,
+            stderr=subprocess.STDOUT,
+        )
+        try:
+            wait_port(port)
+            for name, k in [("single", 0), *[(f"workers{k}", k) for k in args.workers]]:
+                print(f"arm {name} ...", flush=True)
+                arm = run_arm(name, k, traffic, args, endpoint, url, tmp)
+                print({key: (round(v, 4) if isinstance(v, float) else v) for key, v in arm.items()}, flush=True)
+                arms.append(arm)
+        finally:
+            router.send_signal(signal.SIGINT)
+            try:
+                router.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                router.kill()
+            router_log.close()
+    base = arms[0]
+    cores = os.cpu_count() or 1
+    for arm in arms[1:]:
+        arm["cycle_speedup"] = base["cycle_mean_s"] / arm["cycle_slowest_worker_s"]
+        arm["cpu_efficiency"] = base["cpu_s_per_million_states"] / arm["cpu_s_per_million_states"]
+        arm["parallel_efficiency"] = arm["cycle_speedup"] / min(arm["workers"], cores)
+    doc = {
+        "benchmark": "monitor workers vs the single monitor, same traffic, same run",
+        "vehicles": args.vehicles,
+        "rate_hz": args.rate,
+        "seconds": args.seconds,
+        "radius_m": args.radius,
+        "period_s": args.period,
+        "arms": arms,
+        "machine": machine(load),
+    }
+    write_results(RESULTS, doc)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,230 @@
+"""Monitor workers in one process on the in-memory bus: one monitor against K workers, same alerts; a worker killed.
+
+The clock is injected, so the single monitor and every worker evaluate at
+the same instants and the comparison is exact: the same alert ids (a hash of
+kind, pair and evaluation time), each published by exactly one worker.  The
+same over real Zenoh, in separate processes, is ``test_workers_zenoh.py``.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import h3
+import pytest
+
+from tests.monitor.helpers import T0, S
+from tests.monitor.tiled_traffic import Traffic, make_traffic, publications
+from utm.monitor import MonitorConfig, MonitorEngine, RegistrySnapshot
+from utm.monitor.config import Airspace
+from utm.monitor.registry_source import StaticRegistry
+from utm.monitor.service import Monitor, ServiceConfig
+from utm.monitor.tiles import derive
+from utm.monitor.workers import TileScope, airspace_regions, rendezvous_owner
+from utm.transport import InMemoryBus
+from utm.wire import Alert
+from utm.wire.geodesy import EnuFrame
+from utm.wire.tiles import TILE_RES, region_of
+
+FRAME = EnuFrame(47.0, 8.0, 0.0)
+RANGE = 15_000.0
+PERIOD = 0.1
+
+
+class Live:
+    """A live set the test changes by hand (what Zenoh liveliness tells each worker)."""
+
+    def __init__(self, workers: set[str]) -> None:
+        self.workers = set(workers)
+        self.changes = 0
+
+    def set(self, workers: set[str]) -> None:
+        self.workers = set(workers)
+        self.changes += 1
+
+    def snapshot(self) -> tuple[frozenset[str], int]:
+        return frozenset(self.workers), self.changes
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.now = T0
+
+    def __call__(self) -> int:
+        return self.now
+
+
+def _config() -> MonitorConfig:
+    return MonitorConfig(
+        age_margin_s=PERIOD,
+        track_expiry_s=2.0,
+        airspace=Airspace((-RANGE, RANGE), (-RANGE, RANGE), (-500, 10_000), max_range_m=RANGE),
+    )
+
+
+def _service(airspace: str) -> ServiceConfig:
+    return ServiceConfig(airspace=airspace, frame=FRAME, period_s=PERIOD, reload_s=3600)
+
+
+def _run(
+    traffic: Traffic, workers: list[str], seconds: float, kill: tuple[float, str] | None = None
+) -> tuple[list[Alert], dict[str, list[tuple[int, Alert]]], dict[str, Monitor]]:
+    clock = Clock()
+    bus = InMemoryBus(clock)
+    snap = RegistrySnapshot(tuple(traffic.vehicles), tuple(traffic.certificates))
+    single = Monitor(MonitorEngine(_config()), bus, StaticRegistry(snap), _service("one"), clock)
+    single.start(thread=False)
+    dist = derive(_config(), snap, T0, max_held_age_s=2.0, period_s=PERIOD).distance_m
+    regions = airspace_regions(FRAME, RANGE)
+    lives = {w: Live(set(workers)) for w in workers}
+    mons = {}
+    for w in workers:
+        scope = TileScope(w, "tiled", FRAME, regions, dist)
+        mons[w] = Monitor(
+            MonitorEngine(_config()),
+            bus,
+            StaticRegistry(snap),
+            _service("tiled"),
+            clock,
+            tiles=scope,
+            live=lives[w],
+            interaction_distance_m=dist,
+        )
+        mons[w].start(thread=False)
+    pubs: dict[str, object] = {}
+    out_single: list[Alert] = []
+    out_workers: dict[str, list[tuple[int, Alert]]] = {w: [] for w in workers}
+    alive = set(workers)
+    steps = int(seconds / PERIOD)
+    for k in range(steps):
+        t = k * PERIOD
+        send = T0 + int(k * PERIOD * S)
+        clock.now = send + int(0.05 * S)  # 50 ms transport delay
+        if kill is not None and abs(t - kill[0]) < PERIOD / 2:
+            alive.discard(kill[1])
+            mons[kill[1]].stop()
+            for w in alive:
+                lives[w].set(alive)
+        for key, payload in publications("one", "tiled", traffic.states(t, k, send)):
+            pub = pubs.get(key)
+            if pub is None:
+                pub = pubs[key] = bus.publisher(key)
+            pub.put(payload)  # type: ignore[attr-defined]
+        clock.now = send + int(0.08 * S)
+        out_single += single.step()
+        for w in sorted(alive):
+            out_workers[w] += [(k, a) for a in mons[w].step()]
+    return out_single, out_workers, mons
+
+
+def _pair_alerts(alerts: list[Alert]) -> set[tuple[str, str, str | None, int]]:
+    return {(a.kind, a.ownship_id, a.obstacle_id, a.eval_time_ns) for a in alerts}
+
+
+def test_interaction_distance_covers_the_traffic() -> None:
+    traffic = make_traffic(FRAME, spread_m=10_000.0)
+    snap = RegistrySnapshot(tuple(traffic.vehicles), tuple(traffic.certificates))
+    d = derive(_config(), snap, T0, max_held_age_s=2.0, period_s=PERIOD)
+    # the terms as documented: largest exit threshold with ages at 2 s, proximity, filter, travel
+    assert d.proximity_m == pytest.approx(105.0)
+    assert d.filter_m == pytest.approx(2 * 150.0 / 5.0)
+    assert d.travel_m == pytest.approx(15.0)
+    assert d.distance_m == pytest.approx(max(d.threshold_m, d.proximity_m) + d.filter_m + d.travel_m)
+    assert d.threshold_m > 1.5 * (2 * 15.0 * 2.1)  # the age terms at the largest held age, advisory exit
+
+
+def test_k_workers_raise_exactly_the_single_monitors_alerts() -> None:
+    traffic = make_traffic(FRAME, spread_m=10_000.0)
+    workers = ["w1", "w2", "w3"]
+    single, per_worker, mons = _run(traffic, workers, seconds=7.0)
+    every = [a for w in workers for _, a in per_worker[w]]
+    # the traffic is spread: at least two workers publish something, and the border encounters exist
+    assert sum(1 for w in workers if per_worker[w]) >= 2
+    assert {"violation", "clear"} <= {a.kind for a in single}
+    # exactly once: no alert id published by two workers, and together exactly the single monitor's
+    ids = Counter(a.alert_id for a in every)
+    assert max(ids.values()) == 1
+    assert sorted(a.alert_id for a in single) == sorted(ids)
+    assert _pair_alerts(single) == _pair_alerts(every)
+    # the border pairs: their alerts came from more than one worker (the ownship crossed into another's region)
+    crossers = [e for e in traffic.encounters if e.a.startswith("r")]
+    split = 0
+    for e in crossers:
+        pubs = {w for w in workers for _, a in per_worker[w] if a.ownship_id == e.a}
+        split += len(pubs) > 1
+    assert split >= 1
+    for m in mons.values():
+        assert m.counters["interaction_exceeded"] == 0
+        assert m.counters["cycle_errors"] == 0
+
+
+def test_a_killed_workers_regions_are_taken_over() -> None:
+    traffic = make_traffic(FRAME, t_meet=3.5, spread_m=10_000.0)
+    workers = ["w1", "w2"]
+    kill_at = 3.8  # the violations are open (2.3 s to 4.4 s); no ownship is on a region border then
+    single, per_worker, mons = _run(traffic, workers, seconds=6.5, kill=(kill_at, "w2"))
+    survivor = [(k, a) for k, a in per_worker["w1"]]
+    k_kill = round(kill_at / PERIOD)
+    t_kill = T0 + int(k_kill * PERIOD * S)
+    assert any(k < k_kill for k, _ in per_worker["w2"]), "w2 published alerts before it died"
+    # the pairs open at the kill whose ownship was then in a region of w2's
+    last: dict[tuple[str, str | None], str] = {}
+    for a in sorted(single, key=lambda a: a.eval_time_ns):
+        if a.eval_time_ns < t_kill + int(0.08 * S):
+            last[(a.ownship_id, a.obstacle_id)] = a.kind
+    ids, pos, _ = traffic.positions(k_kill * PERIOD)
+    where = dict(zip(ids, pos, strict=True))
+    regions = airspace_regions(FRAME, RANGE)
+    scope = TileScope("w2", "tiled", FRAME, regions, 500.0)
+    scope.update(workers)
+    w2_pairs = {p for p, kind in last.items() if kind != "clear" and scope.owns(where[p[0]])}
+    assert len(w2_pairs) >= 2, "w2 held open conflicts when it died"
+    # 1. every pair w2 had open is announced again by the survivor, within a stated gap
+    gaps = []
+    for pair in sorted(w2_pairs, key=str):
+        first = min((k for k, a in survivor if k >= k_kill and (a.ownship_id, a.obstacle_id) == pair), default=None)
+        assert first is not None, f"{pair} was never announced again"
+        gaps.append(first - k_kill)
+    assert max(gaps) <= 2, gaps  # cycles: the kill's cycle applies the new live set, the next holds the states
+    # those w1 already held (its halo) are re-announced at once as open, not as new transitions
+    re = [a for _, a in survivor if a.detail.startswith("re-announced")]
+    assert re and all(a.kind == "violation" for a in re)
+    assert mons["w1"].counters["reannounced"] == len(re)
+    # 2. and every one of them is cleared by the survivor when the single monitor clears it (or up to
+    # min_dwell later: a pair found again from fresh tracks entered its state at the takeover)
+    for pair in w2_pairs:
+        t_single = max(a.eval_time_ns for a in single if (a.ownship_id, a.obstacle_id) == pair and a.kind == "clear")
+        t_surv = [a.eval_time_ns for _, a in survivor if (a.ownship_id, a.obstacle_id) == pair and a.kind == "clear"]
+        assert t_surv and 0 <= max(t_surv) - t_single <= 1.0 * S + PERIOD * S
+    # 3. pairs that stayed with w1 are exactly the single monitor's, before and after the kill
+    by_w2 = {(a.ownship_id, a.obstacle_id) for _, a in per_worker["w2"]}
+    mine = {(a.ownship_id, a.obstacle_id) for _, a in survivor} - w2_pairs - by_w2
+    assert mine
+    assert _pair_alerts([a for a in single if (a.ownship_id, a.obstacle_id) in mine]) == _pair_alerts(
+        [a for _, a in survivor if (a.ownship_id, a.obstacle_id) in mine]
+    )
+    took = mons["w1"].takeovers[-1]
+    assert took["workers"] == 1 and took["gained"] > 0 and took["lost"] == 0
+    assert t_kill > 0
+
+
+def test_scope_partitions_the_airspace_and_covers_the_interaction_distance() -> None:
+    regions = airspace_regions(FRAME, RANGE)
+    ws = ["a", "b", "c", "d"]
+    scopes = {w: TileScope(w, "x", FRAME, regions, 500.0) for w in ws}
+    for s in scopes.values():
+        s.update(ws)
+    owned = [r for s in scopes.values() for r in s.owned]
+    assert sorted(owned) == sorted(regions)  # each region exactly once
+    assert all(len(s.owned) >= len(regions) // 8 for s in scopes.values())  # rendezvous spreads them
+    # every tile next to an owned one (1 ring covers 500 m at res 8) is owned or in the halo
+    s = scopes["a"]
+    some = sorted(s.owned)[0]
+    for t in list(h3.cell_to_children(some, TILE_RES))[::17]:
+        for n in h3.grid_disk(t, s.halo_rings):
+            if region_of(n) in s.regions:
+                assert region_of(n) in s.owned or n in s.halo
+    # a worker leaving moves only its own regions
+    before = {r: rendezvous_owner(r, ws) for r in regions}
+    after = {r: rendezvous_owner(r, ["a", "b", "c"]) for r in regions}
+    assert all(after[r] == before[r] for r in regions if before[r] != "d")

@@ -1,0 +1,227 @@
+"""Monitor workers: regions of tiles owned by rendezvous hashing over the live workers (Zenoh liveliness).
+
+``utm monitor --worker ID`` runs a :class:`utm.monitor.service.Monitor` with a
+:class:`TileScope`: it subscribes to the ``utm/v3`` states and batches of the
+regions it owns and of the tiles within the interaction distance around them
+(:mod:`utm.monitor.tiles`), and it publishes only what its ownships' regions
+own: every alert of a directed pair ``i <- j`` (including ``assumption_violated``)
+and every link report of ``i`` goes out from the worker owning the region of
+``i``'s held position, at the cycle it is raised.
+
+- **Who is alive**: each worker declares the liveliness token
+  ``utm/v3/<airspace>/workers/<id>`` and subscribes to ``.../workers/*`` with
+  history (:class:`LiveWorkers`): Zenoh tells every worker when a token
+  appears or disappears (a closed session at once; a silent one after the
+  session lease).
+- **Who owns what**: a region belongs to the live worker with the largest
+  ``blake2b(worker, region)`` (rendezvous hashing, :func:`rendezvous_owner`):
+  every worker computes the same assignment from the same live set, with no
+  coordinator; a worker joining or leaving moves only the regions it wins or held.
+- **Exactly one publisher**: the pair's owner is a function of the ownship's
+  held position, which every worker holding the ownship computes alike.  The
+  halo makes every worker hold the pairs near its border, so a pair whose
+  ownship crosses into another region is already in its new owner's state
+  machine (same transitions, so no alert is lost or doubled at the border).
+- **Failover**: when the live set changes each worker subscribes to what it
+  gained and drops what it lost; the regions it gained have their open
+  conflicts re-announced (kind = the open state, detail ``re-announced``) at the
+  next cycle.  Pairs it did not hold yet (a region not in its halo) are found
+  again from the next broadcasts, like a restarted monitor's.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import h3
+import numpy as np
+
+from utm.wire import keys
+from utm.wire.geodesy import EnuFrame
+from utm.wire.tiles import REGION_RES, TILE_RES, region_of, rings_for, tiles_within
+
+__all__ = [
+    "LiveWorkers",
+    "TileScope",
+    "airspace_regions",
+    "assign",
+    "rendezvous_owner",
+]
+
+logger = logging.getLogger(__name__)
+
+
+def _weight(worker: str, region: str) -> int:
+    return int.from_bytes(hashlib.blake2b(f"{worker}\x00{region}".encode(), digest_size=8).digest(), "big")
+
+
+def rendezvous_owner(region: str, workers: Iterable[str]) -> str | None:
+    """The worker with the largest hash weight for ``region`` (ties by id); ``None`` if there is none."""
+    best: tuple[int, str] | None = None
+    for w in workers:
+        cand = (_weight(w, region), w)
+        if best is None or cand > best:
+            best = cand
+    return None if best is None else best[1]
+
+
+def assign(regions: Iterable[str], workers: Iterable[str]) -> dict[str, str]:
+    """Region -> owning worker for every region (empty without workers)."""
+    ws = sorted(set(workers))
+    if not ws:
+        return {}
+    return {r: rendezvous_owner(r, ws) or "" for r in regions}
+
+
+def airspace_regions(frame: EnuFrame, range_m: float) -> list[str]:
+    """The regions (H3 cells at :data:`REGION_RES`) covering the disk of ``range_m`` around the frame's origin."""
+    origin = str(h3.latlng_to_cell(frame.lat0, frame.lon0, REGION_RES))
+    k = rings_for_region(range_m, origin)
+    return sorted(str(c) for c in h3.grid_disk(origin, k))
+
+
+def rings_for_region(distance_m: float, region: str) -> int:
+    """Rings of regions around ``region`` that cover ``distance_m`` from it (as :func:`utm.wire.tiles.rings_for`)."""
+    shortest = min(float(h3.edge_length(e, "m")) for e in h3.origin_to_directed_edges(region))
+    return max(1, math.ceil(distance_m / (0.8 * math.sqrt(3.0) * shortest)) + 1)
+
+
+class TileScope:
+    """This worker's regions and halo tiles for a live set, and whether it publishes for a position.
+
+    Not thread-safe: the monitor's worker thread alone calls :meth:`update` and the queries.
+    """
+
+    def __init__(
+        self, worker_id: str, airspace: str, frame: EnuFrame, regions: Iterable[str], distance_m: float
+    ) -> None:
+        self.worker_id = keys.check_chunk("worker_id", worker_id)
+        self.airspace = airspace
+        self.frame = frame
+        self.regions = sorted(set(regions))
+        self._region_set = set(self.regions)
+        self.distance_m = distance_m
+        some_tiles = [str(next(iter(h3.cell_to_children(r, TILE_RES)))) for r in self.regions[:50]]
+        self.halo_rings = rings_for(distance_m, some_tiles) if some_tiles else 1
+        self.live: frozenset[str] = frozenset()
+        self.owner: dict[str, str] = {}
+        self.owned: frozenset[str] = frozenset()
+        self.halo: frozenset[str] = frozenset()
+        self._outside: dict[str, dict[str, str]] = {}
+
+    def update(self, live: Iterable[str]) -> tuple[set[str], set[str]]:
+        """Recompute the assignment for ``live`` (this worker counted in); returns (regions gained, lost)."""
+        live_set = frozenset(live) | {self.worker_id}
+        before = self.owned
+        self.live = live_set
+        self.owner = assign(self.regions, live_set)
+        self.owned = frozenset(r for r, w in self.owner.items() if w == self.worker_id)
+        halo: set[str] = set()
+        for r in self.owned:
+            halo.update(t for t, tr in self._outside_of(r).items() if tr not in self.owned)
+        self.halo = frozenset(halo)
+        return set(self.owned - before), set(before - self.owned)
+
+    def _outside_of(self, region: str) -> dict[str, str]:
+        """Tiles outside ``region`` within the halo rings of its tiles, with their regions (cached per region)."""
+        out = self._outside.get(region)
+        if out is None:
+            children = [str(c) for c in h3.cell_to_children(region, TILE_RES)]
+            border = [t for t in children if any(region_of(str(n)) != region for n in h3.grid_ring(t, 1))]
+            out = {}
+            for t in tiles_within(border, self.halo_rings):
+                tr = region_of(t)
+                # tiles of regions outside the airspace's are beyond its range: their states are refused anyway
+                if tr != region and tr in self._region_set:
+                    out[t] = tr
+            self._outside[region] = out
+        return out
+
+    def warm(self) -> None:
+        """Compute every region's halo tiles now (about 10 ms a region), so a takeover later is set arithmetic."""
+        for r in self.regions:
+            self._outside_of(r)
+
+    def key_exprs(self) -> set[str]:
+        """Key expressions to subscribe to: whole owned regions, single halo tiles (states and batches)."""
+        air = self.airspace
+        return {keys.inputs_in_region(air, r) for r in self.owned} | {keys.inputs_in_tile(air, t) for t in self.halo}
+
+    def region_at(self, enu: Any) -> str:
+        """Region of an ENU position (the frame's inverse, then H3)."""
+        lat, lon, _ = self.frame.to_geodetic(np.asarray(enu, dtype=np.float64).reshape(1, 3))
+        return region_of(str(h3.latlng_to_cell(float(lat[0]), float(lon[0]), TILE_RES)))
+
+    def owns_many(self, enu: Any) -> np.ndarray:
+        """:meth:`owns` for an ``(n, 3)`` array of ENU positions."""
+        pts = np.asarray(enu, dtype=np.float64).reshape(-1, 3)
+        if pts.shape[0] == 0:
+            return np.zeros(0, dtype=bool)
+        lat, lon, _ = self.frame.to_geodetic(pts)
+        out = np.zeros(pts.shape[0], dtype=bool)
+        for i, (la, lo) in enumerate(zip(lat.tolist(), lon.tolist(), strict=True)):
+            region = region_of(str(h3.latlng_to_cell(la, lo, TILE_RES)))
+            owner = self.owner.get(region)
+            out[i] = (owner if owner is not None else rendezvous_owner(region, self.live)) == self.worker_id
+        return out
+
+    def owns(self, enu: Any) -> bool:
+        """Whether this worker publishes for an ownship held at ``enu``.
+
+        A position outside every region of the airspace goes to the rendezvous
+        owner among the live workers all the same (one publisher).
+        """
+        region = self.region_at(enu)
+        owner = self.owner.get(region)
+        if owner is None:
+            owner = rendezvous_owner(region, self.live)
+        return owner == self.worker_id
+
+
+class LiveWorkers:
+    """This worker's liveliness token and the live set, from a Zenoh session's liveliness API."""
+
+    def __init__(self, session: Any, airspace: str, worker_id: str, on_change: Callable[[], None] | None = None):
+        self.worker_id = keys.check_chunk("worker_id", worker_id)
+        self._lock = threading.Lock()
+        self._live: set[str] = {worker_id}
+        self.changes = 0
+        self.last_change_ns = 0
+        self._on_change = on_change
+        self._token = session.liveliness().declare_token(keys.worker_token(airspace, worker_id))
+        self._sub = session.liveliness().declare_subscriber(keys.workers_all(airspace), self._sample, history=True)
+
+    def _sample(self, sample: Any) -> None:
+        import zenoh
+
+        wid = str(sample.key_expr).rsplit("/", 1)[-1]
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._live.add(wid)
+            elif wid != self.worker_id:
+                self._live.discard(wid)
+            self.changes += 1
+            self.last_change_ns = time.time_ns()
+        logger.info(
+            "worker %s: %s %s", self.worker_id, "joined" if sample.kind == zenoh.SampleKind.PUT else "left", wid
+        )
+        if self._on_change is not None:
+            self._on_change()
+
+    def snapshot(self) -> tuple[frozenset[str], int]:
+        """The live workers and the count of changes seen so far."""
+        with self._lock:
+            return frozenset(self._live), self.changes
+
+    def close(self) -> None:
+        for obj in (self._sub, self._token):
+            try:
+                obj.undeclare()
+            except Exception:  # already closed with the session
+                logger.debug("undeclare failed", exc_info=True)
