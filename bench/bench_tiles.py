@@ -155,7 +155,9 @@ def run_arm(
                 t = k / args.rate
                 states = traffic.states(t, k, time.time_ns())
                 if workers == 0:
-                    session.put(keys.batch_key(airspace, OP, "fleet"), encode(StateBatch("fleet", states), validate=False))
+                    session.put(
+                        keys.batch_key(airspace, OP, "fleet"), encode(StateBatch("fleet", states), validate=False)
+                    )
                 else:
                     for tile, group in split_by_tile(states, [(s.lat, s.lon) for s in states]).items():
                         payload = encode(StateBatch("fleet", group), validate=False)
@@ -222,7 +224,9 @@ def main() -> None:
         endpoint = f"tcp/127.0.0.1:{port}"
         router_log = (tmp / "router.log").open("wb")
         router = subprocess.Popen(
-            [UTM, "router", "--listen", endpoint], env={**os.environ, "UTM_BUS_DEV": "1"}, stdout=router_log,
+            [UTM, "router", "--listen", endpoint],
+            env={**os.environ, "UTM_BUS_DEV": "1"},
+            stdout=router_log,
             stderr=subprocess.STDOUT,
         )
         try:
