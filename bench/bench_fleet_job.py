@@ -77,7 +77,7 @@ def run_service(engine: Engine, url: str, args: argparse.Namespace) -> dict[str,
         settings = Settings(data_dir=Path(d), database_url=url, rate_limit="off")
         with TestClient(create_app(settings), raise_server_exceptions=True) as client:
             t0 = time.perf_counter()
-            r = client.post("/v1/certifications/fleet", json={"vehicle_ids": sync_ids}, headers=auth, timeout=3600)
+            r = client.post("/v1/certifications/fleet", json={"vehicle_ids": sync_ids}, headers=auth)
             sync_s = time.perf_counter() - t0
             assert r.status_code == 201, r.text
             out.update(baseline_sync_status=201, baseline_sync_s=sync_s, pairs=r.json()["issued"])

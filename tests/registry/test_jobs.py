@@ -206,3 +206,22 @@ def test_the_background_thread_runs_a_job_when_woken(factory: sessionmaker[Sessi
     finally:
         runner.stop()
     assert _job(factory, job_id).status == "succeeded"
+
+
+def test_a_job_stopped_by_shutdown_goes_back_to_the_queue_and_runs_again(factory: sessionmaker[Session]) -> None:
+    ids = _fleet(factory)
+    job_id = _submit(factory, ids)
+    first: FleetJobRunner
+
+    def shut_down(_jid: str, done: int) -> None:
+        if done >= 20:
+            first.stop()  # as the service's lifespan does when it stops
+
+    first = _runner(factory, on_chunk=shut_down)
+    first.run_pending()
+    job = _job(factory, job_id)
+    assert (job.status, job.worker, job.attempts, job.pairs_done) == ("queued", None, 0, 0)
+    assert _certs(factory) == 0
+    _runner(factory).run_pending()  # the next start
+    assert _job(factory, job_id).status == "succeeded"
+    assert _certs(factory, "valid") == N * N

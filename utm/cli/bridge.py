@@ -192,6 +192,7 @@ def adsb(
                     assert source is not None
                     host, _, port = source.rpartition(":")
                     fmt = "avr" if input_format == "auto" else input_format
+
                     def flushed(chunks: Iterator[bytes]) -> Iterator[bytes]:
                         # a batch per received chunk (the source's tick): what a chunk gave is out
                         # before the bridge waits for more bytes
