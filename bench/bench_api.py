@@ -222,6 +222,22 @@ def _ratio_of_medians(on_runs: list[dict[str, Any]], off_runs: list[dict[str, An
     return round(on / off, 3) if off else None
 
 
+def against_ceiling(results: dict[str, Any]) -> dict[str, Any]:
+    """``/v1/radius`` (with and without its fast path) as a share of the bare-ASGI ceiling of the same run.
+
+    Two ratios: of ok requests per wall second, and per second of the server's own CPU, the fairer one on a
+    loaded machine (a server that gets half a core answers half as many requests per wall second).
+    """
+    base = results["baseline_bare_asgi"]
+    out: dict[str, Any] = {}
+    for name, key in (("radius", "radius"), ("radius_without_fast_path", "radius_without_fast_path")):
+        run = results[key]
+        out[f"{name}_per_wall_s"] = round(run["ok_per_s"] / base["ok_per_s"], 3)
+        per_cpu = run["ok_per_server_cpu_s"] or 0.0
+        out[f"{name}_per_server_cpu_s"] = round(per_cpu / (base["ok_per_server_cpu_s"] or 1.0), 3)
+    return out
+
+
 def setup_registry(base: str, admin: str, n_uav: int) -> tuple[str, list[str]]:
     """An authority key and ``n_uav`` UAVs with declared links, created through the API."""
     h = {"Authorization": f"Bearer {admin}"}
@@ -332,15 +348,26 @@ def main() -> None:
             off_port = free_port()
             off_base = f"http://127.0.0.1:{off_port}"
             off_env = env | {"UTM_RATE_LIMIT": "off"}
-            with running([*UTM, "serve", "--port", str(off_port)], off_env, f"{off_base}/healthz") as off_proc:
+            # The route without its fast path (utm.api.fastpath), the limiter on: the "before" of issue 15.
+            route_port = free_port()
+            route_base = f"http://127.0.0.1:{route_port}"
+            route_env = env | {"UTM_API_FAST_PATH": "false"}
+            with (
+                running([*UTM, "serve", "--port", str(off_port)], off_env, f"{off_base}/healthz") as off_proc,
+                running([*UTM, "serve", "--port", str(route_port)], route_env, f"{route_base}/healthz") as route_proc,
+            ):
                 off_load = load | {"server_pid": off_proc.pid}
+                route_load = load | {"server_pid": route_proc.pid}
                 run_wrk(off_base, script, **(off_load | {"duration": 1}))  # warm-up
-                on_runs, off_runs = [], []
+                run_wrk(route_base, script, **(route_load | {"duration": 1}))
+                on_runs, off_runs, route_runs = [], [], []
                 for _ in range(args.rounds):
                     off_runs.append(run_wrk(off_base, script, **off_load))
                     on_runs.append(run_wrk(base, script, **load))
+                    route_runs.append(run_wrk(route_base, script, **route_load))
             results["radius"] = median_run(on_runs)
             results["rate_limiter"] = limiter_summary(on_runs, off_runs)
+            results["radius_without_fast_path"] = median_run(route_runs)
 
             pairs = [json.dumps({"ownship_id": a, "obstacle_id": b}) for a in ids for b in ids if a != b]
             script = lua_post("/v1/certifications", pairs, authority)
@@ -352,11 +379,13 @@ def main() -> None:
         shutil.rmtree(data, ignore_errors=True)
 
     r, cert = results["radius"], results["certifications"]
+    results["against_ceiling"] = against_ceiling(results)
     results["targets"] = {
         "radius_rps_ge_3000": r["ok_per_s"] >= 3000,
         "radius_p99_lt_20ms": r["latency_ms"]["p99"] < 20,
         "certifications_rps_ge_1000": cert["ok_per_s"] >= 1000,
         "radius_rate_limiter_on_ge_0.9x_off": results["rate_limiter"]["on_over_off"] >= 0.9,
+        "radius_per_worker_ge_30pct_of_bare_asgi": results["against_ceiling"]["radius_per_server_cpu_s"] >= 0.30,
     }
     out = RESULTS.with_name("api_postgresql.json") if args.database_url else RESULTS
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -87,6 +87,10 @@ class Settings(BaseSettings):
     rate_limit_strategy: Literal["fixed-window", "moving-window", "sliding-window-counter"] = Field(
         default="fixed-window", description="How the `limits` library counts a window."
     )
+    api_fast_path: bool = Field(
+        default=True,
+        description="Answer valid, authenticated POST /v1/radius without FastAPI's routing (utm.api.fastpath).",
+    )
     bootstrap_admin_key: SecretStr | None = Field(
         default=None,
         description="An admin secret (utm_..., >= 32 characters) installed at start-up if no admin key exists.",

@@ -26,6 +26,7 @@ from sqlalchemy.orm import Session, sessionmaker
 import utm
 from utm.api.auth import PRINCIPAL_CACHE_TTL_S, PrincipalCache
 from utm.api.certifier import GroupCommitCertifier
+from utm.api.fastpath import RadiusFastPath
 from utm.api.limits import BodyLimitMiddleware, RateLimiter
 from utm.api.problems import install_problem_handlers
 from utm.api.routes import PUBLIC_ROUTERS, ROUTERS
@@ -135,6 +136,8 @@ def create_app(
         lifespan=lifespan,
     )
     install_problem_handlers(app)
+    if settings.api_fast_path:
+        app.add_middleware(RadiusFastPath)  # inside the body limit: added first, so it wraps the app, not the limit
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     for router in PUBLIC_ROUTERS:
         app.include_router(router)

@@ -61,6 +61,7 @@ __all__ = [
     "problem_response",
     "problem_responses",
     "problems_only_in_openapi",
+    "rate_limited_response",
 ]
 
 logger = logging.getLogger(__name__)
@@ -283,6 +284,11 @@ async def _on_rate_limited(request: Request, exc: Exception) -> JSONResponse:
         limit=getattr(exc, "limit", None),
         retry_after=retry_after,
     )
+
+
+async def rate_limited_response(request: Request, exc: Exception) -> JSONResponse:
+    """The 429 problem for ``exc`` (a :class:`utm.api.limits.RateLimitedError`), as the handler answers it."""
+    return await _on_rate_limited(request, exc)
 
 
 async def _on_unexpected(request: Request, exc: Exception) -> JSONResponse:

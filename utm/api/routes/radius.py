@@ -53,7 +53,7 @@ from utm.core import (
 from utm.errors import DomainError
 from utm.registry.radius_policy import DEFAULT_CHOICE, DEFAULT_RISK_PER_HOUR, FormulaChoice, policy_radii
 
-__all__ = ["formulas_router", "router", "to_inputs"]
+__all__ = ["formulas_router", "radius_of", "router", "to_inputs"]
 
 router = APIRouter(prefix="/v1/radius", tags=["radius"], responses=problem_responses(401, 422))
 
@@ -133,9 +133,17 @@ async def compute_radius(body: RadiusRequest, principal: PrincipalDep, request: 
 
     Concurrent requests share one vectorised core call per formula choice (:mod:`utm.api.calculator`).
     """
+    services: Services = request.app.state.services  # not ServicesDep: one dependency less on the hot path
+    return await radius_of(body, services)
+
+
+async def radius_of(body: RadiusRequest, services: Services) -> RadiusResponse:
+    """The answer of ``POST /v1/radius`` to a validated ``body``; :class:`DomainError` names the request's field.
+
+    The route and its fast path (:mod:`utm.api.fastpath`) both answer through this function.
+    """
     inputs, derived = to_inputs(body)
     choice = _choice(body)
-    services: Services = request.app.state.services  # not ServicesDep: one dependency less on the hot path
     try:
         result = await services.calculator.certify(inputs, choice)
     except DomainError as exc:
