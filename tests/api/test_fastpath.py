@@ -82,7 +82,12 @@ def _variants() -> list[tuple[str, bytes]]:
         ("a list", [BODY]),
     ):
         out.append((name, json.dumps(body).encode()))
-    out.append(("NaN", json.dumps(BODY).replace("10", "NaN", 1).encode()))
+    text = json.dumps(BODY)
+    out.append(("duplicate key", ('{"link": {"T_s": -1}, ' + text[1:]).encode()))  # the last one counts
+    out.append(("escaped key", text.replace('"r_m"', '"\\u0072_m"').replace(": 0.01", ": 1E-2").encode()))
+    out.append(("NaN", text.replace("10", "NaN", 1).encode()))
+    out.append(("huge exponent", text.replace("10", "1e400", 1).encode()))
+    out.append(("lone surrogate", json.dumps({**BODY, "formula": "\ud800"}).encode()))
     out.append(("malformed", b'{"ownship": '))
     out.append(("not UTF-8", b'{"ownship": "\xff"}'))
     out.append(("empty", b""))
@@ -102,9 +107,11 @@ def test_the_fast_path_answers_as_the_route_does(pair: tuple[TestClient, TestCli
         "obstacle UAV",
         "a risk",
         "floats",
+        "duplicate key",
+        "escaped key",
     }, statuses
     assert set(statuses.values()) == {200, 422}, statuses
-    assert counter.answered - answered == 5  # every valid request, and no other, answered by the fast path
+    assert counter.answered - answered == 7  # every valid request, and no other, answered by the fast path
 
 
 @pytest.mark.parametrize(

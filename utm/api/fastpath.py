@@ -12,7 +12,8 @@ the functions the route uses:
 2. the caller: ``Authorization: Bearer <value>`` found in the principal cache (:mod:`utm.api.auth`),
    unexpired; a key the cache does not hold is left to the route, which authenticates it against the
    registry and caches it;
-3. the body: ``json.loads`` and ``RadiusRequest.model_validate``, what FastAPI does with a JSON body;
+3. the body: ``RadiusRequest.model_validate_json``, the route's model parsing the JSON itself (FastAPI
+   parses with ``json.loads`` first; what either refuses goes to the route);
 4. the answer: :func:`utm.api.routes.radius.radius_of`, the route's own function, domain checks included;
 5. the caller's rate limit (:class:`utm.api.limits.RateLimiter`), counted once; over it, the 429 problem
    the route would answer;
@@ -28,7 +29,6 @@ operation (``schemas/openapi.json``) and the fallback; tests compare both answer
 
 from __future__ import annotations
 
-import json
 from typing import Any
 
 from pydantic import ValidationError
@@ -115,9 +115,9 @@ class RadiusFastPath:
                 break
         body = b"".join(chunks)
         try:
-            request_body = RadiusRequest.model_validate(json.loads(body))
+            request_body = RadiusRequest.model_validate_json(body)
             answer = await radius_of(request_body, services)
-        except (ValueError, ValidationError, DomainError):  # json.JSONDecodeError is a ValueError
+        except (ValidationError, DomainError):
             await self._defer(scope, receive, send, messages)
             return
 

@@ -16,6 +16,7 @@ request's field (``link.T_s``).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from typing import TypeVar
@@ -42,6 +43,7 @@ from utm.api.state import Services
 from utm.core import (
     FORMULA_2,
     FORMULAS,
+    FormulaInfo,
     HELD_AGE_INVERSE_PARAMETERS,
     INVERSE_PARAMETERS,
     InverseResult,
@@ -157,9 +159,15 @@ async def radius_of(body: RadiusRequest, services: Services) -> RadiusResponse:
         v_o=float(inputs.v_o),  # type: ignore[arg-type]
         v_o_source="filtered_rate_bound" if derived else "given",
         condition_iii=ConditionIII(holds=result.condition_iii, speed_margin=result.speed_margin),
-        formula=Formula.of(choice.info),
+        formula=_formula(choice.info),
         held_age=_held_age(result, choice),
     )
+
+
+@functools.cache
+def _formula(info: FormulaInfo) -> Formula:
+    # one model per formula, built once: answers only read it (each response serialises it)
+    return Formula.of(info)
 
 
 def _choice(body: RadiusRequest) -> FormulaChoice:
