@@ -43,9 +43,9 @@ from utm.api.state import Services
 from utm.core import (
     FORMULA_2,
     FORMULAS,
-    FormulaInfo,
     HELD_AGE_INVERSE_PARAMETERS,
     INVERSE_PARAMETERS,
+    FormulaInfo,
     InverseResult,
     RadiusInputs,
     filtered_rate_bound,
