@@ -225,3 +225,24 @@ def test_a_job_stopped_by_shutdown_goes_back_to_the_queue_and_runs_again(factory
     _runner(factory).run_pending()  # the next start
     assert _job(factory, job_id).status == "succeeded"
     assert _certs(factory, "valid") == N * N
+
+
+def test_two_workers_share_the_queue_and_never_run_a_job_twice(factory: sessionmaker[Session], backend: str) -> None:
+    if backend == "sqlite":
+        pytest.skip("SQLite: one writer, so one worker; several service processes need PostgreSQL")
+    ids = _fleet(factory)
+    queued = [_submit(factory, ids[:6]), _submit(factory, ids[6:]), _submit(factory, ids)]
+    runners = [FleetJobRunner(factory, worker=w, chunk_size=20, heartbeat_s=0.05) for w in ("w1", "w2")]
+    threads = [threading.Thread(target=r.run_pending) for r in runners]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+        assert not t.is_alive()
+    ended = [_job(factory, j) for j in queued]
+    assert [(j.status, j.attempts) for j in ended] == [("succeeded", 1)] * 3
+    assert sum(r.completed for r in runners) == 3
+    with unit_of_work(factory) as s:  # every directed pair once per job that named it, the last one valid
+        total = int(s.scalar(select(func.count()).select_from(Certificate)) or 0)
+    assert total == 6 * 5 + 6 * 6 + N * N  # u00-u05 among themselves; u06-u11 and the balloon; everything
+    assert _certs(factory, "valid") == N * N

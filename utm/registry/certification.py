@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from sqlalchemy import text
 from sqlalchemy.orm import Session
 
 from utm.core import FORMULA_1, FORMULA_2, RadiusInputs, certify, certify_held_age
@@ -54,6 +55,7 @@ __all__ = [
     "fleet_from_registry",
     "inputs_hash",
     "load_fleet",
+    "lock_ownships",
     "radius_inputs_from_snapshot",
     "recompute",
     "verify_certificate",
@@ -78,6 +80,24 @@ def recompute(
     _check_ownships(snap, own)
     records, _ = pair_records(snap, own, obs, formula)
     return list(records)
+
+
+_OWNSHIP_LOCKS = text(
+    "SELECT count(pg_advisory_xact_lock(k)) FROM"
+    " (SELECT DISTINCT hashtextextended(v, 7715) AS k FROM unnest(CAST(:ids AS text[])) AS v ORDER BY k) AS s"
+)
+
+
+def lock_ownships(session: Session, ownship_ids: Sequence[str]) -> None:
+    """On PostgreSQL, hold a lock per ownship until the transaction ends, taken in one fixed order.
+
+    Issuing supersedes the pair's valid certificate, but under READ COMMITTED a transaction does not see
+    another's uncommitted certificates: two certifications of one pair running at once (two job workers,
+    two API processes) would both leave theirs valid.  With the lock the later waits for the earlier's
+    commit, and its supersede then sees the earlier's rows.  SQLite has one writer at a time already.
+    """
+    if ownship_ids and session.get_bind().dialect.name == "postgresql":
+        session.execute(_OWNSHIP_LOCKS, {"ids": sorted(set(ownship_ids))})
 
 
 def _check_ownships(snap: FleetSnapshot, own: npt.NDArray[np.intp]) -> None:
@@ -203,6 +223,7 @@ def certify_many(
             raise DomainError("obstacle_id", f"vehicle {own!r} is not its own obstacle")
     t = now_utc(now)
     records = recompute(session, pairs=pair_list, formula=formula)
+    lock_ownships(session, [own for own, _ in pair_list])
     supersede_exact_pairs(session, pairs=pair_list, now=t, reason="reissued")
     certs = [
         Certificate(**_row(r, phase=phase, issued_by=issued_by, issued_at=t, expires_at=t + validity, signer=signer))
@@ -244,6 +265,7 @@ def certify_fleet(
     t = now_utc(now)
     snap, records, _ = _fleet_records(session, vehicle_ids, formula)
     uavs = [vid for vid, kind in zip(snap.ids, snap.kinds, strict=True) if kind == "uav"]
+    lock_ownships(session, uavs)
     supersede_pairs(session, ownship_ids=uavs, obstacle_ids=snap.ids, now=t, reason="reissued")
     certs = [
         Certificate(**_row(r, phase=phase, issued_by=issued_by, issued_at=t, expires_at=t + validity, signer=signer))
@@ -296,6 +318,7 @@ def certify_fleet_bulk(
     if on_total is not None:
         on_total(n)
     uavs = [vid for vid, kind in zip(snap.ids, snap.kinds, strict=True) if kind == "uav"]
+    lock_ownships(session, uavs)
     superseded = supersede_pairs(session, ownship_ids=uavs, obstacle_ids=snap.ids, now=t, reason="reissued")
 
     def row(rec: PairRadius) -> tuple[Any, ...]:
