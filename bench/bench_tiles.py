@@ -5,7 +5,9 @@ development bus), the monitors (``utm monitor`` for the baseline, ``utm
 monitor --worker wK`` for the workers, each with ``--metrics-port``) and
 this script, which publishes ``--vehicles`` simulated vehicles (straight
 lines at 5-25 m/s, uniform over a disk of ``--radius`` m) at ``--rate`` Hz
-for ``--seconds``: one ``StateBatch`` of everything on the v2 key for the
+for ``--seconds`` (unregistered, judged by an uncertified proximity of
+``--proximity`` m, 5 by default, so that almost no pair is an alert and the
+figures are ingestion and evaluation): one ``StateBatch`` of everything on the v2 key for the
 baseline, one batch per H3 tile on the v3 keys for the workers.  The
 monitors' counters are scraped before and after: accepted states, cycles,
 cycle seconds, process CPU.
@@ -41,6 +43,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import zenoh
 from _common import machine, write_results  # bench/ is on sys.path when a script runs
 from prometheus_client.parser import text_string_to_metric_families
 
@@ -126,6 +129,9 @@ def run_arm(
         "UTM_BUS_DEV": "1",
         "UTM_MONITOR_TRACK_EXPIRY_S": "5",
         "UTM_MONITOR_AIRSPACE_RANGE_M": str(args.radius + 5000),
+        # the random traffic is unregistered: with the default 100 m proximity thousands of pairs would be
+        # alerts, and the benchmark would measure alert publishing; 5 m leaves ingestion and evaluation
+        "UTM_MONITOR_UNCERTIFIED_PROXIMITY_M": str(args.proximity),
     }
     airspace = f"bench{name}"
     base = [UTM, "monitor", "--registry-url", url, "--connect", endpoint, "--mode", "client", "--dev"]
@@ -146,7 +152,11 @@ def run_arm(
             wait_port(p, 120)
         time.sleep(2.0)  # subscriptions and (workers) the live set settle
         before = [scrape(p) for p in ports]
+        # BLOCK as the service's own publishers (utm.transport.Delivery.MONITORED): the default, DROP, loses
+        # samples when a thousand small batches a tick fill the transmission queue
+        block = zenoh.CongestionControl.BLOCK
         with open_session(build_config(connect=[endpoint], mode="client")) as session:
+            time.sleep(1.0)  # this session learns the subscriptions before the first put
             t0 = time.monotonic()
             ticks = int(args.seconds * args.rate)
             published = 0
@@ -156,12 +166,14 @@ def run_arm(
                 states = traffic.states(t, k, time.time_ns())
                 if workers == 0:
                     session.put(
-                        keys.batch_key(airspace, OP, "fleet"), encode(StateBatch("fleet", states), validate=False)
+                        keys.batch_key(airspace, OP, "fleet"),
+                        encode(StateBatch("fleet", states), validate=False),
+                        congestion_control=block,
                     )
                 else:
                     for tile, group in split_by_tile(states, [(s.lat, s.lon) for s in states]).items():
                         payload = encode(StateBatch("fleet", group), validate=False)
-                        session.put(keys.batch_key_v3(airspace, OP, tile, "fleet"), payload)
+                        session.put(keys.batch_key_v3(airspace, OP, tile, "fleet"), payload, congestion_control=block)
                 published += len(states)
                 wait = t0 + (k + 1) / args.rate - time.monotonic()
                 late += wait < 0
@@ -210,6 +222,7 @@ def main() -> None:
     parser.add_argument("--radius", type=float, default=20_000.0, help="traffic disk radius (m)")
     parser.add_argument("--period", type=float, default=0.1)
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2, 4])
+    parser.add_argument("--proximity", type=float, default=5.0, help="uncertified proximity (m) of the monitors")
     args = parser.parse_args()
     load = list(os.getloadavg())
     traffic = Traffic(args.vehicles, args.radius)
@@ -256,6 +269,7 @@ def main() -> None:
         "seconds": args.seconds,
         "radius_m": args.radius,
         "period_s": args.period,
+        "uncertified_proximity_m": args.proximity,
         "arms": arms,
         "machine": machine(load),
     }

@@ -8,7 +8,7 @@ import zenoh
 from sqlalchemy.orm import Session, sessionmaker
 
 from tests.registry.data import seed_balloon, seed_uav
-from utm.bus.acl import KEY_ROOT, Identity, access_control, fingerprint
+from utm.bus.acl import KEY_ROOT, KEY_ROOT_V3, Identity, access_control, fingerprint
 from utm.bus.deployment import BusDir, identities_in_force, issue_credential
 from utm.registry import bus_credentials, operators, vehicles
 from utm.registry.db import unit_of_work
@@ -96,7 +96,8 @@ def test_rules_are_per_operator_never_per_vehicle() -> None:
     for rule in acl["rules"]:
         for key in rule["key_exprs"]:
             parts = key.split("/")
-            assert parts[:2] == KEY_ROOT.split("/") and parts[2] in ("*", "**"), key  # every airspace
+            # every airspace, in key space v2 or v3 (the workers' tiled inputs keep the operator in place)
+            assert parts[:2] in (KEY_ROOT.split("/"), KEY_ROOT_V3.split("/")) and parts[2] in ("*", "**"), key
             if len(parts) > 4:  # utm/v2/*/<kind>/<operator>/<anything but a vehicle>
                 assert all(p in ("*", "**", "@adv") for p in parts[5:]), key  # @adv: the caches' keys
     # One subject per (role, operator), naming every credential of it.

@@ -8,6 +8,9 @@ Key space v2 puts the operator in every key (``docs/wire.md``)::
     utm/v2/<airspace>/links/<operator>/<vehicle_id>
     utm/v2/<airspace>/truth/<operator>/<vehicle_id>
 
+(and key space v3, the tiled inputs of the monitor workers, keeps the operator in the same place:
+``utm/v3/<airspace>/state/<operator>/<region>/<tile>/<vehicle_id>``, granted as ``utm/v3/*/state/<op>/**``;
+the service may also declare and watch the workers' liveliness tokens ``utm/v3/*/workers/*``)
 so a rule names an operator and never a vehicle: a new vehicle, a transfer
 or a deletion changes no rule; a new credential, a revoked or expired one
 changes the subjects (and the router reloads, :mod:`utm.bus.router`).
@@ -63,6 +66,7 @@ from utm.wire import keys
 
 __all__ = [
     "KEY_ROOT",
+    "KEY_ROOT_V3",
     "Identity",
     "access_control",
     "fingerprint",
@@ -72,6 +76,12 @@ KEY_ROOT: Final = f"{keys.PREFIX}/{keys.VERSION}"
 """The versioned key space the rules are written for (``utm.wire.keys``, v2: the operator in every key)."""
 
 _ALL: Final = f"{KEY_ROOT}/**"
+KEY_ROOT_V3: Final = f"{keys.PREFIX}/{keys.V3}"
+"""The tiled input keys and worker tokens (``utm.wire.keys`` v3, opt-in monitor workers): the operator is kept
+in the same place, so the same per-operator rules cover them."""
+_ALL3: Final = f"{KEY_ROOT_V3}/**"
+_EVERYTHING: Final = (_ALL, _ALL3)
+_WORKERS: Final = f"{KEY_ROOT_V3}/*/{keys.WORKERS}/*"
 ADV: Final = "@adv"
 """The verbatim chunk under which ``zenoh.ext`` advanced publishers/subscribers declare their tokens and caches."""
 
@@ -108,6 +118,11 @@ def _k(kind: str, operator: str, *rest: str) -> str:
     return "/".join((KEY_ROOT, "*", kind, operator, *rest))
 
 
+def _k3(kind: str, operator: str) -> str:
+    """``utm/v3/*/<kind>/<operator>/**``: every airspace, region and tile of one operator's inputs."""
+    return "/".join((KEY_ROOT_V3, "*", kind, operator, "**"))
+
+
 def _rule(rule_id: str, messages: Sequence[str], flow: str, key_exprs: Sequence[str]) -> dict[str, Any]:
     return {
         "id": rule_id,
@@ -121,7 +136,8 @@ def _rule(rule_id: str, messages: Sequence[str], flow: str, key_exprs: Sequence[
 def _grants(role: str, operator: str | None, *, simulation: bool) -> tuple[list[str], list[str]]:
     """(key expressions it may put, key expressions it may subscribe to and receive) for one subject."""
     if role == "operator" and operator is not None:
-        return [_k(keys.STATE, operator, "*"), _k(keys.BATCH, operator, "*")], [
+        inputs = [_k(keys.STATE, operator, "*"), _k(keys.BATCH, operator, "*")]
+        return [*inputs, _k3(keys.STATE, operator), _k3(keys.BATCH, operator)], [
             _k(keys.ALERTS, operator, "**"),
             _k(keys.LINKS, operator, "**"),
         ]
@@ -130,11 +146,12 @@ def _grants(role: str, operator: str | None, *, simulation: bool) -> tuple[list[
     if role == "simulator" and operator is not None:
         if not simulation:
             return [], []
-        return [_k(keys.TRUTH, operator, "*"), _k(keys.STATE, operator, "*"), _k(keys.BATCH, operator, "*")], []
+        puts = [_k(keys.TRUTH, operator, "*"), _k(keys.STATE, operator, "*"), _k(keys.BATCH, operator, "*")]
+        return [*puts, _k3(keys.STATE, operator), _k3(keys.BATCH, operator)], []
     if role == "service":
-        return [_k(keys.ALERTS, "*", "*", "*"), _k(keys.LINKS, "*", "*")], [_ALL]
+        return [_k(keys.ALERTS, "*", "*", "*"), _k(keys.LINKS, "*", "*")], list(_EVERYTHING)
     if role in ("auditor", "recorder"):
-        return [], [_ALL]
+        return [], list(_EVERYTHING)
     return [], []
 
 
@@ -155,7 +172,7 @@ def access_control(identities: Iterable[Identity], *, simulation: bool, routers:
     groups: dict[tuple[str, str | None], set[str]] = {}
     for ident in identities:
         groups.setdefault((ident.role, ident.operator_id), set()).add(ident.common_name)
-    rules: list[dict[str, Any]] = [_rule("told-of-subscribers", ["declare_subscriber"], "egress", [_ALL])]
+    rules: list[dict[str, Any]] = [_rule("told-of-subscribers", ["declare_subscriber"], "egress", list(_EVERYTHING))]
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
     for (role, operator), names in sorted(groups.items(), key=lambda item: (item[0][0], item[0][1] or "")):
@@ -182,11 +199,17 @@ def access_control(identities: Iterable[Identity], *, simulation: bool, routers:
             rules.append(_rule(f"{sid}.answer", ["reply"], "ingress", cached + _adv(cached)))
             rules.append(_rule(f"{sid}.asked", ["query"], "egress", _adv([_k(keys.ALERTS, "*", "**")])))
             mine += [f"{sid}.cache", f"{sid}.answer", f"{sid}.asked"]
+        if role == "service":
+            # monitor workers (utm monitor --worker): their liveliness tokens, who is alive, and the answers
+            live = ["liveliness_token", "declare_liveliness_subscriber", "liveliness_query"]
+            rules.append(_rule(f"{sid}.workers", live, "ingress", [_WORKERS]))
+            rules.append(_rule(f"{sid}.workers-seen", ["liveliness_token", "reply"], "egress", [_WORKERS]))
+            mine += [f"{sid}.workers", f"{sid}.workers-seen"]
         subjects.append({"id": sid, "cert_common_names": sorted(names)})
         policies.append({"id": sid, "rules": mine, "subjects": [sid]})
     mesh = sorted(set(routers))
     if mesh:
-        forward = [_ALL, *_adv([_ALL])]
+        forward = [*_EVERYTHING, *_adv([_ALL])]
         rules.append(_rule("router.forward-in", _FORWARDED, "ingress", forward))
         rules.append(_rule("router.forward-out", _FORWARDED, "egress", forward))
         subjects.append({"id": "router", "cert_common_names": mesh})

@@ -114,6 +114,7 @@ class TileScope:
         self.owned: frozenset[str] = frozenset()
         self.halo: frozenset[str] = frozenset()
         self._outside: dict[str, dict[str, str]] = {}
+        self._mine_by_tile: dict[str, bool] = {}
 
     def update(self, live: Iterable[str]) -> tuple[set[str], set[str]]:
         """Recompute the assignment for ``live`` (this worker counted in); returns (regions gained, lost)."""
@@ -126,6 +127,7 @@ class TileScope:
         for r in self.owned:
             halo.update(t for t, tr in self._outside_of(r).items() if tr not in self.owned)
         self.halo = frozenset(halo)
+        self._mine_by_tile.clear()
         return set(self.owned - before), set(before - self.owned)
 
     def _outside_of(self, region: str) -> dict[str, str]:
@@ -164,11 +166,19 @@ class TileScope:
         if pts.shape[0] == 0:
             return np.zeros(0, dtype=bool)
         lat, lon, _ = self.frame.to_geodetic(pts)
+        # the region straight from the position at the region's resolution would differ from the tile's parent
+        # near borders (H3 children do not tile their parent exactly): go through the tile, cache its region
+        mine = self._mine_by_tile
+        cell = h3.latlng_to_cell
         out = np.zeros(pts.shape[0], dtype=bool)
         for i, (la, lo) in enumerate(zip(lat.tolist(), lon.tolist(), strict=True)):
-            region = region_of(str(h3.latlng_to_cell(la, lo, TILE_RES)))
-            owner = self.owner.get(region)
-            out[i] = (owner if owner is not None else rendezvous_owner(region, self.live)) == self.worker_id
+            t = cell(la, lo, TILE_RES)
+            m = mine.get(t)
+            if m is None:
+                region = region_of(str(t))
+                owner = self.owner.get(region)
+                m = mine[t] = (owner if owner is not None else rendezvous_owner(region, self.live)) == self.worker_id
+            out[i] = m
         return out
 
     def owns(self, enu: Any) -> bool:
