@@ -35,6 +35,7 @@ BENCHMARKS: dict[str, list[str]] = {
     "ulog": [],
     "rid": [],
     "linkstats": [],
+    "tiles": ["--vehicles", "20000", "--rate", "1", "--seconds", "12"],
 }
 
 
