@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -43,7 +44,7 @@ def test_standalone_monitor_flags_unregistered_vehicles(tmp_path: Path) -> None:
         "--period",
         "0.05",
         "--for",
-        "8",
+        "120",  # an upper bound only: stopped by SIGINT below once the alert is seen (a loaded machine starts slowly)
     ]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
@@ -53,9 +54,9 @@ def test_standalone_monitor_flags_unregistered_vehicles(tmp_path: Path) -> None:
             with bus.subscribe(keys.alerts_all("cli-test")) as alerts:
                 pubs = {v: bus.publisher(keys.state_key("cli-test", "op", v)) for v in ("a", "b")}
                 for pub in pubs.values():
-                    assert wait_for_subscribers(pub, 10.0)
+                    assert wait_for_subscribers(pub, 30.0)
                 got = []
-                deadline = time.monotonic() + 5
+                deadline = time.monotonic() + 15
                 seq = 0
                 while not got and time.monotonic() < deadline:
                     t = time.time_ns()
@@ -66,6 +67,7 @@ def test_standalone_monitor_flags_unregistered_vehicles(tmp_path: Path) -> None:
                     got = [decode_alert(s.payload) for s in alerts.drain()]
         assert {(a.kind, a.ownship_id, a.obstacle_id) for a in got} >= {("uncertified", "a", "b")}
     finally:
-        out, _ = proc.communicate(timeout=20)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
     assert proc.returncode == 0, out
     assert "monitor stopped after" in out

@@ -233,6 +233,8 @@ class StatePublisher:
         except InvalidKeyError:
             self.drop(INVALID_ID)
             return None
+        if assign_seq:  # the next seq, taken (below) only once the state is valid
+            state = msgspec.structs.replace(state, seq=self._seq.get(state.vehicle_id, 0))
         try:
             payload = encode(state, validate=self.validate)
         except (WireDecodeError, msgspec.EncodeError) as exc:
@@ -240,8 +242,7 @@ class StatePublisher:
             self.drop(INVALID_STATE)
             return None
         if assign_seq:
-            state = msgspec.structs.replace(state, seq=self.next_seq(state.vehicle_id))
-            payload = encode(state, validate=False)  # only seq changed, within its bounds
+            self._seq[state.vehicle_id] = state.seq + 1
         self._vehicles.add(state.vehicle_id)
         self._counts.published += 1
         if self.link_meter is not None:
