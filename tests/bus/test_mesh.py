@@ -7,7 +7,9 @@ the generated ACL, the alert publisher in its own process (the monitor's publish
 - two routers linked over mutual TLS forward alerts from a publisher on one to a subscriber on the other
   (the ACL's ``router`` subject), and a subscriber whose router is killed fails over to the other and gets
   the alert put meanwhile;
-- another operator's credential cannot read the owner's alerts out of the publishers' caches.
+- another operator's credential cannot read the owner's alerts out of the publishers' caches;
+- key space v3 (tiled inputs of monitor workers) crosses the mesh: an operator's tiled state, a worker's
+  liveliness token.
 """
 
 from __future__ import annotations
@@ -113,6 +115,37 @@ def test_an_alert_put_while_the_router_restarts_reaches_a_subscriber_with_histor
             pub.close()
 
 
+def tiled_inputs_cross_the_mesh(r1: MeshRouter, r2: MeshRouter, service: Credential, owner: Credential) -> None:
+    """Key space v3 through the mesh: an operator's tiled state put at R1 reaches a worker (service) at R2,
+    and a worker's liveliness token declared at R1 is seen at R2."""
+    import time
+
+    tokens: list[str] = []
+    with (
+        open_session(client([r2.endpoint], service)) as watcher,  # type: ignore[arg-type]
+        open_session(client([r1.endpoint], service)) as worker,  # type: ignore[arg-type]
+        open_session(client([r1.endpoint], owner)) as flyer,  # type: ignore[arg-type]
+    ):
+        watcher.liveliness().declare_subscriber(
+            keys.workers_all("zrh"), lambda s: tokens.append(str(s.key_expr)), history=True
+        )
+        states = ZenohBus(watcher).subscribe(keys.states_v3_all("zrh"))
+        token = worker.liveliness().declare_token(keys.worker_token("zrh", "w1"))
+        pub = ZenohBus(flyer).publisher(keys.state_key_v3("zrh", "opA", "88283082b9fffff", "uav-1"))
+        deadline = time.monotonic() + 30
+        got = None
+        while got is None and time.monotonic() < deadline:
+            pub.put(b"{}")
+            got = states.get(0.1)
+        assert got is not None, "a v3 state did not cross the mesh"
+        while keys.worker_token("zrh", "w1") not in tokens and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert keys.worker_token("zrh", "w1") in tokens, tokens
+        token.undeclare()  # type: ignore[no-untyped-call]
+        states.close()
+        pub.close()
+
+
 def test_two_routers_forward_alerts_and_a_subscriber_fails_over(
     tmp_path: Path, bus: BusDir, registry_url: str, factory: sessionmaker[Session]
 ) -> None:
@@ -129,6 +162,7 @@ def test_two_routers_forward_alerts_and_a_subscriber_fails_over(
                 alerts = Alerts(ZenohBus(session).subscribe(ALERTS, history=True))
                 crossed = pub.put("violation", "uav-1", "uav-2")
                 assert alerts.wait(crossed), "R1 -> R2 did not forward (mesh link or the ACL's router subject)"
+                tiled_inputs_cross_the_mesh(r1, r2, service, owner)
 
                 r2.kill()
                 during = pub.put("assumption_violated", "uav-1", "uav-3")
