@@ -174,7 +174,8 @@ def main() -> None:
     parser.add_argument("--unsigned", action="store_true", help="registry writes only, no signing, no API")
     args = parser.parse_args()
     if not args.postgres_url:
-        parser.error("needs PostgreSQL: --postgres-url or UTM_TEST_POSTGRES_URL")
+        print("bench_fleet_job: skipped, it needs PostgreSQL (--postgres-url or UTM_TEST_POSTGRES_URL)")
+        return
     load = list(os.getloadavg())
     with postgres_engine(args.postgres_url) as (engine, _):
         url = engine.url.render_as_string(hide_password=False)

@@ -29,6 +29,7 @@ BENCHMARKS: dict[str, list[str]] = {
     "recorder": ["--seconds", "6", "--rounds", "5", "--throughput-n", "300000"],
     "web": [],
     "registry": ["--n", "1000"],
+    "fleet_job": ["--n", "1000"],
     "bus": ["--rounds", "10"],
     "adsb": [],
     "mavlink": [],
