@@ -1,27 +1,43 @@
-"""``utm bridge <source>``: real inputs onto the Zenoh key space (issue 14)."""
+"""``utm bridge <source>``: real inputs onto the Zenoh key space (issue 14).
+
+The set-up the commands share (bus options, stop event, publisher, metrics, link feed, summary) is in
+:mod:`utm.cli.bridge_common`; each command here keeps only what its source needs.
+"""
 
 from __future__ import annotations
 
-import contextlib
 import itertools
 import logging
-import signal
 import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from types import FrameType
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from utm.cli.metrics_option import MetricsHost, MetricsPort, serving_metrics
+from utm.cli.bridge_common import (
+    Airspace,
+    Connect,
+    Dev,
+    Fleet,
+    LinkRegistry,
+    Listen,
+    Mode,
+    Operator,
+    RunFor,
+    WaitSubscribers,
+    bus_config,
+    echo_summary,
+    probe_key,
+    probe_subscribers,
+    publishing,
+    stop_on_signals,
+)
+from utm.cli.metrics_option import MetricsHost, MetricsPort
 
 if TYPE_CHECKING:
-    from utm.bridge.linkstats import LinkMeter
     from utm.bridge.msl import GeoidChoice
-    from utm.bridge.publish import StatePublisher
-    from utm.transport.bus import Bus
 
 logger = logging.getLogger(__name__)
 
@@ -29,18 +45,6 @@ app = typer.Typer(
     help="Bridges: real sources (ADS-B, MAVLink, PX4 ULog, F3411 Remote ID) published as VehicleStates.",
     no_args_is_help=True,
 )
-
-# Every bridge command takes ``metrics_port: MetricsPort = None, metrics_host: MetricsHost = "127.0.0.1"``
-# and enters ``bridge_metrics(pub, "<name>", metrics_port, metrics_host)`` (utm_bridge_*, docs/metrics.md).
-
-
-@contextlib.contextmanager
-def bridge_metrics(pub: StatePublisher, bridge: str, port: int | None, host: str) -> Iterator[None]:
-    """Serve ``pub``'s metrics while the block runs (nothing without a port); exit 2 if the port cannot be bound."""
-    from utm.bridge.metrics import bridge_registry
-
-    with serving_metrics(bridge_registry(pub, bridge), port, host):
-        yield
 
 
 @app.command("adsb")
@@ -65,9 +69,9 @@ def adsb(
             help="auto|lines|beast|sbs|readsb|opensky for a recording (auto sniffs); avr|beast|sbs for --source.",
         ),
     ] = "auto",
-    operator: Annotated[str, typer.Option(help="Operator whose keys the states go out on.")] = "adsb",
+    operator: Operator = "adsb",
     airspace: Annotated[str | None, typer.Option(help="Airspace key chunk (default: the settings').")] = None,
-    fleet: Annotated[str | None, typer.Option(help="Publish StateBatches on this fleet's batch key.")] = None,
+    fleet: Fleet = None,
     realtime: Annotated[bool, typer.Option("--realtime/--fast", help="Pace a recording by its time stamps.")] = False,
     retime: Annotated[
         bool,
@@ -84,26 +88,22 @@ def adsb(
             "the link statistics measured at the bridge (docs/uncertainty.md).",
         ),
     ] = None,
-    connect: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to connect to (repeatable).")] = None,
-    listen: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to listen on (repeatable).")] = None,
-    mode: Annotated[str | None, typer.Option(help="Zenoh mode: peer or client.")] = None,
-    wait_subscribers: Annotated[float, typer.Option(min=0.0, help="Wait up to this many s for a subscriber.")] = 0.0,
+    connect: Connect = None,
+    listen: Listen = None,
+    mode: Mode = None,
+    wait_subscribers: WaitSubscribers = 0.0,
     progress: Annotated[bool, typer.Option(help="Progress bar for a recording (on a terminal).")] = True,
     metrics_port: MetricsPort = None,
     metrics_host: MetricsHost = "127.0.0.1",
-    dev: Annotated[
-        bool, typer.Option("--dev", help="Local development run: allow an unauthenticated bus (UTM_BUS_DEV=1).")
-    ] = False,
+    dev: Dev = False,
 ) -> None:
     """Decode ADS-B (pyModeS) from a recording or a live receiver port; print the summary with drops by reason."""
     from tqdm import tqdm
 
     from utm.bridge.adsb import AdsbBridge, RawFrame, StateVector
     from utm.bridge.adsb_sources import FORMATS, live_events, read_recording, tcp_chunks
-    from utm.bridge.publish import StatePublisher
     from utm.errors import DomainError
-    from utm.settings import Settings
-    from utm.transport import ZenohBus, build_config, open_session, require_secure_bus, tls_from_settings
+    from utm.wire import keys
 
     if (recording is None) == (source is None):
         typer.echo("error: give exactly one of --recording and --source", err=True)
@@ -117,27 +117,14 @@ def adsb(
         typer.echo(f"error: --format {input_format!r}: one of {', '.join(allowed)}", err=True)
         raise typer.Exit(2)
     try:
-        settings = Settings().with_overrides(
-            zenoh_mode=mode, zenoh_connect=connect, zenoh_listen=listen, bus_dev=dev or None
-        )
-        require_secure_bus(settings, "utm bridge adsb", ("operator", "service"))
-        conf = build_config(
-            mode=settings.zenoh_mode,
-            connect=settings.zenoh_connect,
-            listen=settings.zenoh_listen,
-            tls=tls_from_settings(settings),
+        settings, conf = bus_config(
+            "utm bridge adsb", ("operator", "service"), mode=mode, connect=connect, listen=listen, dev=dev
         )
         air = airspace or settings.airspace
     except DomainError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
 
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     registrar = None
     link_feed = None
     meter = None
@@ -145,13 +132,18 @@ def adsb(
         from utm.bridge.linkstats import LinkMeter
 
         meter = LinkMeter()
-    try:
-        with open_session(conf) as session:
-            bus = ZenohBus(session)
-            with (
-                StatePublisher(bus, airspace=air, operator_id=operator, fleet=fleet, link_meter=meter) as pub,
-                bridge_metrics(pub, "adsb", metrics_port, metrics_host),
-            ):
+    with stop_on_signals() as stop:
+        try:
+            with publishing(
+                conf,
+                "adsb",
+                airspace=air,
+                operator=operator,
+                fleet=fleet,
+                link_meter=meter,
+                metrics_port=metrics_port,
+                metrics_host=metrics_host,
+            ) as pub:
                 if registry is not None and meter is not None:
                     from utm.bridge.adsb_registry import CrewedRegistrar
                     from utm.bridge.linkstats_feed import LinkStatsFeed
@@ -160,12 +152,8 @@ def adsb(
                     # ADS-B numbers nothing (no loss); delays only where the receiver stamped the frames
                     link_feed = LinkStatsFeed.open(registry, source=f"utm bridge adsb ({operator})", meter=meter)
                 if wait_subscribers > 0:
-                    from utm.transport.bus import wait_for_subscribers
-                    from utm.wire import keys
-
-                    probe = bus.publisher(keys.state_key(air, operator, "icao-000000"))
-                    wait_for_subscribers(probe, wait_subscribers)
-                    probe.close()
+                    # the state key even with --fleet (as before the clean-up)
+                    probe_subscribers(pub.bus, keys.state_key(air, operator, "icao-000000"), wait_subscribers)
                 bridge = AdsbBridge(pub, retime=retime, on_published=registrar, live=source is not None)
                 if recording is not None:
                     events = read_recording(recording, input_format, start=time.time())
@@ -211,13 +199,11 @@ def adsb(
                         typer.echo(f"error: source {source}: {exc}", err=True)
                         raise typer.Exit(1) from None
             typer.echo(pub.summary().text(), err=True)
-    finally:
-        if link_feed is not None:
-            link_feed.close()  # the last reports, after the registrar registered what it saw
-        if registrar is not None:
-            registrar.close()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        finally:
+            if link_feed is not None:
+                link_feed.close()  # the last reports, after the registrar registered what it saw
+            if registrar is not None:
+                registrar.close()
 
 
 def _vehicle_map(items: list[str]) -> dict[int, str]:
@@ -232,17 +218,6 @@ def _vehicle_map(items: list[str]) -> dict[int, str]:
     return out
 
 
-def _wait_subscribers(bus: Bus, key: str, timeout: float) -> None:
-    """Hold a recording's first state until someone listens on ``key`` (up to ``timeout`` s)."""
-    from utm.transport.bus import wait_for_subscribers
-
-    probe = bus.publisher(key)
-    try:
-        wait_for_subscribers(probe, timeout)
-    finally:
-        probe.close()
-
-
 def _geoid_or_warn() -> GeoidChoice:
     """EGM96 for MSL-only altitudes; without the grid, say so now (those states are refused, the rest go out)."""
     from utm.bridge.msl import load_geoid_or_error
@@ -253,55 +228,6 @@ def _geoid_or_warn() -> GeoidChoice:
     return geoid
 
 
-def _link_lines(meter: LinkMeter, limit: int = 20) -> str:
-    """The measured link of each vehicle (the last window): interval, loss and delay, each with its basis."""
-
-    def ms(x: float | None) -> str:
-        return "-" if x is None else f"{x * 1e3:.1f} ms"
-
-    lines = []
-    reports = meter.reports()
-    for r in reports[:limit]:
-        loss = "not measurable" if r.loss_rate is None else f"{100 * r.loss_rate:.1f} % ({r.loss_basis})"
-        interval = "-" if r.interval_mean_s is None else f"{r.interval_mean_s:.3f} s"
-        delay = f"p50 {ms(r.delay_p50_s)} p99 {ms(r.delay_p99_s)}" if r.source_timed else "not measurable"
-        lines.append(f"link {r.vehicle_id}: interval {interval}, loss {loss}, delay {delay} ({r.delay_basis})")
-    if len(reports) > limit:
-        lines.append(f"... and {len(reports) - limit} more vehicles")
-    return "\n".join(lines)
-
-
-@contextlib.contextmanager
-def _link_feed(registry: str | None, source: str, pub: StatePublisher) -> Iterator[None]:
-    """With ``--registry``, write the publisher's measured links into the registry while the block runs."""
-    if registry is None or pub.link_meter is None:
-        yield
-        return
-    from sqlalchemy.exc import ArgumentError, SQLAlchemyError
-
-    from utm.bridge.linkstats_feed import LinkStatsFeed
-
-    try:
-        feed = LinkStatsFeed.open(registry, source=source, meter=pub.link_meter)
-    except (ArgumentError, SQLAlchemyError, ValueError) as exc:
-        typer.echo(f"error: registry {registry}: {exc}", err=True)
-        raise typer.Exit(2) from None
-    try:
-        yield
-    finally:
-        feed.close()
-        typer.echo(f"registry: {feed.links_written} measured links recorded ({feed.failures} failed writes)", err=True)
-
-
-def _probe_key(pub: StatePublisher, vehicle_id: str) -> str:
-    """The key a publisher's first state goes out on (its batch key with a fleet)."""
-    from utm.wire import keys
-
-    if pub.fleet is not None:
-        return keys.batch_key(pub.airspace, pub.operator_id, pub.fleet)
-    return keys.state_key(pub.airspace, pub.operator_id, vehicle_id)
-
-
 @app.command("mavlink")
 def mavlink(
     source: Annotated[
@@ -310,127 +236,97 @@ def mavlink(
             help="A .tlog file, udpin:HOST:PORT, tcp:HOST:PORT, or another pymavlink connection string (serial)."
         ),
     ],
-    operator: Annotated[str, typer.Option(help="Operator whose keys the states go out on.")],
-    airspace: Annotated[str | None, typer.Option(help="Airspace key chunk (default UTM_AIRSPACE).")] = None,
+    operator: Operator,
+    airspace: Airspace = None,
     vehicle: Annotated[
         list[str] | None, typer.Option(help="SYSID=VEHICLE_ID (repeatable); default mav-<sysid>.")
     ] = None,
-    fleet: Annotated[str | None, typer.Option(help="Publish StateBatches on this fleet's batch key.")] = None,
+    fleet: Fleet = None,
     speed: Annotated[
         float | None, typer.Option(min=1e-6, help="Replay a .tlog at this many source s per wall s (default: fast).")
     ] = None,
     retime: Annotated[
         bool, typer.Option("--retime", help="Shift a .tlog's times so its first state is sent now (needs --speed 1).")
     ] = False,
-    run_for: Annotated[
-        float | None, typer.Option("--for", min=0.0, help="Stop a live source after this many s.")
-    ] = None,
-    registry: Annotated[
-        str | None,
-        typer.Option(
-            "--registry",
-            help="Registry database URL: record the link statistics measured at the bridge for registered vehicles.",
-        ),
-    ] = None,
-    connect: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to connect to (repeatable).")] = None,
-    listen: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to listen on (repeatable).")] = None,
-    mode: Annotated[str | None, typer.Option(help="Zenoh mode: peer or client.")] = None,
+    run_for: RunFor = None,
+    registry: LinkRegistry = None,
+    connect: Connect = None,
+    listen: Listen = None,
+    mode: Mode = None,
     wait_subscribers: Annotated[
         float, typer.Option(min=0.0, help="Before a .tlog, wait up to this many s for a subscriber.")
     ] = 0.0,
     progress: Annotated[bool, typer.Option(help="Progress bar for a recording.")] = True,
     metrics_port: MetricsPort = None,
     metrics_host: MetricsHost = "127.0.0.1",
-    dev: Annotated[
-        bool, typer.Option("--dev", help="Local development run: allow an unauthenticated bus (UTM_BUS_DEV=1).")
-    ] = False,
+    dev: Dev = False,
 ) -> None:
     """Bridge MAVLink GLOBAL_POSITION_INT/GPS_RAW_INT of every system to wire states; summary at the end."""
     from tqdm import tqdm
 
     from utm.bridge.linkstats import LinkMeter
     from utm.bridge.mavlink import open_source, run_bridge
-    from utm.bridge.publish import StatePublisher
     from utm.errors import DomainError
-    from utm.settings import Settings
-    from utm.transport import ZenohBus, build_config, open_session, require_secure_bus, tls_from_settings
 
     try:
         if retime and speed != 1.0:
             raise DomainError("retime", "--retime needs --speed 1 (stamps must run at the wall clock's rate)")
         vehicle_ids = _vehicle_map(vehicle or [])
-        settings = Settings().with_overrides(
-            zenoh_mode=mode, zenoh_connect=connect, zenoh_listen=listen, bus_dev=dev or None
-        )
-        require_secure_bus(settings, "utm bridge mavlink", ("operator",))
-        conf = build_config(
-            mode=settings.zenoh_mode,
-            connect=settings.zenoh_connect,
-            listen=settings.zenoh_listen,
-            tls=tls_from_settings(settings),
+        settings, conf = bus_config(
+            "utm bridge mavlink", ("operator",), mode=mode, connect=connect, listen=listen, dev=dev
         )
     except DomainError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
 
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    geoid = _geoid_or_warn()
-    try:
-        conn = open_source(source)
-    except (OSError, ValueError) as exc:  # a bad port, a refused TCP connection, a missing device
-        typer.echo(f"error: cannot open {source}: {exc}", err=True)
-        raise typer.Exit(2) from None
-    timer = threading.Timer(run_for, stop.set) if (run_for is not None and conn.live) else None
-    bar = tqdm(total=100.0, unit="%", disable=conn.live or not progress, leave=False)
-    try:
-        with (
-            open_session(conf) as session,
-            StatePublisher(
-                ZenohBus(session),
+    with stop_on_signals() as stop:
+        geoid = _geoid_or_warn()
+        try:
+            conn = open_source(source)
+        except (OSError, ValueError) as exc:  # a bad port, a refused TCP connection, a missing device
+            typer.echo(f"error: cannot open {source}: {exc}", err=True)
+            raise typer.Exit(2) from None
+        timer = threading.Timer(run_for, stop.set) if (run_for is not None and conn.live) else None
+        bar = tqdm(total=100.0, unit="%", disable=conn.live or not progress, leave=False)
+        try:
+            with publishing(
+                conf,
+                "mavlink",
                 airspace=airspace or settings.airspace,
-                operator_id=operator,
+                operator=operator,
                 fleet=fleet,
                 link_meter=LinkMeter(),
-            ) as pub,
-            bridge_metrics(pub, "mavlink", metrics_port, metrics_host),
-            _link_feed(registry, f"utm bridge mavlink ({operator})", pub),
-        ):
-            if wait_subscribers > 0 and not conn.live:
-                _wait_subscribers(pub.bus, _probe_key(pub, "mav-0"), wait_subscribers)
+                metrics_port=metrics_port,
+                metrics_host=metrics_host,
+                registry=registry,
+            ) as pub:
+                if wait_subscribers > 0 and not conn.live:
+                    probe_subscribers(pub.bus, probe_key(pub, "mav-0"), wait_subscribers)
+                if timer is not None:
+                    timer.start()
+                typer.echo(f"bridging MAVLink from {source} as operator {operator}", err=True)
+
+                def on_progress(percent: float) -> None:
+                    bar.update(percent - bar.n)
+
+                try:
+                    run_bridge(
+                        conn,
+                        pub,
+                        stop,
+                        vehicle_ids=vehicle_ids,
+                        geoid=geoid,
+                        speed=speed,
+                        retime=retime,
+                        on_progress=on_progress,
+                    )
+                finally:
+                    bar.close()
+            echo_summary(pub)
+        finally:
             if timer is not None:
-                timer.start()
-            typer.echo(f"bridging MAVLink from {source} as operator {operator}", err=True)
-
-            def on_progress(percent: float) -> None:
-                bar.update(percent - bar.n)
-
-            try:
-                run_bridge(
-                    conn,
-                    pub,
-                    stop,
-                    vehicle_ids=vehicle_ids,
-                    geoid=geoid,
-                    speed=speed,
-                    retime=retime,
-                    on_progress=on_progress,
-                )
-            finally:
-                bar.close()
-        typer.echo(pub.summary().text(), err=True)
-        if pub.link_meter is not None and (links := _link_lines(pub.link_meter)):
-            typer.echo(links, err=True)
-    finally:
-        if timer is not None:
-            timer.cancel()
-        conn.close()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+                timer.cancel()
+            conn.close()
 
 
 @app.command("rid")
@@ -442,7 +338,7 @@ def rid(
             "or a USS's F3411-22a flights URL (http(s)://.../uss/flights) to poll."
         ),
     ],
-    operator: Annotated[str, typer.Option(help="Operator whose keys the states go out on.")],
+    operator: Operator,
     view: Annotated[
         str | None, typer.Option(help="Live: the area polled, lat1,lng1,lat2,lng2 (F3411: diagonal <= 7 km).")
     ] = None,
@@ -468,32 +364,25 @@ def rid(
             "timestamp) for the registered vehicles (docs/uncertainty.md).",
         ),
     ] = None,
-    run_for: Annotated[
-        float | None, typer.Option("--for", min=0.0, help="Stop a live source after this many s.")
-    ] = None,
-    airspace: Annotated[str | None, typer.Option(help="Airspace key chunk (default UTM_AIRSPACE).")] = None,
-    fleet: Annotated[str | None, typer.Option(help="Publish StateBatches on this fleet's batch key.")] = None,
-    connect: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to connect to (repeatable).")] = None,
-    listen: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to listen on (repeatable).")] = None,
-    mode: Annotated[str | None, typer.Option(help="Zenoh mode: peer or client.")] = None,
-    wait_subscribers: Annotated[float, typer.Option(min=0.0, help="Wait up to this many s for a subscriber.")] = 0.0,
+    run_for: RunFor = None,
+    airspace: Airspace = None,
+    fleet: Fleet = None,
+    connect: Connect = None,
+    listen: Listen = None,
+    mode: Mode = None,
+    wait_subscribers: WaitSubscribers = 0.0,
     progress: Annotated[bool, typer.Option(help="Progress bar for a recording.")] = True,
     metrics_port: MetricsPort = None,
     metrics_host: MetricsHost = "127.0.0.1",
-    dev: Annotated[
-        bool, typer.Option("--dev", help="Local development run: allow an unauthenticated bus (UTM_BUS_DEV=1).")
-    ] = False,
+    dev: Dev = False,
 ) -> None:
     """Bridge F3411 Remote ID (uas-standards' RIDAircraftState) to wire states; summary with drops at the end."""
     from tqdm import tqdm
 
     from utm.bridge.linkstats import LinkMeter
-    from utm.bridge.publish import StatePublisher
     from utm.bridge.rid import RidDecoder
     from utm.bridge.rid_source import RidItem, UssPoller, link_summary, policy_line, read_recording, run_bridge
     from utm.errors import DomainError
-    from utm.settings import Settings
-    from utm.transport import ZenohBus, build_config, open_session, require_secure_bus, tls_from_settings
 
     live = source.startswith(("http://", "https://"))
     if live and view is None:
@@ -503,15 +392,8 @@ def rid(
         typer.echo(f"error: {source} is neither a file nor an http(s) URL", err=True)
         raise typer.Exit(2)
     try:
-        settings = Settings().with_overrides(
-            zenoh_mode=mode, zenoh_connect=connect, zenoh_listen=listen, bus_dev=dev or None
-        )
-        require_secure_bus(settings, "utm bridge rid", ("operator", "service"))
-        conf = build_config(
-            mode=settings.zenoh_mode,
-            connect=settings.zenoh_connect,
-            listen=settings.zenoh_listen,
-            tls=tls_from_settings(settings),
+        settings, conf = bus_config(
+            "utm bridge rid", ("operator", "service"), mode=mode, connect=connect, listen=listen, dev=dev
         )
         air = airspace or settings.airspace
         poller = None
@@ -523,129 +405,103 @@ def rid(
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
 
-    stop = threading.Event()
+    with stop_on_signals() as stop:
+        timer = threading.Timer(run_for, stop.set) if (run_for is not None and live) else None
+        bar = None
+        meter = LinkMeter()
+        link_feed = None
+        try:
+            with publishing(
+                conf,
+                "rid",
+                airspace=air,
+                operator=operator,
+                fleet=fleet,
+                link_meter=meter,
+                metrics_port=metrics_port,
+                metrics_host=metrics_host,
+            ) as pub:
+                if wait_subscribers > 0:  # where the states will go: batches with --fleet
+                    probe_subscribers(pub.bus, probe_key(pub, "rid-probe"), wait_subscribers)
+                typer.echo(f"bridging F3411 Remote ID from {source} as operator {operator}", err=True)
+                typer.echo(policy_line(), err=True)
+                if registry is not None:
+                    from utm.bridge.linkstats_feed import LinkStatsFeed
 
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    timer = threading.Timer(run_for, stop.set) if (run_for is not None and live) else None
-    bar = None
-    meter = LinkMeter()
-    link_feed = None
-    try:
-        with (
-            open_session(conf) as session,
-            StatePublisher(ZenohBus(session), airspace=air, operator_id=operator, fleet=fleet, link_meter=meter) as pub,
-            bridge_metrics(pub, "rid", metrics_port, metrics_host),
-        ):
-            if wait_subscribers > 0:
-                from utm.transport.bus import wait_for_subscribers
-                from utm.wire import keys
-
-                key = keys.batch_key(air, operator, fleet) if fleet else keys.state_key(air, operator, "rid-probe")
-                probe = ZenohBus(session).publisher(key)  # where the states will go: batches with --fleet
-                wait_for_subscribers(probe, wait_subscribers)
-                probe.close()
-            typer.echo(f"bridging F3411 Remote ID from {source} as operator {operator}", err=True)
-            typer.echo(policy_line(), err=True)
-            if registry is not None:
-                from utm.bridge.linkstats_feed import LinkStatsFeed
-
-                link_feed = LinkStatsFeed.open(registry, source=f"utm bridge rid ({operator})", meter=meter)
+                    link_feed = LinkStatsFeed.open(registry, source=f"utm bridge rid ({operator})", meter=meter)
+                if poller is not None:
+                    if timer is not None:
+                        timer.start()
+                    run_bridge(poller.items(stop), pub, stop)
+                else:
+                    items: Iterator[Any] = read_recording(Path(source))  # streamed: JSON Lines may be long
+                    shift = 0
+                    if retime:  # the first time stamp, without reading the rest
+                        head: list[Any] = []
+                        for it in items:
+                            head.append(it)
+                            if isinstance(it, RidItem) and it.t_s is not None:
+                                shift = int((time.time() - it.t_s) * 1e9)
+                                break
+                        items = itertools.chain(head, items)
+                    bar = tqdm(unit="state", disable=not progress or None, leave=False)
+                    run_bridge(
+                        items, pub, stop, decoder=RidDecoder(shift_ns=shift), speed=speed, on_item=lambda: bar.update()
+                    )
+            typer.echo(pub.summary().text(), err=True)
+            typer.echo(link_summary(meter), err=True)
+        finally:
+            if link_feed is not None:
+                link_feed.close()  # the last reports
+                typer.echo(f"measured links recorded in the registry: {link_feed.links_written}", err=True)
+            if bar is not None:
+                bar.close()
+            if timer is not None:
+                timer.cancel()
             if poller is not None:
-                if timer is not None:
-                    timer.start()
-                run_bridge(poller.items(stop), pub, stop)
-            else:
-                items: Iterator[Any] = read_recording(Path(source))  # streamed: JSON Lines may be long
-                shift = 0
-                if retime:  # the first time stamp, without reading the rest
-                    head: list[Any] = []
-                    for it in items:
-                        head.append(it)
-                        if isinstance(it, RidItem) and it.t_s is not None:
-                            shift = int((time.time() - it.t_s) * 1e9)
-                            break
-                    items = itertools.chain(head, items)
-                bar = tqdm(unit="state", disable=not progress or None, leave=False)
-                run_bridge(
-                    items, pub, stop, decoder=RidDecoder(shift_ns=shift), speed=speed, on_item=lambda: bar.update()
-                )
-        typer.echo(pub.summary().text(), err=True)
-        typer.echo(link_summary(meter), err=True)
-    finally:
-        if link_feed is not None:
-            link_feed.close()  # the last reports
-            typer.echo(f"measured links recorded in the registry: {link_feed.links_written}", err=True)
-        if bar is not None:
-            bar.close()
-        if timer is not None:
-            timer.cancel()
-        if poller is not None:
-            poller.close()
-            if poller.record is not None:
-                poller.record.close()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+                poller.close()
+                if poller.record is not None:
+                    poller.record.close()
 
 
 @app.command("ulog")
 def ulog(
     path: Annotated[Path, typer.Argument(exists=True, dir_okay=False, help="A PX4 .ulg log file.")],
-    operator: Annotated[str, typer.Option(help="Operator whose keys the states go out on.")],
+    operator: Operator,
     vehicle: Annotated[
         str | None, typer.Option(help="Vehicle id (default px4-<sys_uuid>, or px4-<file stem>).")
     ] = None,
-    airspace: Annotated[str | None, typer.Option(help="Airspace key chunk (default UTM_AIRSPACE).")] = None,
-    fleet: Annotated[str | None, typer.Option(help="Publish StateBatches on this fleet's batch key.")] = None,
+    airspace: Airspace = None,
+    fleet: Fleet = None,
     speed: Annotated[
         float | None, typer.Option(min=1e-6, help="Replay at this many log s per wall s (default: fast).")
     ] = None,
     retime: Annotated[
         bool, typer.Option("--retime", help="Shift the log's UTC so its first state is sent now (needs --speed 1).")
     ] = False,
-    registry: Annotated[
-        str | None,
-        typer.Option(
-            "--registry",
-            help="Registry database URL: record the link statistics measured at the bridge for registered vehicles.",
-        ),
-    ] = None,
-    connect: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to connect to (repeatable).")] = None,
-    listen: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to listen on (repeatable).")] = None,
-    mode: Annotated[str | None, typer.Option(help="Zenoh mode: peer or client.")] = None,
-    wait_subscribers: Annotated[float, typer.Option(min=0.0, help="Wait up to this many s for a subscriber.")] = 0.0,
+    registry: LinkRegistry = None,
+    connect: Connect = None,
+    listen: Listen = None,
+    mode: Mode = None,
+    wait_subscribers: WaitSubscribers = 0.0,
     progress: Annotated[bool, typer.Option(help="Progress bar.")] = True,
     metrics_port: MetricsPort = None,
     metrics_host: MetricsHost = "127.0.0.1",
-    dev: Annotated[
-        bool, typer.Option("--dev", help="Local development run: allow an unauthenticated bus (UTM_BUS_DEV=1).")
-    ] = False,
+    dev: Dev = False,
 ) -> None:
     """Replay a PX4 ULog's position estimates (pyulog) as wire states; summary with drops by reason at the end."""
     from tqdm import tqdm
 
     from utm.bridge.linkstats import LinkMeter
-    from utm.bridge.publish import StatePublisher
     from utm.bridge.ulog import UlogFileError, decode_ulog, default_vehicle_id, load_ulog, run_bridge
     from utm.errors import DomainError
-    from utm.settings import Settings
-    from utm.transport import ZenohBus, build_config, open_session, require_secure_bus, tls_from_settings
     from utm.wire import keys
 
     try:
         if retime and speed != 1.0:
             raise DomainError("retime", "--retime needs --speed 1 (stamps must run at the wall clock's rate)")
-        settings = Settings().with_overrides(
-            zenoh_mode=mode, zenoh_connect=connect, zenoh_listen=listen, bus_dev=dev or None
-        )
-        require_secure_bus(settings, "utm bridge ulog", ("operator",))
-        conf = build_config(
-            mode=settings.zenoh_mode,
-            connect=settings.zenoh_connect,
-            listen=settings.zenoh_listen,
-            tls=tls_from_settings(settings),
+        settings, conf = bus_config(
+            "utm bridge ulog", ("operator",), mode=mode, connect=connect, listen=listen, dev=dev
         )
         log = load_ulog(path)
         vehicle_id = keys.check_chunk("vehicle", vehicle or default_vehicle_id(log, path))
@@ -656,28 +512,21 @@ def ulog(
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
 
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    bar = tqdm(total=100.0, unit="%", disable=not progress or None, leave=False, desc=path.name)
-    try:
-        with (
-            open_session(conf) as session,
-            StatePublisher(
-                ZenohBus(session),
-                airspace=airspace or settings.airspace,
-                operator_id=operator,
-                fleet=fleet,
-                link_meter=LinkMeter(),
-            ) as pub,
-            bridge_metrics(pub, "ulog", metrics_port, metrics_host),
-            _link_feed(registry, f"utm bridge ulog ({operator})", pub),
-        ):
+    with stop_on_signals() as stop:
+        bar = tqdm(total=100.0, unit="%", disable=not progress or None, leave=False, desc=path.name)
+        with publishing(
+            conf,
+            "ulog",
+            airspace=airspace or settings.airspace,
+            operator=operator,
+            fleet=fleet,
+            link_meter=LinkMeter(),
+            metrics_port=metrics_port,
+            metrics_host=metrics_host,
+            registry=registry,
+        ) as pub:
             if wait_subscribers > 0:
-                _wait_subscribers(pub.bus, _probe_key(pub, vehicle_id), wait_subscribers)
+                probe_subscribers(pub.bus, probe_key(pub, vehicle_id), wait_subscribers)
             typer.echo(f"bridging {path.name} ({decoded.stream}) as {operator}/{vehicle_id}", err=True)
 
             def on_progress(percent: float) -> None:
@@ -687,17 +536,12 @@ def ulog(
                 run_bridge(decoded, pub, stop, speed=speed, retime=retime, on_progress=on_progress)
             finally:
                 bar.close()
-        typer.echo(pub.summary().text(), err=True)
-        if pub.link_meter is not None and (links := _link_lines(pub.link_meter)):
-            typer.echo(links, err=True)
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        echo_summary(pub)
 
 
 @app.command("ros2")
 def ros2(
-    operator: Annotated[str, typer.Option(help="Operator whose keys the states go out on.")],
+    operator: Operator,
     vehicle: Annotated[str, typer.Option(help="Vehicle id of the drone (one bridge per drone).")],
     fix_topic: Annotated[
         str, typer.Option(help="sensor_msgs/msg/NavSatFix topic (altitude above the WGS84 ellipsoid).")
@@ -710,23 +554,15 @@ def ros2(
         list[str] | None, typer.Option(help="Zenoh endpoint of the ROS 2 network (rmw_zenohd; repeatable).")
     ] = None,
     run_for: Annotated[float | None, typer.Option("--for", min=0.0, help="Stop after this many s.")] = None,
-    airspace: Annotated[str | None, typer.Option(help="Airspace key chunk (default UTM_AIRSPACE).")] = None,
-    fleet: Annotated[str | None, typer.Option(help="Publish StateBatches on this fleet's batch key.")] = None,
-    registry: Annotated[
-        str | None,
-        typer.Option(
-            "--registry",
-            help="Registry database URL: record the link statistics measured at the bridge for registered vehicles.",
-        ),
-    ] = None,
-    connect: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to connect to (repeatable).")] = None,
-    listen: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to listen on (repeatable).")] = None,
-    mode: Annotated[str | None, typer.Option(help="Zenoh mode: peer or client.")] = None,
+    airspace: Airspace = None,
+    fleet: Fleet = None,
+    registry: LinkRegistry = None,
+    connect: Connect = None,
+    listen: Listen = None,
+    mode: Mode = None,
     metrics_port: MetricsPort = None,
     metrics_host: MetricsHost = "127.0.0.1",
-    dev: Annotated[
-        bool, typer.Option("--dev", help="Local development run: allow an unauthenticated bus (UTM_BUS_DEV=1).")
-    ] = False,
+    dev: Dev = False,
 ) -> None:
     """Bridge a ROS 2 drone's NavSatFix + TwistStamped over rmw_zenoh to wire states; summary at the end."""
     import json
@@ -734,24 +570,14 @@ def ros2(
     import zenoh
 
     from utm.bridge.linkstats import LinkMeter
-    from utm.bridge.publish import StatePublisher
     from utm.bridge.ros2 import run_bridge
     from utm.errors import DomainError
-    from utm.settings import Settings
-    from utm.transport import ZenohBus, build_config, open_session, require_secure_bus, tls_from_settings
     from utm.wire import keys
 
     try:
         keys.check_chunk("vehicle", vehicle)
-        settings = Settings().with_overrides(
-            zenoh_mode=mode, zenoh_connect=connect, zenoh_listen=listen, bus_dev=dev or None
-        )
-        require_secure_bus(settings, "utm bridge ros2", ("operator",))
-        conf = build_config(
-            mode=settings.zenoh_mode,
-            connect=settings.zenoh_connect,
-            listen=settings.zenoh_listen,
-            tls=tls_from_settings(settings),
+        settings, conf = bus_config(
+            "utm bridge ros2", ("operator",), mode=mode, connect=connect, listen=listen, dev=dev
         )
         ros_conf = zenoh.Config()
         ros_conf.insert_json5("mode", '"peer"')
@@ -761,44 +587,36 @@ def ros2(
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
 
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    timer = threading.Timer(run_for, stop.set) if run_for is not None else None
-    try:
-        with (
-            zenoh.open(ros_conf) as ros_session,
-            open_session(conf) as session,
-            StatePublisher(
-                ZenohBus(session),
-                airspace=airspace or settings.airspace,
-                operator_id=operator,
-                fleet=fleet,
-                link_meter=LinkMeter(),
-            ) as pub,
-            bridge_metrics(pub, "ros2", metrics_port, metrics_host),
-            _link_feed(registry, f"utm bridge ros2 ({operator})", pub),
-        ):
+    with stop_on_signals() as stop:
+        timer = threading.Timer(run_for, stop.set) if run_for is not None else None
+        try:
+            with (
+                zenoh.open(ros_conf) as ros_session,
+                publishing(
+                    conf,
+                    "ros2",
+                    airspace=airspace or settings.airspace,
+                    operator=operator,
+                    fleet=fleet,
+                    link_meter=LinkMeter(),
+                    metrics_port=metrics_port,
+                    metrics_host=metrics_host,
+                    registry=registry,
+                ) as pub,
+            ):
+                if timer is not None:
+                    timer.start()
+                typer.echo(f"bridging ROS 2 {fix_topic} + {velocity_topic} (domain {domain_id}) as {vehicle}", err=True)
+                run_bridge(
+                    ros_session,
+                    pub,
+                    stop,
+                    vehicle_id=vehicle,
+                    fix_topic=fix_topic,
+                    velocity_topic=velocity_topic,
+                    domain_id=domain_id,
+                )
+            echo_summary(pub)
+        finally:
             if timer is not None:
-                timer.start()
-            typer.echo(f"bridging ROS 2 {fix_topic} + {velocity_topic} (domain {domain_id}) as {vehicle}", err=True)
-            run_bridge(
-                ros_session,
-                pub,
-                stop,
-                vehicle_id=vehicle,
-                fix_topic=fix_topic,
-                velocity_topic=velocity_topic,
-                domain_id=domain_id,
-            )
-        typer.echo(pub.summary().text(), err=True)
-        if pub.link_meter is not None and (links := _link_lines(pub.link_meter)):
-            typer.echo(links, err=True)
-    finally:
-        if timer is not None:
-            timer.cancel()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+                timer.cancel()
