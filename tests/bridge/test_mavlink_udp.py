@@ -8,21 +8,18 @@ pymavlink's own encoder sends the datagrams; this process listens on Zenoh
 from __future__ import annotations
 
 import json
-import signal
 import socket
-import subprocess
 import sys
 import time
 from pathlib import Path
 
-import jsonschema
 import pytest
 import zenoh
 
 from tests.bridge import mavlink_frames as mf
+from tests.bridge.processes import interrupt, listening_peer, running, schema_validator
 from tests.transport.loopback import free_port
 
-ROOT = Path(__file__).resolve().parents[2]
 UTM = str(Path(sys.executable).parent / "utm")
 KEY = "utm/v2/mav-udp/state/op-udp/mav-42"
 
@@ -36,24 +33,18 @@ def _free_udp_port() -> int:
 
 
 def test_udp_loopback_states_reach_a_zenoh_subscriber_and_validate():
-    schema = json.loads((ROOT / "schemas" / "vehicle_state.schema.json").read_text(encoding="utf-8"))
-    validator = jsonschema.Draft202012Validator(schema)
+    validator = schema_validator("vehicle_state.schema.json")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     udp_port = _free_udp_port()
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
     enc = mf.encoder(sysid=42)
     garbage = bytes(range(256)) * 2
-    with zenoh.open(conf) as session, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp:
+    with zenoh.open(listening_peer(endpoint)) as session, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp:
         sub = session.declare_subscriber("utm/v2/mav-udp/**", zenoh.handlers.FifoChannel(10_000))
         cmd = [UTM, "bridge", "mavlink", f"udpin:127.0.0.1:{udp_port}", "--operator", "op-udp"]
         cmd += ["--airspace", "mav-udp", "--connect", endpoint, "--dev", "--for", "30"]
-        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         received: list[dict] = []
         boot_ns = time.time_ns() - 1_000_000_000  # the "vehicle" booted 1 s ago
-        try:
+        with running(cmd) as proc:
             deadline = time.monotonic() + 25.0
             while time.monotonic() < deadline and len(received) < 50:
                 now_ns = time.time_ns()
@@ -78,19 +69,13 @@ def test_udp_loopback_states_reach_a_zenoh_subscriber_and_validate():
                         == f"utm/v2/mav-udp/state/op-udp/{doc['vehicle_id']}"
                     )
                     received.append(doc)
-            proc.send_signal(signal.SIGINT)  # our own child, by pid
-            _, err = proc.communicate(timeout=20)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait(timeout=10)
+            text = interrupt(proc)
         sub.undeclare()
-    assert proc.returncode == 0, err.decode()
-    assert len(received) >= 50, err.decode()
+    assert proc.returncode == 0, text
+    assert len(received) >= 50, text
     seqs = [d["seq"] for d in received]
     assert seqs == sorted(seqs)
     assert all(d["alt"] == pytest.approx(548.1) for d in received)
-    text = err.decode()
     assert "published " in text and "states of 1 vehicles" in text, text
     assert "bad_data=" in text, text  # the garbage datagrams, counted and never published
     # send time is the vehicle clock through SYSTEM_TIME (latency: bench/bench_mavlink.py)

@@ -178,21 +178,13 @@ def test_over_real_zenoh_states_go_out_with_loss_and_delay_measured():
 @pytest.mark.integration
 def test_utm_bridge_ros2_process_between_a_ros_network_and_a_schema_checking_subscriber():
     """``utm bridge ros2`` in its own process: this session is the drone's ROS 2 network and the utm subscriber."""
-    import signal
-    import subprocess
     import sys
     from pathlib import Path
 
-    import jsonschema
+    from tests.bridge.processes import interrupt, listening_peer, running, schema_validator
 
-    root = Path(__file__).resolve().parents[2]
-    schema = json.loads((root / "schemas" / "vehicle_state.schema.json").read_text(encoding="utf-8"))
-    validator = jsonschema.Draft202012Validator(schema)
+    validator = schema_validator("vehicle_state.schema.json")
     ros_ep, utm_ep = f"tcp/127.0.0.1:{free_port()}", f"tcp/127.0.0.1:{free_port()}"
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("listen/endpoints", json.dumps([ros_ep, utm_ep]))
     fix_key = "7/uav1/fix/sensor_msgs::msg::dds_::NavSatFix_/" + HASH
     vel_key = "7/uav1/vel/geometry_msgs::msg::dds_::TwistStamped_/" + HASH
     utm = str(Path(sys.executable).parent / "utm")
@@ -200,11 +192,10 @@ def test_utm_bridge_ros2_process_between_a_ros_network_and_a_schema_checking_sub
     cmd += ["--velocity-topic", "/uav1/vel", "--domain-id", "7", "--ros-connect", ros_ep, "--connect", utm_ep]
     cmd += ["--airspace", "ros-e2e", "--dev", "--for", "60"]
     got: list[dict] = []
-    with zenoh.open(conf) as session:
+    with zenoh.open(listening_peer(ros_ep, utm_ep)) as session:
         sub = session.declare_subscriber("utm/v2/ros-e2e/**", zenoh.handlers.FifoChannel(1000))
         fix_pub, vel_pub = session.declare_publisher(fix_key), session.declare_publisher(vel_key)
-        proc = subprocess.Popen(cmd, cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-        try:
+        with running(cmd) as proc:
             deadline = time.monotonic() + 40
             seq = 0
             while time.monotonic() < deadline and len(got) < 5:
@@ -219,14 +210,8 @@ def test_utm_bridge_ros2_process_between_a_ros_network_and_a_schema_checking_sub
                     validator.validate(doc)
                     assert str(sample.key_expr) == "utm/v2/ros-e2e/state/op-r/uav1"
                     got.append(doc)
-            proc.send_signal(signal.SIGINT)  # our own child, by pid
-            _, err = proc.communicate(timeout=20)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait(timeout=10)
+            text = interrupt(proc)
         sub.undeclare()
-    text = err.decode()
     assert proc.returncode == 0, text
     assert len(got) >= 5, text
     assert [d["seq"] for d in got] == list(range(len(got)))

@@ -8,19 +8,16 @@ file, not the Python type).
 from __future__ import annotations
 
 import json
-import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
 
-import jsonschema
 import pytest
 import zenoh
 
+from tests.bridge.processes import interrupt, listening_peer, running, schema_validator
 from tests.transport.loopback import free_port
 
-ROOT = Path(__file__).resolve().parents[2]
 UTM = str(Path(sys.executable).parent / "utm")
 LOG = Path(__file__).parent / "data" / "ulog" / "sample_px4_events.ulg"
 
@@ -28,21 +25,15 @@ pytestmark = pytest.mark.integration
 
 
 def test_ulog_replay_reaches_a_zenoh_subscriber_as_valid_batches_and_stops_on_sigint():
-    schema = json.loads((ROOT / "schemas" / "state_batch.schema.json").read_text(encoding="utf-8"))
-    validator = jsonschema.Draft202012Validator(schema)
+    validator = schema_validator("state_batch.schema.json")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
-    with zenoh.open(conf) as session:
+    with zenoh.open(listening_peer(endpoint)) as session:
         sub = session.declare_subscriber("utm/v2/ulog-e2e/**", zenoh.handlers.FifoChannel(10_000))
         cmd = [UTM, "bridge", "ulog", str(LOG), "--operator", "op-u", "--airspace", "ulog-e2e", "--fleet", "px4"]
         cmd += ["--vehicle", "drone-u", "--speed", "1", "--retime", "--connect", endpoint, "--dev"]
         cmd += ["--wait-subscribers", "15", "--no-progress"]
-        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         states: list[dict] = []
-        try:
+        with running(cmd) as proc:
             deadline = time.monotonic() + 30.0
             while time.monotonic() < deadline and len(states) < 5:  # the 21 s log at 1x: stop it early
                 sample = sub.try_recv()
@@ -53,16 +44,10 @@ def test_ulog_replay_reaches_a_zenoh_subscriber_as_valid_batches_and_stops_on_si
                 doc = json.loads(sample.payload.to_bytes())
                 validator.validate(doc)
                 states.extend(doc["states"])
-            proc.send_signal(signal.SIGINT)  # our own child, by pid
-            _, err = proc.communicate(timeout=20)
+            text = interrupt(proc)
             while (sample := sub.try_recv()) is not None:  # what it put before it stopped
                 states.extend(json.loads(sample.payload.to_bytes())["states"])
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait(timeout=10)
         sub.undeclare()
-    text = err.decode()
     assert proc.returncode == 0, text
     assert 5 <= len(states) < 109, text  # stopped mid-replay
     assert f"published {len(states)} states of 1 vehicles" in text, text  # nothing published was lost
