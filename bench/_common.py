@@ -1,10 +1,11 @@
-"""What every benchmark records beside its figures: the machine, its load, and the results file."""
+"""What every benchmark records beside its figures: the machine, its load, the results file; latency percentiles."""
 
 from __future__ import annotations
 
 import json
 import os
 import platform
+import statistics
 from pathlib import Path
 from typing import Any
 
@@ -24,3 +25,15 @@ def write_results(path: Path, doc: dict[str, Any]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(doc, indent=2) + "\n")
     print(f"wrote {path}")
+
+
+def latency_percentiles_ms(xs: list[float]) -> dict[str, float]:
+    """Count, median, p90, p99 and max of latencies already in ms (the bridges' benches report these)."""
+    xs = sorted(xs)
+    return {
+        "n": len(xs),
+        "median_ms": round(statistics.median(xs), 3),
+        "p90_ms": round(xs[int(0.9 * (len(xs) - 1))], 3),
+        "p99_ms": round(xs[int(0.99 * (len(xs) - 1))], 3),
+        "max_ms": round(xs[-1], 3),
+    }

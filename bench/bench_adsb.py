@@ -27,7 +27,6 @@ import argparse
 import os
 import signal
 import socket
-import statistics
 import subprocess
 import sys
 import threading
@@ -38,7 +37,7 @@ from typing import Any
 import msgspec
 import pyModeS
 import zenoh
-from _common import machine, write_results  # bench/ is on sys.path when a script runs
+from _common import latency_percentiles_ms, machine, write_results  # bench/ is on sys.path when a script runs
 
 from utm.bridge.adsb import AdsbBridge
 from utm.bridge.adsb_sources import BeastFramer
@@ -133,17 +132,6 @@ def decode_rates(rows: list[dict[str, Any]], repeat: int) -> dict[str, Any]:
     }
 
 
-def _pcts(xs: list[float]) -> dict[str, float]:
-    xs = sorted(xs)
-    return {
-        "n": len(xs),
-        "median_ms": round(statistics.median(xs), 3),
-        "p90_ms": round(xs[int(0.9 * (len(xs) - 1))], 3),
-        "p99_ms": round(xs[int(0.99 * (len(xs) - 1))], 3),
-        "max_ms": round(xs[-1], 3),
-    }
-
-
 def _paced(rows: list[dict[str, Any]], seconds: float) -> list[tuple[float, str]]:
     """(offset s, hex) of the frames received in ``seconds`` from the first airborne position on."""
     i0 = next(i for i, r in enumerate(rows) if r.get("bds") == "05" and "latitude" in r)
@@ -209,8 +197,8 @@ def latency(rows: list[dict[str, Any]], seconds: float) -> dict[str, Any]:
         "seconds": seconds,
         "frames_sent": len(frames),
         "states_received": len(recv),
-        "baseline_tcp_loopback_one_way": _pcts(floor),
-        "bridge_process_source_stamp_to_zenoh_subscriber": _pcts(lat) if lat else None,
+        "baseline_tcp_loopback_one_way": latency_percentiles_ms(floor),
+        "bridge_process_source_stamp_to_zenoh_subscriber": latency_percentiles_ms(lat) if lat else None,
         "stamp": "time-stamped AVR line '<unix time> *hex;', the time set by the sender just before sendall",
         "bridge_summary": summary.strip().splitlines()[-4:],
     }

@@ -24,7 +24,6 @@ import argparse
 import os
 import signal
 import socket
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -35,7 +34,7 @@ from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from _common import machine, write_results  # bench/ is on sys.path when a script runs
+from _common import latency_percentiles_ms, machine, write_results  # bench/ is on sys.path when a script runs
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
 from utm.bridge.mavlink import open_source, run_bridge
@@ -152,17 +151,6 @@ def decode_rates(path: Path, n: int, repeat: int) -> dict[str, Any]:
     }
 
 
-def _pcts(xs: list[float]) -> dict[str, float]:
-    xs = sorted(xs)
-    return {
-        "n": len(xs),
-        "median_ms": round(statistics.median(xs), 3),
-        "p90_ms": round(xs[int(0.9 * (len(xs) - 1))], 3),
-        "p99_ms": round(xs[int(0.99 * (len(xs) - 1))], 3),
-        "max_ms": round(xs[-1], 3),
-    }
-
-
 def _utm_position(enc: Any, t_us: int) -> bytes:
     return bytes(mav2.MAVLink_utm_global_position_message(
         t_us, b"UAS-1".ljust(18, b"\0"), 473_978_000, 85_457_000, 560_000, 30_000, -100, 400, 50,
@@ -225,8 +213,8 @@ def latency(seconds: float, rate: float) -> dict[str, Any]:
     return {
         "rate_hz": rate,
         "seconds": seconds,
-        "baseline_udp_loopback_one_way": _pcts(floor),
-        "bridge_process_source_stamp_to_zenoh_subscriber": _pcts(lat),
+        "baseline_udp_loopback_one_way": latency_percentiles_ms(floor),
+        "bridge_process_source_stamp_to_zenoh_subscriber": latency_percentiles_ms(lat),
         "stamp": "UTM_GLOBAL_POSITION.time (UTC µs, TIME_VALID), set by the sender just before sendto",
     }
 
