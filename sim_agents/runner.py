@@ -44,6 +44,7 @@ from utm.transport import Bus, Delivery, PayloadPublisher, wait_for_subscribers
 from utm.wire import StateBatch, VehicleState, encode, keys
 from utm.wire.accuracy import HORIZONTAL_BOUND_M, SPEED_BOUND_MPS
 from utm.wire.geodesy import EnuFrame
+from utm.wire.tiles import tile_of
 
 __all__ = ["Pacing", "RunStats", "ScenarioPublisher", "accuracy_categories"]
 
@@ -100,8 +101,11 @@ class ScenarioPublisher:
         validate: bool = True,
         operator: str = "sim",
         operators: Mapping[str, str] | None = None,
+        tiled: bool = False,
     ) -> None:
         spec = engine.spec
+        self.tiled = tiled
+        """Publish on the tiled ``utm/v3`` keys (monitor workers) instead of v2 (``utm.wire.tiles``)."""
         self.validate = validate
         self.truth_delivery = truth_delivery
         self.engine = engine
@@ -136,6 +140,12 @@ class ScenarioPublisher:
 
     def first_key(self) -> str:
         """The first key this run publishes on (to wait for a subscriber)."""
+        if self.tiled:
+            lat, lon, _ = self.frame.to_geodetic(np.asarray([self.engine.spec.vehicles[0].p0], dtype=float))
+            tile = tile_of(float(lat[0]), float(lon[0]))
+            if self.batch:
+                return keys.batch_key_v3(self.airspace, self.operators[0], tile, self.fleets[0])
+            return keys.state_key_v3(self.airspace, self.operators[0], tile, self.ids[0])
         if self.batch:
             return keys.batch_key(self.airspace, self.operators[0], self.fleets[0])
         return self._state_keys[0]
@@ -178,7 +188,9 @@ class ScenarioPublisher:
         states = self.states(out.delivered)
         samples = 0
         senders = out.delivered.sender.tolist()
-        if self.batch:
+        if self.tiled:
+            samples = self._publish_tiled(states, senders)
+        elif self.batch:
             by_fleet: dict[tuple[str, str], list[VehicleState]] = {}
             fleets, ops = self.fleets, self.operators
             for s, j in zip(states, senders, strict=True):
@@ -201,6 +213,24 @@ class ScenarioPublisher:
                 self._publisher(truth_keys[j], self.truth_delivery).put(encode(s, validate=self.validate))
                 n_truth += 1
         return len(states), samples, n_truth
+
+    def _publish_tiled(self, states: list[VehicleState], senders: list[int]) -> int:
+        """v3: each state on its tile's key, or one batch per operator, fleet and tile; returns the samples."""
+        samples = 0
+        if not self.batch:
+            for s, j in zip(states, senders, strict=True):
+                key = keys.state_key_v3(self.airspace, self.operators[j], tile_of(s.lat, s.lon), self.ids[j])
+                self._publisher(key, Delivery.MONITORED).put(encode(s, validate=self.validate))
+                samples += 1
+            return samples
+        groups: dict[tuple[str, str, str], list[VehicleState]] = {}
+        for s, j in zip(states, senders, strict=True):
+            groups.setdefault((self.operators[j], self.fleets[j], tile_of(s.lat, s.lon)), []).append(s)
+        for (op, fleet, tile), members in groups.items():
+            key = keys.batch_key_v3(self.airspace, op, tile, fleet)
+            self._publisher(key, Delivery.MONITORED).put(encode(StateBatch(fleet, members), validate=self.validate))
+            samples += 1
+        return samples
 
     def run(
         self,

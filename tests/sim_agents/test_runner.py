@@ -121,3 +121,26 @@ def test_accuracy_categories_cover_the_bounds():
     assert accuracy_categories(3.0, 3.0) == ("HA3m", "SA3mps")
     assert accuracy_categories(5.0, 6.0) == ("HA10m", "SA10mps")
     assert accuracy_categories(1e6, 11.0) == (None, None)
+
+
+def test_tiled_publishing_puts_each_state_on_its_tile():
+    from utm.wire.tiles import tile_of
+
+    swarm = random_swarm(40, ((0, 3000), (0, 3000), (50, 100)), 2, duration=0.5, fleet_size=20)
+    for batch in (False, True):
+        bus = InMemoryBus()
+        v2 = [bus.subscribe(keys.states_all("sim")), bus.subscribe(keys.batches_all("sim"))]
+        v3 = [bus.subscribe(keys.states_v3_all("sim")), bus.subscribe(keys.batches_v3_all("sim"))]
+        pub = ScenarioPublisher(Engine(swarm), bus, epoch_ns=EPOCH, batch=batch, truth=False, tiled=True)
+        assert keys.parse_key(pub.first_key()).tile is not None
+        stats = pub.run(Pacing(speed=None))
+        assert not any(s.drain() for s in v2)  # v3 instead of v2, not beside it
+        got = [r for s in v3 for r in s.drain()]
+        states = []
+        for r in got:
+            parsed = keys.parse_key(r.key)
+            members = decode_batch(r.payload).states if parsed.kind == "batch" else [decode_state(r.payload)]
+            assert all(tile_of(m.lat, m.lon) == parsed.tile for m in members)
+            states += members
+        assert len(states) == stats.states == len(_delivered(swarm))
+        assert len({keys.parse_key(r.key).tile for r in got}) > 1  # 3 km: several tiles

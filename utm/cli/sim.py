@@ -192,6 +192,9 @@ def run(
     batch: Annotated[
         bool, typer.Option(help="One StateBatch per fleet and step instead of one put per state.")
     ] = False,
+    tiled: Annotated[
+        bool, typer.Option(help="Publish on the tiled v3 keys (for utm monitor --worker) instead of v2.")
+    ] = False,
     truth: Annotated[bool, typer.Option(help="Publish ground truth on the truth keys.")] = True,
     audit_truth: Annotated[
         bool, typer.Option(help="Truth with BLOCK congestion control (for a recorder that audits it), not DROP.")
@@ -299,6 +302,7 @@ def run(
                 truth=truth,
                 truth_delivery=Delivery.MONITORED if audit_truth else Delivery.DISPLAY,
                 operator=operator,
+                tiled=tiled,
             )
             try:
                 if wait_subscribers > 0 and not publisher.wait_for_subscribers(wait_subscribers):
