@@ -114,7 +114,7 @@ def _build_world(api: Api) -> dict[str, str]:
         assert r.status_code == 201, r.text
         r = c.post(f"/v1/vehicles/{vid}/links", json=LINK_B, headers=api.auth(who))
         assert r.status_code == 201, r.text
-    ids = {"op_b": "op-b", "b1": "b1"}
+    ids = {"op_b": "op-b", "b1": "b1", "job": "no-such-job"}
     r = c.post("/v1/certifications", json={"ownship_id": "a1", "obstacle_id": "b1"}, headers=api.auth("authority"))
     assert r.status_code == 201, r.text
     ids["cert_a1_b1"] = r.json()["certificates"][0]["id"]

@@ -49,7 +49,15 @@ ROUTES: list[tuple[str, str, dict[str, Any] | None, tuple[str, ...]]] = [
     ("GET", "/v1/certifications/{cert_b}", None, ("operator",)),
     ("GET", "/v1/certifications/{cert_b}/jws", None, ("operator",)),
     ("POST", "/v1/certifications/{cert_b}/revoke", {"reason": "test"}, ("auditor", "operator")),
+    ("POST", "/v1/certifications/jobs", {"vehicle_ids": ["b1", "balloon"]}, ("auditor", "operator")),
+    ("GET", "/v1/certifications/jobs", None, ("operator",)),
+    ("GET", "/v1/certifications/jobs/{job}", None, ("operator",)),
+    ("POST", "/v1/certifications/jobs/{job}/cancel", None, ("auditor", "operator")),
 ]
+# Rows whose allowed roles are checked elsewhere: the world holds no job (a job would run in the background
+# of every test's app and change what the 401/403 tests compare), so ``{job}`` names none and the allowed
+# roles get 404 here; tests/api/test_certification_jobs.py reads and cancels real jobs with them.
+ALLOWED_ELSEWHERE = {("GET", "/v1/certifications/jobs/{job}"), ("POST", "/v1/certifications/jobs/{job}/cancel")}
 OPEN_WITHOUT_KEY = {("GET", "/healthz"), ("GET", "/.well-known/jwks.json"), ("GET", "/v1/certifications/revoked")}
 
 
@@ -112,7 +120,11 @@ def test_wrong_role_or_operator_is_403_and_changes_nothing(
     assert _snapshot(api) == before
 
 
-@pytest.mark.parametrize(("method", "path", "body", "refused"), ROUTES, ids=[f"{m} {p}" for m, p, _, _ in ROUTES])
+@pytest.mark.parametrize(
+    ("method", "path", "body", "refused"),
+    [r for r in ROUTES if (r[0], r[1]) not in ALLOWED_ELSEWHERE],
+    ids=[f"{m} {p}" for m, p, _, _ in ROUTES if (m, p) not in ALLOWED_ELSEWHERE],
+)
 def test_allowed_roles_succeed(
     world: World, method: str, path: str, body: dict[str, Any] | None, refused: tuple[str, ...]
 ) -> None:

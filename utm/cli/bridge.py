@@ -103,7 +103,6 @@ def adsb(
     from utm.bridge.adsb import AdsbBridge, RawFrame, StateVector
     from utm.bridge.adsb_sources import FORMATS, live_events, read_recording, tcp_chunks
     from utm.errors import DomainError
-    from utm.wire import keys
 
     if (recording is None) == (source is None):
         typer.echo("error: give exactly one of --recording and --source", err=True)
@@ -152,8 +151,8 @@ def adsb(
                     # ADS-B numbers nothing (no loss); delays only where the receiver stamped the frames
                     link_feed = LinkStatsFeed.open(registry, source=f"utm bridge adsb ({operator})", meter=meter)
                 if wait_subscribers > 0:
-                    # the state key even with --fleet (as before the clean-up)
-                    probe_subscribers(pub.bus, keys.state_key(air, operator, "icao-000000"), wait_subscribers)
+                    # where the states will go: the batch key with --fleet
+                    probe_subscribers(pub.bus, probe_key(pub, "icao-000000"), wait_subscribers)
                 bridge = AdsbBridge(pub, retime=retime, on_published=registrar, live=source is not None)
                 if recording is not None:
                     events = read_recording(recording, input_format, start=time.time())
