@@ -93,7 +93,7 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def wait_healthy(url: str, proc: subprocess.Popen[bytes], timeout: float = 30.0) -> None:
+def wait_healthy(url: str, proc: subprocess.Popen[bytes], timeout: float = 120.0) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if proc.poll() is not None:
@@ -127,6 +127,23 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def tree_pids(pid: int) -> list[int]:
+    """``pid`` and its descendants (a uvicorn supervisor and its workers), from /proc (Linux)."""
+    out = [pid]
+    with contextlib.suppress(OSError):
+        for child in Path(f"/proc/{pid}/task/{pid}/children").read_text().split():
+            out.extend(tree_pids(int(child)))
+    return out
+
+
+def tree_cpu_seconds(pids: list[int]) -> float:
+    total = 0.0
+    for pid in pids:
+        with contextlib.suppress(OSError):
+            total += cpu_seconds(pid)
+    return total
+
+
 def run_wrk(
     url: str, script: str, *, duration: int, connections: int, server_pid: int, threads: int = 1
 ) -> dict[str, Any]:
@@ -136,9 +153,10 @@ def run_wrk(
         path = f.name
     try:
         cmd = ["wrk", f"-t{threads}", f"-c{connections}", f"-d{duration}s", "--timeout", "5s", "-s", path, url]
-        cpu0 = cpu_seconds(server_pid)
+        pids = tree_pids(server_pid)  # the workers too, when the server is a supervisor
+        cpu0 = tree_cpu_seconds(pids)
         out = subprocess.run(cmd, capture_output=True, text=True, check=True, timeout=duration + 60).stdout
-        cpu = cpu_seconds(server_pid) - cpu0
+        cpu = tree_cpu_seconds(pids) - cpu0
     finally:
         os.unlink(path)
     line = next(ln for ln in out.splitlines() if ln.startswith("WRK_JSON "))
@@ -222,6 +240,45 @@ def _ratio_of_medians(on_runs: list[dict[str, Any]], off_runs: list[dict[str, An
     return round(on / off, 3) if off else None
 
 
+def scaling(
+    data: Path, env: dict[str, str], radius_script: str, workers: list[int], args: argparse.Namespace
+) -> dict[str, Any]:
+    """``/v1/radius`` and the bare-ASGI ceiling with each number of workers, on the same registry.
+
+    Every server here runs with the rate limiter off (the workers would need a shared store, docs/api.md),
+    the monitor and the recorder off, and wrk with 2 threads, for every worker count alike.
+    """
+    env = env | {"UTM_RATE_LIMIT": "off", "UTM_MONITOR_ENABLED": "false", "UTM_AUDIT_ENABLED": "false"}
+    rows: list[dict[str, Any]] = []
+    for n in workers:
+        load: dict[str, Any] = {"duration": args.duration, "connections": args.connections, "threads": 2}
+        port = free_port()
+        bare = [
+            sys.executable, "-m", "uvicorn", "bench_baseline_app:app", "--app-dir", str(data), "--port", str(port),
+            "--no-access-log", "--log-level", "warning", "--workers", str(n), "--timeout-worker-healthcheck", "60",
+        ]  # fmt: skip
+        with running(bare, env, f"http://127.0.0.1:{port}/") as proc:
+            url = f"http://127.0.0.1:{port}"
+            bare_script = lua_post("/", [json.dumps(RADIUS_BODY)], None)
+            run_wrk(url, bare_script, **(load | {"duration": 1}), server_pid=proc.pid)
+            base_run = run_wrk(url, bare_script, **load, server_pid=proc.pid)
+        port = free_port()
+        url = f"http://127.0.0.1:{port}"
+        with running([*UTM, "serve", "--port", str(port), "--workers", str(n)], env, f"{url}/healthz") as proc:
+            run_wrk(url, radius_script, **(load | {"duration": 1}), server_pid=proc.pid)  # warm-up, caches the key
+            radius_run = run_wrk(url, radius_script, **load, server_pid=proc.pid)
+        rows.append({"workers": n, "bare_asgi": base_run, "radius": radius_run})
+    one = rows[0]
+    for row in rows:
+        k = row["workers"] / one["workers"]
+        row["radius_over_bare_asgi"] = round(row["radius"]["ok_per_s"] / row["bare_asgi"]["ok_per_s"], 3)
+        row["radius_speedup"] = round(row["radius"]["ok_per_s"] / one["radius"]["ok_per_s"], 3)
+        row["bare_asgi_speedup"] = round(row["bare_asgi"]["ok_per_s"] / one["bare_asgi"]["ok_per_s"], 3)
+        row["radius_efficiency"] = round(row["radius_speedup"] / k, 3)
+        row["bare_asgi_efficiency"] = round(row["bare_asgi_speedup"] / k, 3)
+    return {"rate_limit": "off", "wrk_threads": 2, "cpus": os.cpu_count(), "rows": rows}
+
+
 def against_ceiling(results: dict[str, Any]) -> dict[str, Any]:
     """``/v1/radius`` (with and without its fast path) as a share of the bare-ASGI ceiling of the same run.
 
@@ -272,11 +329,19 @@ def main() -> None:
         "--rounds", type=int, default=3, help="Radius runs per server, rate limiter on and off, alternating."
     )
     parser.add_argument(
+        "--workers",
+        default="",
+        help="Also measure these worker counts, e.g. 1,2 (needs --database-url: several workers need PostgreSQL).",
+    )
+    parser.add_argument(
         "--database-url",
         default=None,
         help="Run against this registry (an EMPTY PostgreSQL database) instead of a fresh SQLite file.",
     )
     args = parser.parse_args()
+    workers = [int(w) for w in args.workers.split(",") if w.strip()]
+    if any(w > 1 for w in workers) and not args.database_url:
+        sys.exit("--workers above 1 needs --database-url (an empty PostgreSQL database)")
     if shutil.which("wrk") is None:
         sys.exit("wrk is not installed: run `apt-get install -y wrk` (Debian) and try again")
 
@@ -375,6 +440,9 @@ def main() -> None:
             with httpx.Client(base_url=base, headers={"Authorization": f"Bearer {authority}"}) as c:
                 stored = c.get("/v1/certifications", params={"vehicle_id": ids[0], "limit": 1}).json()["total"]
             results["certifications"]["stored_for_first_vehicle"] = stored
+        if workers:
+            script = lua_post("/v1/radius", [json.dumps(RADIUS_BODY)], authority)
+            results["scaling"] = scaling(data, env, script, workers, args)
     finally:
         shutil.rmtree(data, ignore_errors=True)
 

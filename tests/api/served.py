@@ -9,7 +9,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -49,7 +49,7 @@ def serving(app: FastAPI, *, timeout: float = 30.0) -> Iterator[str]:
 
 @contextmanager
 def serve_process(
-    env: Mapping[str, str], log_path: Path, *, timeout: float = 30.0
+    env: Mapping[str, str], log_path: Path, *, timeout: float = 30.0, args: Sequence[str] = ()
 ) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
     """``(base URL, process)`` while ``utm serve`` runs as its own process, once ``/healthz`` answers.
 
@@ -59,7 +59,7 @@ def serve_process(
     port = free_port()
     with log_path.open("wb") as log:
         proc = subprocess.Popen(
-            [UTM, "serve", "--port", str(port)], env=dict(env), stdout=log, stderr=subprocess.STDOUT
+            [UTM, "serve", "--port", str(port), *args], env=dict(env), stdout=log, stderr=subprocess.STDOUT
         )
         base = f"http://127.0.0.1:{port}"
         try:

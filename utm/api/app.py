@@ -39,7 +39,7 @@ from utm.settings import Settings
 from utm.signing.deployment import open_signer
 from utm.signing.settings import SigningSettings
 
-__all__ = ["Component", "create_app"]
+__all__ = ["Component", "bootstrap_admin", "create_app"]
 
 logger = logging.getLogger(__name__)
 
@@ -61,7 +61,7 @@ class Component:
     routers: Sequence[APIRouter] = field(default_factory=tuple)
 
 
-def _bootstrap_admin(sessions: sessionmaker[Session], secret: str) -> None:
+def bootstrap_admin(sessions: sessionmaker[Session], secret: str) -> None:
     """Install ``UTM_BOOTSTRAP_ADMIN_KEY`` as the first admin key; nothing if an admin key exists."""
     with unit_of_work(sessions) as session:
         row = keys.ensure_bootstrap_admin_key(session, secret=secret)
@@ -94,7 +94,7 @@ def create_app(
                 upgrade_to_head(engine)
             sessions = session_factory(engine)
             if settings.bootstrap_admin_key is not None:
-                _bootstrap_admin(sessions, settings.bootstrap_admin_key.get_secret_value())
+                bootstrap_admin(sessions, settings.bootstrap_admin_key.get_secret_value())
             app.state.rate_limiter = (
                 None
                 if settings.rate_limit == "off"

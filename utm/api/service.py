@@ -9,7 +9,7 @@ join by returning a :class:`utm.api.app.Component` from :func:`service_component
 from __future__ import annotations
 
 import contextlib
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Sequence
 
 from fastapi import FastAPI
 from starlette.concurrency import run_in_threadpool
@@ -57,6 +57,6 @@ def service_components(settings: Settings) -> list[Component]:
     return [*parts, web_component(settings)]
 
 
-def build_service_app(settings: Settings) -> FastAPI:
-    """The app of the embedded service: the API and every :func:`service_components` part."""
-    return create_app(settings, components=service_components(settings))
+def build_service_app(settings: Settings, extra: Sequence[Component] = ()) -> FastAPI:
+    """The app of the embedded service: the API, every :func:`service_components` part, then ``extra``."""
+    return create_app(settings, components=[*service_components(settings), *extra])
