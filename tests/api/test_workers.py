@@ -86,9 +86,7 @@ def _radius_status(base: str, secret: str) -> int:
 
 @pytest.mark.postgres
 @pytest.mark.integration
-def test_two_workers_serve_one_port_and_share_a_revocation(
-    tmp_path: Path, pg_url: tuple[str, dict[str, str]]
-) -> None:
+def test_two_workers_serve_one_port_and_share_a_revocation(tmp_path: Path, pg_url: tuple[str, dict[str, str]]) -> None:
     url, secrets = pg_url
     env = _env(
         tmp_path,

@@ -31,7 +31,6 @@ import typer
 from fastapi import FastAPI
 
 from utm.api.app import Component
-
 from utm.settings import Settings
 
 if TYPE_CHECKING:
