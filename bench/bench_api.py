@@ -11,7 +11,12 @@ Targets (issue 2), one uvicorn worker:
 POST body and the ``Authorization`` header and writes the latency percentiles.
 Baseline, in the same run and the same way: a bare ASGI app under the same
 uvicorn that answers a fixed JSON body without routing, validation, auth or
-math -- the ceiling of server plus loopback on this machine.
+math -- the ceiling of server plus loopback on this machine -- measured in every
+round beside the service (medians).  Issue 15's target: ``/v1/radius`` at >= 30 %
+of it per worker, per second of server CPU (``against_ceiling``); the route
+without its fast path (``UTM_API_FAST_PATH=false``) is measured in the same rounds.
+``--workers 1,2`` (with ``--database-url``) adds the scaling in workers, each count
+beside the bare app with as many workers.
 
 The service runs with the rate limiter on (``UTM_RATE_LIMIT=1000000/second``: every request is counted,
 none is refused, so the figure is the limiter's cost, not its refusals); a second ``utm serve`` on the
@@ -20,6 +25,7 @@ same registry runs with ``UTM_RATE_LIMIT=off``, and ``--rounds`` radius runs alt
 
     apt-get install -y wrk        # Debian's wrk 4.x, if `wrk` is missing
     .venv/bin/python bench/bench_api.py [--duration 5] [--connections 16] [--rounds 3] [--database-url URL]
+        [--workers 1,2]
 
 Writes bench/results/api.json (api_postgresql.json with --database-url) and prints it.  wrk measures latency per
 request on open connections (closed loop), so p99 is a service time under
@@ -368,6 +374,7 @@ def main() -> None:
             "load_average_before": os.getloadavg()[0],
         },
     }
+    stack = contextlib.ExitStack()
     try:
         admin = subprocess.run(
             [*UTM, "keys", "create", "--role", "admin", "--label", "bench"],
@@ -393,15 +400,13 @@ def main() -> None:
             "--log-level",
             "warning",
         ]
-        with running(cmd, env, f"http://127.0.0.1:{port}/") as proc:
-            script = lua_post("/", [json.dumps(RADIUS_BODY)], None)
-            results["baseline_bare_asgi"] = run_wrk(
-                f"http://127.0.0.1:{port}",
-                script,
-                duration=args.duration,
-                connections=args.connections,
-                server_pid=proc.pid,
-            )
+        # The ceiling stays up and is measured in every round, beside the service, so that the machine's load
+        # drifts into both alike (one run before the others was 11 % of a core in one run, 44 % in another).
+        bare_proc = stack.enter_context(running(cmd, env, f"http://127.0.0.1:{port}/"))
+        bare_url, bare_script = f"http://127.0.0.1:{port}", lua_post("/", [json.dumps(RADIUS_BODY)], None)
+        bare_load = {"duration": args.duration, "connections": args.connections, "server_pid": bare_proc.pid}
+        run_wrk(bare_url, bare_script, **(bare_load | {"duration": 1}))  # warm-up
+        bare_runs: list[dict[str, Any]] = []
 
         port = free_port()
         base = f"http://127.0.0.1:{port}"
@@ -429,7 +434,9 @@ def main() -> None:
                 for _ in range(args.rounds):
                     off_runs.append(run_wrk(off_base, script, **off_load))
                     on_runs.append(run_wrk(base, script, **load))
+                    bare_runs.append(run_wrk(bare_url, bare_script, **bare_load))
                     route_runs.append(run_wrk(route_base, script, **route_load))
+            results["baseline_bare_asgi"] = median_run(bare_runs)
             results["radius"] = median_run(on_runs)
             results["rate_limiter"] = limiter_summary(on_runs, off_runs)
             results["radius_without_fast_path"] = median_run(route_runs)
@@ -440,10 +447,12 @@ def main() -> None:
             with httpx.Client(base_url=base, headers={"Authorization": f"Bearer {authority}"}) as c:
                 stored = c.get("/v1/certifications", params={"vehicle_id": ids[0], "limit": 1}).json()["total"]
             results["certifications"]["stored_for_first_vehicle"] = stored
+        stack.close()  # the one-worker ceiling: the scaling runs start their own
         if workers:
             script = lua_post("/v1/radius", [json.dumps(RADIUS_BODY)], authority)
             results["scaling"] = scaling(data, env, script, workers, args)
     finally:
+        stack.close()
         shutil.rmtree(data, ignore_errors=True)
 
     r, cert = results["radius"], results["certifications"]
