@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import operator
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -32,6 +33,7 @@ __all__ = ["BatchedCalculator", "PairResult"]
 logger = logging.getLogger(__name__)
 
 _FIELDS = tuple(f.name for f in fields(RadiusInputs))
+_ROW = operator.attrgetter(*_FIELDS)  # one C call for the 12 inputs, in column order
 
 _Pending = tuple[tuple[float, ...], FormulaChoice, "asyncio.Future[PairResult]"]
 
@@ -95,7 +97,7 @@ class BatchedCalculator:
         """The radius of scalar ``inputs`` under ``choice``; raises what :func:`policy_radii` would raise for them."""
         loop = asyncio.get_running_loop()
         future: asyncio.Future[PairResult] = loop.create_future()
-        self._pending.append((tuple(float(getattr(inputs, name)) for name in _FIELDS), choice, future))
+        self._pending.append((tuple(map(float, _ROW(inputs))), choice, future))
         if len(self._pending) >= self.max_batch:
             self._flush()
         elif not self._scheduled:
