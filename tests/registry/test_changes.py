@@ -97,10 +97,9 @@ def test_measured_links_and_rolled_back_writes_leave_no_feed_rows(factory: sessi
         assert feed is not None and feed.vehicles == {"u1"} and feed.version == v0
 
 
+@pytest.mark.postgres_only
 def test_feed_versions_follow_commit_order(factory: sessionmaker[Session], backend: str) -> None:
     """A long transaction that started first but commits last gets the higher version (the advisory lock)."""
-    if backend == "sqlite":
-        pytest.skip("SQLite has one writer at a time: transactions cannot interleave")
     with unit_of_work(factory) as s:
         seed_operator(s)
         for vid in ("u1", "u2", "u3"):

@@ -113,9 +113,8 @@ def test_cancelling_a_running_job_rolls_back_every_row_and_supersedes_nothing(fa
     assert _certs(factory) == before and _certs(factory, "valid") == before
 
 
+@pytest.mark.postgres_only
 def test_a_cancel_asked_elsewhere_reaches_the_running_job(factory: sessionmaker[Session], backend: str) -> None:
-    if backend == "sqlite":
-        pytest.skip("SQLite: a running job holds the one writer, so a cancel reaches it through its own process")
     ids = _fleet(factory)
     job_id = _submit(factory, ids)
     asked = threading.Event()
@@ -227,9 +226,8 @@ def test_a_job_stopped_by_shutdown_goes_back_to_the_queue_and_runs_again(factory
     assert _certs(factory, "valid") == N * N
 
 
+@pytest.mark.postgres_only
 def test_two_workers_share_the_queue_and_never_run_a_job_twice(factory: sessionmaker[Session], backend: str) -> None:
-    if backend == "sqlite":
-        pytest.skip("SQLite: one writer, so one worker; several service processes need PostgreSQL")
     ids = _fleet(factory)
     queued = [_submit(factory, ids[:6]), _submit(factory, ids[6:]), _submit(factory, ids)]
     runners = [FleetJobRunner(factory, worker=w, chunk_size=20, heartbeat_s=0.05) for w in ("w1", "w2")]
