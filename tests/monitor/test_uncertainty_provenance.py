@@ -6,6 +6,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 from pathlib import Path
+from typing import Any
 
 import jsonschema
 import pytest
@@ -15,11 +16,13 @@ from tests.monitor.conftest import BALLOON_B, ISSUED, LINK_B, UAV_B
 from tests.monitor.test_service import AIR, SCHEMAS, Clock, make, state
 from utm.errors import DomainError
 from utm.monitor.registry_source import SqlRegistry
+from utm.monitor.service import Monitor
 from utm.registry import links, operators, vehicles
 from utm.registry.certification import certify_pair, verify_certificate
 from utm.registry.db import create_engine_for, session_factory, unit_of_work, upgrade_to_head
 from utm.registry.provisional import register_crewed
 from utm.transport import InMemoryBus
+from utm.transport.bus import PayloadPublisher, Subscription
 from utm.wire import decode_alert, encode, keys
 from utm.wire.uncertainty import POLICY_ID
 
@@ -82,7 +85,10 @@ def test_an_unknown_category_declares_nothing(sessions: sessionmaker[Session]) -
         assert links.list_links(s, vehicle_id=HELI)[1] == 1
 
 
-def test_alerts_on_such_a_certificate_carry_the_policy(sessions: sessionmaker[Session], tmp_path: Path) -> None:
+def _monitored_flight(
+    sessions: sessionmaker[Session], tmp_path: Path
+) -> tuple[Clock, Subscription, dict[str, Any], Monitor, dict[str, PayloadPublisher]]:
+    """uav-1 certified against the crewed HELI and the declared balloon-1; a started monitor on an in-memory bus."""
     with unit_of_work(sessions) as s:
         certify_pair(s, ownship_id="uav-1", obstacle_id=HELI, issued_by="k", validity=YEARS, now=ISSUED)
         certify_pair(s, ownship_id="uav-1", obstacle_id="balloon-1", issued_by="k", validity=YEARS, now=ISSUED)
@@ -97,6 +103,11 @@ def test_alerts_on_such_a_certificate_carry_the_policy(sessions: sessionmaker[Se
         "balloon-1": bus.publisher(keys.state_key(AIR, "op1", "balloon-1")),
         HELI: bus.publisher(keys.state_key(AIR, "adsb", HELI)),
     }
+    return clock, out, schema, mon, pubs
+
+
+def test_alerts_on_such_a_certificate_carry_the_policy(sessions: sessionmaker[Session], tmp_path: Path) -> None:
+    clock, out, schema, mon, pubs = _monitored_flight(sessions, tmp_path)
     alerts = []
     for k in range(10):
         clock.now += 100_000_000
@@ -122,21 +133,8 @@ def test_a_looser_live_category_than_the_certificate_took_is_an_assumption_viola
 ) -> None:
     import msgspec
 
-    with unit_of_work(sessions) as s:
-        certify_pair(s, ownship_id="uav-1", obstacle_id=HELI, issued_by="k", validity=YEARS, now=ISSUED)
-        # the balloon's bounds were declared: its live categories are the operator's business, not checked
-        certify_pair(s, ownship_id="uav-1", obstacle_id="balloon-1", issued_by="k", validity=YEARS, now=ISSUED)
-    clock = Clock()
-    bus = InMemoryBus(clock_ns=clock)
-    out = bus.subscribe(keys.alerts_all(AIR))
-    schema = json.loads((SCHEMAS / "alert.schema.json").read_text())
-    mon = make(bus, SqlRegistry(sessions), clock, tmp_path)
-    mon.start(thread=False)
-    pubs = {
-        "uav-1": bus.publisher(keys.state_key(AIR, "op1", "uav-1")),
-        "balloon-1": bus.publisher(keys.state_key(AIR, "op1", "balloon-1")),
-        HELI: bus.publisher(keys.state_key(AIR, "adsb", HELI)),
-    }
+    # the balloon's bounds were declared: its live categories are the operator's business, not checked
+    clock, out, schema, mon, pubs = _monitored_flight(sessions, tmp_path)
     # the certificate took HA10m / SA3mps; NACp falls to HA30m for a while, then recovers; the balloon says HA1NM
     heli_h = ["HA10m"] * 10 + ["HA30m"] * 10 + ["HA10m"] * 10
     alerts = []
