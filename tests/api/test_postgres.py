@@ -1,22 +1,20 @@
 """The API on PostgreSQL (``UTM_TEST_POSTGRES_URL``): the same flows, and group commit without the SQLite lock.
 
-Skips without a server, fails in CI (``UTM_REQUIRE_POSTGRES=1``) -- see tests/registry/conftest.py.
+Skips without a server, fails in CI (``UTM_REQUIRE_POSTGRES=1``) -- see tests/postgres.py.
 """
 
 from __future__ import annotations
 
 import asyncio
 import datetime as dt
-import uuid
 from collections.abc import Iterator
 
 import pytest
 from fastapi.testclient import TestClient
-from sqlalchemy import create_engine, make_url, text
 
 from tests.api.conftest import Api, _build_world
 from tests.api.test_certifier import order
-from tests.registry.conftest import postgres_base_url
+from tests.postgres import throwaway_schema
 from utm.api import create_app
 from utm.api.certifier import GroupCommitCertifier
 from utm.registry import certificates, keys, operators
@@ -28,13 +26,7 @@ pytestmark = pytest.mark.postgres
 
 @pytest.fixture
 def pg_api(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Api]:
-    base = postgres_base_url()
-    schema = f"api_{uuid.uuid4().hex[:12]}"
-    admin = create_engine(base, isolation_level="AUTOCOMMIT")
-    with admin.connect() as conn:
-        conn.execute(text(f'CREATE SCHEMA "{schema}"'))
-    url = make_url(base).update_query_dict({"options": f"-csearch_path={schema}"})
-    try:
+    with throwaway_schema("api") as url:
         engine = create_engine_for(url)
         try:
             upgrade_to_head(engine)  # a deployment migrates explicitly (`utm db upgrade`); the app does not
@@ -54,10 +46,6 @@ def pg_api(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Api]:
         )
         with TestClient(create_app(settings), raise_server_exceptions=True) as client:
             yield Api(client=client, settings=settings, secrets=secrets)
-    finally:
-        with admin.connect() as conn:
-            conn.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
-        admin.dispose()
 
 
 def test_world_flows_and_group_commit_on_postgres(pg_api: Api) -> None:

@@ -6,16 +6,14 @@ from __future__ import annotations
 import os
 import subprocess
 import time
-import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
 import pytest
-from sqlalchemy import create_engine, make_url, text
 
 from tests.api.served import UTM, serve_process
-from tests.registry.conftest import postgres_base_url
+from tests.postgres import throwaway_schema
 from utm.api.auth import PRINCIPAL_CACHE_TTL_S
 from utm.registry import keys
 from utm.registry.db import create_engine_for, session_factory, unit_of_work, upgrade_to_head
@@ -52,13 +50,7 @@ def test_workers_refuse_what_they_cannot_share(tmp_path: Path) -> None:
 @pytest.fixture
 def pg_url() -> Iterator[tuple[str, dict[str, str]]]:
     """A migrated schema of the test server with an admin and an auditor key: its URL and the secrets."""
-    base = postgres_base_url()
-    schema = f"workers_{uuid.uuid4().hex[:12]}"
-    admin = create_engine(base, isolation_level="AUTOCOMMIT")
-    with admin.connect() as conn:
-        conn.execute(text(f'CREATE SCHEMA "{schema}"'))
-    url = make_url(base).update_query_dict({"options": f"-csearch_path={schema}"})
-    try:
+    with throwaway_schema("workers") as url:
         engine = create_engine_for(url)
         try:
             upgrade_to_head(engine)
@@ -67,10 +59,6 @@ def pg_url() -> Iterator[tuple[str, dict[str, str]]]:
         finally:
             engine.dispose()
         yield url.render_as_string(hide_password=False), secrets
-    finally:
-        with admin.connect() as conn:
-            conn.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
-        admin.dispose()
 
 
 def _workers_of(pid: int) -> list[int]:

@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from sqlalchemy import create_engine, make_url, text
 from sqlalchemy.orm import Session, sessionmaker
 
-from tests.registry.conftest import postgres_base_url
+from tests.postgres import throwaway_schema
 from utm.bus.deployment import BusDir, init_bus
 from utm.registry import operators
 from utm.registry.db import create_engine_for, session_factory, unit_of_work, upgrade_to_head
@@ -26,19 +24,9 @@ def registry_url(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[str
         upgrade_to_head(url)
         yield url
         return
-    base = postgres_base_url()
-    schema = f"utm_bus_{uuid.uuid4().hex[:12]}"
-    admin = create_engine(base, isolation_level="AUTOCOMMIT")
-    with admin.connect() as conn:
-        conn.execute(text(f'CREATE SCHEMA "{schema}"'))
-    url = make_url(base).update_query_dict({"options": f"-csearch_path={schema}"})
-    try:
+    with throwaway_schema("utm_bus") as url:
         upgrade_to_head(url)
         yield url.render_as_string(hide_password=False)
-    finally:
-        with admin.connect() as conn:
-            conn.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
-        admin.dispose()
 
 
 @pytest.fixture

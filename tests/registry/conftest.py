@@ -1,46 +1,22 @@
 """Registry fixtures: every test runs on a SQLite file and on PostgreSQL.
 
-PostgreSQL comes from ``UTM_TEST_POSTGRES_URL`` (``.ci/run`` starts a
-private server and sets it).  Without it the PostgreSQL variants skip with a
-reason, unless ``UTM_REQUIRE_POSTGRES=1`` (CI), where they fail.  Each test
-module gets its own freshly migrated schema, dropped afterwards; each test
-starts from empty tables.
+PostgreSQL is the test server of :mod:`tests.postgres` (skips without one,
+fails in CI).  Each test module gets its own freshly migrated schema, dropped
+afterwards; each test starts from empty tables.
 """
 
 from __future__ import annotations
 
-import os
-import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from sqlalchemy import Engine, create_engine, make_url, text
+from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
+from tests.postgres import throwaway_engine
 from utm.registry.db import create_engine_for, session_factory, upgrade_to_head
 from utm.registry.models import Base
-
-PG_URL_ENV = "UTM_TEST_POSTGRES_URL"
-PG_REQUIRED_ENV = "UTM_REQUIRE_POSTGRES"
-
-
-def postgres_base_url() -> str:
-    """The test server's URL, or skip / fail as the environment says."""
-    url = os.environ.get(PG_URL_ENV)
-    if url:
-        return url
-    if os.environ.get(PG_REQUIRED_ENV) == "1":
-        pytest.fail(f"{PG_REQUIRED_ENV}=1 but {PG_URL_ENV} is not set: the PostgreSQL tests must run here")
-    pytest.skip(f"PostgreSQL variant: set {PG_URL_ENV} (e.g. postgresql+psycopg://postgres@127.0.0.1:5432/utm_test)")
-
-
-def _postgres_schema_engine(base_url: str, schema: str) -> tuple[Engine, Engine]:
-    admin = create_engine(base_url, isolation_level="AUTOCOMMIT")
-    with admin.connect() as conn:
-        conn.execute(text(f'CREATE SCHEMA "{schema}"'))
-    url = make_url(base_url).update_query_dict({"options": f"-csearch_path={schema}"})
-    return admin, create_engine_for(url)
 
 
 @pytest.fixture(scope="module", params=["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)])
@@ -53,17 +29,9 @@ def engine(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFact
         yield eng
         eng.dispose()
         return
-    base = postgres_base_url()
-    schema = f"utm_test_{uuid.uuid4().hex[:12]}"
-    admin, eng = _postgres_schema_engine(base, schema)
-    try:
+    with throwaway_engine("utm_test") as eng:
         upgrade_to_head(eng)
         yield eng
-    finally:
-        eng.dispose()
-        with admin.connect() as conn:
-            conn.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
-        admin.dispose()
 
 
 @pytest.fixture

@@ -8,6 +8,7 @@ import pytest
 from sqlalchemy import Engine, inspect, text
 from sqlalchemy.orm import Session, sessionmaker
 
+from tests.postgres import throwaway_engine
 from tests.registry.data import BALLOON_B, DAY, HOUR, LINK_B, T0, seed_operator, seed_uav
 from utm.errors import DomainError, NotFoundError
 from utm.registry import links, vehicles
@@ -165,19 +166,8 @@ def test_migration_0006_round_trip_on_sqlite(tmp_path: Path) -> None:
 
 @pytest.mark.postgres
 def test_migration_0006_round_trip_on_postgresql() -> None:
-    import uuid
-
-    from tests.registry.conftest import _postgres_schema_engine, postgres_base_url
-
-    schema = f"utm_test_{uuid.uuid4().hex[:12]}"
-    admin, engine = _postgres_schema_engine(postgres_base_url(), schema)
-    try:
+    with throwaway_engine("utm_test") as engine:
         _round_trip(engine)
-    finally:
-        engine.dispose()
-        with admin.connect() as conn:
-            conn.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
-        admin.dispose()
 
 
 def _round_trip(engine: Engine) -> None:

@@ -9,6 +9,7 @@ import pytest
 from sqlalchemy import Engine, text
 from sqlalchemy.orm import Session, sessionmaker
 
+from tests.postgres import throwaway_engine
 from tests.registry.data import DAY, HOUR, T0, seed_balloon, seed_operator, seed_uav
 from tests.signing.helpers import claims_of
 from utm.registry import certificates
@@ -103,21 +104,10 @@ def test_migration_0005_adds_the_jws_columns_and_goes_back_on_sqlite(tmp_path: P
 
 @pytest.mark.postgres
 def test_migration_0005_on_postgresql() -> None:
-    import uuid
-
     from alembic import command
 
-    from tests.registry.conftest import _postgres_schema_engine, postgres_base_url
-
-    schema = f"utm_test_{uuid.uuid4().hex[:12]}"
-    admin, engine = _postgres_schema_engine(postgres_base_url(), schema)
-    try:
+    with throwaway_engine("utm_test") as engine:
         _migrate_round_trip(engine, command)
-    finally:
-        engine.dispose()
-        with admin.connect() as conn:
-            conn.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
-        admin.dispose()
 
 
 def _migrate_round_trip(engine: Engine, command: Any) -> None:

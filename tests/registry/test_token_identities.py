@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -11,7 +10,7 @@ from alembic import command
 from sqlalchemy import Engine, select, text
 from sqlalchemy.orm import Session, sessionmaker
 
-from tests.registry.conftest import _postgres_schema_engine, postgres_base_url
+from tests.postgres import throwaway_engine
 from tests.registry.data import HOUR, T0, seed_operator
 from utm.errors import ConflictError, DomainError, NotFoundError
 from utm.registry import keys
@@ -102,15 +101,8 @@ def empty_engine(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Eng
         yield eng
         eng.dispose()
         return
-    schema = f"utm_test_{uuid.uuid4().hex[:12]}"
-    admin, eng = _postgres_schema_engine(postgres_base_url(), schema)
-    try:
+    with throwaway_engine("utm_test") as eng:
         yield eng
-    finally:
-        eng.dispose()
-        with admin.connect() as conn:
-            conn.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
-        admin.dispose()
 
 
 def test_migration_0004_keeps_keys_and_goes_back(empty_engine: Engine) -> None:
