@@ -61,3 +61,71 @@ def test_unknown_drop_reason_spelling_is_refused() -> None:
     else:  # pragma: no cover
         raise AssertionError("expected ValueError")
     assert msgspec.json.encode(pub.summary().dropped) == b"{}"
+
+
+def test_tiled_states_go_on_their_tiles_v3_keys_and_batches_are_split_by_tile() -> None:
+    from utm.wire.tiles import region_of, tile_of
+
+    bus = InMemoryBus()
+    sub = bus.subscribe("utm/**")
+    far = msgspec.structs.replace(_state(seq=1), lat=47.1)  # another tile (and region) than 47.0, 8.0
+    t0, t1 = tile_of(47.0, 8.0), tile_of(47.1, 8.0)
+    assert t0 != t1
+    with StatePublisher(bus, airspace="zrh", operator_id="op1", tiled=True) as pub:
+        pub.publish(_state())
+        pub.publish(far)
+        assert pub.publish(msgspec.structs.replace(_state(), lat=float("nan"))) is None
+    assert [r.key for r in sub.drain()] == [
+        f"utm/v3/zrh/state/op1/{region_of(t0)}/{t0}/icao-40621d",
+        f"utm/v3/zrh/state/op1/{region_of(t1)}/{t1}/icao-40621d",
+    ]
+    assert pub.dropped == {INVALID_STATE: 1}
+    with StatePublisher(bus, airspace="zrh", operator_id="op1", fleet="rx1", tiled=True) as pub:
+        for s in (_state(seq=0), far, _state(seq=2)):
+            pub.publish(s)
+    got = sub.drain()
+    assert [r.key for r in got] == [
+        f"utm/v3/zrh/batch/op1/{region_of(t0)}/{t0}/rx1",
+        f"utm/v3/zrh/batch/op1/{region_of(t1)}/{t1}/rx1",
+    ]
+    assert [[s.seq for s in decode_batch(r.payload).states] for r in got] == [[0, 2], [1]]
+    assert pub.summary().puts == 2 and pub.published == 3
+
+
+def test_declared_publishers_are_bounded_least_recently_used_first() -> None:
+    closed: list[str] = []
+
+    class Bus(InMemoryBus):
+        def publisher(self, key, delivery=None, *, cache=0):  # type: ignore[no-untyped-def]
+            inner = super().publisher(key)
+
+            class Pub:
+                def put(self, payload: bytes) -> None:
+                    inner.put(payload)
+
+                def has_subscribers(self) -> bool:
+                    return True
+
+                def close(self) -> None:
+                    closed.append(key)
+
+            return Pub()
+
+    with StatePublisher(Bus(), airspace="zrh", operator_id="op1", max_publishers=2) as pub:
+        for vid in ("a", "b", "a", "c"):
+            pub.publish(_state(vid=vid))
+        assert closed == ["utm/v2/zrh/state/op1/b"]  # a was used again after b
+    assert sorted(closed) == ["utm/v2/zrh/state/op1/a", "utm/v2/zrh/state/op1/b", "utm/v2/zrh/state/op1/c"]
+
+
+def test_the_first_put_waits_for_a_subscriber_on_its_key() -> None:
+    bus = InMemoryBus()
+    with StatePublisher(bus, airspace="zrh", operator_id="op1", tiled=True, wait_subscribers_s=0.2) as pub:
+        import time
+
+        t = time.monotonic()
+        pub.publish(_state())  # nobody listens: waits the whole 0.2 s, then puts
+        assert time.monotonic() - t >= 0.2
+        t = time.monotonic()
+        pub.publish(_state(seq=1))  # only the first put waits
+        assert time.monotonic() - t < 0.1

@@ -1,4 +1,4 @@
-"""The shared publisher of every bridge: ``VehicleState``s of one operator in, ``utm/v2`` keys out.
+"""The shared publisher of every bridge: ``VehicleState``s of one operator in, ``utm/v2`` or tiled ``utm/v3`` keys out.
 
 A bridge (``utm bridge adsb``, ``utm bridge mavlink``, ...) decodes its
 source into :class:`~utm.wire.VehicleState` and hands each one to a
@@ -22,14 +22,22 @@ this)::
 
 Interface (stable; reconcile changes with the other bridges):
 
-- ``StatePublisher(bus, *, airspace, operator_id, fleet=None, max_batch=256, validate=True)``:
+- ``StatePublisher(bus, *, airspace, operator_id, fleet=None, max_batch=256, validate=True, tiled=False,
+  wait_subscribers_s=0.0)``:
   ``bus`` is any :class:`utm.transport.bus.Bus` (``ZenohBus`` or
   ``InMemoryBus``).  With ``fleet=None`` each state goes on
   ``utm/v2/<airspace>/state/<operator>/<vehicle_id>``; with a ``fleet`` the
   states are collected and put as one :class:`~utm.wire.StateBatch` on
   ``utm/v2/<airspace>/batch/<operator>/<fleet>`` every ``max_batch`` states
   or at :meth:`StatePublisher.flush` (call it once per source tick) and at
-  :meth:`StatePublisher.close`.
+  :meth:`StatePublisher.close`.  With ``tiled`` the same go on key space v3,
+  which monitor workers (``utm monitor --worker``) read: each state on
+  ``utm/v3/<airspace>/state/<operator>/<region>/<tile>/<vehicle_id>``, the
+  tile from the state's own position (:func:`utm.wire.tiles.tile_of`), and a
+  flush puts one batch per tile on ``utm/v3/<airspace>/batch/<operator>/<region>/<tile>/<fleet>``.
+  ``wait_subscribers_s`` holds the first put until a subscriber matches its
+  key, up to that many s (a recording replayed at once is otherwise lost to
+  subscribers that are not there yet; with tiles, the key is known only then).
 - :meth:`StatePublisher.next_seq` -> the next ``seq`` of a vehicle (0, 1, 2 ...),
   so a receiver measures loss only where the *source* lost messages.
 - :meth:`StatePublisher.publish` ``(state, *, assign_seq=False)`` -> the state
@@ -56,7 +64,10 @@ Interface (stable; reconcile changes with the other bridges):
 
 Delivery is :attr:`~utm.transport.bus.Delivery.MONITORED` (blocking,
 reliable): states feed the monitor, and a sample dropped by our own
-transport would be charged to the source's measured loss.
+transport would be charged to the source's measured loss.  Declared
+publishers are kept per key, the least recently used closed beyond
+``max_publishers`` (a tiled vehicle's key changes with every tile it
+crosses; an ADS-B receiver sees thousands of aircraft a day).
 """
 
 from __future__ import annotations
@@ -65,7 +76,7 @@ import logging
 import re
 import threading
 import time
-from collections import Counter
+from collections import Counter, OrderedDict
 from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Final, Self
@@ -73,9 +84,10 @@ from typing import Final, Self
 import msgspec
 
 from utm.bridge.linkstats import LinkMeter
-from utm.transport.bus import Bus, Delivery, PayloadPublisher
+from utm.transport.bus import Bus, Delivery, PayloadPublisher, wait_for_subscribers
 from utm.wire import StateBatch, VehicleState, WireDecodeError, encode, keys
 from utm.wire.keys import InvalidKeyError
+from utm.wire.tiles import tile_of
 
 __all__ = [
     "INVALID_ID",
@@ -135,7 +147,7 @@ class _Counts:
 
 
 class StatePublisher:
-    """Put ``VehicleState``s of one operator on the ``utm/v2`` key space, counting every drop.
+    """Put ``VehicleState``s of one operator on the ``utm/v2`` (or tiled ``utm/v3``) key space, counting every drop.
 
     See the module docstring for the interface.  Not thread-safe: one
     bridge loop calls it; only :meth:`summary` may be called from any thread
@@ -152,6 +164,9 @@ class StatePublisher:
         max_batch: int = 256,
         validate: bool = True,
         link_meter: LinkMeter | None = None,
+        tiled: bool = False,
+        wait_subscribers_s: float = 0.0,
+        max_publishers: int = 1024,
     ) -> None:
         keys.check_chunk("airspace", airspace)
         keys.check_chunk("operator_id", operator_id)
@@ -159,6 +174,10 @@ class StatePublisher:
             keys.check_chunk("fleet", fleet)
         if max_batch < 1:
             raise ValueError("max_batch must be >= 1")
+        if max_publishers < 1:
+            raise ValueError("max_publishers must be >= 1")
+        if not wait_subscribers_s >= 0:
+            raise ValueError("wait_subscribers_s must be >= 0")
         self.bus = bus
         self.airspace = airspace
         self.operator_id = operator_id
@@ -166,9 +185,14 @@ class StatePublisher:
         self.max_batch = max_batch
         self.validate = validate
         self.link_meter = link_meter
-        self._publishers: dict[str, PayloadPublisher] = {}
+        self.tiled = tiled
+        self.max_publishers = max_publishers
+        self._wait_s = wait_subscribers_s
+        """Seconds the first put may still wait for a subscriber (then 0)."""
+        self._publishers: OrderedDict[str, PayloadPublisher] = OrderedDict()
         self._seq: dict[str, int] = {}
-        self._pending: list[VehicleState] = []
+        self._pending: list[tuple[str, VehicleState]] = []
+        """States of the next batch, with their tiles ("" without ``tiled``)."""
         self._vehicles: set[str] = set()
         self._counts = _Counts()
         self._counts_lock = threading.Lock()  # a new reason key must not land while summary() copies
@@ -209,12 +233,19 @@ class StatePublisher:
             return dict(self._counts.dropped)
 
     # -- publishing ---------------------------------------------------------------------
-    def _publisher(self, key: str) -> PayloadPublisher:
+    def _put(self, key: str, payload: bytes) -> None:
         pub = self._publishers.get(key)
         if pub is None:
-            pub = self.bus.publisher(key, Delivery.MONITORED)
-            self._publishers[key] = pub
-        return pub
+            pub = self._publishers[key] = self.bus.publisher(key, Delivery.MONITORED)
+            if len(self._publishers) > self.max_publishers:
+                self._publishers.popitem(last=False)[1].close()
+        else:
+            self._publishers.move_to_end(key)
+        if self._wait_s > 0:
+            wait_for_subscribers(pub, self._wait_s)
+            self._wait_s = 0.0
+        pub.put(payload)
+        self._counts.puts += 1
 
     def publish(
         self, state: VehicleState, *, assign_seq: bool = False, received_ns: int | None = None
@@ -229,7 +260,7 @@ class StatePublisher:
         if self._closed:
             raise RuntimeError("publisher is closed")
         try:
-            key = keys.state_key(self.airspace, self.operator_id, state.vehicle_id)
+            keys.check_chunk("vehicle_id", state.vehicle_id)
         except InvalidKeyError:
             self.drop(INVALID_ID)
             return None
@@ -237,7 +268,8 @@ class StatePublisher:
             state = msgspec.structs.replace(state, seq=self._seq.get(state.vehicle_id, 0))
         try:
             payload = encode(state, validate=self.validate)
-        except (WireDecodeError, msgspec.EncodeError) as exc:
+            tile = tile_of(state.lat, state.lon) if self.tiled else ""
+        except (WireDecodeError, msgspec.EncodeError, ValueError) as exc:  # ValueError: h3, a position off the globe
             logger.debug("state of %s refused: %s", state.vehicle_id, exc)
             self.drop(INVALID_STATE)
             return None
@@ -248,10 +280,10 @@ class StatePublisher:
         if self.link_meter is not None:
             self.link_meter.observe_state(state.vehicle_id, state.send_time_ns, received_ns=received_ns)
         if self.fleet is None:
-            self._publisher(key).put(payload)
-            self._counts.puts += 1
+            air, op, vid = self.airspace, self.operator_id, state.vehicle_id
+            self._put(keys.state_key_v3(air, op, tile, vid) if self.tiled else keys.state_key(air, op, vid), payload)
         else:
-            self._pending.append(state)
+            self._pending.append((tile, state))
             if len(self._pending) >= self.max_batch:
                 self.flush()
         return state
@@ -260,11 +292,14 @@ class StatePublisher:
         """Put the pending batch, if any (no-op without a ``fleet``)."""
         if self.fleet is None or not self._pending:
             return
-        batch = StateBatch(fleet=self.fleet, states=self._pending)
+        by_tile: dict[str, list[VehicleState]] = {}
+        for tile, state in self._pending:
+            by_tile.setdefault(tile, []).append(state)
         self._pending = []
-        key = keys.batch_key(self.airspace, self.operator_id, self.fleet)
-        self._publisher(key).put(encode(batch, validate=False))  # members were validated one by one
-        self._counts.puts += 1
+        air, op, fleet = self.airspace, self.operator_id, self.fleet
+        for tile, members in by_tile.items():  # members were validated one by one
+            key = keys.batch_key_v3(air, op, tile, fleet) if self.tiled else keys.batch_key(air, op, fleet)
+            self._put(key, encode(StateBatch(fleet=fleet, states=members), validate=False))
 
     def close(self) -> None:
         """Flush and undeclare the publishers; idempotent."""

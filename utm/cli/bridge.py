@@ -26,11 +26,10 @@ from utm.cli.bridge_common import (
     Mode,
     Operator,
     RunFor,
+    Tiled,
     WaitSubscribers,
     bus_config,
     echo_summary,
-    probe_key,
-    probe_subscribers,
     publishing,
     stop_on_signals,
 )
@@ -72,6 +71,7 @@ def adsb(
     operator: Operator = "adsb",
     airspace: Annotated[str | None, typer.Option(help="Airspace key chunk (default: the settings').")] = None,
     fleet: Fleet = None,
+    tiled: Tiled = False,
     realtime: Annotated[bool, typer.Option("--realtime/--fast", help="Pace a recording by its time stamps.")] = False,
     retime: Annotated[
         bool,
@@ -142,6 +142,8 @@ def adsb(
                 link_meter=meter,
                 metrics_port=metrics_port,
                 metrics_host=metrics_host,
+                tiled=tiled,
+                wait_subscribers=wait_subscribers,
             ) as pub:
                 if registry is not None and meter is not None:
                     from utm.bridge.adsb_registry import CrewedRegistrar
@@ -150,9 +152,6 @@ def adsb(
                     registrar = CrewedRegistrar(registry, operator_id=operator, publisher=pub)
                     # ADS-B numbers nothing (no loss); delays only where the receiver stamped the frames
                     link_feed = LinkStatsFeed.open(registry, source=f"utm bridge adsb ({operator})", meter=meter)
-                if wait_subscribers > 0:
-                    # where the states will go: the batch key with --fleet
-                    probe_subscribers(pub.bus, probe_key(pub, "icao-000000"), wait_subscribers)
                 bridge = AdsbBridge(pub, retime=retime, on_published=registrar, live=source is not None)
                 if recording is not None:
                     events = read_recording(recording, input_format, start=time.time())
@@ -241,6 +240,7 @@ def mavlink(
         list[str] | None, typer.Option(help="SYSID=VEHICLE_ID (repeatable); default mav-<sysid>.")
     ] = None,
     fleet: Fleet = None,
+    tiled: Tiled = False,
     speed: Annotated[
         float | None, typer.Option(min=1e-6, help="Replay a .tlog at this many source s per wall s (default: fast).")
     ] = None,
@@ -297,10 +297,10 @@ def mavlink(
                 link_meter=LinkMeter(),
                 metrics_port=metrics_port,
                 metrics_host=metrics_host,
+                tiled=tiled,
+                wait_subscribers=0.0 if conn.live else wait_subscribers,
                 registry=registry,
             ) as pub:
-                if wait_subscribers > 0 and not conn.live:
-                    probe_subscribers(pub.bus, probe_key(pub, "mav-0"), wait_subscribers)
                 if timer is not None:
                     timer.start()
                 typer.echo(f"bridging MAVLink from {source} as operator {operator}", err=True)
@@ -366,6 +366,7 @@ def rid(
     run_for: RunFor = None,
     airspace: Airspace = None,
     fleet: Fleet = None,
+    tiled: Tiled = False,
     connect: Connect = None,
     listen: Listen = None,
     mode: Mode = None,
@@ -419,9 +420,9 @@ def rid(
                 link_meter=meter,
                 metrics_port=metrics_port,
                 metrics_host=metrics_host,
+                tiled=tiled,
+                wait_subscribers=wait_subscribers,
             ) as pub:
-                if wait_subscribers > 0:  # where the states will go: batches with --fleet
-                    probe_subscribers(pub.bus, probe_key(pub, "rid-probe"), wait_subscribers)
                 typer.echo(f"bridging F3411 Remote ID from {source} as operator {operator}", err=True)
                 typer.echo(policy_line(), err=True)
                 if registry is not None:
@@ -472,6 +473,7 @@ def ulog(
     ] = None,
     airspace: Airspace = None,
     fleet: Fleet = None,
+    tiled: Tiled = False,
     speed: Annotated[
         float | None, typer.Option(min=1e-6, help="Replay at this many log s per wall s (default: fast).")
     ] = None,
@@ -522,10 +524,10 @@ def ulog(
             link_meter=LinkMeter(),
             metrics_port=metrics_port,
             metrics_host=metrics_host,
+            tiled=tiled,
+            wait_subscribers=wait_subscribers,
             registry=registry,
         ) as pub:
-            if wait_subscribers > 0:
-                probe_subscribers(pub.bus, probe_key(pub, vehicle_id), wait_subscribers)
             typer.echo(f"bridging {path.name} ({decoded.stream}) as {operator}/{vehicle_id}", err=True)
 
             def on_progress(percent: float) -> None:
@@ -555,6 +557,7 @@ def ros2(
     run_for: Annotated[float | None, typer.Option("--for", min=0.0, help="Stop after this many s.")] = None,
     airspace: Airspace = None,
     fleet: Fleet = None,
+    tiled: Tiled = False,
     registry: LinkRegistry = None,
     connect: Connect = None,
     listen: Listen = None,
@@ -600,6 +603,7 @@ def ros2(
                     link_meter=LinkMeter(),
                     metrics_port=metrics_port,
                     metrics_host=metrics_host,
+                    tiled=tiled,
                     registry=registry,
                 ) as pub,
             ):

@@ -25,7 +25,6 @@ if TYPE_CHECKING:
     from utm.bridge.linkstats import LinkMeter
     from utm.bridge.publish import StatePublisher
     from utm.settings import Settings
-    from utm.transport.bus import Bus
 
 Operator = Annotated[str, typer.Option(help="Operator whose keys the states go out on.")]
 Airspace = Annotated[str | None, typer.Option(help="Airspace key chunk (default UTM_AIRSPACE).")]
@@ -36,7 +35,16 @@ Mode = Annotated[str | None, typer.Option(help="Zenoh mode: peer or client.")]
 Dev = Annotated[
     bool, typer.Option("--dev", help="Local development run: allow an unauthenticated bus (UTM_BUS_DEV=1).")
 ]
-WaitSubscribers = Annotated[float, typer.Option(min=0.0, help="Wait up to this many s for a subscriber.")]
+WaitSubscribers = Annotated[
+    float, typer.Option(min=0.0, help="Hold the first state until a subscriber listens on its key, up to this many s.")
+]
+Tiled = Annotated[
+    bool,
+    typer.Option(
+        "--tiled",
+        help="Publish on the tiled v3 keys, which monitor workers (utm monitor --worker) read, instead of v2.",
+    ),
+]
 RunFor = Annotated[float | None, typer.Option("--for", min=0.0, help="Stop a live source after this many s.")]
 # --registry for the bridges whose registry use is the link feed alone (mavlink, ulog, ros2)
 LinkRegistry = Annotated[
@@ -113,16 +121,25 @@ def publishing(
     metrics_port: int | None,
     metrics_host: str,
     registry: str | None = None,
+    tiled: bool = False,
+    wait_subscribers: float = 0.0,
 ) -> Iterator[StatePublisher]:
     """A Zenoh session and a publisher on it for the block, its metrics served (utm_bridge_*, docs/metrics.md);
-    with ``registry``, its measured links written into the registry too (see :func:`link_feed`)."""
+    with ``registry``, its measured links written into the registry too (see :func:`link_feed`).  ``tiled``
+    and ``wait_subscribers`` are :class:`~utm.bridge.publish.StatePublisher`'s."""
     from utm.bridge.publish import StatePublisher
     from utm.transport import ZenohBus, open_session
 
     with (
         open_session(conf) as session,
         StatePublisher(
-            ZenohBus(session), airspace=airspace, operator_id=operator, fleet=fleet, link_meter=link_meter
+            ZenohBus(session),
+            airspace=airspace,
+            operator_id=operator,
+            fleet=fleet,
+            link_meter=link_meter,
+            tiled=tiled,
+            wait_subscribers_s=wait_subscribers,
         ) as pub,
         bridge_metrics(pub, bridge, metrics_port, metrics_host),
         link_feed(registry, f"utm bridge {bridge} ({operator})", pub),
@@ -150,26 +167,6 @@ def link_feed(registry: str | None, source: str, pub: StatePublisher) -> Iterato
     finally:
         feed.close()
         typer.echo(f"registry: {feed.links_written} measured links recorded ({feed.failures} failed writes)", err=True)
-
-
-def probe_subscribers(bus: Bus, key: str, timeout: float) -> None:
-    """Hold a recording's first state until someone listens on ``key`` (up to ``timeout`` s)."""
-    from utm.transport.bus import wait_for_subscribers
-
-    probe = bus.publisher(key)
-    try:
-        wait_for_subscribers(probe, timeout)
-    finally:
-        probe.close()
-
-
-def probe_key(pub: StatePublisher, vehicle_id: str) -> str:
-    """The key a publisher's first state goes out on (its batch key with a fleet)."""
-    from utm.wire import keys
-
-    if pub.fleet is not None:
-        return keys.batch_key(pub.airspace, pub.operator_id, pub.fleet)
-    return keys.state_key(pub.airspace, pub.operator_id, vehicle_id)
 
 
 def link_lines(meter: LinkMeter, limit: int = 20) -> str:
