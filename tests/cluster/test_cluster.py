@@ -1,0 +1,89 @@
+"""A local cluster (``utm.cluster``) end to end: each part its own process, a crash of a worker and a router.
+
+Two meshed secured routers, two monitor workers, the API on a throw-away PostgreSQL.  The operator is
+registered through the API (so the API writes the registry the routers and workers read), gets a bus
+credential, and two pairs of its vehicles fly close together over the v3 tiled keys: each pair must raise its
+``uncertified`` alerts (both directions) on the bus.  Between the two pairs the worker that owns their
+region and the router that every client prefers are killed (SIGKILL): the second pair's alerts must still be
+raised, by the surviving worker through the surviving router.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+from utm.cluster import Cluster, ClusterSpec
+from utm.monitor.workers import rendezvous_owner
+from utm.transport import ZenohBus
+from utm.wire import VehicleState, decode_alert, encode, keys
+from utm.wire.tiles import region_of, tile_of
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+OPERATOR = "opA"
+SPEC = ClusterSpec(
+    workers=2,
+    routers=2,
+    env={"UTM_MONITOR_AIRSPACE_RANGE_M": "10000"},
+    worker_args=("--period", "0.1"),
+    ready_timeout_s=60.0,
+)
+
+
+def _fly(op: Any, alerts: Any, pairs: Iterable[str], lat: float, lon: float, timeout: float) -> set[tuple[str, ...]]:
+    """Put the states of each pair of vehicles (0.1 s apart, ~11 m apart) until both directions' alerts arrive."""
+    tile = tile_of(lat, lon)
+    bus = ZenohBus(op)
+    vehicles = [v for pair in pairs for v in pair]
+    pubs = {v: bus.publisher(keys.state_key_v3(SPEC.airspace, OPERATOR, tile, v)) for v in vehicles}
+    want = {("uncertified", a, b) for a, b in pairs} | {("uncertified", b, a) for a, b in pairs}
+    got: set[tuple[str, ...]] = set()
+    seq = 0
+    until = time.monotonic() + timeout
+    while time.monotonic() < until and not want <= got:
+        now = time.time_ns()
+        for k, v in enumerate(vehicles):
+            pubs[v].put(encode(VehicleState(v, seq, now, lat + 0.0001 * (k % 2), lon, 300.0, 0, 0, 0)))
+        seq += 1
+        time.sleep(0.1)
+        got |= {(a.kind, a.ownship_id, a.obstacle_id or "") for a in (decode_alert(s.payload) for s in alerts.drain())}
+    return want - got
+
+
+def test_cluster_raises_alerts_across_a_worker_and_a_router_crash(tmp_path: Path) -> None:
+    with Cluster(SPEC, tmp_path / "cluster") as c:
+        assert len(c.routers) == 2 and len(c.live_workers()) == 2
+        auth = {"Authorization": f"Bearer {c.admin_key}"}
+        made = httpx.post(f"{c.api_url}/v1/operators", json={"id": OPERATOR, "name": "Operator A"}, headers=auth)
+        assert made.status_code == 201, made.text
+        owner = c.issue("operator", OPERATOR)
+        c.wait_acl(owner.common_name, timeout=30)
+        assert c.service is not None
+        lat, lon = SPEC.lat0 + 0.01, SPEC.lon0 + 0.01
+        with c.client(c.service) as watch, c.client(owner) as op:
+            alerts = ZenohBus(watch).subscribe(keys.alerts_all(SPEC.airspace))
+            missing = _fly(op, alerts, [("a", "b")], lat, lon, timeout=30)
+            assert not missing, f"alerts not raised before the crash: {missing}"
+
+            victim = rendezvous_owner(region_of(tile_of(lat, lon)), c.workers)
+            assert victim is not None
+            c.kill_worker(victim)
+            c.kill_router(0)  # every client (the watcher, the operator, the API, worker w1) prefers router-1
+            t_kill = time.monotonic()
+            missing = _fly(op, alerts, [("c", "d")], lat, lon, timeout=20)
+            took = time.monotonic() - t_kill
+            assert not missing, f"alerts not raised after killing {victim} and router-1: {missing}"
+            print(f"alerts of a new pair {took:.2f} s after killing worker {victim} and router-1")
+        survivor = next(w for w in c.workers if w != victim)
+        assert c.workers[survivor].running and c.routers[1].child is not None and c.routers[1].child.running
+        assert c.live_workers() == {survivor}
+        health = httpx.get(f"{c.api_url}/healthz", timeout=5)
+        assert health.status_code == 200, health.text
+    for log in (tmp_path / "cluster" / "logs").glob("*.log"):
+        assert "Traceback" not in log.read_text(errors="replace"), log.name
