@@ -24,7 +24,7 @@ CPU cores used, CPU per million published states, and
 
     .venv/bin/python bench/bench_tiles.py [--vehicles 20000] [--rate 1] [--seconds 20] [--workers 1 2 4]
 
-Writes bench/results/tiles.json.
+Writes bench/results/tiles.json (``--out`` for another name).
 """
 
 from __future__ import annotations
@@ -75,23 +75,126 @@ def wait_port(port: int, timeout: float = 60.0) -> None:
     raise SystemExit(f"nothing listening on {port}")
 
 
+SCRAPED = (
+    "utm_monitor_accepted_total",
+    "utm_monitor_cycles_total",
+    "utm_monitor_cycle_seconds_sum",
+    "utm_monitor_cycle_seconds_count",
+    "process_cpu_seconds_total",
+    "process_resident_memory_bytes",
+    "utm_monitor_subscriber_dropped_total",
+    "utm_monitor_worker_regions",
+    "utm_monitor_worker_halo_tiles",
+    "utm_monitor_workers_live",
+    "utm_monitor_tracks",
+    "utm_monitor_active_tracks",
+    "utm_monitor_interaction_exceeded_total",
+    "utm_monitor_stage_cpu_seconds_total",
+)
+
+
 def scrape(port: int) -> dict[str, float]:
+    """The :data:`SCRAPED` samples of a monitor's ``/metrics`` (labelled ones summed; stage CPU as ``name:stage``)."""
     text = urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=10).read().decode()
     out: dict[str, float] = {}
     for fam in text_string_to_metric_families(text):
         for s in fam.samples:
-            if s.name in (
-                "utm_monitor_accepted_total",
-                "utm_monitor_cycles_total",
-                "utm_monitor_cycle_seconds_sum",
-                "utm_monitor_cycle_seconds_count",
-                "process_cpu_seconds_total",
-                "utm_monitor_subscriber_dropped_total",
-                "utm_monitor_worker_regions",
-                "utm_monitor_worker_halo_tiles",
-            ):
-                out[s.name] = out.get(s.name, 0.0) + float(s.value)
+            if s.name in SCRAPED:
+                name = s.name + (f":{s.labels['kind']}" if s.name.startswith("utm_monitor_stage_cpu") else "")
+                out[name] = out.get(name, 0.0) + float(s.value)
     return out
+
+
+def monitor_env(tmp: Path, radius: float, proximity: float, expiry: float = 5.0) -> dict[str, str]:
+    """The monitors' environment: development bus, the frame, the range of the traffic disk, proximity, expiry."""
+    return {
+        **os.environ,
+        "UTM_DATA_DIR": str(tmp),
+        "UTM_AIRSPACE_LAT0": str(FRAME.lat0),
+        "UTM_AIRSPACE_LON0": str(FRAME.lon0),
+        "UTM_AIRSPACE_ALT0": "0",
+        "UTM_BUS_DEV": "1",
+        "UTM_MONITOR_TRACK_EXPIRY_S": str(expiry),
+        "UTM_MONITOR_AIRSPACE_RANGE_M": str(radius + 5000),
+        # the random traffic is unregistered: with the default 100 m proximity thousands of pairs would be
+        # alerts, and the benchmark would measure alert publishing; 5 m leaves ingestion and evaluation
+        "UTM_MONITOR_UNCERTIFIED_PROXIMITY_M": str(proximity),
+    }
+
+
+class Cluster:
+    """A router or monitors, each its own process, logs under ``tmp``, stopped by pid (SIGINT, then kill)."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.tmp = tmp
+        self.procs: list[subprocess.Popen[bytes]] = []
+        self._logs: list[Any] = []
+
+    def spawn(self, name: str, cmd: list[str], env: dict[str, str]) -> subprocess.Popen[bytes]:
+        log = (self.tmp / f"{name}.log").open("wb")
+        self._logs.append(log)
+        proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
+        self.procs.append(proc)
+        return proc
+
+    def router(self, endpoint: str) -> subprocess.Popen[bytes]:
+        proc = self.spawn("router", [UTM, "router", "--listen", endpoint], {**os.environ, "UTM_BUS_DEV": "1"})
+        wait_port(int(endpoint.rsplit(":", 1)[1]))
+        return proc
+
+    def monitors(
+        self, name: str, workers: int, endpoint: str, url: str, env: dict[str, str], period: float, for_s: float
+    ) -> list[int]:
+        """The single monitor (``workers == 0``) or ``workers`` workers on airspace ``bench<name>``; metrics ports."""
+        base = [UTM, "monitor", "--registry-url", url, "--connect", endpoint, "--mode", "client", "--dev"]
+        base += ["--airspace", f"bench{name}", "--period", str(period), "--for", str(for_s)]
+        ports = []
+        for wid in [None] if workers == 0 else [f"w{k + 1}" for k in range(workers)]:
+            port = free_port()
+            ports.append(port)
+            extra = [] if wid is None else ["--worker", wid]
+            self.spawn(f"{name}-{wid}", [*base, "--metrics-port", str(port), *extra], env)
+        for p in ports:
+            wait_port(p, 120)
+        return ports
+
+    def stop(self) -> None:
+        for p in reversed(self.procs):
+            p.send_signal(signal.SIGINT)
+        for p in reversed(self.procs):
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=10)
+        for log in self._logs:
+            log.close()
+        self.procs, self._logs = [], []
+
+
+def registry_url(tmp: Path) -> str:
+    """A migrated SQLite registry under ``tmp`` (the traffic is unregistered: the monitors only read it)."""
+    url = f"sqlite:///{tmp / 'registry.sqlite3'}"
+    eng = create_engine_for(url)
+    upgrade_to_head(eng)
+    eng.dispose()
+    return url
+
+
+def put_tiled(session: Any, airspace: str, states: list[VehicleState]) -> tuple[int, int]:
+    """One v3 batch per tile of ``states``; returns (samples, bytes) put.
+
+    BLOCK as the service's own publishers (utm.transport.Delivery.MONITORED): the default, DROP, loses
+    samples when a thousand small batches a tick fill the transmission queue.
+    """
+    block = zenoh.CongestionControl.BLOCK
+    samples = size = 0
+    for tile, group in split_by_tile(states, [(s.lat, s.lon) for s in states]).items():
+        payload = encode(StateBatch("fleet", group), validate=False)
+        session.put(keys.batch_key_v3(airspace, OP, tile, "fleet"), payload, congestion_control=block)
+        samples += 1
+        size += len(payload)
+    return samples, size
 
 
 class Traffic:
@@ -105,14 +208,21 @@ class Traffic:
         self.v = np.c_[sp * np.cos(hd), sp * np.sin(hd), np.zeros(n)]
         self.ids = [f"v{k}" for k in range(n)]
 
-    def states(self, t: float, seq: int, send_ns: int) -> list[VehicleState]:
-        p = self.p0 + self.v * t
+    def states(self, t: float, seq: int, send_ns: int, part: slice = slice(None)) -> list[VehicleState]:
+        """The states at ``t`` of the vehicles ``part`` selects (all by default)."""
+        p = self.p0[part] + self.v[part] * t
         lat, lon, alt = FRAME.to_geodetic(p)
-        v = self.v
+        v = self.v[part]
         return [
             VehicleState(i, seq, send_ns, la, lo, al, ve, vn, 0.0)
             for i, la, lo, al, ve, vn in zip(
-                self.ids, lat.tolist(), lon.tolist(), alt.tolist(), v[:, 0].tolist(), v[:, 1].tolist(), strict=True
+                self.ids[part],
+                lat.tolist(),
+                lon.tolist(),
+                alt.tolist(),
+                v[:, 0].tolist(),
+                v[:, 1].tolist(),
+                strict=True,
             )
         ]
 
@@ -120,40 +230,13 @@ class Traffic:
 def run_arm(
     name: str, workers: int, traffic: Traffic, args: argparse.Namespace, endpoint: str, url: str, tmp: Path
 ) -> dict[str, Any]:
-    env = {
-        **os.environ,
-        "UTM_DATA_DIR": str(tmp),
-        "UTM_AIRSPACE_LAT0": str(FRAME.lat0),
-        "UTM_AIRSPACE_LON0": str(FRAME.lon0),
-        "UTM_AIRSPACE_ALT0": "0",
-        "UTM_BUS_DEV": "1",
-        "UTM_MONITOR_TRACK_EXPIRY_S": "5",
-        "UTM_MONITOR_AIRSPACE_RANGE_M": str(args.radius + 5000),
-        # the random traffic is unregistered: with the default 100 m proximity thousands of pairs would be
-        # alerts, and the benchmark would measure alert publishing; 5 m leaves ingestion and evaluation
-        "UTM_MONITOR_UNCERTIFIED_PROXIMITY_M": str(args.proximity),
-    }
+    env = monitor_env(tmp, args.radius, args.proximity)
     airspace = f"bench{name}"
-    base = [UTM, "monitor", "--registry-url", url, "--connect", endpoint, "--mode", "client", "--dev"]
-    base += ["--airspace", airspace, "--period", str(args.period), "--for", str(args.seconds + 120)]
-    ports: list[int] = []
-    procs: list[subprocess.Popen[bytes]] = []
-    logs = []
-    ids = [None] if workers == 0 else [f"w{k + 1}" for k in range(workers)]
-    for wid in ids:
-        port = free_port()
-        ports.append(port)
-        cmd = [*base, "--metrics-port", str(port)] + ([] if wid is None else ["--worker", wid])
-        log = (tmp / f"{name}-{wid}.log").open("wb")
-        logs.append(log)
-        procs.append(subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT))
+    cluster = Cluster(tmp)
     try:
-        for p in ports:
-            wait_port(p, 120)
+        ports = cluster.monitors(name, workers, endpoint, url, env, args.period, args.seconds + 120)
         time.sleep(2.0)  # subscriptions and (workers) the live set settle
         before = [scrape(p) for p in ports]
-        # BLOCK as the service's own publishers (utm.transport.Delivery.MONITORED): the default, DROP, loses
-        # samples when a thousand small batches a tick fill the transmission queue
         block = zenoh.CongestionControl.BLOCK
         with open_session(build_config(connect=[endpoint], mode="client")) as session:
             time.sleep(1.0)  # this session learns the subscriptions before the first put
@@ -171,9 +254,7 @@ def run_arm(
                         congestion_control=block,
                     )
                 else:
-                    for tile, group in split_by_tile(states, [(s.lat, s.lon) for s in states]).items():
-                        payload = encode(StateBatch("fleet", group), validate=False)
-                        session.put(keys.batch_key_v3(airspace, OP, tile, "fleet"), payload, congestion_control=block)
+                    put_tiled(session, airspace, states)
                 published += len(states)
                 wait = t0 + (k + 1) / args.rate - time.monotonic()
                 late += wait < 0
@@ -182,16 +263,7 @@ def run_arm(
         time.sleep(1.0)  # the last tick drained
         after = [scrape(p) for p in ports]
     finally:
-        for p in procs:
-            p.send_signal(signal.SIGINT)
-        for p in procs:
-            try:
-                p.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=10)
-        for log in logs:
-            log.close()
+        cluster.stop()
     d = [{k: a.get(k, 0.0) - b.get(k, 0.0) for k in a} for a, b in zip(after, before, strict=True)]
     cycles = [x["utm_monitor_cycle_seconds_sum"] / max(1.0, x["utm_monitor_cycle_seconds_count"]) for x in d]
     cpu = sum(x["process_cpu_seconds_total"] for x in d)
@@ -210,6 +282,8 @@ def run_arm(
         "dropped": sum(x.get("utm_monitor_subscriber_dropped_total", 0.0) for x in d),
         "regions_per_worker": [a.get("utm_monitor_worker_regions") for a in after] if workers else None,
         "halo_tiles_per_worker": [a.get("utm_monitor_worker_halo_tiles") for a in after] if workers else None,
+        # fewer than `workers`: a worker's session lapsed (an overloaded machine) and the others took its regions
+        "live_seen_per_worker": [a.get("utm_monitor_workers_live") for a in after] if workers else None,
         "publisher_late_ticks": late,
     }
 
@@ -223,39 +297,25 @@ def main() -> None:
     parser.add_argument("--period", type=float, default=0.1)
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2, 4])
     parser.add_argument("--proximity", type=float, default=5.0, help="uncertified proximity (m) of the monitors")
+    parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args()
     load = list(os.getloadavg())
     traffic = Traffic(args.vehicles, args.radius)
     arms: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="utm-bench-tiles-") as tmpdir:
         tmp = Path(tmpdir)
-        url = f"sqlite:///{tmp / 'registry.sqlite3'}"
-        eng = create_engine_for(url)
-        upgrade_to_head(eng)
-        eng.dispose()
-        port = free_port()
-        endpoint = f"tcp/127.0.0.1:{port}"
-        router_log = (tmp / "router.log").open("wb")
-        router = subprocess.Popen(
-            [UTM, "router", "--listen", endpoint],
-            env={**os.environ, "UTM_BUS_DEV": "1"},
-            stdout=router_log,
-            stderr=subprocess.STDOUT,
-        )
+        url = registry_url(tmp)
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        router = Cluster(tmp)
         try:
-            wait_port(port)
+            router.router(endpoint)
             for name, k in [("single", 0), *[(f"workers{k}", k) for k in args.workers]]:
                 print(f"arm {name} ...", flush=True)
                 arm = run_arm(name, k, traffic, args, endpoint, url, tmp)
                 print({key: (round(v, 4) if isinstance(v, float) else v) for key, v in arm.items()}, flush=True)
                 arms.append(arm)
         finally:
-            router.send_signal(signal.SIGINT)
-            try:
-                router.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                router.kill()
-            router_log.close()
+            router.stop()
     base = arms[0]
     cores = os.cpu_count() or 1
     for arm in arms[1:]:
@@ -273,7 +333,7 @@ def main() -> None:
         "arms": arms,
         "machine": machine(load),
     }
-    write_results(RESULTS, doc)
+    write_results(args.out, doc)
 
 
 if __name__ == "__main__":
