@@ -100,8 +100,8 @@ def test_declared_publishers_are_bounded_least_recently_used_first() -> None:
             inner = super().publisher(key)
 
             class Pub:
-                def put(self, payload: bytes) -> None:
-                    inner.put(payload)
+                def put(self, payload: bytes, attachment: bytes | None = None) -> None:
+                    inner.put(payload, attachment)
 
                 def has_subscribers(self) -> bool:
                     return True

@@ -34,8 +34,8 @@ class RecordingBus(InMemoryBus):
             def __init__(self) -> None:
                 self.key = key
 
-            def put(self, payload: bytes) -> None:
-                pub.put(payload)
+            def put(self, payload: bytes, attachment: bytes | None = None) -> None:
+                pub.put(payload, attachment)
 
             def has_subscribers(self) -> bool:
                 return pub.has_subscribers()

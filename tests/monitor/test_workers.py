@@ -62,13 +62,21 @@ def _config() -> MonitorConfig:
     )
 
 
-def _service(airspace: str) -> ServiceConfig:
-    return ServiceConfig(airspace=airspace, frame=FRAME, period_s=PERIOD, reload_s=3600)
+def _service(airspace: str, grace_s: float = 10.0) -> ServiceConfig:
+    return ServiceConfig(airspace=airspace, frame=FRAME, period_s=PERIOD, reload_s=3600, restart_grace_s=grace_s)
 
 
 def _run(
-    traffic: Traffic, workers: list[str], seconds: float, kill: tuple[float, str] | None = None
+    traffic: Traffic,
+    workers: list[str],
+    seconds: float,
+    kill: tuple[float, str] | None = None,
+    *,
+    silenced: set[str] = frozenset(),  # type: ignore[assignment]
+    grace_s: float = 10.0,
 ) -> tuple[list[Alert], dict[str, list[tuple[int, Alert]]], dict[str, Monitor]]:
+    """Fly ``traffic`` past one monitor and ``workers``; ``kill`` = (t, worker) stops one, and from then on
+    the vehicles in ``silenced`` broadcast no more."""
     clock = Clock()
     bus = InMemoryBus(clock)
     snap = RegistrySnapshot(tuple(traffic.vehicles), tuple(traffic.certificates))
@@ -84,7 +92,7 @@ def _run(
             MonitorEngine(_config()),
             bus,
             StaticRegistry(snap),
-            _service("tiled"),
+            _service("tiled", grace_s),
             clock,
             tiles=scope,
             live=lives[w],
@@ -105,7 +113,10 @@ def _run(
             mons[kill[1]].stop()
             for w in alive:
                 lives[w].set(alive)
-        for key, payload in publications("one", "tiled", traffic.states(t, k, send)):
+        states = traffic.states(t, k, send)
+        if kill is not None and t >= kill[0] - PERIOD / 2:
+            states = [x for x in states if x.vehicle_id not in silenced]
+        for key, payload in publications("one", "tiled", states):
             pub = pubs.get(key)
             if pub is None:
                 pub = pubs[key] = bus.publisher(key)
@@ -208,6 +219,41 @@ def test_a_killed_workers_regions_are_taken_over() -> None:
     assert t_kill > 0
 
 
+def test_a_killed_workers_conflicts_nobody_finds_again_are_cleared() -> None:
+    """The vehicles of the dead worker's regions fall silent with it: the survivor re-announces the conflicts
+    it held, clears them when their tracks expire, and clears those it never held after the grace."""
+    traffic = make_traffic(FRAME, t_meet=3.5, spread_m=10_000.0)
+    workers, kill_at, grace = ["w1", "w2"], 3.8, 1.0
+    regions = airspace_regions(FRAME, RANGE)
+    scope = TileScope("w2", "tiled", FRAME, regions, 500.0)
+    scope.update(workers)
+    ids, pos, _ = traffic.positions(kill_at)
+    silenced = {v for v, p in zip(ids, pos, strict=True) if scope.owns(p)}
+    single, per_worker, _ = _run(traffic, workers, 6.5, kill=(kill_at, "w2"), silenced=silenced, grace_s=grace)
+    t_kill = T0 + int(round(kill_at / PERIOD) * PERIOD * S)
+    last: dict[tuple[str, str | None], str] = {}
+    for a in sorted((a for _, a in per_worker["w2"]), key=lambda a: a.eval_time_ns):
+        if a.kind != "assumption_violated":  # a link event, not the pair's conflict state
+            last[(a.ownship_id, a.obstacle_id)] = a.kind
+    left_open = {p for p, kind in last.items() if kind != "clear"}
+    assert len(left_open) >= 2, "w2 had open conflicts when it died"
+    survivor = [a for _, a in per_worker["w1"] if a.eval_time_ns >= t_kill and a.kind != "assumption_violated"]
+    orphan_clears = []
+    for pair in left_open:
+        after = [a for a in survivor if (a.ownship_id, a.obstacle_id) == pair]
+        assert after and after[-1].kind == "clear", (pair, [a.kind for a in after])
+        if len(after) == 1:  # never held by w1: not re-announced, cleared by the ledger after the grace
+            orphan_clears.append(after[0])
+    assert orphan_clears, "no conflict of w2 was outside w1's halo: the case is not exercised"
+    for a in orphan_clears:
+        assert "which left" in a.detail and "w2" in a.detail
+        assert t_kill + grace * S <= a.eval_time_ns <= t_kill + (grace + 2 * PERIOD) * S
+    # each pair's clear went out once
+    clears = Counter((a.ownship_id, a.obstacle_id) for a in survivor if a.kind == "clear")
+    assert all(clears[p] == 1 for p in left_open)
+    assert single  # the single monitor saw the same traffic (its own alerts are not compared here)
+
+
 def test_scope_partitions_the_airspace_and_covers_the_interaction_distance() -> None:
     regions = airspace_regions(FRAME, RANGE)
     ws = ["a", "b", "c", "d"]
@@ -228,3 +274,39 @@ def test_scope_partitions_the_airspace_and_covers_the_interaction_distance() -> 
     before = {r: rendezvous_owner(r, ws) for r in regions}
     after = {r: rendezvous_owner(r, ["a", "b", "c"]) for r in regions}
     assert all(after[r] == before[r] for r in regions if before[r] != "d")
+
+
+def test_the_ledger_clears_only_what_a_departed_worker_published_last_and_nobody_since() -> None:
+    from utm.monitor.workers import OpenLedger
+
+    def alert(kind: str, own: str, obs: str) -> Alert:
+        return Alert(f"{kind}{own}{obs}", kind, own, obs, 1.0, 2.0, 2.0, None, 0.0, 0.0, 1)  # type: ignore[arg-type]
+
+    led = OpenLedger(grace_s=1.0)
+    pairs = [(f"a{i}", f"b{i}") for i in range(40)]
+    for own, obs in pairs:
+        led.observe(alert("violation", own, obs), f"k/{own}/{obs}", "dead", T0)
+    led.observe(alert("advisory", "x", "y"), "k/x/y", "alive", T0)
+    led.observe(alert("clear", "a0", "b0"), "k/a0/b0", "dead", T0 + 1)  # closed before the leave
+    led.observe(alert("assumption_violated", "a1", "b1"), "k/a1/b1", "alive", T0 + 2)  # changes nothing
+    led.left("dead", T0 + 10)
+    led.observe(alert("violation", "a2", "b2"), "k/a2/b2", "alive", T0 + 20)  # re-announced after the leave
+    assert led.departed_publisher(("a3", "b3"), frozenset({"alive", "me"})) == "dead"
+    assert led.departed_publisher(("a2", "b2"), frozenset({"alive", "me"})) is None
+    live = frozenset({"alive", "me"})
+    assert led.orphans("me", live, T0 + 10 + int(0.9 * S)) == []  # within the grace
+    due = T0 + 10 + S
+    mine = led.orphans("me", live, due)
+    # every other worker's share is with it; the ledger keeps only "me"'s until their clears are observed
+    theirs = OpenLedger(grace_s=1.0)
+    for own, obs in pairs:
+        theirs.observe(alert("violation", own, obs), f"k/{own}/{obs}", "dead", T0)
+    theirs.observe(alert("clear", "a0", "b0"), "k/a0/b0", "dead", T0 + 1)
+    theirs.left("dead", T0 + 10)
+    theirs.observe(alert("violation", "a2", "b2"), "k/a2/b2", "alive", T0 + 20)
+    other = theirs.orphans("alive", live, due)
+    cleared = sorted((a.ownship_id, a.obstacle_id) for a in mine + other)
+    assert cleared == sorted(p for p in pairs if p not in {("a0", "b0"), ("a2", "b2")})  # each exactly once
+    assert mine and other and all(a.kind == "clear" and a.eval_time_ns == due for a in mine + other)
+    assert all(led.key_of((a.ownship_id, a.obstacle_id)) == f"k/{a.ownship_id}/{a.obstacle_id}" for a in mine)
+    assert led.orphans("me", live, due + S) == []  # once

@@ -95,3 +95,30 @@ def test_session_is_closed_when_the_block_raises() -> None:
         ZenohBus(session).subscribe(keys.states_all("lo"))
         raise RuntimeError("boom")
     assert session.is_closed()
+
+
+def test_an_attachment_reaches_plain_and_history_subscribers_on_plain_and_cached_publishers() -> None:
+    """A monitor worker puts its id as the attachment of its alerts (the ledger of open conflicts reads it)."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with (
+        open_session(build_config(listen=[endpoint])) as a,
+        open_session(build_config(connect=[endpoint])) as b,
+    ):
+        rx = ZenohBus(b)
+        plain, history = rx.subscribe(keys.alerts_all("lo")), rx.subscribe(keys.alerts_all("lo"), history=True)
+        tx = ZenohBus(a)
+        pubs = [tx.publisher(keys.alert_key("lo", "op", "own", f"o{c}"), cache=c) for c in (0, 4)]
+        assert wait_for_subscribers(pubs[0], timeout=10)
+        time.sleep(0.3)  # the advanced subscriber's discovery of the cached publisher (no matching status)
+        for p in pubs:
+            p.put(b"{}", b"w7")
+        pubs[0].put(b"{}")
+        for sub in (plain, history):
+            got = wait_for(sub, 3)
+            assert sorted((r.key.rsplit("/", 1)[-1], r.attachment or b"-") for r in got) == [  # type: ignore[attr-defined]
+                ("o0", b"-"),
+                ("o0", b"w7"),
+                ("o4", b"w7"),
+            ]
+        for p in pubs:
+            p.close()

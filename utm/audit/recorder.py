@@ -57,12 +57,14 @@ Item = tuple[str, bytes, int, int | None]
 Source = Callable[[], Iterable[Item]]
 """A poll function the writer thread drains (see :meth:`Recorder.add_source`)."""
 _KEY, _PAYLOAD, _RECEIVED, _PUBLISHED = map(operator.itemgetter, range(4))
+ReceivedRow = tuple[str, bytes, int] | tuple[str, bytes, int, bytes | None]
+"""``(key, payload, received_at_ns)``, as :class:`utm.transport.Received` (whose attachment is not recorded)."""
 
 
 class _Batch(NamedTuple):
     """Received samples queued as one item: ``(key, payload, received_at_ns)`` rows and their send times."""
 
-    received: Sequence[tuple[str, bytes, int]]
+    received: Sequence[ReceivedRow]
     send_ns: Sequence[int | None]
 
 
@@ -198,7 +200,7 @@ class Recorder:
         self._queue.append((topic, payload, log_time_ns, publish_time_ns))
         return True
 
-    def record_received(self, received: Sequence[tuple[str, bytes, int]], send_ns: Sequence[int | None]) -> int:
+    def record_received(self, received: Sequence[ReceivedRow], send_ns: Sequence[int | None]) -> int:
         """Queue received samples as one item: ``(key, payload, received_at_ns)`` rows and their send times.
 
         Log time is each sample's receive time; a ``None`` send time is read
@@ -375,7 +377,7 @@ class Recorder:
             self._rotate()
         return n
 
-    def _write(self, rows: Sequence[Item] | Sequence[tuple[str, bytes, int]], publish: Sequence[int | None]) -> None:
+    def _write(self, rows: Sequence[Item] | Sequence[ReceivedRow], publish: Sequence[int | None]) -> None:
         """Write ``(topic, payload, log_time_ns, ...)`` rows with their publish times as one batch."""
         topics_ = list(map(_KEY, rows))
         payloads = list(map(_PAYLOAD, rows))

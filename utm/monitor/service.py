@@ -13,8 +13,10 @@ written to the registry every ``link_record_s``.
 Tiles (opt-in, ``utm monitor --worker``): with a :class:`utm.monitor.workers.TileScope`
 and a live-worker source the monitor subscribes to the ``utm/v3`` keys of the
 regions it owns and their halo instead of the whole airspace, publishes only
-the alerts and link reports of ownships in its regions, and re-announces the
-open conflicts of regions it takes over (:mod:`utm.monitor.workers`).
+the alerts and link reports of ownships in its regions (its id as the Zenoh
+attachment of its alerts), re-announces the open conflicts of regions it takes
+over, and clears those a departed worker left open that nobody found again
+(:mod:`utm.monitor.workers`, :class:`~utm.monitor.workers.OpenLedger`).
 
 Restart (policy "persist and reconcile"): the set of open conflicts is
 written to ``state_file`` whenever it changes.  A restarted monitor reloads
@@ -47,13 +49,13 @@ from utm.monitor.picture import PictureTap
 from utm.monitor.registry_source import RegistryPort
 from utm.monitor.restart import OpenConflictStore
 from utm.transport import Bus, Delivery, PayloadPublisher, Received, SampleQueue, Subscription
-from utm.wire import Alert, LinkReport, Rejection, encode, keys
+from utm.wire import Alert, LinkReport, Rejection, WireDecodeError, decode_alert, encode, keys
 from utm.wire.geodesy import EnuFrame
 
 if TYPE_CHECKING:
     from utm.monitor.alerts import AlertEvent
     from utm.monitor.linkcheck import LinkReportRecord
-    from utm.monitor.workers import TileScope
+    from utm.monitor.workers import OpenLedger, TileScope
 
 __all__ = ["LiveSource", "Monitor", "ServiceConfig"]
 
@@ -129,7 +131,13 @@ class Monitor:
         self._tile_queue = SampleQueue(config.subscription_capacity)
         """One hand-off for every tile subscription: a cycle drains it once, however many tiles."""
         self._live_seen = -1
+        self._live_prev: frozenset[str] = frozenset()
         self._reannounce: set[str] = set()
+        self._departed = False
+        """A worker left: re-announce the open conflicts it published that this worker holds and owns."""
+        self._ledger: OpenLedger | None = None
+        self._alert_sub: Subscription | None = None
+        self._attachment = None if tiles is None else tiles.worker_id.encode()
         self._required_m = 0.0
         self.takeovers: deque[dict[str, float]] = deque(maxlen=100)
         """Per change of the live set: when it was seen and applied (ns), regions gained and lost."""
@@ -175,6 +183,10 @@ class Monitor:
                 self.bus.subscribe(keys.batches_all(air), capacity=cap),
             ]
         else:
+            from utm.monitor.workers import OpenLedger
+
+            self._ledger = OpenLedger(self.config.restart_grace_s)
+            self._alert_sub = self.bus.subscribe(keys.alerts_all(air), capacity=cap)
             self._apply_live(force=True)
         now = self.clock_ns()
         self._reload(now)
@@ -189,9 +201,10 @@ class Monitor:
         if self._thread is not None:
             self._thread.join(timeout=60)
             self._thread = None
-        for sub in [*self._subs, *self._tile_subs.values()]:
+        for sub in [*self._subs, *self._tile_subs.values(), *([self._alert_sub] if self._alert_sub else [])]:
             sub.close()
         self._subs = []
+        self._alert_sub = None
         self._tile_subs = {}
         for pub in list(self._publishers.values()):
             pub.close()
@@ -224,6 +237,7 @@ class Monitor:
         cfg, eng = self.config, self.engine
         if self.tiles is not None:
             self._apply_live()
+            self._hear_alerts()
         received: list[Received] = []
         for sub in self._subs:
             received.extend(sub.drain())
@@ -263,6 +277,8 @@ class Monitor:
                     logger.exception("writing measured links to the registry failed")
         lap("links")
         alerts = [to_wire_alert(a) for a in events]
+        if self._ledger is not None and self.tiles is not None:
+            alerts += self._ledger.orphans(self.tiles.worker_id, self.tiles.live, now)
         if self.open_store.path is not None:
             alerts += self.open_store.reconcile(eng.open_conflicts(), now)
         self._publish_alerts(alerts)
@@ -299,6 +315,13 @@ class Monitor:
             return
         self._live_seen = changes
         gained, lost = self.tiles.update(live)
+        departed = self._live_prev - self.tiles.live
+        self._live_prev = self.tiles.live
+        if departed and self._ledger is not None:
+            now = self.clock_ns()
+            for w in departed:
+                self._ledger.left(w, now)
+            self._departed = True
         wanted = self.tiles.key_exprs()
         cap = self.config.subscription_capacity
         for key in sorted(wanted - self._tile_subs.keys()):
@@ -347,18 +370,35 @@ class Monitor:
                 out.append(e)
             else:
                 self.counters["alerts_not_owned"] += 1
-        if self._reannounce:
+        if self._reannounce or self._departed:
             gained, self._reannounce = self._reannounce, set()
+            departed, self._departed = self._departed, False
+            ledger, live = self._ledger, self.tiles.live
             pending = {(e.ownship_id, e.obstacle_id) for e in out}
             for e in self.engine.open_conflicts():
                 pos = self._ownship_pos(e.ownship_id)
-                if pos is None or (e.ownship_id, e.obstacle_id) in pending:
+                pair = (e.ownship_id, e.obstacle_id)
+                if pos is None or pair in pending or not self.tiles.owns(pos):
                     continue
-                region = self.tiles.region_at(pos)
-                if region in gained and self.tiles.owns(pos):
-                    out.append(replace(e, detail=f"re-announced by worker {self.tiles.worker_id}: {e.detail}"))
+                left = ledger.departed_publisher(pair, live) if (departed and ledger is not None) else None
+                if left is not None or self.tiles.region_at(pos) in gained:
+                    why = f"of worker {left}, which left" if left is not None else "of a region taken over"
+                    out.append(replace(e, detail=f"re-announced by worker {self.tiles.worker_id} ({why}): {e.detail}"))
                     self.counters["reannounced"] += 1
         return out
+
+    def _hear_alerts(self) -> None:
+        """Every alert of the airspace (every worker's, this one's too) into the ledger of open conflicts."""
+        if self._alert_sub is None or self._ledger is None:
+            return
+        for r in self._alert_sub.drain():
+            try:
+                alert = decode_alert(r.payload)
+            except WireDecodeError:
+                self.counters["ledger_undecodable"] += 1
+                continue
+            worker = None if r.attachment is None else r.attachment.decode(errors="replace")
+            self._ledger.observe(alert, r.key, worker, r.received_at_ns)
 
     def _owned_reports(self, reports: list[LinkReportRecord]) -> list[LinkReportRecord]:
         if self.tiles is None or not reports:
@@ -450,17 +490,23 @@ class Monitor:
                 self.history.append((self._next_index, a))
                 self._next_index += 1
         operator_of = self.engine.operator_of
+        ledger = self._ledger
         for a in alerts:
             op = operator_of(a.ownship_id)
-            if op is None:  # cannot happen for a tracked ownship; counted rather than sent on a made-up key
+            # a departed worker's conflict this one never held: the key it was heard on
+            key = keys.alert_key(air, op, a.ownship_id, a.obstacle_id) if op is not None else None
+            if key is None and ledger is not None:
+                key = ledger.key_of((a.ownship_id, a.obstacle_id))
+            if key is None:  # cannot happen for a tracked ownship; counted rather than sent on a made-up key
                 self.counters["alerts_unrouted"] += 1
             else:
-                key = keys.alert_key(air, op, a.ownship_id, a.obstacle_id)
                 if a.kind == "clear":
                     self._open_keys.discard(key)
                 elif a.kind != "assumption_violated":  # a link event: the pair's conflict state is unchanged
                     self._open_keys.add(key)
-                self._publisher(key, self.config.alert_cache).put(encode(a, validate=False))
+                self._publisher(key, self.config.alert_cache).put(encode(a, validate=False), self._attachment)
+                if ledger is not None and self.tiles is not None:  # at once, not only when it comes back
+                    ledger.observe(a, key, self.tiles.worker_id, self.clock_ns())
             self.counters[f"alert:{a.kind}"] += 1
         self.alerts.publish(alerts)
 

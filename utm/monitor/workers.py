@@ -27,6 +27,13 @@ and every link report of ``i`` goes out from the worker owning the region of
   conflicts re-announced (kind = the open state, detail ``re-announced``) at the
   next cycle.  Pairs it did not hold yet (a region not in its halo) are found
   again from the next broadcasts, like a restarted monitor's.
+- **No conflict stays open on the bus** (:class:`OpenLedger`): every worker hears
+  every alert of the airspace, each put with its publisher's worker id as the
+  Zenoh attachment, and keeps the conflicts open on the bus with who published
+  them last.  When a worker leaves, the live workers re-announce its open
+  conflicts that they hold and own; one that nobody re-announced or found
+  again within ``grace_s`` gets a ``clear`` from one live worker (rendezvous
+  hashing over the pair).
 """
 
 from __future__ import annotations
@@ -37,17 +44,20 @@ import math
 import threading
 import time
 from collections.abc import Callable, Iterable
+from dataclasses import dataclass
 from typing import Any
 
 import h3
 import numpy as np
 
-from utm.wire import keys
+from utm.monitor.alerts import alert_id
+from utm.wire import Alert, keys
 from utm.wire.geodesy import EnuFrame
 from utm.wire.tiles import REGION_RES, TILE_RES, region_of, rings_for, tiles_within
 
 __all__ = [
     "LiveWorkers",
+    "OpenLedger",
     "TileScope",
     "airspace_regions",
     "assign",
@@ -235,3 +245,96 @@ class LiveWorkers:
                 obj.undeclare()
             except Exception:  # already closed with the session
                 logger.debug("undeclare failed", exc_info=True)
+
+
+Pair = tuple[str, str | None]
+
+
+@dataclass(frozen=True)
+class _Open:
+    kind: str
+    key: str
+    worker: str | None
+    received_ns: int
+
+
+class OpenLedger:
+    """The conflicts open on the bus, each with the worker that published it last (pure: times come in).
+
+    Fed with every alert of the airspace (:meth:`observe`: ``worker`` is the
+    id in the sample's attachment, ``None`` for a publisher that is no
+    worker).  A worker that leaves takes its caches with it; its open
+    conflicts are the bus's until someone publishes them again.  Its
+    successor re-announces those it holds (:meth:`departed_publisher`);
+    :meth:`orphans` gives, ``grace_s`` after the worker left, the ``clear`` of
+    each one still last published by it before it left, to be put by exactly
+    one live worker: the rendezvous owner of the pair.
+    """
+
+    def __init__(self, grace_s: float) -> None:
+        self.grace_ns = int(grace_s * 1e9)
+        self._open: dict[Pair, _Open] = {}
+        self._left: dict[str, tuple[int, int]] = {}
+        """worker -> (when it left, when its conflicts not published since are cleared) (ns)."""
+
+    def __len__(self) -> int:
+        return len(self._open)
+
+    def observe(self, alert: Alert, key: str, worker: str | None, received_ns: int) -> None:
+        """One alert heard on ``key``: a clear closes the pair, a link event changes nothing, the rest open it."""
+        pair = (alert.ownship_id, alert.obstacle_id)
+        if alert.kind == "clear":
+            self._open.pop(pair, None)
+        elif alert.kind != "assumption_violated":
+            self._open[pair] = _Open(alert.kind, key, worker, received_ns)
+
+    def left(self, worker: str, now_ns: int) -> None:
+        """``worker``'s token went away at ``now_ns``."""
+        self._left[worker] = (now_ns, now_ns + self.grace_ns)
+
+    def departed_publisher(self, pair: Pair, live: frozenset[str]) -> str | None:
+        """The worker that published ``pair``'s open state last, if it is no longer live."""
+        e = self._open.get(pair)
+        return e.worker if e is not None and e.worker is not None and e.worker not in live else None
+
+    def key_of(self, pair: Pair) -> str | None:
+        """The alert key ``pair`` was heard on (its operator may be unknown to a worker that never held it)."""
+        e = self._open.get(pair)
+        return None if e is None else e.key
+
+    def orphans(self, me: str, live: frozenset[str], now_ns: int) -> list[Alert]:
+        """The clears ``me`` must put now: open conflicts of workers that left ``grace_s`` ago or more, not
+        published since by anyone, whose rendezvous owner among ``live`` is ``me``.  The others of those pairs
+        leave the ledger now (their owner clears them), ``me``'s when its clear is observed."""
+        due = {w: t for w, (t, deadline) in self._left.items() if deadline <= now_ns}
+        if not due:
+            return []
+        for w in due:
+            del self._left[w]
+        out: list[Alert] = []
+        voters = live | {me}
+        for pair, e in list(self._open.items()):
+            t_left = due.get(e.worker) if e.worker is not None else None
+            if t_left is None or e.received_ns >= t_left:
+                continue
+            if rendezvous_owner(f"{pair[0]}\x00{pair[1]}", voters) != me:
+                del self._open[pair]
+                continue
+            out.append(
+                Alert(
+                    alert_id=alert_id("clear", pair[0], pair[1] or "", now_ns, f"left:{e.worker}"),
+                    kind="clear",
+                    ownship_id=pair[0],
+                    obstacle_id=pair[1],
+                    e_o_norm=None,
+                    radius=None,
+                    r_s=None,
+                    certificate_id=None,
+                    ownship_data_age_s=None,
+                    obstacle_data_age_s=None,
+                    eval_time_ns=now_ns,
+                    detail=f"{e.kind} published by worker {e.worker}, which left: neither re-announced nor found "
+                    f"again within {self.grace_ns / 1e9:g} s (cleared by worker {me})",
+                )
+            )
+        return out

@@ -80,11 +80,15 @@ def delivery_for_kind(kind: str) -> Delivery:
 
 
 class Received(NamedTuple):
-    """One received sample: its key, its payload bytes, and the receive time (ns since the Unix epoch, UTC)."""
+    """One received sample: its key, its payload bytes, and the receive time (ns since the Unix epoch, UTC).
+
+    ``attachment``: the publisher's Zenoh attachment, if any (a monitor worker puts its id on its alerts).
+    """
 
     key: str
     payload: bytes
     received_at_ns: int
+    attachment: bytes | None = None
 
 
 class SampleQueue:
@@ -135,7 +139,7 @@ class PayloadPublisher(Protocol):
 
     key: str
 
-    def put(self, payload: bytes) -> None: ...
+    def put(self, payload: bytes, attachment: bytes | None = None) -> None: ...
 
     def has_subscribers(self) -> bool: ...
 
@@ -249,8 +253,8 @@ class ZenohPublisher:
     def congestion_control(self) -> zenoh.CongestionControl:
         return self._pub.congestion_control
 
-    def put(self, payload: bytes) -> None:
-        self._pub.put(payload)
+    def put(self, payload: bytes, attachment: bytes | None = None) -> None:
+        self._pub.put(payload, attachment=attachment)
 
     def has_subscribers(self) -> bool:
         if isinstance(self._pub, zenoh.ext.AdvancedPublisher):
@@ -288,7 +292,15 @@ class ZenohBus:
         def on_sample(sample: zenoh.Sample) -> None:
             # Runs on a Zenoh-owned thread: stamp, copy, hand over; nothing that can block.
             if sample.kind == put:
-                hand_off.offer(Received(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+                att = sample.attachment
+                hand_off.offer(
+                    Received(
+                        str(sample.key_expr),
+                        sample.payload.to_bytes(),
+                        time.time_ns(),
+                        None if att is None else att.to_bytes(),
+                    )
+                )
 
         if not history:
             subscriber = self.session.declare_subscriber(key_expr, on_sample)
@@ -313,8 +325,8 @@ class _MemoryPublisher:
         self._bus = bus
         self._key_expr = zenoh.KeyExpr(key)
 
-    def put(self, payload: bytes) -> None:
-        self._bus._deliver(self._key_expr, self.key, bytes(payload))
+    def put(self, payload: bytes, attachment: bytes | None = None) -> None:
+        self._bus._deliver(self._key_expr, self.key, bytes(payload), attachment)
 
     def has_subscribers(self) -> bool:
         return self._bus._matches(self._key_expr)
@@ -355,10 +367,10 @@ class InMemoryBus:
     def _matches(self, key_expr: zenoh.KeyExpr) -> bool:
         return any(pattern.intersects(key_expr) for pattern, _ in self._subs)
 
-    def _deliver(self, key_expr: zenoh.KeyExpr, key: str, payload: bytes) -> None:
+    def _deliver(self, key_expr: zenoh.KeyExpr, key: str, payload: bytes, attachment: bytes | None = None) -> None:
         now = self._clock_ns()
         route = self._routes.get(key)
         if route is None:
             route = self._routes[key] = [q for pattern, q in self._subs if pattern.intersects(key_expr)]
         for samples in route:
-            samples.offer(Received(key, payload, now))
+            samples.offer(Received(key, payload, now, attachment))
