@@ -241,7 +241,7 @@ def test_received_batches_and_single_messages_keep_queue_order(tmp_path: Path) -
             assert rec.record_received(rows, send) == 7
             expected += [
                 (k, p, r, rows_s)
-                for (k, p, r), rows_s in zip(rows, [T0 + cycle * 100_000_000 + v for v in range(7)], strict=True)
+                for (k, p, r, _), rows_s in zip(rows, [T0 + cycle * 100_000_000 + v for v in range(7)], strict=True)
             ]
             marker = (
                 keys.state_key(AIRSPACE, "op", "solo"),
