@@ -226,3 +226,14 @@ def test_the_mesh_routers_forward_everything_and_nobody_else_does() -> None:
                 assert _allowed(acl, "router.9", message, flow, key), (message, flow, key)
         assert not _allowed(acl, "op.opA.1", "put", "egress", keys.state_key("zrh", "opB", "uav-1"))
     assert not _allowed(acl, "router.9", "put", "ingress", "elsewhere/key")  # only utm's key space
+
+
+def test_router_identities_join_the_mesh_subject_and_get_no_client_subject() -> None:
+    routers = [Identity("router.b", "router"), Identity("router.a", "router")]
+    acl = access_control([*IDENTITIES, *routers], simulation=True, routers=["router.shared"])
+    mesh = [s for s in acl["subjects"] if s["id"] == "router"]
+    assert mesh == [{"id": "router", "cert_common_names": ["router.a", "router.b", "router.shared"]}]
+    assert [p["subjects"] for p in acl["policies"] if "router" in p["subjects"]] == [["router"]]
+    for cn in ("router.a", "router.b", "router.shared"):
+        assert _allowed(acl, cn, "put", "ingress", keys.state_key("zrh", "opB", "uav-1")), cn
+    assert acl == access_control([*IDENTITIES, *reversed(routers)], simulation=True, routers=["router.shared"])

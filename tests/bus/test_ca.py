@@ -47,6 +47,24 @@ def test_router_certificate_names_its_hosts(bus: BusDir) -> None:
     assert ExtendedKeyUsageOID.SERVER_AUTH in eku
 
 
+def test_a_router_credential_is_a_server_certificate_for_its_own_hosts(
+    bus: BusDir, factory: sessionmaker[Session]
+) -> None:
+    with unit_of_work(factory) as s:
+        cred = issue_credential(bus, s, role="router", hosts=["router-2.example", "10.0.0.2"])
+    assert cred.role == "router" and cred.common_name.startswith("router.")
+    assert cred.common_name != bus.router_common_name
+    cert = _cert(cred.cert)
+    san = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert san.get_values_for_type(x509.DNSName) == ["router-2.example"]
+    assert san.get_values_for_type(x509.IPAddress) == [ipaddress.ip_address("10.0.0.2")]
+    eku = set(cert.extensions.get_extension_for_class(x509.ExtendedKeyUsage).value)
+    assert {ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH} <= eku
+    with factory() as s:
+        row = bus_credentials.find_credential(s, cred.common_name)
+        assert (row.role, row.operator_id) == ("router", None)
+
+
 def test_private_keys_are_written_0600(bus: BusDir, factory: sessionmaker[Session]) -> None:
     with unit_of_work(factory) as s:
         cred = issue_credential(bus, s, role="operator", operator_id="opA")

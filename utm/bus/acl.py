@@ -47,11 +47,14 @@ within the same per-operator key expressions: whoever may receive a key may
 query its publishers' caches and be told of their tokens, and only the
 service may answer (``reply``) on alert keys.
 
-**Router meshes**: the routers' certificates (``routers``, their common
-names) get a subject that may exchange everything on ``utm/v2/**`` (and its
-``@adv`` keys) in both directions, so a router forwards to and from the
-other routers of the mesh; the client rules above still apply at each
-router's edge.
+**Router meshes**: the routers' certificates (every ``router`` identity in
+force, each router's own, plus ``routers``: the shared certificate of a bus
+that does not record it) get one subject that may exchange everything on
+``utm/v2/**`` (and its ``@adv`` keys) in both directions, so a router
+forwards to and from the other routers of the mesh; the client rules above
+still apply at each router's edge.  A revoked router credential leaves the
+subject at the next reload: the other routers then deny everything it
+forwards, and it theirs.
 """
 
 from __future__ import annotations
@@ -167,11 +170,16 @@ def access_control(identities: Iterable[Identity], *, simulation: bool, routers:
     the rules that subject needs; a (role, operator) with no credential in
     force gets no subject (and so nothing).  The result is deterministic:
     the same identities give the same JSON (:func:`fingerprint`).
-    ``routers`` are the common names of the mesh's router certificates.
+    ``routers`` are common names of router certificates to add to the ``router`` identities (the shared
+    certificate of a bus that does not record it, :func:`utm.bus.deployment.mesh_common_names`).
     """
     groups: dict[tuple[str, str | None], set[str]] = {}
+    mesh = set(routers)
     for ident in identities:
-        groups.setdefault((ident.role, ident.operator_id), set()).add(ident.common_name)
+        if ident.role == "router":
+            mesh.add(ident.common_name)
+        else:
+            groups.setdefault((ident.role, ident.operator_id), set()).add(ident.common_name)
     rules: list[dict[str, Any]] = [_rule("told-of-subscribers", ["declare_subscriber"], "egress", list(_EVERYTHING))]
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
@@ -207,12 +215,11 @@ def access_control(identities: Iterable[Identity], *, simulation: bool, routers:
             mine += [f"{sid}.workers", f"{sid}.workers-seen"]
         subjects.append({"id": sid, "cert_common_names": sorted(names)})
         policies.append({"id": sid, "rules": mine, "subjects": [sid]})
-    mesh = sorted(set(routers))
     if mesh:
         forward = [*_EVERYTHING, *_adv([_ALL])]
         rules.append(_rule("router.forward-in", _FORWARDED, "ingress", forward))
         rules.append(_rule("router.forward-out", _FORWARDED, "egress", forward))
-        subjects.append({"id": "router", "cert_common_names": mesh})
+        subjects.append({"id": "router", "cert_common_names": sorted(mesh)})
         policies.append({"id": "router", "rules": ["router.forward-in", "router.forward-out"], "subjects": ["router"]})
     return {
         "enabled": True,

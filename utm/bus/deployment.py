@@ -5,8 +5,14 @@ Layout of ``DIR`` (``utm bus init DIR``)::
     DIR/bus.json                deployment facts: name, router hosts, simulation or not
     DIR/ca.pem                  the CA certificate (give it to every client)
     DIR/ca.key                  the CA private key (0600; only `utm bus issue` reads it)
-    DIR/router/                 the router's credential (server + client certificate, SANs = hosts)
+    DIR/router/                 the shared router credential (server + client certificate, SANs = hosts)
     DIR/credentials/<CN>/       each issued credential, unless written elsewhere with --out
+
+A mesh's routers may share ``router/`` or each have their own credential
+(``utm bus issue DIR --role router --host <its host>``: a server and client
+certificate whose SANs are that router's names, ``utm router --credential``).
+Either way every router credential in force gets the ACL's ``router``
+subject (:func:`mesh_common_names`), and each can be revoked alone.
 
 A credential directory (what ``UTM_BUS_CREDENTIAL`` points at) holds
 ``ca.pem``, ``cert.pem``, ``key.pem`` (0600) and ``credential.json`` (its
@@ -27,7 +33,7 @@ from sqlalchemy.orm import Session
 
 from utm.bus.acl import Identity
 from utm.bus.ca import Authority, Leaf, create_ca, issue, load_authority, new_serial, write_private, write_public
-from utm.errors import DomainError
+from utm.errors import DomainError, NotFoundError
 from utm.registry import bus_credentials
 from utm.registry.models import BUS_ROLES
 
@@ -40,6 +46,8 @@ __all__ = [
     "init_bus",
     "issue_credential",
     "load_credential",
+    "mesh_common_names",
+    "record_shared_router",
 ]
 
 DEFAULT_DAYS = {
@@ -49,6 +57,7 @@ DEFAULT_DAYS = {
     "service": 90.0,
     "auditor": 30.0,
     "recorder": 90.0,
+    "router": 365.0,
 }
 """Default validity (days) per role: short for operators, longer for the deployment's own services."""
 
@@ -59,6 +68,7 @@ _PREFIX = {
     "service": "service",
     "auditor": "auditor",
     "recorder": "recorder",
+    "router": "router",
 }
 
 
@@ -161,8 +171,14 @@ class BusDir:
         return self.path / "credentials"
 
     @property
+    def has_shared_router(self) -> bool:
+        """Whether this copy of the bus directory holds the shared ``router/`` credential (a router host that
+        has its own credential need not)."""
+        return (self.router / "credential.json").is_file()
+
+    @property
     def router_common_name(self) -> str:
-        """The common name of the routers' certificate (``router/``): the mesh's subject in the ACL."""
+        """The common name of the shared router certificate (``router/``); :class:`DomainError` without it."""
         return load_credential(self.router).common_name
 
     def authority(self) -> Authority:
@@ -176,9 +192,8 @@ class BusDir:
             bus = cls(path, str(meta["name"]), tuple(meta["hosts"]), bool(meta["simulation"]))
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise DomainError("bus", f"{path} is not a bus directory from `utm bus init` ({exc})") from None
-        for f in (bus.ca_cert, bus.router / "cert.pem", bus.router / "key.pem"):
-            if not f.is_file():
-                raise DomainError("bus", f"{path}: {f.relative_to(path)} is missing")
+        if not bus.ca_cert.is_file():
+            raise DomainError("bus", f"{path}: {bus.ca_cert.name} is missing")
         return bus
 
 
@@ -218,15 +233,22 @@ def issue_credential(
     not_after: dt.datetime | None = None,
     out: Path | None = None,
     label: str = "",
+    hosts: Sequence[str] = (),
 ) -> Credential:
     """Issue a client certificate for ``role`` (and ``operator_id``), record it, write its directory.
 
-    The registry row is added to ``session`` (the caller's unit of work
-    commits it); the private key goes only to ``out``/``key.pem`` (0600).
+    A ``router`` credential is a server certificate too, for ``hosts`` (its names or IP addresses, the SANs
+    its clients and the other routers check); no other role takes ``hosts``.  The registry row is added to
+    ``session`` (the caller's unit of work commits it); the private key goes only to ``out``/``key.pem``
+    (0600).
     """
     if role not in BUS_ROLES:
         raise DomainError("role", f"must be one of {', '.join(BUS_ROLES)}, got {role!r}")
     bus_credentials.check_bus_role(role, operator_id)
+    if role == "router" and not hosts:
+        raise DomainError("host", "a router credential names the host(s) or IP address(es) the router is reached at")
+    if role != "router" and hosts:
+        raise DomainError("host", f"a {role} credential is a client certificate only: no host names")
     if role == "simulator" and not bus.simulation:
         raise DomainError(
             "role",
@@ -239,7 +261,14 @@ def issue_credential(
     hex_serial = f"{serial:016x}"
     cn = common_name_for(role, operator_id, hex_serial)
     leaf = issue(
-        bus.authority(), cn, client=True, days=validity, not_before=not_before, not_after=not_after, serial=serial
+        bus.authority(),
+        cn,
+        server_hosts=hosts,
+        client=True,
+        days=validity,
+        not_before=not_before,
+        not_after=not_after,
+        serial=serial,
     )
     bus_credentials.record_credential(
         session,
@@ -258,3 +287,41 @@ def issue_credential(
 def identities_in_force(session: Session, *, now: dt.datetime | None = None) -> list[Identity]:
     """The registry's credentials in force at ``now``, as the ACL generator's identities."""
     return [Identity(row.common_name, row.role, row.operator_id) for row in bus_credentials.in_force(session, now=now)]
+
+
+def record_shared_router(bus: BusDir, session: Session, *, label: str = "utm bus init") -> Credential:
+    """Record the bus's shared ``router/`` certificate in the registry (role ``router``), so it can be revoked."""
+    cred = load_credential(bus.router)
+    bus_credentials.record_credential(
+        session,
+        serial=cred.serial,
+        common_name=cred.common_name,
+        role="router",
+        operator_id=None,
+        not_before=_not_before(cred),
+        not_after=cred.not_after,
+        label=label,
+    )
+    session.flush()
+    return cred
+
+
+def _not_before(cred: Credential) -> dt.datetime:
+    meta = json.loads((cred.path / "credential.json").read_text())
+    return dt.datetime.fromisoformat(meta["not_before"])
+
+
+def mesh_common_names(bus: BusDir, session: Session) -> list[str]:
+    """Router common names the ACL must add to the registry's router credentials in force (the ``routers``
+    argument of :func:`utm.bus.acl.access_control`): the shared ``router/`` certificate of a bus made before
+    router credentials were recorded (no registry row for it), else none; a recorded one is in force or not
+    like any other credential.  A copy of the bus directory without ``router/`` (a router host with its own
+    credential) adds none."""
+    if not bus.has_shared_router:
+        return []
+    shared = bus.router_common_name
+    try:
+        bus_credentials.find_credential(session, shared)
+    except NotFoundError:
+        return [shared]
+    return []

@@ -10,12 +10,15 @@ endpoints**.  Clients (``mode: client``) reconnect by themselves and
 re-declare their subscriptions; a revoked credential's open sessions are
 dropped with the old session and, reconnecting, match no subject.
 
-A **mesh** (``connect``: the other routers' ``tls/`` endpoints): every
-router uses the bus's router certificate (``utm bus init --host`` names
-every router's host), mutual TLS between routers, and the ACL gives that
-certificate's common name the ``router`` subject, which may forward
-everything (:func:`utm.bus.acl.access_control`).  A router retries its
-``connect`` endpoints forever, so a restarted peer is linked again.
+A **mesh** (``connect``: the other routers' ``tls/`` endpoints): each
+router presents its own credential (``credential``, from ``utm bus issue
+--role router --host <its host>``) or the bus's shared ``router/`` one,
+mutual TLS between routers, and the ACL gives every router credential in
+force the ``router`` subject, which may forward everything
+(:func:`utm.bus.acl.access_control`).  A revoked router credential leaves
+that subject at each router's next reload, so the others stop forwarding
+to and from it.  A router retries its ``connect`` endpoints forever, so a
+restarted peer is linked again.
 
 The gap (no routing between the close and the clients' reconnection) is
 measured by ``tests/bus/test_router_reload.py`` and written in
@@ -38,8 +41,9 @@ import zenoh
 from sqlalchemy.exc import SQLAlchemyError
 
 from utm.bus.acl import Identity, access_control, fingerprint
-from utm.bus.deployment import BusDir, identities_in_force
+from utm.bus.deployment import BusDir, Credential, identities_in_force, mesh_common_names
 from utm.errors import DomainError
+from utm.registry import bus_credentials
 from utm.registry.db import create_engine_for, session_factory
 from utm.transport.zenoh_session import TlsFiles, build_config
 
@@ -48,12 +52,25 @@ __all__ = ["ReloadingRouter", "router_config"]
 logger = logging.getLogger(__name__)
 
 
-def router_config(bus: BusDir, listen: Sequence[str], acl: dict[str, Any], connect: Sequence[str] = ()) -> zenoh.Config:
-    """A router's configuration: TLS listen endpoints, mutual TLS with the bus CA, and ``acl``."""
+def router_config(
+    bus: BusDir,
+    listen: Sequence[str],
+    acl: dict[str, Any],
+    connect: Sequence[str] = (),
+    credential: Credential | None = None,
+) -> zenoh.Config:
+    """A router's configuration: TLS listen endpoints, mutual TLS with the bus CA, and ``acl``.
+
+    It presents ``credential`` (its own router credential) or, without one, the bus's shared ``router/``."""
     for endpoint in listen:
         if not endpoint.startswith("tls/"):
             raise DomainError("listen", f"{endpoint!r}: a secured router listens on tls/<host>:<port> only")
-    tls = TlsFiles(ca=bus.ca_cert, cert=bus.router / "cert.pem", key=bus.router / "key.pem")
+    if credential is None:
+        if not bus.has_shared_router:
+            raise DomainError("credential", f"{bus.path} has no router/ credential: give the router's own")
+        tls = TlsFiles(ca=bus.ca_cert, cert=bus.router / "cert.pem", key=bus.router / "key.pem")
+    else:
+        tls = TlsFiles(ca=bus.ca_cert, cert=credential.cert, key=credential.key)
     return build_config(mode="router", listen=listen, connect=connect, tls=tls, access_control=acl)
 
 
@@ -69,6 +86,7 @@ class ReloadingRouter:
         poll_s: float = 2.0,
         status_file: Path | None = None,
         connect: Sequence[str] = (),
+        credential: Credential | None = None,
     ) -> None:
         if not poll_s > 0:
             raise DomainError("reload_s", f"must be > 0, got {poll_s}")
@@ -81,21 +99,34 @@ class ReloadingRouter:
         self.poll_s = poll_s
         self.status_file = status_file
         self.generation = 0
+        self.credential = credential
+        if credential is not None and credential.role != "router":
+            raise DomainError("credential", f"{credential.path} is a {credential.role} credential, not a router's")
         self._engine = create_engine_for(registry_url)
         self._sessions = session_factory(self._engine)
-        self.routers = [bus.router_common_name]
-        router_config(bus, self.listen, self._acl([]), self.connect)  # validates early
+        router_config(bus, self.listen, self._acl([], []), self.connect, credential)  # validates early
+
+    def check_credential(self) -> None:
+        """:class:`DomainError` naming ``credential`` unless the router's own credential is in force now."""
+        cn = self.credential.common_name if self.credential is not None else self.bus.router_common_name
+        with self._sessions() as s:
+            if self.credential is None and mesh_common_names(self.bus, s):
+                return  # the shared certificate of a bus that does not record it: in force while the CA is
+            if cn not in {row.common_name for row in bus_credentials.in_force(s)}:
+                raise DomainError(
+                    "credential", f"the router's credential {cn} is not in force (revoked, expired or unknown)"
+                )
 
     def current_acl(self) -> dict[str, Any]:
         """The ACL the registry asks for now."""
         with self._sessions() as s:
-            return self._acl(identities_in_force(s))
+            return self._acl(identities_in_force(s), mesh_common_names(self.bus, s))
 
-    def _acl(self, identities: list[Identity]) -> dict[str, Any]:
-        return access_control(identities, simulation=self.bus.simulation, routers=self.routers)
+    def _acl(self, identities: list[Identity], routers: list[str]) -> dict[str, Any]:
+        return access_control(identities, simulation=self.bus.simulation, routers=routers)
 
     def _open(self, acl: dict[str, Any]) -> zenoh.Session:
-        conf = router_config(self.bus, self.listen, acl, self.connect)
+        conf = router_config(self.bus, self.listen, acl, self.connect, self.credential)
         deadline = time.monotonic() + 10.0
         while True:  # the old session's listening socket may take a moment to be released
             try:

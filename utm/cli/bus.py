@@ -4,6 +4,7 @@
 
     utm bus init DIR --host router.example --host 10.0.0.5   # CA, router certificate (SANs), service credential
     utm bus issue DIR --role operator --operator acme        # a client certificate, recorded in the registry
+    utm bus issue DIR --role router --host router-2.example  # one router's own certificate (utm router --credential)
     utm bus revoke SERIAL|CN                                 # the router drops it at its next reload
     utm bus list                                             # what was issued, in force or not
     utm bus acl DIR                                          # the access_control the router would load now
@@ -52,8 +53,8 @@ def init(
     service_days: Annotated[float, typer.Option(min=0.001, help="Validity of the service credential.")] = 90.0,
     registry: RegistryOption = None,
 ) -> None:
-    """Create the CA, the router's certificate and a service credential; record the credential."""
-    from utm.bus.deployment import init_bus, issue_credential
+    """Create the CA, the shared router certificate and a service credential; record both."""
+    from utm.bus.deployment import init_bus, issue_credential, record_shared_router
     from utm.registry.db import create_engine_for, session_factory, unit_of_work, upgrade_to_head
 
     target = _url(registry)
@@ -63,6 +64,7 @@ def init(
         engine = create_engine_for(target)
         try:
             with unit_of_work(session_factory(engine)) as s:
+                record_shared_router(bus, s)
                 cred = issue_credential(bus, s, role="service", days=service_days, label="utm bus init")
         finally:
             engine.dispose()
@@ -76,7 +78,7 @@ def init(
 def issue(
     directory: Annotated[Path, typer.Argument(help="Bus directory (utm bus init).")],
     role: Annotated[
-        str, typer.Option(help="operator, dashboard, simulator, service, auditor or recorder.")
+        str, typer.Option(help="operator, dashboard, simulator, service, auditor, recorder or router.")
     ] = "operator",
     operator: Annotated[
         str | None, typer.Option(help="The operator it acts for (operator/dashboard/simulator).")
@@ -84,9 +86,13 @@ def issue(
     days: Annotated[float | None, typer.Option(help="Validity in days (default per role: operator 7).")] = None,
     out: Annotated[Path | None, typer.Option(help="Write the credential here (default DIR/credentials/<CN>).")] = None,
     label: Annotated[str, typer.Option(help="What the credential is for.")] = "",
+    host: Annotated[
+        list[str] | None,
+        typer.Option("--host", help="A router credential's host name or IP address (repeatable; role router only)."),
+    ] = None,
     registry: RegistryOption = None,
 ) -> None:
-    """Issue a client certificate (unique common name) and record it in the registry."""
+    """Issue a client certificate (a router's: server and client, for --host) and record it in the registry."""
     from utm.bus.deployment import BusDir, issue_credential
     from utm.registry.db import create_engine_for, session_factory, unit_of_work, upgrade_to_head
 
@@ -97,7 +103,9 @@ def issue(
         engine = create_engine_for(target)
         try:
             with unit_of_work(session_factory(engine)) as s:
-                cred = issue_credential(bus, s, role=role, operator_id=operator, days=days, out=out, label=label)
+                cred = issue_credential(
+                    bus, s, role=role, operator_id=operator, days=days, out=out, label=label, hosts=host or ()
+                )
         finally:
             engine.dispose()
     except (UtmError, ValueError) as exc:
@@ -182,7 +190,7 @@ def acl(
 ) -> None:
     """Print the access_control section (JSON) a router of this bus would load now."""
     from utm.bus.acl import access_control
-    from utm.bus.deployment import BusDir, identities_in_force
+    from utm.bus.deployment import BusDir, identities_in_force, mesh_common_names
     from utm.registry.db import create_engine_for, session_factory
 
     try:
@@ -193,7 +201,7 @@ def acl(
     try:
         with session_factory(engine)() as s:
             section = access_control(
-                identities_in_force(s), simulation=bus.simulation, routers=[bus.router_common_name]
+                identities_in_force(s), simulation=bus.simulation, routers=mesh_common_names(bus, s)
             )
     finally:
         engine.dispose()

@@ -5,7 +5,10 @@
 ``access_control`` generated from the registry's credentials in force, deny
 by default; the router reloads when they change (checked every
 ``--reload-s``).  ``--connect tls/<host>:<port>`` (repeatable) links it to
-the other routers of a mesh (same bus directory; ``ops/README.md``).  Clients connect with
+the other routers of a mesh (same bus directory; ``ops/README.md``).
+``--credential DIR`` is the router's own credential (``utm bus issue --role
+router --host <its host>``) instead of the bus's shared ``router/``; it must
+be in force in the registry.  Clients connect with
 ``UTM_ZENOH_MODE=client UTM_ZENOH_CONNECT='["tls/<host>:7447"]' UTM_BUS_CREDENTIAL=<dir>``.
 
 Without ``--bus`` (development only): with ``--config`` the router reads a
@@ -59,6 +62,10 @@ def router(
         list[str] | None,
         typer.Option(help="Another router of the mesh to link to, tls/<host>:<port> (repeatable; with --bus)."),
     ] = None,
+    credential: Annotated[
+        Path | None,
+        typer.Option(help="This router's own credential (utm bus issue --role router); default: the bus's router/."),
+    ] = None,
 ) -> None:
     """Open a Zenoh session in router mode and keep it open until interrupted."""
     from utm.transport import build_config, load_config_file, open_session
@@ -67,10 +74,11 @@ def router(
         if config is not None:
             typer.echo("error: --config and --bus exclude each other (--bus builds the whole configuration)", err=True)
             raise typer.Exit(2)
-        _secured(bus, listen or ["tls/127.0.0.1:7447"], registry, reload_s, status_file, run_for, connect or [])
+        where = listen or ["tls/127.0.0.1:7447"]
+        _secured(bus, where, registry, reload_s, status_file, run_for, connect or [], credential)
         return
-    if connect:
-        typer.echo("error: --connect links secured routers into a mesh; it needs --bus", err=True)
+    if connect or credential:
+        typer.echo("error: --connect and --credential are for a secured router; they need --bus", err=True)
         raise typer.Exit(2)
     logger.warning("router without --bus: no TLS, no access control; anyone who reaches it can put any key")
     try:
@@ -124,10 +132,11 @@ def _secured(
     status: Path | None,
     run_for: float | None,
     connect: list[str],
+    credential: Path | None,
 ) -> None:
     from sqlalchemy.exc import SQLAlchemyError
 
-    from utm.bus.deployment import BusDir
+    from utm.bus.deployment import BusDir, load_credential
     from utm.bus.router import ReloadingRouter
     from utm.settings import Settings
 
@@ -139,9 +148,14 @@ def _secured(
             poll_s=reload_s,
             status_file=status,
             connect=connect,
+            credential=None if credential is None else load_credential(credential),
         )
+        runner.check_credential()
     except DomainError as exc:
         typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    except SQLAlchemyError as exc:
+        typer.echo(f"error: registry unreadable ({exc.__class__.__name__}); run `utm db upgrade`? {exc}", err=True)
         raise typer.Exit(2) from None
     with _until_sigterm() as stop:
         try:

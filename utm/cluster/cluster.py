@@ -5,8 +5,9 @@ Order of start (and, reversed, of stop):
 
 1. **the registry**: a throw-away PostgreSQL (:mod:`utm.cluster.postgres`) or the ``database_url`` given,
    migrated to head (Alembic), and an admin API key;
-2. **the secured bus** (:mod:`utm.bus`): a deployment CA, one credential per router, the service's (and the
-   recorder's) client credentials, recorded in the registry;
+2. **the secured bus** (:mod:`utm.bus`): a deployment CA, one credential per router (its own common name,
+   revocable alone: :meth:`Cluster.revoke`), the service's (and the recorder's) client credentials, recorded
+   in the registry;
 3. **the routers**: ``utm router --bus`` each with its own credential, linked in a full mesh over mutual TLS;
    ready when each has opened its session (its status file);
 4. **the monitor workers** (``utm monitor --worker wK``), **the API** (``utm serve``, on PostgreSQL, the
@@ -26,6 +27,7 @@ import datetime as dt
 import json
 import logging
 import os
+import shutil
 import sys
 import time
 from collections.abc import Iterator, Mapping, Sequence
@@ -43,6 +45,9 @@ from utm.errors import DomainError
 __all__ = ["Cluster", "ClusterSpec", "RouterNode"]
 
 logger = logging.getLogger(__name__)
+
+HOSTS = ("127.0.0.1", "localhost")
+"""The names every router's certificate carries (its SANs): the cluster runs on loopback."""
 
 _OURS = ("UTM_DATABASE_URL", "UTM_BUS_DEV", "UTM_BUS_CREDENTIAL", "UTM_ZENOH_MODE", "UTM_ZENOH_LISTEN")
 """Variables of the caller's environment the cluster sets itself for its children (or must not inherit)."""
@@ -86,7 +91,7 @@ class RouterNode:
 
     index: int
     port: int
-    credential: Credential | None
+    credential: Credential
     child: Child | None = None
 
     @property
@@ -182,18 +187,29 @@ class Cluster:
         self._write_endpoints()
 
     def _make_bus(self) -> None:
-        from utm.bus.deployment import init_bus, issue_credential
+        from utm.bus.deployment import init_bus, issue_credential, record_shared_router
+        from utm.registry.bus_credentials import revoke_credential
         from utm.registry.db import session_factory, unit_of_work
 
         bus_dir = self.directory / "bus"
         if (bus_dir / "bus.json").exists():
             raise DomainError("directory", f"{self.directory} holds a cluster already: give a new or empty directory")
-        self.bus = init_bus(bus_dir, hosts=["127.0.0.1", "localhost"], simulation=self.spec.simulation)
+        self.bus = init_bus(bus_dir, hosts=list(HOSTS), simulation=self.spec.simulation)
         with unit_of_work(session_factory(self._engine)) as s:
+            # Each router gets its own credential (_router_credential); the shared router/ one is recorded,
+            # revoked and deleted at once, so that only the cluster's routers are the ACL's routers.
+            shared = record_shared_router(self.bus, s, label="utm cluster (unused: per-router credentials)")
+            revoke_credential(s, shared.common_name)
             self.service = issue_credential(self.bus, s, role="service", label="utm cluster")
+        shutil.rmtree(self.bus.router)
 
-    def _router_credential(self, index: int) -> Credential | None:
-        return None
+    def _router_credential(self, index: int) -> Credential:
+        from utm.bus.deployment import issue_credential
+        from utm.registry.db import session_factory, unit_of_work
+
+        assert self.bus is not None
+        with unit_of_work(session_factory(self._engine)) as s:
+            return issue_credential(self.bus, s, role="router", hosts=HOSTS, label=f"utm cluster router-{index + 1}")
 
     def issue(self, role: str, operator: str | None = None, *, days: float | None = None) -> Credential:
         """A new bus credential (recorded in the registry); the routers accept it after their next reload."""
@@ -203,6 +219,14 @@ class Cluster:
         assert self.bus is not None
         with unit_of_work(session_factory(self._engine)) as s:
             return issue_credential(self.bus, s, role=role, operator_id=operator, days=days, label="utm cluster")
+
+    def revoke(self, common_name: str) -> None:
+        """Revoke a bus credential (a router's too); every router drops it at its next registry check."""
+        from utm.registry.bus_credentials import revoke_credential
+        from utm.registry.db import session_factory, unit_of_work
+
+        with unit_of_work(session_factory(self._engine)) as s:
+            revoke_credential(s, common_name)
 
     def wait_acl(self, common_name: str, timeout: float | None = None) -> float:
         """Wait until every running router has loaded an ACL that names ``common_name``; the seconds it took.
@@ -283,8 +307,7 @@ class Cluster:
         status.unlink(missing_ok=True)
         cmd = [sys.executable, "-m", "utm", "router", "--bus", str(self.bus.path), "--registry", self.database_url]
         cmd += ["--listen", r.endpoint, "--reload-s", "2", "--status-file", str(status)]
-        if r.credential is not None:
-            cmd += ["--credential", str(r.credential.path)]
+        cmd += ["--credential", str(r.credential.path)]
         for other in self.routers:
             if other.index != index:
                 cmd += ["--connect", other.endpoint]
@@ -359,19 +382,21 @@ class Cluster:
         self._watch_cm = open_session(self.client_config(self.service))
         self._watch = self._watch_cm.__enter__()
 
-    def client_config(self, credential: Credential, prefer: int = 0) -> Any:
-        """A ``zenoh.Config`` for a client of the cluster's routers with ``credential`` (router ``prefer`` first)."""
+    def client_config(self, credential: Credential, prefer: int = 0, *, only: bool = False) -> Any:
+        """A ``zenoh.Config`` for a client of the cluster's routers with ``credential``: router ``prefer`` first,
+        failing over to the others, or (``only``) router ``prefer`` alone."""
         from utm.transport import TlsFiles, build_config
 
         tls = TlsFiles(ca=credential.ca, cert=credential.cert, key=credential.key)
-        return build_config(mode="client", connect=self.endpoints(prefer), tls=tls)
+        connect = self.endpoints(prefer)[:1] if only else self.endpoints(prefer)
+        return build_config(mode="client", connect=connect, tls=tls)
 
     @contextmanager
-    def client(self, credential: Credential, prefer: int = 0) -> Iterator[Any]:
-        """An open Zenoh client session with ``credential`` (closed after the block)."""
+    def client(self, credential: Credential, prefer: int = 0, *, only: bool = False) -> Iterator[Any]:
+        """An open Zenoh client session with ``credential`` (closed after the block); see :meth:`client_config`."""
         from utm.transport import open_session
 
-        with open_session(self.client_config(credential, prefer)) as session:
+        with open_session(self.client_config(credential, prefer, only=only)) as session:
             yield session
 
     # -- the API and the recorder ----------------------------------------------------------------------------
@@ -425,8 +450,8 @@ class Cluster:
                     "name": r.name,
                     "endpoint": r.endpoint,
                     "pid": r.child.pid if r.child else None,
-                    "credential": str(r.credential.path) if r.credential else None,
-                    "common_name": r.credential.common_name if r.credential else None,
+                    "credential": str(r.credential.path),
+                    "common_name": r.credential.common_name,
                 }
                 for r in self.routers
             ],

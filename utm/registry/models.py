@@ -82,8 +82,9 @@ CHANGE_KINDS = ("vehicle", "certificates")
 """What a change-feed row says changed: a vehicle (row or declared link), or certificates naming it."""
 JOB_STATUSES = ("queued", "running", "succeeded", "failed", "cancelled")
 """A certification job's life: queued, running, then one of the three final states."""
-BUS_ROLES = ("operator", "dashboard", "simulator", "service", "auditor", "recorder")
-"""Zenoh bus identities (utm.bus): the first three act for one operator, the last three for none."""
+BUS_ROLES = ("operator", "dashboard", "simulator", "service", "auditor", "recorder", "router")
+"""Zenoh bus identities (utm.bus): the first three act for one operator, the others for none (``router``: a
+router's own certificate, the mesh's ``router`` subject)."""
 
 UAV_FIELDS = ("r_m", "l", "v_m", "b", "v_b")
 """Parameters of a cooperative UAV (ownship model of the paper)."""

@@ -1,0 +1,81 @@
+"""Per-router credentials: each router of the cluster's mesh has its own certificate, revocable alone.
+
+Two routers, each with its own ``router`` credential from the registry.  A publisher at router-1 reaches a
+subscriber at router-2 (the mesh forwards: both common names are in the ACL's ``router`` subject).  Router-2's
+credential is revoked: at the routers' next registry check it leaves that subject, the mesh stops forwarding
+to it, while a subscriber at router-1 keeps receiving and router-2 still serves its own clients; and
+router-2 refuses to start again with it.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from utm.cluster import Cluster, ClusterSpec, NotReadyError
+from utm.transport import ZenohBus
+from utm.wire import keys
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+KEY = keys.alert_key("default", "opA", "u1", "u2")
+
+
+def _received(pub: Any, subs: list[Any], seconds: float) -> list[int]:
+    """Put a numbered sample every 20 ms for ``seconds``; how many each subscription got."""
+    got = [0] * len(subs)
+    until = time.monotonic() + seconds
+    n = 0
+    while time.monotonic() < until:
+        pub.put(str(n).encode())
+        n += 1
+        time.sleep(0.02)
+        for k, sub in enumerate(subs):
+            got[k] += len(sub.drain())
+    return got
+
+
+def _until_received(pub: Any, sub: Any, timeout: float) -> bool:
+    until = time.monotonic() + timeout
+    while time.monotonic() < until:
+        if _received(pub, [sub], 0.2)[0]:
+            return True
+    return False
+
+
+def test_a_revoked_router_credential_is_cut_from_the_mesh(tmp_path: Path) -> None:
+    spec = ClusterSpec(workers=0, routers=2, api=False, ready_timeout_s=60.0)
+    with Cluster(spec, tmp_path / "cluster") as c:
+        names = [r.credential.common_name for r in c.routers]
+        assert len(set(names)) == 2 and all(n.startswith("router.") for n in names)
+        c.wait_acl(names[0])
+        c.wait_acl(names[1])
+        assert c.service is not None
+        with (
+            c.client(c.service, 0, only=True) as at1,
+            c.client(c.service, 1, only=True) as at2,
+            c.client(c.service, 0, only=True) as also_at1,
+            c.client(c.service, 1, only=True) as also_at2,
+        ):
+            pub = ZenohBus(at1).publisher(KEY)
+            far, near = ZenohBus(at2).subscribe(KEY), ZenohBus(also_at1).subscribe(KEY)
+            assert _until_received(pub, far, 20), "the mesh of two per-router credentials did not forward"
+            assert _until_received(pub, near, 5)
+
+            c.revoke(names[1])
+            c.wait_acl_without(names[1], timeout=30)
+            far.drain()  # what crossed before the revocation (the last round above put while it still could)
+            time.sleep(1.0)  # the clients reconnect after each router's reload
+            assert _until_received(pub, near, 10), "router-1 stopped serving its own clients"
+            got_far, got_near = _received(pub, [far, near], 3.0)  # far counts everything since the drain
+            assert got_near > 0
+            assert got_far == 0, f"{got_far} samples crossed to the router whose credential was revoked"
+            # ... while router-2 still serves its own clients: the subscriber there is connected, not deaf
+            assert _until_received(ZenohBus(also_at2).publisher(KEY), far, 10)
+
+        c.kill_router(1)
+        with pytest.raises(NotReadyError, match="not in force"):
+            c.start_router(1)
