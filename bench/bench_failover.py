@@ -14,6 +14,10 @@ them on ``alerts/opA/**``.  Per round:
 - **failover** (two routers in a mesh): the publisher is on R1, the subscriber lists [R2, R1]; R2 is killed
   and not restarted.  Measured: the silence until the stream flows again through R1, and when the alert put
   right after the kill reached the subscriber.
+- **the command's start** (the baseline in the same run): ``utm.cli`` imports a sub-command's module only when
+  it is invoked; the *eager* variant imports every sub-command module first, as ``utm.cli`` did before.
+  Measured, alternating: the wall time of ``python -m utm router --help`` both ways, and a router's own start
+  (process start to session open) both ways.
 
     .venv/bin/python bench/bench_failover.py [--rounds 3]
 
@@ -57,9 +61,18 @@ def _free_port() -> int:
         return int(sock.getsockname()[1])
 
 
+EAGER = (
+    "import importlib; from utm.cli.main import COMMANDS, main; "
+    "[importlib.import_module(module) for module, _ in COMMANDS.values()]; main()"
+)
+"""``python -c EAGER ARGS``: the ``utm`` command importing every sub-command module first (``utm.cli`` before it
+went lazy), the baseline of the start-up figures."""
+UTM = {"lazy": [sys.executable, "-m", "utm"], "eager": [sys.executable, "-c", EAGER]}
+
+
 class Router:
-    def __init__(self, bus: BusDir, url: str, tmp: Path, port: int, peers: list[int]) -> None:
-        self.cmd = [sys.executable, "-m", "utm", "router", "--bus", str(bus.path), "--registry", url]
+    def __init__(self, bus: BusDir, url: str, tmp: Path, port: int, peers: list[int], cli: str = "lazy") -> None:
+        self.cmd = [*UTM[cli], "router", "--bus", str(bus.path), "--registry", url]
         self.cmd += ["--listen", f"tls/127.0.0.1:{port}", "--reload-s", "60", "--for", "3600"]
         for p in peers:
             self.cmd += ["--connect", f"tls/127.0.0.1:{p}"]
@@ -161,6 +174,21 @@ def _interrupt(pub_cfg: Any, sub_cfg: Any, kill: Any, after_kill: Any, timeout: 
             cached_pub.close()
 
 
+def _cli_start(bus: BusDir, url: str, tmp: Path) -> dict[str, float]:
+    """One round of each start-up figure, lazy and eager alternating."""
+    out: dict[str, float] = {}
+    for cli in ("eager", "lazy"):
+        t0 = time.monotonic()
+        subprocess.run([*UTM[cli], "router", "--help"], check=True, stdout=subprocess.DEVNULL)
+        out[f"help_{cli}_s"] = time.monotonic() - t0
+        r = Router(bus, url, tmp, _free_port(), [], cli)
+        try:
+            out[f"router_start_{cli}_s"] = r.start()
+        finally:
+            r.stop()
+    return out
+
+
 def _median(rounds: list[dict[str, Any]], field: str) -> float | None:
     values = [r[field] for r in rounds if r.get(field) is not None]
     return statistics.median(values) if values else None
@@ -185,7 +213,10 @@ def main() -> None:
 
         restart: list[dict[str, Any]] = []
         failover: list[dict[str, Any]] = []
+        start: list[dict[str, Any]] = []
         for i in range(args.rounds):
+            start.append(_cli_start(bus, url, tmp))
+            print(f"start round {i + 1}: {json.dumps(start[-1])}", flush=True)
             port = _free_port()
             r = Router(bus, url, tmp, port, [])
             r.start()
@@ -230,8 +261,14 @@ def main() -> None:
             "rounds": restart,
         },
         "failover": {"median": {f: _median(failover, f) for f in fields}, "rounds": failover},
+        "cli_start": {
+            "what": "wall time of `python -m utm router --help` and a router's start (process start to session "
+            "open), lazy utm.cli vs every sub-command module imported first (eager, as before), alternating",
+            "median": {f: _median(start, f) for f in start[0]} if start else {},
+            "rounds": start,
+        },
     }
-    print(json.dumps({k: doc[k]["median"] for k in ("restart", "failover")}, indent=2))  # type: ignore[index]
+    print(json.dumps({k: doc[k]["median"] for k in ("restart", "failover", "cli_start")}, indent=2))  # type: ignore[index]
     write_results(RESULTS, doc)
 
 
