@@ -148,6 +148,21 @@ def test_other_content_types_and_chunked_bodies_go_to_the_route(
     assert _fast_path(fast).answered - answered == 1  # only the charset variant, which is JSON
 
 
+def test_a_body_over_the_limit_gets_the_413_of_the_route(tmp_path: Path, seeded: Template) -> None:
+    content = json.dumps(BODY).encode()
+    padded = content + b" " * (1025 - len(content))  # valid JSON, one byte over the smallest limit
+    with (
+        _client(seeded, tmp_path / "fast", max_body_bytes=1024) as fast,
+        _client(seeded, tmp_path / "slow", max_body_bytes=1024, api_fast_path=False) as slow,
+    ):
+        auth = {"Authorization": f"Bearer {seeded.secrets['auditor']}", "Content-Type": "application/json"}
+        assert _same(fast, slow, content, auth) == 200  # caches the key
+        assert _same(fast, slow, content[:-1] + b" " * 1 + content[-1:], auth) == 200
+        assert _fast_path(fast).answered == 1
+        assert _same(fast, slow, padded, auth) == 413
+        assert _fast_path(fast).answered == 1
+
+
 def test_a_revoked_key_stops_at_once_on_the_fast_path(
     pair: tuple[TestClient, TestClient, dict[str, str]],
 ) -> None:

@@ -19,9 +19,11 @@ import logging
 from collections.abc import AsyncIterator, Callable, Sequence
 from contextlib import AbstractAsyncContextManager, AsyncExitStack, asynccontextmanager
 from dataclasses import dataclass, field
+from typing import Any
 
 from fastapi import APIRouter, FastAPI
 from sqlalchemy.orm import Session, sessionmaker
+from starlette.types import ASGIApp
 
 import utm
 from utm.api.auth import PRINCIPAL_CACHE_TTL_S, PrincipalCache
@@ -67,6 +69,17 @@ def bootstrap_admin(sessions: sessionmaker[Session], secret: str) -> None:
         row = keys.ensure_bootstrap_admin_key(session, secret=secret)
     if row is not None:
         logger.info("installed UTM_BOOTSTRAP_ADMIN_KEY as admin key %s", row.id)
+
+
+class _WithRadiusFastPath(FastAPI):
+    """The application with :class:`RadiusFastPath` outside its whole middleware stack (FastAPI's and ours)."""
+
+    def __init__(self, *, max_body_bytes: int, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.max_body_bytes = max_body_bytes
+
+    def build_middleware_stack(self) -> ASGIApp:
+        return RadiusFastPath(super().build_middleware_stack(), max_body_bytes=self.max_body_bytes)
 
 
 def create_app(
@@ -129,7 +142,9 @@ def create_app(
         finally:
             engine.dispose()
 
-    app = FastAPI(
+    fast_path = {"max_body_bytes": settings.max_body_bytes} if settings.api_fast_path else {}
+    app = (_WithRadiusFastPath if fast_path else FastAPI)(
+        **fast_path,
         title="utm safety-radius service",
         version=utm.__version__,
         summary="Certified safety radii for UAV pairs under delayed, lossy, noisy links (Quan, Fu, Cai 2022).",
@@ -139,8 +154,6 @@ def create_app(
         telemetry={"tracing": False, "metrics": False, "logs": False},
     )
     install_problem_handlers(app)
-    if settings.api_fast_path:
-        app.add_middleware(RadiusFastPath)  # inside the body limit: added first, so it wraps the app, not the limit
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     for router in PUBLIC_ROUTERS:
         app.include_router(router)

@@ -6,9 +6,9 @@ linear route match, the dependency graph walked for every request, the body read
 objects).  :class:`RadiusFastPath` answers the request that passes every check, in the order and with
 the functions the route uses:
 
-1. the body limit (:class:`utm.api.limits.BodyLimitMiddleware` sits outside this one and has already
-   refused a declared length over ``UTM_MAX_BODY_BYTES``; a body without ``Content-Length`` is left to the
-   route);
+1. the body limit: a declared length over ``UTM_MAX_BODY_BYTES`` is left to the application, whose
+   :class:`utm.api.limits.BodyLimitMiddleware` refuses it; a body without ``Content-Length`` is left to
+   the route;
 2. the caller: ``Authorization: Bearer <value>`` found in the principal cache (:mod:`utm.api.auth`),
    unexpired; a key the cache does not hold is left to the route, which authenticates it against the
    registry and caches it;
@@ -20,18 +20,23 @@ the functions the route uses:
 6. the response: ``RadiusResponse`` serialised by pydantic, as FastAPI serialises the route's return value.
 
 Anything else (another path or method, a body that is not ``application/json``, no or an uncached
-credential, a body that does not validate, a domain error) goes to the full application with the body
-replayed, so that every error keeps its one answer (:mod:`utm.api.problems`) and nothing is counted twice:
-the fast path counts the rate limit only once it is about to answer.  The route stays the documented
-operation (``schemas/openapi.json``) and the fallback; tests compare both answers byte for byte
-(``tests/api/test_fastpath.py``).  ``UTM_API_FAST_PATH=false`` turns it off.
+credential, a body that does not validate, a domain error, any other exception before the answer, such as
+an unreachable rate-limit store) goes to the full application with the body replayed, so that every error
+keeps its one answer (:mod:`utm.api.problems`, the 500 of the server-error middleware included) and
+nothing is counted twice: the fast path counts the rate limit only once it is about to answer.
+
+It is the outermost layer of the application's middleware stack (:func:`utm.api.app.create_app`), outside
+Starlette's server-error middleware and FastAPI's own layers: the request it answers passes none of them;
+what it defers passes all of them.
+
+The route stays the documented operation (``schemas/openapi.json``) and the fallback; tests compare both
+answers byte for byte (``tests/api/test_fastpath.py``).  ``UTM_API_FAST_PATH=false`` turns it off.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from pydantic import ValidationError
 from starlette.requests import Request
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -40,7 +45,6 @@ from utm.api.models import RadiusRequest
 from utm.api.problems import rate_limited_response
 from utm.api.routes.radius import radius_of
 from utm.api.state import Services
-from utm.errors import DomainError
 
 __all__ = ["FAST_PATH", "RadiusFastPath"]
 
@@ -59,8 +63,9 @@ class RadiusFastPath:
     ``answered`` and ``deferred`` count the requests it answered and the ones it passed on.
     """
 
-    def __init__(self, app: ASGIApp) -> None:
+    def __init__(self, app: ASGIApp, max_body_bytes: int) -> None:
         self.app = app
+        self.max_body_bytes = max_body_bytes
         self.answered = 0
         self.deferred = 0
 
@@ -80,6 +85,8 @@ class RadiusFastPath:
         services: Services | None = getattr(scope["app"].state, "services", None)
         if (
             length is None
+            or not length.isdigit()
+            or int(length) > self.max_body_bytes
             or content_type is None
             or _media_type(content_type) != b"application/json"
             or authorization is None
@@ -109,23 +116,21 @@ class RadiusFastPath:
             if not message.get("more_body", False):
                 break
         body = b"".join(chunks)
+        limiter: RateLimiter | None = getattr(scope["app"].state, "rate_limiter", None)
         try:
             request_body = RadiusRequest.model_validate_json(body)
             answer = await radius_of(request_body, services)
-        except (ValidationError, DomainError):
+            content = answer.__pydantic_serializer__.to_json(answer, by_alias=True)
+            if limiter is not None:  # last: nothing that can fail comes after the count
+                await limiter.check(principal.key_id)
+        except RateLimitedError as exc:
+            self.answered += 1
+            response = await rate_limited_response(Request(scope), exc)
+            await response(scope, receive, send)
+            return
+        except Exception:  # refused, or unexpected (the route answers it, and logs what it must)
             await self._defer(scope, receive, send, messages)
             return
-
-        limiter: RateLimiter | None = getattr(scope["app"].state, "rate_limiter", None)
-        if limiter is not None:
-            try:
-                await limiter.check(principal.key_id)
-            except RateLimitedError as exc:
-                self.answered += 1
-                response = await rate_limited_response(Request(scope), exc)
-                await response(scope, receive, send)
-                return
-        content = answer.__pydantic_serializer__.to_json(answer, by_alias=True)
         self.answered += 1
         await send(
             {
