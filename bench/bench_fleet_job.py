@@ -14,20 +14,26 @@ supersedes the other's rows:
   ``POST /v1/certifications`` of vehicles outside the fleet measure whether the
   service still answers writes.
 
-Every certificate is signed (ES256 JWS), as the service always does;
-``--unsigned`` measures the registry writes alone (``certify_fleet_bulk``
-without a signer, directly, sync vs the job runner).
+Every certificate is signed, as the service always does: the synchronous route
+signs each one (format 1, an ES256 JWS per row), the job signs its batch once
+(format 2, docs/certificates.md).  ``--unsigned`` measures the registry writes
+alone (``certify_fleet_bulk`` without a signer, directly, sync vs the job runner,
+format 1).  ``--formats`` runs the job runner twice on fleets seeded alike, both
+signed: format 1 (compact rows off, a JWS per row: the job as it was) as the
+baseline, then format 2 (compact rows, vectorised leaves, one signature).
 
-    .venv/bin/python bench/bench_fleet_job.py [--n 1000] [--postgres-url URL] [--unsigned]
+    .venv/bin/python bench/bench_fleet_job.py [--n 1000] [--postgres-url URL] [--unsigned | --formats]
 
 PostgreSQL defaults to ``UTM_TEST_POSTGRES_URL``; each run uses a fresh schema
-and drops it.  Writes bench/results/fleet_job.json (or fleet_job_unsigned.json).
+and drops it.  Writes bench/results/fleet_job.json (fleet_job_unsigned.json,
+fleet_job_formats.json).
 """
 
 from __future__ import annotations
 
 import argparse
 import datetime as dt
+import json
 import os
 import statistics
 import tempfile
@@ -43,15 +49,20 @@ from sqlalchemy import Engine, func, select
 
 from utm.api import create_app
 from utm.registry import jobs, keys
+from utm.registry.batches import certificate_document
 from utm.registry.certification import certify_fleet_bulk
 from utm.registry.db import session_factory, unit_of_work, upgrade_to_head
 from utm.registry.job_runner import FleetJobRunner
 from utm.registry.models import Certificate
 from utm.registry.radius_policy import DEFAULT_CHOICE
 from utm.settings import Settings
+from utm.signing import keyring
+from utm.signing.jws import KeyringSigner
+from utm.signing.verify_batch import verify_document
 
 RESULTS = Path(__file__).parent / "results" / "fleet_job.json"
 UNSIGNED_RESULTS = Path(__file__).parent / "results" / "fleet_job_unsigned.json"
+FORMATS_RESULTS = Path(__file__).parent / "results" / "fleet_job_formats.json"
 DAY = dt.timedelta(days=1)
 
 
@@ -167,11 +178,69 @@ def run_unsigned(engine: Engine, args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
+def _timed_job(factory: Any, ids: list[str], *, signer: Any, batch: bool) -> tuple[float, int, float]:
+    """Seconds from submitting the job to its outcome, rows issued, and the client CPU seconds spent."""
+    runner = FleetJobRunner(factory, worker="bench", signer=lambda: signer, batch=batch)
+    cpu0, t0 = time.process_time(), time.perf_counter()
+    with unit_of_work(factory) as s:
+        job_id = jobs.submit(s, vehicle_ids=ids, issued_by="bench", validity=DAY, formula=DEFAULT_CHOICE).id
+    runner.run_pending()
+    wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
+    with unit_of_work(factory) as s:
+        job = jobs.get_job(s, job_id=job_id)
+        assert job.status == "succeeded", (job.status, job.error)
+        return wall, int(job.issued or 0), cpu
+
+
+def run_formats(engine: Engine, args: argparse.Namespace) -> dict[str, Any]:
+    """The job runner signed, format 1 (a JWS per row) as the baseline, then format 2 (one per batch)."""
+    upgrade_to_head(engine)
+    factory = session_factory(engine)
+    old_ids = seed(engine, args.n, "a", seed=7)
+    new_ids = seed(engine, args.n, "j", seed=7)
+    with tempfile.TemporaryDirectory(prefix="utm-bench-formats-") as d:
+        keyring.init(Path(d) / "keys")
+        signer = KeyringSigner(Path(d) / "keys", issuer="urn:utm:bench").signer()
+        loads = [os.getloadavg()[0]]
+        old_s, old_n, old_cpu = _timed_job(factory, old_ids, signer=signer, batch=False)
+        loads.append(os.getloadavg()[0])
+        new_s, new_n, new_cpu = _timed_job(factory, new_ids, signer=signer, batch=True)
+        loads.append(os.getloadavg()[0])
+        jwks = keyring.load(Path(d) / "keys").jwks()
+    assert old_n == new_n == _count(engine, "a") == _count(engine, "j")
+    with unit_of_work(factory) as s:  # one certificate's format 2 document, as /jws builds it
+        cert = s.scalars(select(Certificate).where(Certificate.ownship_id == new_ids[-1]).limit(1)).one()
+        t0 = time.perf_counter()
+        doc = json.dumps(certificate_document(s, cert))
+        doc_ms = 1e3 * (time.perf_counter() - t0)
+        verdict = verify_document(doc, jwks, at=cert.issued_at)
+        assert verdict.valid, verdict.reason
+    return {
+        "backend": "postgresql",
+        "vehicles": args.n,
+        "signed": True,
+        "pairs": new_n,
+        "baseline_format1_job_s": old_s,
+        "baseline_format1_client_cpu_s": old_cpu,
+        "format2_job_s": new_s,
+        "format2_client_cpu_s": new_cpu,
+        "speedup": old_s / new_s,
+        "format2_us_per_pair": 1e6 * new_s / new_n,
+        "job_target_s": 30.0,
+        "target_met": new_s < 30.0,
+        "load_average_1min_before_between_after": loads,
+        "format2_document_bytes": len(doc),
+        "format2_document_build_ms": doc_ms,
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=1000, help="vehicles per fleet (n * (n - 1) directed pairs)")
     parser.add_argument("--postgres-url", default=os.environ.get("UTM_TEST_POSTGRES_URL"))
-    parser.add_argument("--unsigned", action="store_true", help="registry writes only, no signing, no API")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--unsigned", action="store_true", help="registry writes only, no signing, no API")
+    mode.add_argument("--formats", action="store_true", help="the job, format 1 vs format 2, both signed")
     args = parser.parse_args()
     if not args.postgres_url:
         print("bench_fleet_job: skipped, it needs PostgreSQL (--postgres-url or UTM_TEST_POSTGRES_URL)")
@@ -179,16 +248,20 @@ def main() -> None:
     load = list(os.getloadavg())
     with postgres_engine(args.postgres_url) as (engine, _):
         url = engine.url.render_as_string(hide_password=False)
-        run = run_unsigned(engine, args) if args.unsigned else run_service(engine, url, args)
+        if args.formats:
+            run = run_formats(engine, args)
+        else:
+            run = run_unsigned(engine, args) if args.unsigned else run_service(engine, url, args)
+    flag = " --unsigned" if args.unsigned else " --formats" if args.formats else ""
     doc = {
-        "benchmark": "fleet_job_unsigned" if args.unsigned else "fleet_job",
-        "note": "wall seconds; baseline = the synchronous path in the same run, on a fleet seeded alike",
-        "command": f"bench/bench_fleet_job.py --n {args.n}" + (" --unsigned" if args.unsigned else ""),
+        "benchmark": "fleet_job" + flag.replace(" --", "_"),
+        "note": "wall seconds; baseline in the same run, on a fleet seeded alike",
+        "command": f"bench/bench_fleet_job.py --n {args.n}{flag}",
         "machine": machine(load),
         "run": run,
     }
     print(doc)
-    write_results(UNSIGNED_RESULTS if args.unsigned else RESULTS, doc)
+    write_results(UNSIGNED_RESULTS if args.unsigned else FORMATS_RESULTS if args.formats else RESULTS, doc)
 
 
 if __name__ == "__main__":

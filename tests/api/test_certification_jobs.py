@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import datetime as dt
 import time
 from typing import Any
 
 from sqlalchemy import func, select
 
-from utm.registry.models import Certificate
+from utm.registry.models import Certificate, CertificateBatch
+from utm.signing.verify_batch import verify_document
 
 from .conftest import LINK_B, UAV_A, Api
 
@@ -50,7 +52,20 @@ def test_a_fleet_job_is_accepted_at_once_and_certifies_every_pair(api: Api) -> N
     assert done["result"]["issued"] == 56 and done["error"] is None
     with api.session() as s:
         assert s.scalar(select(func.count()).select_from(Certificate)) == 56
-        assert s.scalar(select(func.count()).select_from(Certificate).where(Certificate.jws.is_(None))) == 0
+        # one batch (format 2): no JWS per row, one signature for the batch
+        assert s.scalar(select(func.count()).select_from(Certificate).where(Certificate.jws.is_not(None))) == 0
+        (batch,) = s.scalars(select(CertificateBatch))
+        assert batch.jws is not None and batch.certificates == 56
+        cert_id = s.scalars(select(Certificate.id)).first()
+    r = api.client.get(f"/v1/certifications/{cert_id}/jws", headers=api.auth("authority"))
+    assert r.status_code == 200 and r.headers["content-type"].startswith("application/json")
+    assert r.json()["format"] == 2 and r.json()["id"] == cert_id
+    one = api.client.get(f"/v1/certifications/{cert_id}", headers=api.auth("authority")).json()
+    assert one["jws"] is None and one["inputs"]["ownship_version"] == 1 and len(one["inputs_hash"]) == 64
+    assert one["formula"]["tau_dm_meaning"] is not None  # the batch's
+    jwks = api.client.get("/.well-known/jwks.json").json()
+    verdict = verify_document(r.text, jwks, at=dt.datetime.now(dt.UTC))
+    assert verdict.valid, verdict.reason
     listed = api.client.get("/v1/certifications/jobs", headers=api.auth("authority")).json()
     assert [j["id"] for j in listed] == [job["id"]]
     # ended: cancelling it now is a conflict, and changes nothing

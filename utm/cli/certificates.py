@@ -1,7 +1,8 @@
 """``utm certificates verify FILE``: check a certificate offline (docs/certificates.md, "Verifying").
 
 FILE holds the compact JWS (``GET /v1/certifications/{id}/jws``), or the
-certificate's JSON with its ``jws`` field (``GET /v1/certifications/{id}``);
+certificate's JSON with its ``jws`` field (``GET /v1/certifications/{id}``),
+or a format 2 document (``/jws`` of a certificate issued in a batch);
 ``-`` reads standard input.  The JWK Set and the revocation list are files
 or URLs; without ``--jwks`` the local deployment's keyring is used.
 
@@ -24,7 +25,8 @@ from utm.cli.signing import keys_dir
 from utm.errors import DomainError
 from utm.signing import keyring
 from utm.signing.errors import KeyringError
-from utm.signing.verify import RevocationList, read_revocation_list, verify_certificate
+from utm.signing.verify import RevocationList, read_revocation_list
+from utm.signing.verify_batch import is_batch_document, verify_document
 
 app = typer.Typer(help="Certificates: verify one offline.", no_args_is_help=True)
 
@@ -58,6 +60,8 @@ def _token(text: str) -> str:
             doc = json.loads(text)
         except ValueError as exc:
             raise _UsageError(f"the certificate file is neither a JWS nor JSON: {exc}") from None
+        if is_batch_document(text):
+            return text  # format 2: the document itself is what is verified
         jws = doc.get("jws") if isinstance(doc, dict) else None
         if not isinstance(jws, str):
             raise _UsageError("the certificate JSON has no 'jws' field (was it issued unsigned?)")
@@ -95,7 +99,12 @@ def _at(value: str | None) -> dt.datetime:
 
 @app.command("verify")
 def verify(
-    file: Annotated[str, typer.Argument(help="The certificate: a JWS, or its JSON with a 'jws' field; '-' for stdin.")],
+    file: Annotated[
+        str,
+        typer.Argument(
+            help="The certificate: a JWS, its JSON with a 'jws' field, or a format 2 document; '-' for stdin."
+        ),
+    ],
     jwks: Annotated[
         str | None, typer.Option("--jwks", help="JWK Set file or URL (e.g. https://uss.example/.well-known/jwks.json).")
     ] = None,
@@ -124,7 +133,7 @@ def verify(
             rl = read_revocation_list(rl_text, keys)
         except DomainError as exc:
             rl_error = f"cannot check revocation: {exc.message}"
-    verdict = verify_certificate(token, keys, at=when, revocations=rl)
+    verdict = verify_document(token, keys, at=when, revocations=rl)
     valid = verdict.valid and rl_error is None
     reason = verdict.reason if verdict.reason is not None else rl_error
     claims = verdict.claims or {}

@@ -12,8 +12,11 @@ transaction.
 
 from __future__ import annotations
 
+import datetime as dt
 import json
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from itertools import repeat
 from typing import TYPE_CHECKING, Any, cast
 
 from sqlalchemy import Connection, Table, insert
@@ -23,7 +26,7 @@ from utm.registry.models import Certificate
 if TYPE_CHECKING:
     from utm.registry.pair_records import PairRadius
 
-__all__ = ["COLUMNS", "insert_certificates"]
+__all__ = ["COLUMNS", "Same", "insert_certificates", "insert_columns"]
 
 COLUMNS = (
     "id",
@@ -80,10 +83,11 @@ def insert_certificates(
     conn: Connection,
     rows: Iterable[tuple[Any, ...]],
     *,
+    columns: tuple[str, ...] = COLUMNS,
     chunk_size: int = 20_000,
     progress: Progress | None = None,
 ) -> None:
-    """Insert new certificate rows: tuples in :data:`COLUMNS` order, ``inputs`` as canonical JSON text.
+    """Insert new certificate rows: tuples in ``columns`` order, ``inputs`` (if written) as canonical JSON text.
 
     Times are aware UTC datetimes, booleans Python bools, as the ORM takes them.
     ``progress`` (if given) is called after every ``chunk_size`` rows; an
@@ -91,7 +95,7 @@ def insert_certificates(
     transaction rolls the rows back.
     """
     dialect = conn.dialect
-    cols = ", ".join(COLUMNS)
+    cols = ", ".join(columns)
     if dialect.name == "postgresql":
         raw: Any = conn.connection.driver_connection
         with raw.cursor() as cur, cur.copy(f"COPY {_table().name} ({cols}) FROM STDIN") as copy:
@@ -106,10 +110,9 @@ def insert_certificates(
     done = 0
     if dialect.name == "sqlite":
         table = _table()
-        procs = [table.c[name].type.bind_processor(dialect) for name in COLUMNS]
-        procs[COLUMNS.index("inputs")] = None  # already JSON text
-        active = [(k, p) for k, p in enumerate(procs) if p is not None]
-        sql = f"INSERT INTO {table.name} ({cols}) VALUES ({', '.join('?' * len(COLUMNS))})"
+        procs = [None if name == "inputs" else table.c[name].type.bind_processor(dialect) for name in columns]
+        active = [(k, p) for k, p in enumerate(procs) if p is not None]  # inputs: already JSON text
+        sql = f"INSERT INTO {table.name} ({cols}) VALUES ({', '.join('?' * len(columns))})"
         for chunk in _chunks(rows, chunk_size):
             if active:
                 converted = []
@@ -126,9 +129,10 @@ def insert_certificates(
         return
     stmt = insert(_table())
     for chunk in _chunks(rows, chunk_size):
-        dicts = [dict(zip(COLUMNS, row, strict=True)) for row in chunk]
+        dicts = [dict(zip(columns, row, strict=True)) for row in chunk]
         for d in dicts:
-            d["inputs"] = json.loads(d["inputs"])
+            if "inputs" in d:
+                d["inputs"] = json.loads(d["inputs"])
         conn.execute(stmt, dicts)
         done += len(chunk)
         if progress is not None:
@@ -176,3 +180,75 @@ def certificate_row(
         jws,
         kid,
     )
+
+
+@dataclass(frozen=True)
+class Same:
+    """A column with the same value in every row."""
+
+    value: Any
+
+
+_COPY_ESCAPES = str.maketrans({"\\": "\\\\", "\t": "\\t", "\n": "\\n", "\r": "\\r"})
+
+
+def _copy_text(value: Any) -> str:
+    """One value in PostgreSQL's COPY text format (floats as their shortest round-trip repr: exact)."""
+    if value is None:
+        return "\\N"
+    if isinstance(value, bool):
+        return "t" if value else "f"
+    if isinstance(value, dt.datetime):
+        return value.isoformat()
+    if isinstance(value, float):
+        return repr(value)
+    return str(value).translate(_COPY_ESCAPES)
+
+
+def _copy_column(values: Sequence[Any]) -> Iterable[str]:
+    first = values[0]
+    if isinstance(first, bool):
+        return map({True: "t", False: "f"}.__getitem__, values)
+    if isinstance(first, float):
+        return map(float.__repr__, values)
+    if isinstance(first, int):
+        return map(int.__repr__, values)
+    if isinstance(first, str):
+        return map(str.translate, values, repeat(_COPY_ESCAPES))
+    return map(_copy_text, values)
+
+
+def insert_columns(
+    conn: Connection,
+    columns: tuple[str, ...],
+    values: Sequence[Sequence[Any] | Same],
+    n: int,
+    *,
+    chunk_size: int = 20_000,
+    progress: Progress | None = None,
+) -> None:
+    """Insert ``n`` certificate rows given by column: each of ``values`` is ``n`` values or :class:`Same`.
+
+    On PostgreSQL each chunk's COPY text is built a column at a time (``map`` and ``str.join``, no
+    Python code per row), which is several times faster than :func:`insert_certificates`' rows; a column's
+    values share one Python type.  Elsewhere the rows go to :func:`insert_certificates`.
+    """
+    if conn.dialect.name != "postgresql":
+        cols = [repeat(v.value, n) if isinstance(v, Same) else v for v in values]
+        insert_certificates(conn, zip(*cols, strict=False), columns=columns, chunk_size=chunk_size, progress=progress)
+        return
+    from psycopg.copy import QueuedLibpqWriter  # the PostgreSQL driver, only needed here
+
+    raw: Any = conn.connection.driver_connection
+    sql = f"COPY {_table().name} ({', '.join(columns)}) FROM STDIN"
+    # a writer thread sends while this one builds the next chunk: the server's work overlaps ours
+    with raw.cursor() as cur, cur.copy(sql, writer=QueuedLibpqWriter(cur)) as copy:
+        for start in range(0, n, chunk_size):
+            m = min(chunk_size, n - start)
+            parts = [
+                repeat(_copy_text(v.value), m) if isinstance(v, Same) else _copy_column(v[start : start + m])
+                for v in values
+            ]
+            copy.write("\n".join(map("\t".join, zip(*parts, strict=False))) + "\n")
+            if progress is not None:
+                progress(start + m)

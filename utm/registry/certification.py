@@ -29,14 +29,16 @@ from sqlalchemy.orm import Session
 
 from utm.core import FORMULA_1, FORMULA_2, RadiusInputs, certify, certify_held_age
 from utm.core import certify_fleet as core_certify_fleet
+from utm.core.radius import pair_inputs
 from utm.errors import DomainError
 from utm.registry import changes
 from utm.registry._bulk import Progress, certificate_row, insert_certificates
 from utm.registry._common import now_utc
+from utm.registry.batches import write_batch
 from utm.registry.certificates import supersede_exact_pairs, supersede_pairs
 from utm.registry.models import PHASES, Certificate
 from utm.registry.pair_records import RADIUS_INPUT_FIELDS, PairRadius, canonical_json, inputs_hash, pair_records
-from utm.registry.radius_policy import DEFAULT_CHOICE, FormulaChoice
+from utm.registry.radius_policy import DEFAULT_CHOICE, FormulaChoice, PolicyRadii, policy_radii
 from utm.registry.signatures import sign_record
 from utm.registry.snapshot import FleetSnapshot, fleet_from_registry, load_fleet
 from utm.signing.jws import Signer
@@ -243,6 +245,17 @@ def _fleet_records(
     return snap, records, n
 
 
+def _fleet_radii(
+    session: Session, vehicle_ids: Sequence[str], formula: FormulaChoice
+) -> tuple[FleetSnapshot, npt.NDArray[np.intp], npt.NDArray[np.intp], PolicyRadii, npt.NDArray[np.float64]]:
+    """The fleet, its pairs (ownship-major) and their radii as arrays: one core call, no per-pair objects."""
+    snap = load_fleet(session, vehicle_ids)
+    pairs = core_certify_fleet(snap.fleet)
+    inputs = pair_inputs(snap.fleet, pairs.ownship, pairs.obstacle)
+    v_o = np.asarray(inputs.v_o, dtype=np.float64)
+    return snap, pairs.ownship, pairs.obstacle, policy_radii(inputs, formula), v_o
+
+
 def certify_fleet(
     session: Session,
     *,
@@ -292,13 +305,14 @@ def certify_fleet_bulk(
     vehicle_ids: Sequence[str],
     issued_by: str,
     validity: dt.timedelta,
-    now: dt.datetime | None = None,
+    now: dt.datetime | Callable[[], dt.datetime] | None = None,
     phase: str = "design",
     chunk_size: int = 20_000,
     formula: FormulaChoice = DEFAULT_CHOICE,
     signer: Signer | None = None,
     progress: Progress | None = None,
     on_total: Callable[[int], None] | None = None,
+    batch: bool = False,
 ) -> FleetCertification:
     """:func:`certify_fleet` for large fleets: the same rows, written by :mod:`utm.registry._bulk`.
 
@@ -308,18 +322,48 @@ def certify_fleet_bulk(
     ``on_total`` is told the number of pairs once the fleet is read and
     computed, ``progress`` the rows written after every chunk (a background
     job, :mod:`utm.registry.jobs`, reports both and stops by raising).
+
+    ``now`` may be a clock, read once the ownships are locked: then of two certifications of one pair
+    running at once, the one that commits later is also issued later, and supersedes the other (a time
+    read before the lock could be older than the other's, whose rows a supersede at it does not touch).
+
+    ``batch`` issues certificate format 2 (:mod:`utm.registry.batches`): rows without inputs of their
+    own and one signature for the whole fleet, instead of a JWS per row (format 1).
     """
     _check_issue(issued_by, validity, phase)
     if chunk_size < 1:
         raise DomainError("chunk_size", "must be >= 1")
-    t = now_utc(now)
-    expires = t + validity
-    snap, records, n = _fleet_records(session, vehicle_ids, formula)
+    if batch:
+        snap, own, obs, radii, v_o = _fleet_radii(session, vehicle_ids, formula)
+        n = int(own.shape[0])
+    else:
+        snap, records, n = _fleet_records(session, vehicle_ids, formula)
     if on_total is not None:
         on_total(n)
     uavs = [vid for vid, kind in zip(snap.ids, snap.kinds, strict=True) if kind == "uav"]
     lock_ownships(session, uavs)
+    t = now_utc(now() if callable(now) else now)
+    expires = t + validity
     superseded = supersede_pairs(session, ownship_ids=uavs, obstacle_ids=snap.ids, now=t, reason="reissued")
+    if batch:
+        if n:
+            write_batch(
+                session,
+                snap=snap,
+                ownship=own,
+                obstacle=obs,
+                res=radii,
+                v_o=v_o,
+                phase=phase,
+                issued_by=issued_by,
+                issued_at=t,
+                expires_at=expires,
+                signer=signer,
+                chunk_size=chunk_size,
+                progress=progress,
+            )
+            changes.note(session, certificates=snap.ids)
+        return FleetCertification(issued=n, superseded=superseded, issued_at=t, expires_at=expires)
 
     def row(rec: PairRadius) -> tuple[Any, ...]:
         cert_id = str(uuid.uuid4())

@@ -106,8 +106,11 @@ class FleetJobRunner:
         chunk_size: int = 5_000,
         clock: Clock = lambda: dt.datetime.now(dt.UTC),
         on_chunk: Callable[[str, int], None] | None = None,
+        batch: bool = True,
     ) -> None:
         self.sessions = sessions
+        self.batch = batch
+        """Issue each job's certificates as one batch (format 2, one signature); ``False``: a JWS per row."""
         self.on_chunk = on_chunk
         """Told ``(job_id, rows written)`` after every chunk, in the job's thread (metrics, tests)."""
         self.signer = signer
@@ -238,10 +241,11 @@ class FleetJobRunner:
                 phase=order.phase,
                 formula=order.formula,
                 signer=self.signer(),
-                now=self.clock(),
+                now=self.clock,  # read once the ownships are locked
                 chunk_size=self.chunk_size,
                 progress=state.on_progress,
                 on_total=state.on_total,
+                batch=self.batch,
             )
             state.beat_stop.set()  # no heartbeat may wait on the row lock the outcome takes
             if beat.is_alive():

@@ -18,6 +18,7 @@ line behind the repositories' own validation.
 from __future__ import annotations
 
 import datetime as dt
+import hashlib
 from typing import Any, ClassVar
 
 from sqlalchemy import (
@@ -37,10 +38,11 @@ from sqlalchemy import (
     text,
 )
 from sqlalchemy.engine import Dialect
-from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 from sqlalchemy.types import TypeDecorator
 
 from utm.core.formula2 import FORMULA2_NAME
+from utm.signing.batch import canonical, pair_inputs
 
 __all__ = [
     "BUS_ROLES",
@@ -322,6 +324,41 @@ class LinkStatistics(Base):
     uncertainty_policy: Mapped[str | None] = mapped_column(String(100))
 
 
+class CertificateBatch(Base):
+    """Certificates issued together under one signature: certificate format 2 (docs/certificates.md).
+
+    ``vehicles`` holds each vehicle's document (:func:`utm.signing.batch.vehicle_document`), in the
+    fleet's order, so the batch's certificates store no inputs of their own: a pair's inputs are put
+    together from its two vehicles' documents.  ``ownship_roots`` is the hex of the Merkle root of each
+    ownship's certificates (in the order of the ownships in ``vehicles``), ``root`` the root of the tree
+    over them, which ``jws`` signs (NULL for a batch issued without a signer).  Rows are never deleted.
+    """
+
+    __tablename__ = "certificate_batches"
+    __table_args__ = (CheckConstraint("certificates >= 0", name="certificates_nonneg"),)
+
+    id: Mapped[str] = mapped_column(String(36), primary_key=True)
+    issued_at: Mapped[dt.datetime]
+    expires_at: Mapped[dt.datetime]
+    issued_by: Mapped[str] = mapped_column(String(64))
+    certificates: Mapped[int] = mapped_column(Integer)
+    tau_dm_meaning: Mapped[str | None] = mapped_column(Text)
+    """Of the batch's formula, stored once here instead of in each of its rows."""
+    vehicles: Mapped[list[dict[str, Any]]] = mapped_column(JSON)
+    ownship_roots: Mapped[str] = mapped_column(Text)
+    root: Mapped[str] = mapped_column(String(64))
+    jws: Mapped[str | None] = mapped_column(Text)
+    signing_kid: Mapped[str | None] = mapped_column(String(64))
+
+    def vehicle(self, vehicle_id: str) -> dict[str, Any]:
+        """The document of one of the batch's vehicles."""
+        by_id: dict[str, dict[str, Any]] | None = self.__dict__.get("_by_id")
+        if by_id is None:
+            by_id = {d["id"]: d for d in self.vehicles}
+            self.__dict__["_by_id"] = by_id
+        return by_id[vehicle_id]
+
+
 class Certificate(Base):
     """The certified radius of one **directed** pair (ownship <- obstacle).
 
@@ -384,8 +421,9 @@ class Certificate(Base):
     ownship_id: Mapped[str] = mapped_column(ForeignKey("vehicles.id"))
     obstacle_id: Mapped[str] = mapped_column(ForeignKey("vehicles.id"))
     phase: Mapped[str] = mapped_column(String(16))
-    inputs: Mapped[dict[str, Any]]
-    inputs_hash: Mapped[str] = mapped_column(String(64))
+    stored_inputs: Mapped[dict[str, Any] | None] = mapped_column("inputs", JSON)
+    """The inputs snapshot as stored: NULL on a row of a batch (format 2), whose :attr:`inputs` come from it."""
+    stored_inputs_hash: Mapped[str | None] = mapped_column("inputs_hash", String(64))
     r_v: Mapped[float]
     r_e: Mapped[float]
     r_s: Mapped[float]
@@ -396,7 +434,8 @@ class Certificate(Base):
     cooperative: Mapped[bool] = mapped_column(Boolean)
     formula_name: Mapped[str] = mapped_column(String(100))
     formula_version: Mapped[str] = mapped_column(String(32))
-    tau_dm_meaning: Mapped[str | None] = mapped_column(Text)
+    stored_tau_dm_meaning: Mapped[str | None] = mapped_column("tau_dm_meaning", Text)
+    """As stored: NULL on a row of a batch (format 2), whose :attr:`tau_dm_meaning` is the batch's."""
     n_max: Mapped[int | None] = mapped_column(Integer)
     age_bound: Mapped[float | None]
     risk_per_hour: Mapped[float | None]
@@ -414,7 +453,52 @@ class Certificate(Base):
     """The certificate as issued, a compact JWS signed by the deployment's key (docs/certificates.md);
     NULL on rows issued unsigned (before signing, or by a caller without a signer)."""
     signing_kid: Mapped[str | None] = mapped_column(String(64))
-    """``kid`` of the key that signed ``jws``: a key retires once every row it signed has expired."""
+    """``kid`` of the key that signed ``jws`` (or its batch): a key retires once every row it signed has expired."""
+    batch_id: Mapped[str | None] = mapped_column(ForeignKey("certificate_batches.id"))
+    """The batch (format 2) the certificate was issued in; NULL for a certificate signed alone (format 1)."""
+    leaf: Mapped[int | None] = mapped_column(Integer)
+    """Position of the certificate among its ownship's leaves in its batch."""
+    batch: Mapped[CertificateBatch | None] = relationship(lazy="select")
+
+    @property
+    def inputs(self) -> dict[str, Any]:
+        """The inputs snapshot: stored (format 1), or from the two vehicle documents of its batch (format 2)."""
+        if self.stored_inputs is not None or self.batch is None:
+            return self.stored_inputs or {}
+        b = self.batch
+        return pair_inputs(
+            b.vehicle(self.ownship_id),
+            b.vehicle(self.obstacle_id),
+            v_o=self.v_o,
+            n_max=self.n_max,
+            risk_per_hour=self.risk_per_hour,
+        )
+
+    @inputs.setter
+    def inputs(self, value: dict[str, Any]) -> None:
+        self.stored_inputs = value
+
+    @property
+    def tau_dm_meaning(self) -> str | None:
+        """How the formula read ``tau_dm`` (:data:`utm.core.TAU_DM_MEANING`): stored, or its batch's."""
+        if self.stored_tau_dm_meaning is None and self.batch is not None:
+            return self.batch.tau_dm_meaning
+        return self.stored_tau_dm_meaning
+
+    @tau_dm_meaning.setter
+    def tau_dm_meaning(self, value: str | None) -> None:
+        self.stored_tau_dm_meaning = value
+
+    @property
+    def inputs_hash(self) -> str:
+        """SHA-256 of the canonical JSON of :attr:`inputs` (stored for format 1, computed for format 2)."""
+        if self.stored_inputs_hash is not None:
+            return self.stored_inputs_hash
+        return hashlib.sha256(canonical(self.inputs).encode("utf-8")).hexdigest()
+
+    @inputs_hash.setter
+    def inputs_hash(self, value: str) -> None:
+        self.stored_inputs_hash = value
 
 
 class BusCredential(Base):

@@ -72,7 +72,12 @@ def sign_unsigned(session: Session, *, signer: Signer, now: dt.datetime | None =
     t = now_utc(now)
     stmt = (
         select(Certificate)
-        .where(Certificate.jws.is_(None), Certificate.status == "valid", Certificate.expires_at > t)
+        .where(
+            Certificate.jws.is_(None),
+            Certificate.batch_id.is_(None),  # a batch's certificates are signed by their batch (format 2)
+            Certificate.status == "valid",
+            Certificate.expires_at > t,
+        )
         .order_by(Certificate.id)
         .limit(batch)
     )

@@ -118,7 +118,7 @@ def _jwks_keys(jwks: Mapping[str, Any]) -> dict[str, Mapping[str, Any]]:
 
 
 def _signed_payload(
-    token: str, jwks: Mapping[str, Any], *, typ: str, retired: frozenset[str], what: str
+    token: str, jwks: Mapping[str, Any], *, typ: str, retired: frozenset[str], what: str, fmt: int = CLAIMS_FORMAT
 ) -> tuple[str, dict[str, Any]]:
     """Header, key and signature checks; the kid and the decoded claims."""
     try:
@@ -154,8 +154,8 @@ def _signed_payload(
         raise _InvalidError("claims", f"{what}: payload is not JSON: {exc}") from None
     if not isinstance(claims, dict):
         raise _InvalidError("claims", f"{what}: payload is not a JSON object")
-    if claims.get("format") != CLAIMS_FORMAT:
-        raise _InvalidError("claims", f"{what}: claims format {claims.get('format')!r}, this utm reads {CLAIMS_FORMAT}")
+    if claims.get("format") != fmt:
+        raise _InvalidError("claims", f"{what}: claims format {claims.get('format')!r}, this utm reads {fmt} here")
     return kid, claims
 
 

@@ -19,6 +19,7 @@ docs/certificates.md describes the format and how to verify offline.
 from __future__ import annotations
 
 import datetime as dt
+import json
 from typing import Any
 
 from fastapi import APIRouter, Request, Response
@@ -31,6 +32,7 @@ from utm.api.problems import PROBLEM_RESPONSES
 from utm.api.state import Services
 from utm.errors import NotFoundError
 from utm.registry import certificates
+from utm.registry.batches import certificate_document
 from utm.registry.db import unit_of_work
 from utm.registry.signatures import revoked_unexpired
 from utm.signing.claims import revocation_claims
@@ -44,6 +46,8 @@ router = APIRouter(tags=["signing"])
 """:func:`certificate_jws`: the certificate's access rule."""
 
 JWT_MEDIA_TYPE = "application/jwt"
+BATCH_MEDIA_TYPE = "application/json"
+"""A format 2 certificate document (a certificate of a batch)."""
 JWKS_CACHE_CONTROL = "public, max-age=300"
 
 
@@ -115,11 +119,22 @@ async def revocation_list(request: Request, services: ServicesDep) -> Response:
     "/v1/certifications/{certificate_id}/jws",
     summary="One certificate as the JWS it was issued as",
     response_class=Response,
-    responses={**PROBLEM_RESPONSES, **_jwt_response("A compact JWS, typ utm-certificate+jwt.")},
+    responses={
+        **PROBLEM_RESPONSES,
+        **_jwt_response(
+            "A compact JWS, typ utm-certificate+jwt; a format 2 document (JSON) for a batch's certificate."
+        ),
+    },
 )
 def certificate_jws(certificate_id: IdPath, principal: PrincipalDep, session: SessionDep) -> Response:
-    """Byte for byte what was stored at issue; 404 for a certificate issued unsigned (before signing)."""
+    """Byte for byte what was stored at issue; 404 for a certificate issued unsigned (before signing).
+
+    A certificate of a signed batch (format 2) answers its document: the batch JWS, its numbers, its two
+    vehicle documents and its inclusion paths, as JSON (docs/certificates.md, "Format 2").
+    """
     row = readable_certificate(session, principal, certificates.get_certificate(session, certificate_id=certificate_id))
+    if row.batch is not None and row.batch.jws is not None:
+        return Response(json.dumps(certificate_document(session, row)), media_type=BATCH_MEDIA_TYPE)
     if row.jws is None:
         raise NotFoundError("signed certificate (it was issued before signing)", certificate_id)
     return Response(row.jws, media_type=JWT_MEDIA_TYPE)
