@@ -1,7 +1,8 @@
 # A small utm deployment: PostgreSQL, two routers in a mesh (TLS, mutual TLS, ACL from the registry),
 # the monitor and the API as clients of both routers, Prometheus. docs/deployment.md explains it.
 #   docker compose -f ops/compose/compose.yaml up --build
-# The first start creates the bus (CA, router and service credentials) in the `bus` volume; issue
+# The first start creates the bus (CA, each router's own credential, the service credential) in the `bus`
+# volume; issue
 # operator credentials with
 #   docker compose -f ops/compose/compose.yaml run --rm init bus issue /bus --role operator --operator acme --out /bus/out/acme
 name: utm
@@ -37,8 +38,8 @@ services:
       interval: 2s
       retries: 30
 
-  # Once: migrate the registry; on the first start create the bus (router certificate for both routers'
-  # names) and link its service credential to /bus/service.
+  # Once: migrate the registry; on the first start create the bus, each router's own credential (its
+  # name, revocable alone: docs/bus.md "Router credentials") and link the service credential to /bus/service.
   init:
     <<: *utm
     restart: "no"
@@ -48,6 +49,8 @@ services:
         utm db upgrade &&
         if [ ! -f /bus/bus.json ]; then
         utm bus init /bus --host router-1 --host router-2 --host localhost &&
+        utm bus issue /bus --role router --host router-1 --host localhost --out /bus/router-1 &&
+        utm bus issue /bus --role router --host router-2 --host localhost --out /bus/router-2 &&
         ln -sfn "$$(ls -d /bus/credentials/service.* | head -n 1)" /bus/service; fi
     depends_on:
       postgres:
@@ -55,7 +58,8 @@ services:
 
   router-1:
     <<: *utm
-    command: [router, --bus, /bus, --registry, "postgresql+psycopg://utm:utm@postgres:5432/utm",
+    command: [router, --bus, /bus, --credential, /bus/router-1,
+              --registry, "postgresql+psycopg://utm:utm@postgres:5432/utm",
               --listen, "tls/0.0.0.0:7447", --connect, "tls/router-2:7447"]
     ports: ["7447:7447"]
     depends_on:
@@ -64,7 +68,8 @@ services:
 
   router-2:
     <<: *utm
-    command: [router, --bus, /bus, --registry, "postgresql+psycopg://utm:utm@postgres:5432/utm",
+    command: [router, --bus, /bus, --credential, /bus/router-2,
+              --registry, "postgresql+psycopg://utm:utm@postgres:5432/utm",
               --listen, "tls/0.0.0.0:7447", --connect, "tls/router-1:7447"]
     ports: ["7448:7447"]
     depends_on:

@@ -48,14 +48,19 @@ def test_compose_runs_two_linked_routers_and_clients_of_both() -> None:
         other = "router-2" if name == "router-1" else "router-1"
         assert params["bus"] == Path("/bus") and params["listen"] == ["tls/0.0.0.0:7447"]
         assert params["connect"] == [f"tls/{other}:7447"], name  # the mesh link, over TLS
+        assert params["credential"] == Path(f"/bus/{name}"), name  # its own credential
     # The router certificate names both routers (its SANs), so each router's TLS name checks out.
     init = services["init"]["command"][0]
     hosts = re.findall(r"--host (\S+)", init)
     assert {"router-1", "router-2"} <= set(hosts)
     commands = re.findall(r"\butm ([^&;]+)", init)
-    assert [c.split()[:2] for c in commands] == [["db", "upgrade"], ["bus", "init"]]
+    assert [c.split()[:2] for c in commands] == [["db", "upgrade"], ["bus", "init"], ["bus", "issue"], ["bus", "issue"]]
     for command in commands:
         parse_utm(shlex.split(command))
+    # ... and each router's own credential (role router) names that router, where the router reads it
+    issued = {str(p["out"]): p for p in (parse_utm(shlex.split(c)) for c in commands[2:])}
+    for name in ("router-1", "router-2"):
+        assert issued[f"/bus/{name}"]["role"] == "router" and name in issued[f"/bus/{name}"]["host"], name
     for name in ("monitor", "api"):
         env = services[name]["environment"]
         assert json.loads(env["UTM_ZENOH_CONNECT"]) == ["tls/router-1:7447", "tls/router-2:7447"], name
@@ -112,6 +117,7 @@ def test_systemd_units_run_commands_that_exist_and_form_a_mesh() -> None:
     for i, other in (("1", "2"), ("2", "1")):
         params = parse_utm(exec_args(unit("utm-router@.service"), env | env_file(f"router-{i}.env")))
         assert params["connect"] == [f"tls/router-{other}.example:7447"] and params["bus"] == Path("/etc/utm/bus")
+        assert params["credential"] == Path("/etc/utm/bus/router-1")  # %i: each instance its own credential
     for name in ("utm-monitor.service", "utm-api.service", "utm-db-upgrade.service"):
         parse_utm(exec_args(unit(name), env))
     assert unit("utm-api.service")["Service"]["Environment"] == "UTM_MONITOR_ENABLED=false"
