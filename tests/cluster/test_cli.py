@@ -29,6 +29,7 @@ def _gone(pid: int) -> bool:
 def test_cluster_up_prints_its_endpoints_and_stops_every_part_on_sigterm(tmp_path: Path) -> None:
     where = tmp_path / "c"
     cmd = [sys.executable, "-m", "utm", "cluster", "up", "--workers", "1", "--routers", "2", "--dir", str(where)]
+    cmd += ["--recorder"]
     out = (tmp_path / "out.log").open("w+b")
     proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
     try:
@@ -44,6 +45,7 @@ def test_cluster_up_prints_its_endpoints_and_stops_every_part_on_sigterm(tmp_pat
         assert about["api"] in printed and len(about["routers"]) == 2 and len(about["workers"]) == 1
         assert httpx.get(f"{about['api']}/healthz", timeout=5).json()["status"] == "ok"
         pids = [r["pid"] for r in about["routers"]] + [w["pid"] for w in about["workers"]]
+        pids.append(about["recorder"]["pid"])
         assert all(not _gone(pid) for pid in pids)
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=60) == 0, (tmp_path / "out.log").read_text()
@@ -54,6 +56,7 @@ def test_cluster_up_prints_its_endpoints_and_stops_every_part_on_sigterm(tmp_pat
         out.close()
     assert all(_gone(pid) for pid in pids), "a part of the cluster outlived utm cluster up"
     assert "cluster stopped" in (tmp_path / "out.log").read_text()
+    assert list((where / "recordings").glob("*.mcap")), "the recorder wrote no recording"
 
 
 @pytest.mark.parametrize(

@@ -4,7 +4,8 @@ Two routers, each with its own ``router`` credential from the registry.  A publi
 subscriber at router-2 (the mesh forwards: both common names are in the ACL's ``router`` subject).  Router-2's
 credential is revoked: at the routers' next registry check it leaves that subject, the mesh stops forwarding
 to it, while a subscriber at router-1 keeps receiving and router-2 still serves its own clients; and
-router-2 refuses to start again with it.
+router-2 refuses to start again with it.  The cluster runs on a given PostgreSQL (a throw-away schema on the
+test server), the path of ``utm cluster up --database``.
 """
 
 from __future__ import annotations
@@ -15,11 +16,12 @@ from typing import Any
 
 import pytest
 
+from tests.postgres import throwaway_schema
 from utm.cluster import Cluster, ClusterSpec, NotReadyError
 from utm.transport import ZenohBus
 from utm.wire import keys
 
-pytestmark = [pytest.mark.integration, pytest.mark.slow]
+pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.postgres]
 
 KEY = keys.alert_key("default", "opA", "u1", "u2")
 
@@ -47,8 +49,14 @@ def _until_received(pub: Any, sub: Any, timeout: float) -> bool:
 
 
 def test_a_revoked_router_credential_is_cut_from_the_mesh(tmp_path: Path) -> None:
-    spec = ClusterSpec(workers=0, routers=2, api=False, ready_timeout_s=60.0)
+    with throwaway_schema("utm_cluster") as url:
+        _revoke_one_router(tmp_path, url.render_as_string(hide_password=False))
+
+
+def _revoke_one_router(tmp_path: Path, url: str) -> None:
+    spec = ClusterSpec(workers=0, routers=2, api=False, database_url=url, ready_timeout_s=60.0)
     with Cluster(spec, tmp_path / "cluster") as c:
+        assert c.postgres is None  # the given server, not a throw-away one
         names = [r.credential.common_name for r in c.routers]
         assert len(set(names)) == 2 and all(n.startswith("router.") for n in names)
         c.wait_acl(names[0])
