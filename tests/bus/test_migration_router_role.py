@@ -3,16 +3,12 @@ PostgreSQL.  Down is refused while router credentials are recorded, and then cha
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from pathlib import Path
-
 import pytest
 from alembic import command
 from sqlalchemy import Engine, text
 from sqlalchemy.exc import IntegrityError
 
-from tests.postgres import throwaway_engine
-from utm.registry.db import alembic_config, create_engine_for, upgrade_to_head
+from utm.registry.db import alembic_config, upgrade_to_head
 
 REVISION = "0009"
 PREVIOUS = "0008"
@@ -23,23 +19,13 @@ INSERT = text(
 )
 
 
-@pytest.fixture(params=["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)])
-def engine(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Engine]:
-    if request.param == "sqlite":
-        eng = create_engine_for(f"sqlite:///{tmp_path / 'old.sqlite3'}")
-        yield eng
-        eng.dispose()
-        return
-    with throwaway_engine("utm_mig_router") as eng:
-        yield eng
-
-
 def _roles(engine: Engine) -> list[str]:
     with engine.connect() as conn:
         return list(conn.execute(text("SELECT role FROM bus_credentials ORDER BY serial")).scalars())
 
 
-def test_router_role_migrates_up_and_down(engine: Engine) -> None:
+def test_router_role_migrates_up_and_down(empty_engine: Engine) -> None:
+    engine = empty_engine
     command.upgrade(alembic_config(engine), PREVIOUS)
     with engine.begin() as conn:
         conn.execute(INSERT, {"serial": "01", "cn": "service.01", "role": "service"})

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -10,7 +9,6 @@ from alembic import command
 from sqlalchemy import Engine, select, text
 from sqlalchemy.orm import Session, sessionmaker
 
-from tests.postgres import throwaway_engine
 from tests.registry.data import HOUR, T0, seed_operator
 from utm.errors import ConflictError, DomainError, NotFoundError
 from utm.registry import keys
@@ -91,18 +89,6 @@ def test_an_admin_token_identity_is_not_a_bootstrap_admin_key(factory: sessionma
         assert keys.ensure_bootstrap_admin_key(s, secret=secret) is not None
     with factory() as s:
         assert keys.authenticate(s, secret=secret) is not None
-
-
-@pytest.fixture(params=["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)])
-def empty_engine(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Engine]:
-    """An unmigrated database (SQLite file, or a fresh PostgreSQL schema)."""
-    if request.param == "sqlite":
-        eng = create_engine_for(f"sqlite:///{tmp_path / 'old.sqlite3'}")
-        yield eng
-        eng.dispose()
-        return
-    with throwaway_engine("utm_test") as eng:
-        yield eng
 
 
 def test_migration_0004_keeps_keys_and_goes_back(empty_engine: Engine) -> None:
