@@ -84,3 +84,26 @@ def test_a_directory_that_holds_something_is_refused(tmp_path: Path) -> None:
     result = CliRunner().invoke(app, ["cluster", "up", "--dir", str(tmp_path)])
     assert result.exit_code == 2 and "not empty" in result.output, result.output
     assert [p.name for p in tmp_path.iterdir()] == ["keep.txt"]
+
+
+def test_a_part_that_dies_stops_the_cluster_with_exit_code_1(tmp_path: Path) -> None:
+    where = tmp_path / "c"
+    cmd = [sys.executable, "-m", "utm", "cluster", "up", "--workers", "1", "--routers", "1", "--no-api"]
+    out = (tmp_path / "out.log").open("w+b")
+    proc = subprocess.Popen([*cmd, "--dir", str(where)], stdout=out, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 90
+        while not (where / "cluster.json").exists():
+            assert proc.poll() is None and time.monotonic() < deadline, (tmp_path / "out.log").read_text()
+            time.sleep(0.2)
+        about = json.loads((where / "cluster.json").read_text())
+        os.kill(about["workers"][0]["pid"], signal.SIGKILL)  # a crash of a part utm cluster up started
+        assert proc.wait(timeout=60) == 1
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        out.close()
+    printed = (tmp_path / "out.log").read_text()
+    assert "worker-w1 exited" in printed and "cluster stopped" in printed, printed
+    assert _gone(about["routers"][0]["pid"])

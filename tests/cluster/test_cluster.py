@@ -18,7 +18,7 @@ from typing import Any
 import httpx
 import pytest
 
-from utm.cluster import Cluster, ClusterSpec
+from utm.cluster import Cluster, ClusterSpec, NotReadyError
 from utm.monitor.workers import rendezvous_owner
 from utm.transport import ZenohBus
 from utm.wire import VehicleState, decode_alert, encode, keys
@@ -87,3 +87,14 @@ def test_cluster_raises_alerts_across_a_worker_and_a_router_crash(tmp_path: Path
         assert health.status_code == 200, health.text
     for log in (tmp_path / "cluster" / "logs").glob("*.log"):
         assert "Traceback" not in log.read_text(errors="replace"), log.name
+
+
+def test_a_part_that_cannot_start_stops_what_had_started(tmp_path: Path) -> None:
+    spec = ClusterSpec(workers=1, routers=1, api=False, worker_args=("--no-such-option",), ready_timeout_s=60.0)
+    c = Cluster(spec, tmp_path / "cluster")
+    with pytest.raises(NotReadyError, match="worker-w1 exited"):
+        c.up()
+    assert c.postgres is not None and c.postgres.child is not None and c.postgres.directory is not None
+    children = [c.routers[0].child, c.workers["w1"], c.postgres.child]
+    assert all(child is not None and not child.running for child in children)
+    assert not c.postgres.directory.exists()  # the throw-away server's data went with it
