@@ -45,6 +45,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
+import gc
 import math
 import os
 import tempfile
@@ -200,10 +202,11 @@ def run_step(n: int, args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
 def profile_cycles(n: int, args: argparse.Namespace, ticks: int = 3, top: int = 25) -> dict[str, Any]:
     """Where a cycle's CPU goes, in this process: the single monitor and one worker on the same ``n`` vehicles.
 
-    Both hear the traffic through the in-memory bus (the single monitor one v2 batch a tick, the worker one v3
+    Both hear the traffic through the in-memory bus (the single monitor v2 batches of 10,000 states, the worker one v3
     batch per tile, as in ``bench_tiles.py``) and run with a clock that moves one second per cycle, so every
-    cycle has a tick (1/every of the vehicles) to ingest and is due for the link check; in the last cycle the
-    link reports (every ``link_publish_s``) and their registry write (``link_record_s``) are due too.  The
+    cycle has a tick (1/every of the vehicles) to ingest and is due for the link check; only the last cycle
+    makes the link reports (every ``link_publish_s``) and their registry write (``link_record_s``), so the
+    report round's cost is that cycle's link stage less the others'.  The
     worker owns the whole airspace (no other worker is live).  First both run ``ticks`` cycles each, alternating,
     measured by the worker thread's CPU per stage (``stage_cpu``); then the worker's cycles run again under
     cProfile (which slows them) for the top functions by own time.
@@ -247,34 +250,44 @@ def profile_cycles(n: int, args: argparse.Namespace, ticks: int = 3, top: int = 
 
     arms = {"single": build(False), "worker": build(True)}
 
-    def cycle(arm: str, k: int) -> None:
+    def cycle(arm: str, k: int, reports: bool, prof: cProfile.Profile | None = None) -> dict[str, float]:
+        """Tick ``k`` put on the bus, then one step (with the link reports and their registry write if
+        ``reports``, else without); the step's CPU per stage."""
         mon, now, pub = arms[arm]
         part = slice(k % args.every, None, args.every)
         states = traffic.states(float(k), k // args.every, now[0], part)
         if arm == "worker":
             put_tiled(pub, air, states)
         else:
-            pub.put(keys.batch_key(air, "op-bench", "fleet"), encode(StateBatch("fleet", states), validate=False))
-        if k % (ticks + args.every) == ticks + args.every - 1:
-            mon._due["publish"] = mon._due["record"] = 0
+            for i in range(0, len(states), 10_000):  # one batch would pass the 64 MB payload limit at 300,000
+                key = keys.batch_key(air, "op-bench", "fleet")
+                pub.put(key, encode(StateBatch("fleet", states[i : i + 10_000]), validate=False))
+        mon._due["publish"] = mon._due["record"] = 0 if reports else 2**62
+        before = dict(mon.stage_cpu)
+        if prof is not None:
+            prof.enable()
         mon.step()
+        if prof is not None:
+            prof.disable()
         now[0] += 1_000_000_000
+        return {s: mon.stage_cpu.get(s, 0.0) - before.get(s, 0.0) for s in STAGES}
 
-    for k in range(args.every):  # every vehicle gets a track, unmeasured
+    rss: dict[str, float] = {}
+    for arm in arms:  # every vehicle gets a track, unmeasured; the resident memory that costs, arm by arm
+        gc.collect()
+        before = _rss_bytes(os.getpid())
+        for k in range(args.every):
+            cycle(arm, k, False)
+        gc.collect()
+        rss[arm] = (_rss_bytes(os.getpid()) - before) / len(arms[arm][0].engine.tracks)
+    per_cycle: dict[str, list[dict[str, float]]] = {arm: [] for arm in arms}
+    last = args.every + ticks - 1
+    for k in range(args.every, last + 1):
         for arm in arms:
-            cycle(arm, k)
-    base = {arm: dict(mon.stage_cpu) for arm, (mon, _, _) in arms.items()}
-    for k in range(args.every, args.every + ticks):
-        for arm in arms:
-            cycle(arm, k)
-    stage = {
-        arm: {s: mon.stage_cpu.get(s, 0.0) - base[arm].get(s, 0.0) for s in STAGES} for arm, (mon, _, _) in arms.items()
-    }
+            per_cycle[arm].append(cycle(arm, k, k == last))
     prof = cProfile.Profile()
-    for k in range(args.every + ticks, args.every + 2 * ticks):
-        prof.enable()
-        cycle("worker", k)
-        prof.disable()
+    for k in range(last + 1, last + 1 + ticks):
+        cycle("worker", k, k == last + ticks, prof)
     stats = pstats.Stats(prof)
     table = stats.stats  # type: ignore[attr-defined]
     rows = [
@@ -283,20 +296,107 @@ def profile_cycles(n: int, args: argparse.Namespace, ticks: int = 3, top: int = 
             table.items(), key=lambda kv: kv[1][2], reverse=True
         )[:top]
     ]
+    states = ticks * n / args.every
+    stage = {arm: {s: sum(c[s] for c in cs) for s in STAGES} for arm, cs in per_cycle.items()}
+    figures = {}
+    for arm, cs in per_cycle.items():
+        tracks = len(arms[arm][0].engine.tracks)
+        check = sum(c["links"] for c in cs[:-1]) / max(1, len(cs) - 1)  # the link check alone, once a cycle
+        figures[arm] = {
+            "decode_ingest_us_per_state": sum(c["decode"] + c["ingest"] for c in cs) / states * 1e6,
+            "evaluate_us_per_track_cycle": sum(c["evaluate"] for c in cs) / (len(cs) * tracks) * 1e6,
+            "link_check_us_per_track": check / tracks * 1e6,
+            "link_reports_us_per_track": (cs[-1]["links"] - check) / tracks * 1e6,
+        }
     return {
         "vehicles": n,
         "every_s": args.every,
         "cycles": ticks,
         "states_per_cycle": n / args.every,
         "stage_cpu_s": stage,
-        "stage_cpu_us_per_state": {
-            arm: {s: v / (ticks * n / args.every) * 1e6 for s, v in st.items()} for arm, st in stage.items()
-        },
+        "stage_cpu_s_per_cycle": per_cycle,
+        "figures": figures,
         "worker_over_single_cpu": sum(stage["worker"].values()) / sum(stage["single"].values()),
         "tracks": {arm: len(mon.engine.tracks) for arm, (mon, _, _) in arms.items()},
+        # resident memory grown while the arm took its first tracks in: tracks, link rings, ids, and what the
+        # allocator kept of the tick's payloads (an upper bound on what a held track costs)
+        "rss_per_track_bytes": rss,
         "profiled_s": sum(v[2] for v in table.values()),
         "worker_top_by_own_time": rows,
     }
+
+
+def subscription_cost(counts: list[int], samples: int = 20_000) -> list[dict[str, Any]]:
+    """A worker's Zenoh receive path against the number of tile subscriptions it holds, in this process.
+
+    A listening session puts ``samples`` v3 batches of 12 states on one tile's key; a client session (the
+    worker's side) has that tile's subscription plus ``k - 1`` others on nearby tiles (as a worker's halo:
+    ``ZenohBus.subscribe`` into one shared queue, as ``Monitor`` does), and this thread drains the queue.
+    Reported per ``k``: time to declare the subscriptions, and process CPU and wall time per sample delivered,
+    put with ``session.put`` and with a declared publisher.
+    """
+    import h3
+    import zenoh
+
+    from utm.transport import SampleQueue, ZenohBus
+    from utm.wire import StateBatch, encode, keys
+    from utm.wire.tiles import TILE_RES
+
+    air = "benchsubs"
+    traffic = Traffic(12, 100.0)
+    payload = encode(StateBatch("fleet", traffic.states(0.0, 0, time.time_ns())), validate=False)
+    home = h3.latlng_to_cell(47.0, 8.0, TILE_RES)
+    rows = []
+    for k in counts:
+        tiles = [home]
+        ring = 1
+        while len(tiles) < k:
+            tiles += [str(t) for t in h3.grid_ring(home, ring)]
+            ring += 1
+        tiles = tiles[:k]
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        with (
+            open_session(build_config(listen=[endpoint], mode="peer")) as pub_session,
+            open_session(build_config(connect=[endpoint], mode="client")) as sub_session,
+        ):
+            bus = ZenohBus(sub_session)
+            queue = SampleQueue(1_000_000)
+            t0 = time.perf_counter()
+            subs = [bus.subscribe(keys.inputs_in_tile(air, t), samples=queue) for t in tiles]
+            declare_s = time.perf_counter() - t0
+            time.sleep(1.0)  # the declarations reach the publishing session
+            key = keys.batch_key_v3(air, "op-bench", home, "fleet")
+            block = zenoh.CongestionControl.BLOCK
+            row: dict[str, Any] = {"subscriptions": k, "declare_s": declare_s}
+            publisher = pub_session.declare_publisher(key, congestion_control=block)
+            # session.put (what bench_tiles and this benchmark's traffic do) vs a declared publisher (what
+            # utm.transport.ZenohPublisher does): the key travels as a declared resource
+            puts = {
+                "session_put": functools.partial(pub_session.put, key, payload, congestion_control=block),
+                "declared_publisher": functools.partial(publisher.put, payload),
+            }
+            for how, put in puts.items():
+                got = 0
+                cpu0, wall0 = time.process_time(), time.perf_counter()
+                for _ in range(samples):
+                    put()
+                    got += len(queue.drain())
+                deadline = time.monotonic() + 30
+                while got < samples and time.monotonic() < deadline:
+                    got += len(queue.drain())
+                    time.sleep(0.001)
+                cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
+                row[how] = {
+                    "delivered": got,
+                    "cpu_us_per_sample": cpu / samples * 1e6,
+                    "wall_us_per_sample": wall / samples * 1e6,
+                }
+            publisher.undeclare()
+            for sub in subs:
+                sub.close()
+        rows.append({**row, "load_average": list(os.getloadavg())})
+        print(rows[-1], flush=True)
+    return rows
 
 
 class _MemoryPut:
@@ -329,9 +429,18 @@ def main() -> None:
     parser.add_argument(
         "--profile", type=int, metavar="N", help="only the CPU per stage of a cycle in this process at N vehicles"
     )
+    parser.add_argument(
+        "--subscriptions", type=int, nargs="+", metavar="K", help="only the receive path's cost with K subscriptions"
+    )
     args = parser.parse_args()
     if args.every < 1 or args.workers < 1:
         parser.error("--every and --workers must be >= 1")
+    if args.subscriptions:
+        load = list(os.getloadavg())
+        rows = subscription_cost(args.subscriptions)
+        doc = {"benchmark": "a worker session's receive path vs its tile subscriptions", "rows": rows}
+        write_results(args.out.with_name(args.out.stem + "_subscriptions.json"), {**doc, "machine": machine(load)})
+        return
     if args.profile:
         load = list(os.getloadavg())
         prof = profile_cycles(args.profile, args)
