@@ -83,7 +83,8 @@ def test_a_batch_stores_compact_rows_with_the_numbers_and_inputs_of_format_1(
                 assert getattr(c2, name) == getattr(c1, name), (pair, name)
             assert c2.inputs == c1.inputs and c2.inputs_hash == c1.inputs_hash
             assert verify_certificate(c2)  # recomputed with the scalar utm.core from its (rebuilt) inputs
-            assert c2.signing_kid == s1.kid and c2.status == "valid" and c1.status == "superseded"
+            assert c2.signing_kid is None and c2.batch is not None and c2.batch.signing_kid == s1.kid
+            assert c2.status == "valid" and c1.status == "superseded"
         assert f2[("a", "kite")].inputs["uncertainty_policy"] == "adsb-category@1"
         (batch,) = s.scalars(select(CertificateBatch))
         assert batch.certificates == 12 and batch.jws is not None and len(batch.ownship_roots) == 3 * 64

@@ -20,7 +20,7 @@ import numpy.typing as npt
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from utm.registry._bulk import Progress, Same, insert_columns
+from utm.registry._bulk import COLUMNS, Progress, Same, insert_columns
 from utm.registry.models import Certificate, CertificateBatch
 from utm.registry.radius_policy import PolicyRadii
 from utm.registry.snapshot import FleetSnapshot
@@ -40,33 +40,11 @@ from utm.signing.jws import Signer
 __all__ = ["BATCH_COLUMNS", "certificate_document", "vehicle_documents", "write_batch"]
 
 BATCH_COLUMNS = (
-    "id",
-    "ownship_id",
-    "obstacle_id",
-    "phase",
-    "r_v",
-    "r_e",
-    "r_s",
-    "r_s_plus_r_o",
-    "v_o",
-    "condition_iii",
-    "speed_margin",
-    "cooperative",
-    "formula_name",
-    "formula_version",
-    "n_max",
-    "age_bound",
-    "risk_per_hour",
-    "run_probability",
-    "issued_at",
-    "expires_at",
-    "issued_by",
-    "status",
-    "signing_kid",
+    *(c for c in COLUMNS if c not in ("inputs", "inputs_hash", "tau_dm_meaning", "jws", "signing_kid")),
     "batch_id",
     "leaf",
 )
-"""Columns of a batch's certificate row: no ``inputs``, ``inputs_hash``, ``tau_dm_meaning``, ``jws`` (in its batch)."""
+"""A batch's row has no ``inputs``, ``inputs_hash``, ``tau_dm_meaning``, ``jws``, ``signing_kid``: its batch does."""
 
 
 def vehicle_documents(snap: FleetSnapshot) -> list[dict[str, Any]]:
@@ -239,7 +217,6 @@ def write_batch(
         Same(expires_at),
         Same(issued_by),
         Same("valid"),
-        Same(kid),
         Same(batch_id),
         leaf_pos,
     ]

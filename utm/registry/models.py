@@ -453,7 +453,8 @@ class Certificate(Base):
     """The certificate as issued, a compact JWS signed by the deployment's key (docs/certificates.md);
     NULL on rows issued unsigned (before signing, or by a caller without a signer)."""
     signing_kid: Mapped[str | None] = mapped_column(String(64))
-    """``kid`` of the key that signed ``jws`` (or its batch): a key retires once every row it signed has expired."""
+    """``kid`` of the key that signed ``jws`` (NULL on a batch's row: its batch names the kid); a key retires
+    once every certificate it signed has expired."""
     batch_id: Mapped[str | None] = mapped_column(ForeignKey("certificate_batches.id"))
     """The batch (format 2) the certificate was issued in; NULL for a certificate signed alone (format 1)."""
     leaf: Mapped[int | None] = mapped_column(Integer)

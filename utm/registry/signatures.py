@@ -14,7 +14,7 @@ from sqlalchemy import func, literal_column, select
 from sqlalchemy.orm import Session
 
 from utm.registry._common import now_utc
-from utm.registry.models import Certificate
+from utm.registry.models import Certificate, CertificateBatch
 from utm.registry.pair_records import PairRadius, canonical_json
 from utm.signing.claims import certificate_claims, encode_claims
 from utm.signing.jws import Signer
@@ -140,11 +140,16 @@ def revoked_unexpired(
 
 def last_expiry_signed_by(session: Session, *, kid: str) -> dt.datetime | None:
     """The latest ``expires_at`` of a certificate signed by ``kid`` (``None`` if it signed none)."""
-    value: dt.datetime | None = session.scalar(
-        select(func.max(Certificate.expires_at)).where(Certificate.signing_kid == kid)
-    )
-    if value is None:
-        return None
+    found = [
+        session.scalar(select(func.max(Certificate.expires_at)).where(Certificate.signing_kid == kid)),
+        # a batch's rows (format 2) are signed by their batch, which names the kid
+        session.scalar(select(func.max(CertificateBatch.expires_at)).where(CertificateBatch.signing_kid == kid)),
+    ]
+    times = [_aware(v) for v in found if v is not None]
+    return max(times) if times else None
+
+
+def _aware(value: dt.datetime | str) -> dt.datetime:
     # func.max loses the column type on SQLite (naive text back); read it as the UTC it was stored in
     if isinstance(value, str):
         value = dt.datetime.fromisoformat(value)

@@ -30,7 +30,7 @@ import datetime as dt
 import hashlib
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -292,24 +292,18 @@ def _revocation(claims: Mapping[str, Any], rl: RevocationList | None, at: dt.dat
     return f"not revoked (list issued {rl.issued_at.isoformat()}, valid until {rl.expires_at.isoformat()})"
 
 
-def verify_certificate(
-    token: str, jwks: Mapping[str, Any], *, at: dt.datetime, revocations: RevocationList | None = None
-) -> Verdict:
-    """Every check of the module docstring, at time ``at`` (aware); the first failure is the reason."""
-    verdict = Verdict()
-    retired = revocations.retired_kids if revocations is not None else frozenset()
-    step = "header"
+class _Steps:
+    """The check running now, for the reason of a claim of the wrong shape."""
+
+    def __init__(self) -> None:
+        self.name = "header"
+
+
+def checked(run: Callable[[Verdict, _Steps], None]) -> Verdict:
+    """A verdict from ``run``, which records its checks; the first failure (or a malformed claim) is the reason."""
+    verdict, step = Verdict(), _Steps()
     try:
-        kid, claims = _signed_payload(token.strip(), jwks, typ=TYP_CERTIFICATE, retired=retired, what="the certificate")
-        verdict.kid, verdict.claims = kid, claims
-        verdict.passed("signature", f"ES256, key {kid}")
-        step = "formula"
-        detail = _recompute(claims)
-        verdict.passed("formula", detail)
-        step = "validity"
-        verdict.passed("validity", _window(claims, at))
-        step = "revocation"
-        verdict.passed("revocation", _revocation(claims, revocations, at))
+        run(verdict, step)
     except _InvalidError as exc:
         verdict.checks.append(Check(exc.check, False, exc.reason))
         verdict.reason = exc.reason
@@ -318,9 +312,29 @@ def verify_certificate(
         verdict.checks.append(Check("key", False, exc.message))
         verdict.reason = exc.message
         return verdict
-    except (TypeError, ValueError, KeyError, OverflowError) as exc:  # a claim of the wrong shape
-        verdict.checks.append(Check(step, False, f"malformed claims: {exc!r}"))
+    except (TypeError, ValueError, KeyError, OverflowError, AttributeError) as exc:  # a claim of the wrong shape
+        verdict.checks.append(Check(step.name, False, f"malformed claims: {exc!r}"))
         verdict.reason = f"malformed claims: {exc!r}"
         return verdict
     verdict.valid = True
     return verdict
+
+
+def verify_certificate(
+    token: str, jwks: Mapping[str, Any], *, at: dt.datetime, revocations: RevocationList | None = None
+) -> Verdict:
+    """Every check of the module docstring, at time ``at`` (aware); the first failure is the reason."""
+    retired = revocations.retired_kids if revocations is not None else frozenset()
+
+    def run(verdict: Verdict, step: _Steps) -> None:
+        kid, claims = _signed_payload(token.strip(), jwks, typ=TYP_CERTIFICATE, retired=retired, what="the certificate")
+        verdict.kid, verdict.claims = kid, claims
+        verdict.passed("signature", f"ES256, key {kid}")
+        step.name = "formula"
+        verdict.passed("formula", _recompute(claims))
+        step.name = "validity"
+        verdict.passed("validity", _window(claims, at))
+        step.name = "revocation"
+        verdict.passed("revocation", _revocation(claims, revocations, at))
+
+    return checked(run)

@@ -25,11 +25,9 @@ import uuid
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from utm.errors import DomainError
 from utm.signing import merkle
 from utm.signing.batch import BATCH_FORMAT, LEAF_DTYPE, LEAF_LAYOUT, TYP_BATCH, document_hash, leaf_records, pair_inputs
 from utm.signing.verify import (
-    Check,
     RevocationList,
     Verdict,
     _canonical_hash,
@@ -38,7 +36,9 @@ from utm.signing.verify import (
     _revocation,
     _same,
     _signed_payload,
+    _Steps,
     _window,
+    checked,
     verify_certificate,
 )
 
@@ -153,10 +153,9 @@ def verify_batch_certificate(
     doc: Mapping[str, Any], jwks: Mapping[str, Any], *, at: dt.datetime, revocations: RevocationList | None = None
 ) -> Verdict:
     """Every check of the module docstring on a format 2 document at ``at`` (aware); the first failure is the reason."""
-    verdict = Verdict()
     retired = revocations.retired_kids if revocations is not None else frozenset()
-    step = "header"
-    try:
+
+    def run(verdict: Verdict, step: _Steps) -> None:
         token = doc.get("batch")
         if not isinstance(token, str):
             raise _InvalidError("header", "the document has no batch JWS")
@@ -165,34 +164,22 @@ def verify_batch_certificate(
         )
         verdict.kid = kid
         verdict.passed("signature", f"ES256, key {kid}, batch {batch.get('jti')}")
-        step = "inclusion"
+        step.name = "inclusion"
         own, obs = doc["ownship"], doc["obstacle"]
         if not isinstance(own, Mapping) or not isinstance(obs, Mapping):
             raise _InvalidError("inclusion", "the vehicle documents are missing")
         verdict.passed("inclusion", _included(doc, batch, _leaf(doc, own, obs, doc.get("held_age"))))
-        step = "formula"
+        step.name = "formula"
         claims = _claims(doc, batch, own, obs)
         verdict.claims = claims
         _consistent(claims, batch, own, obs)
         verdict.passed("formula", _recompute(claims))
-        step = "validity"
+        step.name = "validity"
         verdict.passed("validity", _window(claims, at))
-        step = "revocation"
+        step.name = "revocation"
         verdict.passed("revocation", _revocation(claims, revocations, at))
-    except _InvalidError as exc:
-        verdict.checks.append(Check(exc.check, False, exc.reason))
-        verdict.reason = exc.reason
-        return verdict
-    except DomainError as exc:
-        verdict.checks.append(Check("key", False, exc.message))
-        verdict.reason = exc.message
-        return verdict
-    except (TypeError, ValueError, KeyError, OverflowError, AttributeError) as exc:
-        verdict.checks.append(Check(step, False, f"malformed document: {exc!r}"))
-        verdict.reason = f"malformed document: {exc!r}"
-        return verdict
-    verdict.valid = True
-    return verdict
+
+    return checked(run)
 
 
 def verify_document(
