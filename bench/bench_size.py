@@ -399,6 +399,44 @@ def subscription_cost(counts: list[int], samples: int = 20_000) -> list[dict[str
     return rows
 
 
+def link_rows(n: int, postgres_url: str | None) -> list[dict[str, Any]]:
+    """Rows/s of a worker's measured-link write (``SqlRegistry.record_links``, every ``link_record_s``), for ``n``
+    registered vehicles on SQLite and, with ``postgres_url``, in a throw-away PostgreSQL schema; one writer."""
+    from bench_registry import postgres_engine, seed, sqlite_engine
+
+    from utm.monitor.linkcheck import LinkReportRecord
+    from utm.monitor.registry_source import SqlRegistry
+    from utm.registry.db import session_factory, upgrade_to_head
+
+    rows = []
+    backends = [("sqlite", sqlite_engine())] + ([("postgresql", postgres_engine(postgres_url))] if postgres_url else [])
+    for name, ctx in backends:
+        with ctx as (engine, _):
+            upgrade_to_head(engine)
+            ids = seed(engine, n, "v")
+            now = time.time_ns()
+            reports = [
+                LinkReportRecord(vid, 10.0, 10, 1.0, 0.0, 0.05, 0.1, 0.2, False, 100, now, 0, None) for vid in ids
+            ]
+            registry = SqlRegistry(session_factory(engine))
+            cpu0, wall0 = time.process_time(), time.perf_counter()
+            written = registry.record_links(reports, "monitor")
+            cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
+        rows.append(
+            {
+                "backend": name,
+                "vehicles": n,
+                "written": written,
+                "seconds": wall,
+                "rows_per_s": written / wall,
+                "client_cpu_us_per_row": cpu / written * 1e6,
+                "load_average": list(os.getloadavg()),
+            }
+        )
+        print(rows[-1], flush=True)
+    return rows
+
+
 class _MemoryPut:
     """``session.put`` for :func:`put_tiled` over an :class:`~utm.transport.InMemoryBus`."""
 
@@ -432,6 +470,10 @@ def main() -> None:
     parser.add_argument(
         "--subscriptions", type=int, nargs="+", metavar="K", help="only the receive path's cost with K subscriptions"
     )
+    parser.add_argument("--link-rows", type=int, metavar="N", help="only the measured-link write of N vehicles")
+    parser.add_argument(
+        "--postgres-url", default=os.environ.get("UTM_TEST_POSTGRES_URL"), help="with --link-rows (a schema is made)"
+    )
     args = parser.parse_args()
     if args.every < 1 or args.workers < 1:
         parser.error("--every and --workers must be >= 1")
@@ -440,6 +482,12 @@ def main() -> None:
         rows = subscription_cost(args.subscriptions)
         doc = {"benchmark": "a worker session's receive path vs its tile subscriptions", "rows": rows}
         write_results(args.out.with_name(args.out.stem + "_subscriptions.json"), {**doc, "machine": machine(load)})
+        return
+    if args.link_rows:
+        load = list(os.getloadavg())
+        rows = link_rows(args.link_rows, args.postgres_url)
+        doc = {"benchmark": "a worker's measured-link write to the registry (record_links)", "rows": rows}
+        write_results(args.out.with_name(args.out.stem + "_link_rows.json"), {**doc, "machine": machine(load)})
         return
     if args.profile:
         load = list(os.getloadavg())

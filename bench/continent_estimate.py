@@ -51,6 +51,7 @@ def inputs(distance_m: float) -> dict[str, Any]:
     r1 = (hi["session_put"]["cpu_us_per_sample"] - r0) / (hi["subscriptions"] - lo["subscriptions"])
     size = _load("size.json")["steps"][0]
     bus = _load("bus.json")
+    pg = next(r for r in _load("size_link_rows.json")["rows"] if r["backend"] == "postgresql")
     tiles_per_region = 7 ** (TILE_RES - REGION_RES)
     halo = halo_tiles_per_region(distance_m)
     return {
@@ -58,6 +59,7 @@ def inputs(distance_m: float) -> dict[str, Any]:
         "c_ev_us": w["evaluate_us_per_track_cycle"],
         "c_lr_us": w["link_reports_us_per_track"],
         "rss_per_track_bytes": prof["rss_per_track_bytes"]["worker"],
+        "c_row_us": pg["client_cpu_us_per_row"],  # size_link_rows.json: a worker's CPU per measured-link row
         "r0_us": r0,  # size_subscriptions.json: CPU per sample with 1 subscription
         "r1_us": r1,  # ... and per extra subscription (between the first and the last row)
         "worker_base_rss_bytes": min(size["rss_idle_per_worker_bytes"]),  # size.json steps[0]
@@ -73,7 +75,14 @@ def inputs(distance_m: float) -> dict[str, Any]:
 
 
 def estimate(
-    x: dict[str, Any], *, aircraft: float, rate: float, density: float, util: float, period: float
+    x: dict[str, Any],
+    *,
+    aircraft: float,
+    rate: float,
+    density: float,
+    util: float,
+    period: float,
+    registered: float,
 ) -> dict[str, Any]:
     """Workers, cores, routers, traffic and PostgreSQL load for ``aircraft`` at ``density`` per km²."""
     link_publish_s, link_record_s, reload_s = 5.0, 30.0, 5.0  # ServiceConfig / MonitorSettings defaults
@@ -83,9 +92,11 @@ def estimate(
     per_track = rate * x["c_in_us"] + x["c_ev_us"] / period + x["c_lr_us"] / link_publish_s  # µs per s
 
     def cpu(m: float) -> float:  # one worker owning m regions, in cores
-        n = density * x["region_km2"] * m * (1 + h)
+        own = density * x["region_km2"] * m
+        n = own * (1 + h)
         subs = m * (1 + x["halo_tiles_per_region"])
-        return n * (per_track + rate / per_sample * (x["r0_us"] + x["r1_us"] * subs)) * 1e-6
+        rows = own * registered / link_record_s * x["c_row_us"]  # its registered broadcasters' measured links
+        return (n * (per_track + rate / per_sample * (x["r0_us"] + x["r1_us"] * subs)) + rows) * 1e-6
 
     m = 1.0
     while cpu(m + 1) <= util:
@@ -107,7 +118,13 @@ def estimate(
         "aircraft_per_worker": own,
         "tracks_per_worker": held,
         "worker_cpu_cores": cpu(m),
-        "receive_share_of_worker_cpu": 1 - held * per_track * 1e-6 / cpu(m),
+        "one_region_fits": cpu(1.0) <= util,
+        "receive_share_of_worker_cpu": (
+            held * rate / per_sample * (x["r0_us"] + x["r1_us"] * m * (1 + x["halo_tiles_per_region"]))
+        )
+        * 1e-6
+        / cpu(m),
+        "link_rows_share_of_worker_cpu": own * registered / link_record_s * x["c_row_us"] * 1e-6 / cpu(m),
         "workers": workers,
         "worker_cores": workers,  # a worker is one Python process: one core at most (the GIL)
         "worker_rss_bytes": x["worker_base_rss_bytes"] + held * x["rss_per_track_bytes"],
@@ -122,7 +139,9 @@ def estimate(
         "per_router_messages_per_s": forwards / routers,
         "per_router_bytes_per_s": bytes_fw / routers,
         "postgres_change_feed_polls_per_s": workers / reload_s,
-        "postgres_link_rows_per_s": aircraft / link_record_s,
+        "postgres_link_rows_per_s": aircraft * registered / link_record_s,
+        "link_rows_per_worker_write": own * registered,
+        "link_rows_write_s": own * registered * x["c_row_us"] * 1e-6,
     }
 
 
@@ -134,21 +153,25 @@ def main() -> None:
     parser.add_argument("--period", type=float, default=0.1, help="evaluation period T (s)")
     parser.add_argument("--distance", type=float, default=305.0, help="interaction distance D (m)")
     parser.add_argument("--densities", type=float, nargs="+", default=[1.0, 25.0])
+    parser.add_argument("--registered", type=float, default=1.0, help="share of the aircraft in the registry")
     args = parser.parse_args()
     x = inputs(args.distance)
     rows = []
     for d in args.densities:
-        row = estimate(x, aircraft=args.aircraft, rate=args.rate, density=d, util=args.utilisation, period=args.period)
-        # the same with a receive path that does not grow with the subscriptions (what a fix would be worth)
-        flat = estimate(
-            {**x, "r1_us": 0.0},
-            aircraft=args.aircraft,
-            rate=args.rate,
-            density=d,
-            util=args.utilisation,
-            period=args.period,
+        kw = {"aircraft": args.aircraft, "rate": args.rate, "density": d, "util": args.utilisation}
+        row = estimate(x, period=args.period, registered=args.registered, **kw)
+        # what a fix would be worth: a receive path that does not grow with the subscriptions; no link rows
+        flat = estimate({**x, "r1_us": 0.0}, period=args.period, registered=args.registered, **kw)
+        unwritten = estimate(x, period=args.period, registered=0.0, **kw)
+        both = estimate({**x, "r1_us": 0.0}, period=args.period, registered=0.0, **kw)
+        rows.append(
+            {
+                **row,
+                "workers_if_subscriptions_cost_nothing": flat["workers"],
+                "workers_without_link_rows": unwritten["workers"],
+                "workers_with_neither": both["workers"],
+            }
         )
-        rows.append({**row, "workers_if_subscriptions_cost_nothing": flat["workers"]})
     for row in rows:
         print({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()})
     doc = {"estimate": "continent on paper (docs/scaling.md)", "args": vars(args), "inputs": x, "rows": rows}
