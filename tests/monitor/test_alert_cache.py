@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import msgspec
+
 from utm.monitor import MonitorConfig, MonitorEngine
 from utm.monitor.registry_source import StaticRegistry
 from utm.monitor.service import Monitor, ServiceConfig
@@ -81,3 +83,39 @@ def test_alert_cache_zero_declares_plain_publishers(tmp_path: Path) -> None:
     mon = monitor(bus, tmp_path, alert_cache=0)
     mon._publish_alerts([alert("violation", "a")])
     assert bus.declared == [(key("a"), 0)]
+
+
+def test_a_started_outbox_declares_off_the_cycle_and_an_existing_keys_alert_does_not_wait(tmp_path: Path) -> None:
+    import time
+
+    class SlowBus(InMemoryBus):
+        """Declaring takes 20 ms (what thousands of Zenoh declarations cost each)."""
+
+        def publisher(self, key: str, delivery: Delivery = Delivery.MONITORED, *, cache: int = 0) -> PayloadPublisher:
+            time.sleep(0.02)
+            return super().publisher(key, delivery, cache=cache)
+
+    bus = SlowBus()
+    sub = bus.subscribe(keys.alerts_all(AIR))
+    mon = Monitor(
+        MonitorEngine(MonitorConfig()),
+        bus,
+        StaticRegistry(RegistrySnapshot()),
+        ServiceConfig(AIR, EnuFrame(47.0, 8.0, 500.0)),
+    )
+    mon.engine.operator_of = lambda vid: "op1"  # type: ignore[method-assign]
+    mon._publish_alerts([alert("advisory", "open")])  # declared at once: the outbox has no thread yet
+    mon.outbox.start()
+    t = time.monotonic()
+    mon._publish_alerts([alert("uncertified", f"n{i}") for i in range(20)])  # 20 new keys: 0.4 s to declare
+    mon._publish_alerts([alert("violation", "open"), alert("clear", "n3")])
+    assert time.monotonic() - t < 0.2  # the cycle did not wait for the declarations
+    first = sub.get(1.0)
+    assert first is not None and first.key == key("open")
+    got = [sub.get(5.0) for _ in range(22)]
+    mon.stop()
+    order = [(r.key, msgspec.json.decode(r.payload, type=Alert).kind) for r in got if r is not None]
+    assert order[0] == (key("open"), "violation")  # the escalation on a declared key went ahead of the queue
+    assert [k for k, _ in order[1:]] == [key(f"n{i}") for i in range(20)] + [key("n3")]
+    assert order[-1] == (key("n3"), "clear")  # after its own key's first alert
+    assert mon.outbox.pending() == 0 and mon.outbox.errors == 0

@@ -31,7 +31,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections import Counter, OrderedDict, deque
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -45,10 +45,11 @@ from utm.monitor.decode import StampedBatch, decode_samples
 from utm.monitor.engine import MonitorEngine
 from utm.monitor.hooks import FanOut
 from utm.monitor.metrics import MonitorCollector, cycle_histogram, exposition
+from utm.monitor.outbox import Outbox
 from utm.monitor.picture import PictureTap
 from utm.monitor.registry_source import RegistryPort
 from utm.monitor.restart import OpenConflictStore
-from utm.transport import Bus, Delivery, PayloadPublisher, Received, SampleQueue, Subscription
+from utm.transport import Bus, Received, SampleQueue, Subscription
 from utm.wire import Alert, LinkReport, Rejection, WireDecodeError, decode_alert, encode, keys
 from utm.wire.geodesy import EnuFrame
 
@@ -137,7 +138,6 @@ class Monitor:
         """A worker left: re-announce the open conflicts it published that this worker holds and owns."""
         self._ledger: OpenLedger | None = None
         self._alert_sub: Subscription | None = None
-        self._attachment = None if tiles is None else tiles.worker_id.encode()
         self._required_m = 0.0
         self.takeovers: deque[dict[str, float]] = deque(maxlen=100)
         """Per change of the live set: when it was seen and applied (ns), regions gained and lost."""
@@ -154,9 +154,10 @@ class Monitor:
         self._next_index = 0
         self._history_lock = threading.Lock()
         self._subs: list[Subscription] = []
-        self._publishers: OrderedDict[str, PayloadPublisher] = OrderedDict()
-        self._open_keys: set[str] = set()
-        """Alert keys whose last alert left the pair open: their publishers (and caches) are never evicted."""
+        self.outbox = Outbox(
+            bus, max_publishers=config.max_publishers, attachment=None if tiles is None else tiles.worker_id.encode()
+        )
+        """Every Zenoh put (alerts with the worker's id as attachment, link reports); its own thread with ours."""
         self._link_cursor = 0
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -192,6 +193,7 @@ class Monitor:
         self._reload(now)
         self.open_store.restore(now)
         if thread:
+            self.outbox.start()
             self._thread = threading.Thread(target=self._run, name="utm-monitor", daemon=True)
             self._thread.start()
 
@@ -206,9 +208,7 @@ class Monitor:
         self._subs = []
         self._alert_sub = None
         self._tile_subs = {}
-        for pub in list(self._publishers.values()):
-            pub.close()
-        self._publishers.clear()
+        self.outbox.close()
 
     def __enter__(self) -> Monitor:
         self.start()
@@ -459,28 +459,6 @@ class Monitor:
             return  # unchanged: keep the compiled tables
         self.engine.load_snapshot(snap)
 
-    def _publisher(self, key: str, cache: int = 0) -> PayloadPublisher:
-        """A declared publisher per key, least recently used ones closed beyond ``max_publishers``.
-
-        A publisher of an open pair's alerts is never closed: its cache is
-        what a subscriber that (re)joins gets the open conflict from.
-        """
-        pub = self._publishers.get(key)
-        if pub is None:
-            pub = self.bus.publisher(key, Delivery.MONITORED, cache=cache)
-            self._publishers[key] = pub
-            excess = len(self._publishers) - self.config.max_publishers
-            for old_key in list(self._publishers) if excess > 0 else ():
-                if excess <= 0:
-                    break
-                if old_key in self._open_keys or old_key == key:
-                    continue
-                self._publishers.pop(old_key).close()
-                excess -= 1
-        else:
-            self._publishers.move_to_end(key)
-        return pub
-
     def _publish_alerts(self, alerts: list[Alert]) -> None:
         if not alerts:
             return
@@ -500,11 +478,7 @@ class Monitor:
             if key is None:  # cannot happen for a tracked ownship; counted rather than sent on a made-up key
                 self.counters["alerts_unrouted"] += 1
             else:
-                if a.kind == "clear":
-                    self._open_keys.discard(key)
-                elif a.kind != "assumption_violated":  # a link event: the pair's conflict state is unchanged
-                    self._open_keys.add(key)
-                self._publisher(key, self.config.alert_cache).put(encode(a, validate=False), self._attachment)
+                self.outbox.alert(key, encode(a, validate=False), a.kind, self.config.alert_cache)
                 if ledger is not None and self.tiles is not None:  # at once, not only when it comes back
                     ledger.observe(a, key, self.tiles.worker_id, self.clock_ns())
             self.counters[f"alert:{a.kind}"] += 1
@@ -524,7 +498,7 @@ class Monitor:
         for r in chosen:
             op = operator_of(r.vehicle_id)
             if op is not None:
-                self._publisher(keys.link_key(air, op, r.vehicle_id)).put(encode(r, validate=False))
+                self.outbox.report(keys.link_key(air, op, r.vehicle_id), encode(r, validate=False))
 
     def _forward_rejections(self) -> None:
         rej = self.engine.drain_rejections()
