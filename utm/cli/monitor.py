@@ -56,6 +56,12 @@ def monitor(
         float | None,
         typer.Option(min=0.0, help="Worker: interaction distance (m); default derived from the registry."),
     ] = None,
+    lease: Annotated[
+        float,
+        typer.Option(
+            min=0.05, help="Worker: Zenoh session lease (s): a worker hung this long is taken for dead (Zenoh: 10)."
+        ),
+    ] = 1.0,
     dev: Annotated[
         bool, typer.Option("--dev", help="Local development run: allow an unauthenticated bus (UTM_BUS_DEV=1).")
     ] = False,
@@ -70,10 +76,10 @@ def monitor(
     from utm.monitor.service import Monitor
     from utm.monitor.settings import MonitorSettings
     from utm.monitor.tiles import derive
-    from utm.monitor.workers import LiveWorkers, TileScope, airspace_regions
+    from utm.monitor.workers import LiveWorkers, TileScope, airspace_regions, with_lease
     from utm.registry.db import create_engine_for, session_factory
     from utm.settings import Settings
-    from utm.transport import ZenohBus, open_session, require_secure_bus
+    from utm.transport import ZenohBus, config_from_settings, open_session, require_secure_bus
     from utm.wire.keys import check_chunk
 
     try:
@@ -107,7 +113,8 @@ def monitor(
     signal.signal(signal.SIGTERM, on_signal)
     engine = create_engine_for(settings.resolved_database_url())
     try:
-        with open_session(settings) as session:
+        conf = config_from_settings(settings)
+        with open_session(conf if worker is None else with_lease(conf, lease)) as session:
             registry = SqlRegistry(session_factory(engine))
             service_config = msettings.service_config(settings)
             engine_config = msettings.engine_config()

@@ -39,6 +39,7 @@ and every link report of ``i`` goes out from the worker owning the region of
 from __future__ import annotations
 
 import hashlib
+import json
 import logging
 import math
 import threading
@@ -62,9 +63,25 @@ __all__ = [
     "airspace_regions",
     "assign",
     "rendezvous_owner",
+    "with_lease",
 ]
 
 logger = logging.getLogger(__name__)
+
+
+def with_lease(conf: Any, lease_s: float) -> Any:
+    """``conf`` (a ``zenoh.Config``) announcing a session lease of ``lease_s`` (``transport/link/tx/lease``).
+
+    ``utm monitor --worker`` announces 1 s (``--lease``; Zenoh's default is 10 s): a worker that hangs
+    without closing its connection (stopped, swapped out, a paused VM) stops sending keep-alives (4 per
+    lease), its router closes the session after the lease, and its token, regions and alerts go to the
+    others within the 2 s takeover target.  The price: a worker starved of CPU for a whole lease is taken
+    for dead; its session reconnects and it takes its regions back.
+    """
+    if not (math.isfinite(lease_s) and lease_s > 0):
+        raise ValueError(f"lease must be > 0 s, got {lease_s!r}")
+    conf.insert_json5("transport/link/tx/lease", json.dumps(max(1, round(lease_s * 1000))))
+    return conf
 
 
 def _weight(worker: str, region: str) -> int:
