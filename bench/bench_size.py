@@ -400,13 +400,18 @@ def subscription_cost(counts: list[int], samples: int = 20_000) -> list[dict[str
 
 
 def link_rows(n: int, postgres_url: str | None) -> list[dict[str, Any]]:
-    """Rows/s of a worker's measured-link write (``SqlRegistry.record_links``, every ``link_record_s``), for ``n``
-    registered vehicles on SQLite and, with ``postgres_url``, in a throw-away PostgreSQL schema; one writer."""
+    """Rows/s of a worker's measured-link write (every ``link_record_s``) for ``n`` registered vehicles, on SQLite
+    and, with ``postgres_url``, in a throw-away PostgreSQL schema; one writer.  ``SqlRegistry.record_links`` (one
+    ``INSERT`` of the checked rows) against the baseline, ``record_measured_link`` once per report in one unit of
+    work (what ``record_links`` did before), same run, same vehicles (the rows are append-only)."""
+    import datetime as dt
+
     from bench_registry import postgres_engine, seed, sqlite_engine
 
     from utm.monitor.linkcheck import LinkReportRecord
     from utm.monitor.registry_source import SqlRegistry
-    from utm.registry.db import session_factory, upgrade_to_head
+    from utm.registry.db import session_factory, unit_of_work, upgrade_to_head
+    from utm.registry.links import record_measured_link
 
     rows = []
     backends = [("sqlite", sqlite_engine())] + ([("postgresql", postgres_engine(postgres_url))] if postgres_url else [])
@@ -414,25 +419,48 @@ def link_rows(n: int, postgres_url: str | None) -> list[dict[str, Any]]:
         with ctx as (engine, _):
             upgrade_to_head(engine)
             ids = seed(engine, n, "v")
+            factory = session_factory(engine)
             now = time.time_ns()
             reports = [
                 LinkReportRecord(vid, 10.0, 10, 1.0, 0.0, 0.05, 0.1, 0.2, False, 100, now, 0, None) for vid in ids
             ]
-            registry = SqlRegistry(session_factory(engine))
-            cpu0, wall0 = time.process_time(), time.perf_counter()
-            written = registry.record_links(reports, "monitor")
-            cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
-        rows.append(
-            {
-                "backend": name,
-                "vehicles": n,
-                "written": written,
-                "seconds": wall,
-                "rows_per_s": written / wall,
-                "client_cpu_us_per_row": cpu / written * 1e6,
-                "load_average": list(os.getloadavg()),
-            }
-        )
+
+            def per_row(factory: Any = factory, reports: list[LinkReportRecord] = reports) -> int:
+                with unit_of_work(factory) as s:
+                    for r in reports:
+                        record_measured_link(
+                            s,
+                            vehicle_id=r.vehicle_id,
+                            source="monitor",
+                            observed_at=dt.datetime.fromtimestamp(r.measured_at_ns / 1e9, tz=dt.UTC),
+                            samples=r.samples,
+                            loss_rate=r.loss_rate,
+                            delay_p50=r.delay_p50_s,
+                            delay_p99=r.delay_p99_s,
+                            delay_max=r.delay_max_s,
+                            interval_mean=r.interval_mean_s,
+                            measured_by="monitor",
+                            delay_basis="send_time",
+                            loss_basis="wire_seq",
+                        )
+                return len(reports)
+
+            def bulk(factory: Any = factory, reports: list[LinkReportRecord] = reports) -> int:
+                return SqlRegistry(factory).record_links(reports, "monitor")
+
+            row: dict[str, Any] = {"backend": name, "vehicles": n}
+            for how, write in (("per_row", per_row), ("record_links", bulk)):
+                cpu0, wall0 = time.process_time(), time.perf_counter()
+                written = write()
+                cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
+                row[how] = {
+                    "written": written,
+                    "seconds": wall,
+                    "rows_per_s": written / wall,
+                    "client_cpu_us_per_row": cpu / written * 1e6,
+                }
+            row["speedup"] = row["per_row"]["seconds"] / row["record_links"]["seconds"]
+        rows.append({**row, "load_average": list(os.getloadavg())})
         print(rows[-1], flush=True)
     return rows
 

@@ -59,7 +59,7 @@ def inputs(distance_m: float) -> dict[str, Any]:
         "c_ev_us": w["evaluate_us_per_track_cycle"],
         "c_lr_us": w["link_reports_us_per_track"],
         "rss_per_track_bytes": prof["rss_per_track_bytes"]["worker"],
-        "c_row_us": pg["client_cpu_us_per_row"],  # size_link_rows.json: a worker's CPU per measured-link row
+        "c_row_us": pg["record_links"]["client_cpu_us_per_row"],  # size_link_rows.json: worker CPU per link row
         "r0_us": r0,  # size_subscriptions.json: CPU per sample with 1 subscription
         "r1_us": r1,  # ... and per extra subscription (between the first and the last row)
         "worker_base_rss_bytes": min(size["rss_idle_per_worker_bytes"]),  # size.json steps[0]

@@ -122,3 +122,52 @@ def test_bad_measurement_and_unknown_vehicle(factory: sessionmaker[Session]) -> 
         assert links.list_links(s, vehicle_id="a")[1] == 0
         with pytest.raises(NotFoundError):
             links.get_link(s, link_id=12345)
+
+
+def test_a_monitor_round_of_measured_links_is_one_insert_of_the_checked_rows(
+    factory: sessionmaker[Session], caplog: pytest.LogCaptureFixture
+) -> None:
+    from utm.monitor.linkcheck import LinkReportRecord
+    from utm.monitor.registry_source import SqlRegistry
+
+    with unit_of_work(factory) as s:
+        seed_operator(s)
+        for vid in ("a", "b", "c"):
+            seed_uav(s, vid)
+    ns = int(T0.timestamp() * 1e9)
+
+    def report(vid: str, samples: int) -> LinkReportRecord:
+        return LinkReportRecord(vid, 10.0, samples, 1.0, -0.1, -0.02, 0.1, 0.2, False, 9, ns)
+
+    # "ghost" is not registered, "c" reports what the registry refuses (a negative count): both are left out
+    reports = [report("a", 10), report("ghost", 10), report("c", -1), report("b", 12)]
+    with caplog.at_level("WARNING", logger="utm.monitor.registry_source"):
+        assert SqlRegistry(factory).record_links(reports, "monitor-1") == 2
+    assert "measured link of c not recorded" in caplog.text
+    with unit_of_work(factory) as s:
+        # the same row as record_measured_link writes for the same measurement (the rounding the monitor applies)
+        ref = links.record_measured_link(
+            s,
+            vehicle_id="a",
+            source="monitor-1",
+            observed_at=T0,
+            samples=10,
+            loss_rate=0.0,
+            delay_p50=0.0,
+            delay_p99=0.1,
+            delay_max=0.2,
+            interval_mean=1.0,
+            measured_by="monitor",
+            delay_basis="send_time",
+            loss_basis="wire_seq",
+        )
+        ref_id = ref.id
+    cols = ("vehicle_id", "origin", "observed_at", "source", *links.MEASURED_FIELDS, "measured_by", "delay_basis")
+    with factory() as s:
+        rows = s.scalars(select(LinkStatistics).where(LinkStatistics.origin == "measured")).all()
+        by_id = {r.id: r for r in rows}
+        written = [r for r in rows if r.id != ref_id]
+        assert sorted(r.vehicle_id for r in written) == ["a", "b"]
+        a = next(r for r in written if r.vehicle_id == "a")
+        assert [getattr(a, c) for c in cols] == [getattr(by_id[ref_id], c) for c in cols]
+        assert a.loss_basis == "wire_seq" and a.created_at is not None

@@ -2,8 +2,8 @@
 
 :class:`SqlRegistry` reads through the registry's SQLAlchemy models (one
 read-only unit of work per load, after the first only what the registry's
-change feed names since the last one) and writes measured link statistics with
-:func:`utm.registry.links.record_measured_link`.  Unlike certification, the
+change feed names since the last one) and writes measured link statistics in one
+statement per round (:func:`utm.registry.links.insert_measured_links`).  Unlike certification, the
 monitor must tolerate incomplete vehicles (they are tracked and flagged
 ``uncertified``), so it reads rows directly instead of
 :func:`utm.registry.certification.load_fleet`, which refuses them.
@@ -21,12 +21,12 @@ from sqlalchemy import func, or_, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from utm.core import separation_core
-from utm.errors import NotFoundError, UtmError
+from utm.errors import UtmError
 from utm.monitor.linkcheck import LinkReportRecord
 from utm.monitor.snapshot import CertificateRecord, RegistrySnapshot, VehicleParams
 from utm.registry import changes
 from utm.registry.db import unit_of_work
-from utm.registry.links import record_measured_link
+from utm.registry.links import insert_measured_links, measured_link_values
 from utm.registry.models import Certificate, LinkStatistics, Vehicle
 
 __all__ = ["RegistryPort", "SqlRegistry", "StaticRegistry", "ns_of"]
@@ -183,35 +183,38 @@ class SqlRegistry:
         return RegistrySnapshot(vehicles=vehicles, certificates=records, version=version)
 
     def record_links(self, reports: Sequence[LinkReportRecord], source: str) -> int:
-        """Append one measured row per registered broadcaster; returns how many were written."""
-        written = 0
+        """Append one measured row per registered broadcaster, in one ``INSERT``; returns how many were written.
+
+        A report whose values the registry refuses is logged and left out; the others are written.
+        """
+        rows = []
         with unit_of_work(self.sessions) as session:
             registered = set(session.scalars(select(Vehicle.id).where(Vehicle.deleted_at.is_(None))))
             for r in reports:
                 if r.vehicle_id not in registered:
                     continue
                 try:
-                    record_measured_link(
-                        session,
-                        vehicle_id=r.vehicle_id,
-                        source=source,
-                        observed_at=dt.datetime.fromtimestamp(r.measured_at_ns / 1e9, tz=dt.UTC),
-                        samples=r.samples,
-                        loss_rate=None if r.loss_rate is None else min(1.0, max(0.0, r.loss_rate)),
-                        # the registry stores delays >= 0; a negative one only says the clocks disagree
-                        delay_p50=_nonneg(r.delay_p50_s),
-                        delay_p99=_nonneg(r.delay_p99_s),
-                        delay_max=_nonneg(r.delay_max_s),
-                        interval_mean=_nonneg(r.interval_mean_s),
-                        # the monitor sees the wire: receive minus send_time_ns, gaps in seq
-                        measured_by="monitor",
-                        delay_basis="send_time",
-                        loss_basis="wire_seq",
+                    rows.append(
+                        measured_link_values(
+                            vehicle_id=r.vehicle_id,
+                            source=source,
+                            observed_at=dt.datetime.fromtimestamp(r.measured_at_ns / 1e9, tz=dt.UTC),
+                            samples=r.samples,
+                            loss_rate=None if r.loss_rate is None else min(1.0, max(0.0, r.loss_rate)),
+                            # the registry stores delays >= 0; a negative one only says the clocks disagree
+                            delay_p50=_nonneg(r.delay_p50_s),
+                            delay_p99=_nonneg(r.delay_p99_s),
+                            delay_max=_nonneg(r.delay_max_s),
+                            interval_mean=_nonneg(r.interval_mean_s),
+                            # the monitor sees the wire: receive minus send_time_ns, gaps in seq
+                            measured_by="monitor",
+                            delay_basis="send_time",
+                            loss_basis="wire_seq",
+                        )
                     )
-                    written += 1
-                except (NotFoundError, UtmError) as exc:
+                except UtmError as exc:
                     logger.warning("measured link of %s not recorded: %s", r.vehicle_id, exc)
-        return written
+            return insert_measured_links(session, rows)
 
 
 def _until(c: CertificateRecord) -> int:

@@ -11,9 +11,10 @@ Repositories never commit.
 from __future__ import annotations
 
 import datetime as dt
+from collections.abc import Sequence
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import insert, select
 from sqlalchemy.orm import Session
 
 from utm.errors import DomainError, NotFoundError
@@ -29,7 +30,9 @@ __all__ = [
     "declare_link",
     "declare_link_from_accuracy",
     "get_link",
+    "insert_measured_links",
     "list_links",
+    "measured_link_values",
     "record_measured_link",
 ]
 
@@ -204,6 +207,56 @@ def record_measured_link(
     what it is relative to.
     """
     vehicle = get_vehicle(session, vehicle_id=vehicle_id, include_deleted=True)
+    values = measured_link_values(
+        vehicle_id=vehicle.id,
+        source=source,
+        observed_at=observed_at,
+        T_s=T_s,
+        tau_dm=tau_dm,
+        theta_m=theta_m,
+        b_o=b_o,
+        v_bo=v_bo,
+        samples=samples,
+        loss_rate=loss_rate,
+        delay_p50=delay_p50,
+        delay_p99=delay_p99,
+        delay_max=delay_max,
+        interval_mean=interval_mean,
+        measured_by=measured_by,
+        delay_basis=delay_basis,
+        loss_basis=loss_basis,
+        now=now,
+    )
+    row = LinkStatistics(**values)
+    session.add(row)
+    session.flush()
+    return row
+
+
+def measured_link_values(
+    *,
+    vehicle_id: str,
+    source: str,
+    observed_at: dt.datetime,
+    T_s: float | None = None,
+    tau_dm: float | None = None,
+    theta_m: float | None = None,
+    b_o: float | None = None,
+    v_bo: float | None = None,
+    samples: int | None = None,
+    loss_rate: float | None = None,
+    delay_p50: float | None = None,
+    delay_p99: float | None = None,
+    delay_max: float | None = None,
+    interval_mean: float | None = None,
+    measured_by: str | None = None,
+    delay_basis: str | None = None,
+    loss_basis: str | None = None,
+    now: dt.datetime | None = None,
+) -> dict[str, Any]:
+    """The checked column values of a measured row, as :func:`record_measured_link` checks them (raises
+    :class:`~utm.errors.DomainError`); ``vehicle_id`` is not looked up: :func:`insert_measured_links` takes
+    rows of vehicles the caller knows are registered."""
     provenance = {
         "measured_by": _check_choice("measured_by", measured_by, MEASURERS),
         "delay_basis": _check_choice("delay_basis", delay_basis, DELAY_BASES),
@@ -228,19 +281,28 @@ def record_measured_link(
         measured[name] = None if value is None else check_number(name, value)
     if measured["loss_rate"] is not None and measured["loss_rate"] > 1:
         raise DomainError("loss_rate", f"must be in [0, 1], got {loss_rate!r}")
-    row = LinkStatistics(
-        vehicle_id=vehicle.id,
-        origin="measured",
-        observed_at=now_utc(observed_at, field="observed_at"),
-        source=_check_source(source),
-        created_at=now_utc(now),
+    return {
+        "vehicle_id": vehicle_id,
+        "origin": "measured",
+        "observed_at": now_utc(observed_at, field="observed_at"),
+        "source": _check_source(source),
+        "created_at": now_utc(now),
         **values,
         **measured,
         **provenance,
-    )
-    session.add(row)
-    session.flush()
-    return row
+    }
+
+
+def insert_measured_links(session: Session, rows: Sequence[dict[str, Any]]) -> int:
+    """Append measured rows (from :func:`measured_link_values`) in one executemany ``INSERT``; returns the count.
+
+    For a monitor's round of thousands of rows: :func:`record_measured_link` looks the vehicle up and flushes
+    once per row (about 0.4 ms each on PostgreSQL, ``bench/bench_size.py --link-rows``).  The vehicles must
+    exist (a foreign key refuses the statement, and with it every row, otherwise).
+    """
+    if rows:
+        session.execute(insert(LinkStatistics), list(rows))
+    return len(rows)
 
 
 def current_declared_link(session: Session, *, vehicle_id: str) -> LinkStatistics | None:
