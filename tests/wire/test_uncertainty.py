@@ -94,3 +94,28 @@ def test_bounds_from_categories_apply_the_factor_and_refuse_the_unknown() -> Non
             u.POLICY.position_bound(bad)
     with pytest.raises(DomainError, match="speed_accuracy"):
         u.POLICY.rate_bound("SA10mpsPlus")
+
+
+def test_adsb_codes_map_to_the_f3411_categories_that_are_their_tables() -> None:
+    from utm.wire.accuracy import HORIZONTAL_BOUND_M, SPEED_BOUND_MPS, VERTICAL_BOUND_M
+    from utm.wire.uncertainty import (
+        NACP_TO_HA,
+        NACV_TO_SA,
+        h_category_from_nacp,
+        speed_category_from_nacv,
+        v_category_from_gva,
+    )
+
+    # DO-260B: NACp 11 is < 3 m, 9 is < 30 m, 1 is < 10 NM; NACv 4 is < 0.3 m/s; GVA 2 is <= 45 m
+    assert [h_category_from_nacp(c) for c in (0, 1, 9, 11)] == ["HAUnknown", "HA10NM", "HA30m", "HA3m"]
+    assert [speed_category_from_nacv(c) for c in (0, 1, 4)] == ["SAUnknown", "SA10mps", "SA03mps"]
+    assert [v_category_from_gva(c) for c in (0, 1, 2, 3)] == ["VAUnknown", "VA150m", "VA45m", "VAUnknown"]
+    # each higher code is a tighter bound
+    for table, bounds in ((NACP_TO_HA, HORIZONTAL_BOUND_M), (NACV_TO_SA, SPEED_BOUND_MPS)):
+        known = [bounds[c] for c in table[1:]]
+        assert known == sorted(known, reverse=True) and len(set(known)) == len(known)
+    assert VERTICAL_BOUND_M["VA45m"] < VERTICAL_BOUND_M["VA150m"]
+    # anything that is no code of the table is no category (the bridge then keeps what it had)
+    for bad in (None, -1, 12, 2.0, "9", True):
+        assert h_category_from_nacp(bad) is None
+    assert speed_category_from_nacv(5) is None and v_category_from_gva(4) is None

@@ -61,6 +61,7 @@ import pyModeS.util
 from utm.bridge.publish import StatePublisher
 from utm.wire import VehicleState
 from utm.wire.messages import HorizontalAccuracy, SpeedAccuracy, VerticalAccuracy
+from utm.wire.uncertainty import h_category_from_nacp, speed_category_from_nacv, v_category_from_gva
 
 __all__ = [
     "AdsbBridge",
@@ -80,23 +81,6 @@ _EARTH_R: Final = 6_371_008.8
 _HEX = re.compile(r"^[0-9A-Fa-f]{14}$|^[0-9A-Fa-f]{28}$")
 _AVR = re.compile(r"^\*([0-9A-Fa-f]+);$")
 
-# F3411 categories follow the NACp / NACv / GVA tables; index = the ADS-B code.
-_NACP_TO_HA: Final[tuple[HorizontalAccuracy, ...]] = (
-    "HAUnknown",  # NACp 0: unknown or >= 10 NM
-    "HA10NM",
-    "HA4NM",
-    "HA2NM",
-    "HA1NM",
-    "HA05NM",
-    "HA03NM",
-    "HA01NM",
-    "HA005NM",
-    "HA30m",
-    "HA10m",
-    "HA3m",
-)
-_NACV_TO_SA: Final[tuple[SpeedAccuracy, ...]] = ("SAUnknown", "SA10mps", "SA3mps", "SA1mps", "SA03mps")
-_GVA_TO_VA: Final[tuple[VerticalAccuracy, ...]] = ("VAUnknown", "VA150m", "VA45m", "VAUnknown")
 
 
 @dataclass(frozen=True, slots=True)
@@ -307,9 +291,8 @@ class AdsbBridge:
 
     # -- per message type ---------------------------------------------------------------
     def _take_velocity(self, tr: _Track, r: dict[str, Any], t: float) -> None:
-        nac_v = r.get("nac_v")
-        if isinstance(nac_v, int) and 0 <= nac_v < len(_NACV_TO_SA):
-            tr.speed_accuracy = _NACV_TO_SA[nac_v]
+        if (speed_acc := speed_category_from_nacv(r.get("nac_v"))) is not None:
+            tr.speed_accuracy = speed_acc
         diff = r.get("geo_minus_baro")
         if diff is not None:
             tr.geo_minus_baro = (t, float(diff) * _FT)
@@ -326,12 +309,10 @@ class AdsbBridge:
         tr.velocity = (t, v * math.sin(th), v * math.cos(th), float(vr) * _FPM)
 
     def _take_accuracy(self, tr: _Track, r: dict[str, Any]) -> None:
-        nac_p = r.get("nac_p")
-        if isinstance(nac_p, int) and 0 <= nac_p < len(_NACP_TO_HA):
-            tr.accuracy_h = _NACP_TO_HA[nac_p]
-        gva = r.get("gva")
-        if isinstance(gva, int) and 0 <= gva < len(_GVA_TO_VA):
-            tr.accuracy_v = _GVA_TO_VA[gva]
+        if (acc_h := h_category_from_nacp(r.get("nac_p"))) is not None:
+            tr.accuracy_h = acc_h
+        if (acc_v := v_category_from_gva(r.get("gva"))) is not None:
+            tr.accuracy_v = acc_v
 
     def _position(self, tr: _Track, icao: str, tc: int, r: dict[str, Any], t: float) -> VehicleState | None:
         pub = self.publisher

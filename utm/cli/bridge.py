@@ -25,7 +25,10 @@ from utm.cli.bridge_common import (
     Listen,
     Mode,
     Operator,
+    Progress,
+    Retime,
     RunFor,
+    Speed,
     Tiled,
     WaitSubscribers,
     bus_config,
@@ -69,7 +72,7 @@ def adsb(
         ),
     ] = "auto",
     operator: Operator = "adsb",
-    airspace: Annotated[str | None, typer.Option(help="Airspace key chunk (default: the settings').")] = None,
+    airspace: Airspace = None,
     fleet: Fleet = None,
     tiled: Tiled = False,
     realtime: Annotated[bool, typer.Option("--realtime/--fast", help="Pace a recording by its time stamps.")] = False,
@@ -92,7 +95,7 @@ def adsb(
     listen: Listen = None,
     mode: Mode = None,
     wait_subscribers: WaitSubscribers = 0.0,
-    progress: Annotated[bool, typer.Option(help="Progress bar for a recording (on a terminal).")] = True,
+    progress: Progress = True,
     metrics_port: MetricsPort = None,
     metrics_host: MetricsHost = "127.0.0.1",
     dev: Dev = False,
@@ -241,12 +244,8 @@ def mavlink(
     ] = None,
     fleet: Fleet = None,
     tiled: Tiled = False,
-    speed: Annotated[
-        float | None, typer.Option(min=1e-6, help="Replay a .tlog at this many source s per wall s (default: fast).")
-    ] = None,
-    retime: Annotated[
-        bool, typer.Option("--retime", help="Shift a .tlog's times so its first state is sent now (needs --speed 1).")
-    ] = False,
+    speed: Speed = None,
+    retime: Retime = False,
     run_for: RunFor = None,
     registry: LinkRegistry = None,
     connect: Connect = None,
@@ -255,7 +254,7 @@ def mavlink(
     wait_subscribers: Annotated[
         float, typer.Option(min=0.0, help="Before a .tlog, wait up to this many s for a subscriber.")
     ] = 0.0,
-    progress: Annotated[bool, typer.Option(help="Progress bar for a recording.")] = True,
+    progress: Progress = True,
     metrics_port: MetricsPort = None,
     metrics_host: MetricsHost = "127.0.0.1",
     dev: Dev = False,
@@ -348,13 +347,8 @@ def rid(
     record: Annotated[
         Path | None, typer.Option(dir_okay=False, help="Live: append every response as a JSON line to this file.")
     ] = None,
-    speed: Annotated[
-        float | None,
-        typer.Option(min=1e-6, help="Replay a recording at this many source s per wall s (default: fast)."),
-    ] = None,
-    retime: Annotated[
-        bool, typer.Option(help="Shift a recording's time stamps so that its first state is now (with --speed 1).")
-    ] = False,
+    speed: Speed = None,
+    retime: Retime = False,
     registry: Annotated[
         str | None,
         typer.Option(
@@ -371,7 +365,7 @@ def rid(
     listen: Listen = None,
     mode: Mode = None,
     wait_subscribers: WaitSubscribers = 0.0,
-    progress: Annotated[bool, typer.Option(help="Progress bar for a recording.")] = True,
+    progress: Progress = True,
     metrics_port: MetricsPort = None,
     metrics_host: MetricsHost = "127.0.0.1",
     dev: Dev = False,
@@ -474,18 +468,14 @@ def ulog(
     airspace: Airspace = None,
     fleet: Fleet = None,
     tiled: Tiled = False,
-    speed: Annotated[
-        float | None, typer.Option(min=1e-6, help="Replay at this many log s per wall s (default: fast).")
-    ] = None,
-    retime: Annotated[
-        bool, typer.Option("--retime", help="Shift the log's UTC so its first state is sent now (needs --speed 1).")
-    ] = False,
+    speed: Speed = None,
+    retime: Retime = False,
     registry: LinkRegistry = None,
     connect: Connect = None,
     listen: Listen = None,
     mode: Mode = None,
     wait_subscribers: WaitSubscribers = 0.0,
-    progress: Annotated[bool, typer.Option(help="Progress bar.")] = True,
+    progress: Progress = True,
     metrics_port: MetricsPort = None,
     metrics_host: MetricsHost = "127.0.0.1",
     dev: Dev = False,

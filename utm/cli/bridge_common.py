@@ -45,6 +45,17 @@ Tiled = Annotated[
         help="Publish on the tiled v3 keys, which monitor workers (utm monitor --worker) read, instead of v2.",
     ),
 ]
+Progress = Annotated[bool, typer.Option(help="Progress bar for a recording (on a terminal).")]
+Speed = Annotated[
+    float | None,
+    typer.Option(min=1e-6, help="Replay a recording at this many source s per wall s (default: as fast as it can)."),
+]
+Retime = Annotated[
+    bool,
+    typer.Option(
+        "--retime", help="Shift a recording's time stamps so that its first state is sent now (needs --speed 1)."
+    ),
+]
 RunFor = Annotated[float | None, typer.Option("--for", min=0.0, help="Stop a live source after this many s.")]
 # --registry for the bridges whose registry use is the link feed alone (mavlink, ulog, ros2)
 LinkRegistry = Annotated[

@@ -70,10 +70,13 @@ __all__ = [
     "SourceFigures",
     "UncertaintyPolicy",
     "h_category_from_95",
+    "h_category_from_nacp",
     "h_category_from_sigma",
     "speed_category_from_95",
+    "speed_category_from_nacv",
     "speed_category_from_sigma",
     "v_category_from_95",
+    "v_category_from_gva",
     "v_category_from_sigma",
 ]
 
@@ -269,3 +272,43 @@ def v_category_from_sigma(sigma_m: float | None) -> VerticalAccuracy | None:
 def speed_category_from_sigma(sigma_mps: float | None) -> SpeedAccuracy | None:
     """``speed_accuracy`` for a one-sigma speed figure (m/s): ``K95_SPEED * sigma`` (``vel_acc``, ULog speed)."""
     return speed_category_from_95(_scaled(sigma_mps, POLICY.k95_speed))
+
+
+# ADS-B's own codes (DO-260B): F3411's categories are their tables, so the index is the code.
+NACP_TO_HA: Final[tuple[HorizontalAccuracy, ...]] = (
+    "HAUnknown",  # NACp 0: unknown or >= 10 NM
+    "HA10NM",
+    "HA4NM",
+    "HA2NM",
+    "HA1NM",
+    "HA05NM",
+    "HA03NM",
+    "HA01NM",
+    "HA005NM",
+    "HA30m",
+    "HA10m",
+    "HA3m",
+)
+NACV_TO_SA: Final[tuple[SpeedAccuracy, ...]] = ("SAUnknown", "SA10mps", "SA3mps", "SA1mps", "SA03mps")
+GVA_TO_VA: Final[tuple[VerticalAccuracy, ...]] = ("VAUnknown", "VA150m", "VA45m", "VAUnknown")  # GVA 3: reserved
+
+
+def _code(table: tuple[str, ...], code: object) -> str | None:
+    if isinstance(code, int) and not isinstance(code, bool) and 0 <= code < len(table):
+        return table[code]
+    return None
+
+
+def h_category_from_nacp(nacp: object) -> HorizontalAccuracy | None:
+    """``accuracy_h`` of an ADS-B NACp code (0-11; 0 -> ``HAUnknown``); ``None`` for anything else."""
+    return _code(NACP_TO_HA, nacp)  # type: ignore[return-value]
+
+
+def v_category_from_gva(gva: object) -> VerticalAccuracy | None:
+    """``accuracy_v`` of an ADS-B GVA code (0-3; 0 and 3 -> ``VAUnknown``); ``None`` for anything else."""
+    return _code(GVA_TO_VA, gva)  # type: ignore[return-value]
+
+
+def speed_category_from_nacv(nacv: object) -> SpeedAccuracy | None:
+    """``speed_accuracy`` of an ADS-B NACv code (0-4; 0 -> ``SAUnknown``); ``None`` for anything else."""
+    return _code(NACV_TO_SA, nacv)  # type: ignore[return-value]
