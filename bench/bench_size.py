@@ -55,7 +55,7 @@ from pathlib import Path
 from typing import Any
 
 from _common import machine, write_results  # bench/ is on sys.path when a script runs
-from bench_tiles import Cluster, Traffic, free_port, monitor_env, put_tiled, registry_url, scrape
+from bench_tiles import Cluster, Traffic, free_port, monitor_env, put_tiled, registry_url, rejected, scrape
 
 from utm.transport import build_config, open_session
 
@@ -175,6 +175,7 @@ def run_step(n: int, args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
         "live_seen_per_worker": [a.get("utm_monitor_workers_live") for a in after],
         "tracks_per_worker": tracks,
         "active_tracks_per_worker": active,
+        "rejected": rejected(d),
         "interaction_exceeded": sum(x.get("utm_monitor_interaction_exceeded_total", 0.0) for x in d),
         "rss_idle_per_worker_bytes": rss_idle,
         "rss_per_worker_bytes": rss,

@@ -90,18 +90,33 @@ SCRAPED = (
     "utm_monitor_active_tracks",
     "utm_monitor_interaction_exceeded_total",
     "utm_monitor_stage_cpu_seconds_total",
+    "utm_monitor_rejections_total",
 )
+LABELLED = ("utm_monitor_stage_cpu_seconds_total", "utm_monitor_rejections_total")
+"""Kept per ``kind`` label, as ``name:kind``."""
 
 
 def scrape(port: int) -> dict[str, float]:
-    """The :data:`SCRAPED` samples of a monitor's ``/metrics`` (labelled ones summed; stage CPU as ``name:stage``)."""
+    """The :data:`SCRAPED` samples of a monitor's ``/metrics`` (:data:`LABELLED` ones per kind, others summed)."""
     text = urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=10).read().decode()
     out: dict[str, float] = {}
     for fam in text_string_to_metric_families(text):
         for s in fam.samples:
             if s.name in SCRAPED:
-                name = s.name + (f":{s.labels['kind']}" if s.name.startswith("utm_monitor_stage_cpu") else "")
+                name = s.name + (f":{s.labels['kind']}" if s.name in LABELLED else "")
                 out[name] = out.get(name, 0.0) + float(s.value)
+    return out
+
+
+def rejected(deltas: list[dict[str, float]]) -> dict[str, float]:
+    """States refused by kind over the monitors, the kinds seen only (``unknown_vehicle`` and ``seq_reset``
+    count accepted states: left out)."""
+    out: dict[str, float] = {}
+    for d in deltas:
+        for k, v in d.items():
+            kind = k.split(":", 1)[1] if k.startswith("utm_monitor_rejections_total:") else None
+            if kind is not None and kind not in ("unknown_vehicle", "seq_reset") and v:
+                out[kind] = out.get(kind, 0.0) + v
     return out
 
 
@@ -285,6 +300,7 @@ def run_arm(
         # fewer than `workers`: a worker's session lapsed (an overloaded machine) and the others took its regions
         "live_seen_per_worker": [a.get("utm_monitor_workers_live") for a in after] if workers else None,
         "publisher_late_ticks": late,
+        "rejected": rejected(d),
     }
 
 
