@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from utm.monitor.alerts import AlertEvent
+from utm.monitor.alerts import AlertEvent, alert_id
 from utm.monitor.linkcheck import LinkReportRecord
 from utm.wire import Alert, LinkReport
 
@@ -51,4 +51,23 @@ def to_wire_link_report(r: LinkReportRecord) -> LinkReport:
         stale=r.stale,
         last_seq=r.last_seq if r.last_seq >= 0 else None,
         measured_at_ns=r.measured_at_ns,
+    )
+
+
+def explicit_clear(ownship_id: str, obstacle_id: str | None, now_ns: int, why: str, detail: str) -> Alert:
+    """A ``clear`` no evaluation produced: a conflict open before a restart, or left by a departed worker,
+    that nobody found again (``why`` enters the deterministic id, ``detail`` says what happened)."""
+    return Alert(
+        alert_id=alert_id("clear", ownship_id, obstacle_id or "", now_ns, why),
+        kind="clear",
+        ownship_id=ownship_id,
+        obstacle_id=obstacle_id,
+        e_o_norm=None,
+        radius=None,
+        r_s=None,
+        certificate_id=None,
+        ownship_data_age_s=None,
+        obstacle_data_age_s=None,
+        eval_time_ns=now_ns,
+        detail=detail,
     )

@@ -16,7 +16,8 @@ import os
 from collections.abc import Iterable
 from pathlib import Path
 
-from utm.monitor.alerts import AlertEvent, alert_id
+from utm.monitor.alerts import AlertEvent
+from utm.monitor.convert import explicit_clear
 from utm.wire import Alert
 
 __all__ = ["OpenConflictStore"]
@@ -70,19 +71,12 @@ class OpenConflictStore:
         if now_ns < self._deadline:
             return []
         out = [
-            Alert(
-                alert_id=alert_id("clear", own, obs, now_ns, "restart"),
-                kind="clear",
-                ownship_id=own,
-                obstacle_id=obs,
-                e_o_norm=None,
-                radius=None,
-                r_s=None,
-                certificate_id=None,
-                ownship_data_age_s=None,
-                obstacle_data_age_s=None,
-                eval_time_ns=now_ns,
-                detail=f"{d.get('kind', 'conflict')} open before a monitor restart was not found again "
+            explicit_clear(
+                own,
+                obs,
+                now_ns,
+                "restart",
+                f"{d.get('kind', 'conflict')} open before a monitor restart was not found again "
                 f"within {self.grace_s:g} s",
             )
             for (own, obs), d in sorted(self._pending.items())

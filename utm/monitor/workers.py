@@ -51,7 +51,7 @@ from typing import Any
 import h3
 import numpy as np
 
-from utm.monitor.alerts import alert_id
+from utm.monitor.convert import explicit_clear
 from utm.wire import Alert, keys
 from utm.wire.geodesy import EnuFrame
 from utm.wire.tiles import REGION_RES, TILE_RES, region_of, rings_for, tiles_within
@@ -338,19 +338,12 @@ class OpenLedger:
                 del self._open[pair]
                 continue
             out.append(
-                Alert(
-                    alert_id=alert_id("clear", pair[0], pair[1] or "", now_ns, f"left:{e.worker}"),
-                    kind="clear",
-                    ownship_id=pair[0],
-                    obstacle_id=pair[1],
-                    e_o_norm=None,
-                    radius=None,
-                    r_s=None,
-                    certificate_id=None,
-                    ownship_data_age_s=None,
-                    obstacle_data_age_s=None,
-                    eval_time_ns=now_ns,
-                    detail=f"{e.kind} published by worker {e.worker}, which left: neither re-announced nor found "
+                explicit_clear(
+                    pair[0],
+                    pair[1],
+                    now_ns,
+                    f"left:{e.worker}",
+                    f"{e.kind} published by worker {e.worker}, which left: neither re-announced nor found "
                     f"again within {self.grace_ns / 1e9:g} s (cleared by worker {me})",
                 )
             )
