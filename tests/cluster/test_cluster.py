@@ -11,7 +11,7 @@ raised, by the surviving worker through the surviving router.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -36,24 +36,48 @@ SPEC = ClusterSpec(
 )
 
 
-def _fly(op: Any, alerts: Any, pairs: Iterable[str], lat: float, lon: float, timeout: float) -> set[tuple[str, ...]]:
-    """Put the states of each pair of vehicles (0.1 s apart, ~11 m apart) until both directions' alerts arrive."""
+def _fly(op: Any, alerts: Any, pairs: list[tuple[str, str]], lat: float, lon: float, timeout: float) -> Flight:
+    """Put the states of each pair of vehicles (0.1 s apart, ~11 m apart) until both directions' ``uncertified``
+    alerts arrive (or ``timeout`` s pass); which workers (the alerts' attachments) published each."""
     tile = tile_of(lat, lon)
     bus = ZenohBus(op)
     vehicles = [v for pair in pairs for v in pair]
     pubs = {v: bus.publisher(keys.state_key_v3(SPEC.airspace, OPERATOR, tile, v)) for v in vehicles}
-    want = {("uncertified", a, b) for a, b in pairs} | {("uncertified", b, a) for a, b in pairs}
-    got: set[tuple[str, ...]] = set()
+    flight = Flight({f"uncertified {a}->{b}" for x, y in pairs for a, b in ((x, y), (y, x))}, {})
     seq = 0
     until = time.monotonic() + timeout
-    while time.monotonic() < until and not want <= got:
+    while time.monotonic() < until and flight.missing:
         now = time.time_ns()
         for k, v in enumerate(vehicles):
             pubs[v].put(encode(VehicleState(v, seq, now, lat + 0.0001 * (k % 2), lon, 300.0, 0, 0, 0)))
         seq += 1
         time.sleep(0.1)
-        got |= {(a.kind, a.ownship_id, a.obstacle_id or "") for a in (decode_alert(s.payload) for s in alerts.drain())}
-    return want - got
+        for s in alerts.drain():
+            a = decode_alert(s.payload)
+            flight.published_by.setdefault(f"{a.kind} {a.ownship_id}->{a.obstacle_id}", set()).add(
+                (s.attachment or b"?").decode()
+            )
+    return flight
+
+
+def _logs(c: Cluster) -> str:
+    """The end of every worker's and router's log, for a failure's message."""
+    children = [*c.workers.values(), *(r.child for r in c.routers if r.child is not None)]
+    return "\n".join(f"--- {child.name}:\n{child.tail(1500)}" for child in children)
+
+
+@dataclass
+class Flight:
+    want: set[str]
+    published_by: dict[str, set[str]]  # alert ("kind ownship->obstacle") -> the workers that published it
+
+    @property
+    def missing(self) -> set[str]:
+        return self.want - set(self.published_by)
+
+    def publishers(self) -> set[str]:
+        """Who published the expected alerts."""
+        return set().union(*(self.published_by[w] for w in self.want if w in self.published_by))
 
 
 def test_cluster_raises_alerts_across_a_worker_and_a_router_crash(tmp_path: Path) -> None:
@@ -68,19 +92,20 @@ def test_cluster_raises_alerts_across_a_worker_and_a_router_crash(tmp_path: Path
         lat, lon = SPEC.lat0 + 0.01, SPEC.lon0 + 0.01
         with c.client(c.service) as watch, c.client(owner) as op:
             alerts = ZenohBus(watch).subscribe(keys.alerts_all(SPEC.airspace))
-            missing = _fly(op, alerts, [("a", "b")], lat, lon, timeout=30)
-            assert not missing, f"alerts not raised before the crash: {missing}"
-
             victim = rendezvous_owner(region_of(tile_of(lat, lon)), c.workers)
             assert victim is not None
+            survivor = next(w for w in c.workers if w != victim)
+            before = _fly(op, alerts, [("a", "b")], lat, lon, timeout=30)
+            assert not before.missing, f"alerts not raised before the crash: {before}\n{_logs(c)}"
+            assert before.publishers() == {victim}, before  # the region's owner, alone
             c.kill_worker(victim)
             c.kill_router(0)  # every client (the watcher, the operator, the API, worker w1) prefers router-1
             t_kill = time.monotonic()
-            missing = _fly(op, alerts, [("c", "d")], lat, lon, timeout=20)
+            after = _fly(op, alerts, [("c", "d")], lat, lon, timeout=20)
             took = time.monotonic() - t_kill
-            assert not missing, f"alerts not raised after killing {victim} and router-1: {missing}"
+            assert not after.missing, f"alerts not raised after killing {victim} and router-1: {after}\n{_logs(c)}"
+            assert after.publishers() == {survivor}, after
             print(f"alerts of a new pair {took:.2f} s after killing worker {victim} and router-1")
-        survivor = next(w for w in c.workers if w != victim)
         assert c.workers[survivor].running and c.routers[1].child is not None and c.routers[1].child.running
         assert c.live_workers() == {survivor}
         health = httpx.get(f"{c.api_url}/healthz", timeout=5)
