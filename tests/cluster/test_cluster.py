@@ -107,6 +107,9 @@ def test_cluster_raises_alerts_across_a_worker_and_a_router_crash(tmp_path: Path
             assert after.publishers() == {survivor}, after
             print(f"alerts of a new pair {took:.2f} s after killing worker {victim} and router-1")
         assert c.workers[survivor].running and c.routers[1].child is not None and c.routers[1].child.running
+        until = time.monotonic() + 10  # the cluster's own session fails over from router-1 too
+        while c.live_workers() != {survivor} and time.monotonic() < until:
+            time.sleep(0.2)
         assert c.live_workers() == {survivor}
         health = httpx.get(f"{c.api_url}/healthz", timeout=5)
         assert health.status_code == 200, health.text
