@@ -8,10 +8,13 @@ off the event loop, the 500 that dropped a kept-alive connection, ``at=91``,
 
 from __future__ import annotations
 
+import asyncio
+import gc
 import json
 import shutil
 import socket
 import threading
+import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -24,11 +27,14 @@ from fastapi.testclient import TestClient
 
 import utm.api.routes.radius as radius_routes
 from tests.api.conftest import Api, Template, World
-from tests.api.served import serving
+from tests.api.served import free_port, serving
+from tests.api.stores import SERVERS, rate_limit_store
 from tests.api.test_auth_table import RADIUS
 from utm.api import Component, create_app
 from utm.api.deps import PrincipalDep
+from utm.api.limits import RateLimitedError, RateLimiter
 from utm.api.models import MAX_FLEET
+from utm.errors import DomainError
 from utm.settings import Settings
 
 pytestmark = pytest.mark.integration
@@ -277,6 +283,48 @@ def test_rate_limit_off(seeded: Template, tmp_path: Path) -> None:
             client.get("/v1/formulas", headers={"Authorization": auth["auditor"]}).status_code for _ in range(50)
         }
     assert statuses == {200}
+
+
+@pytest.mark.parametrize("kind", sorted(SERVERS))
+def test_limiters_on_one_store_share_each_identitys_count(kind: str) -> None:
+    """Two limiters on one Redis or memcached, as two workers of `utm serve --workers 2` have: one count."""
+
+    async def hits(limiters: list[RateLimiter], identity: str, n: int) -> list[int]:
+        out = []
+        for k in range(n):
+            try:
+                await limiters[k % 2].check(identity)
+                out.append(200)
+            except RateLimitedError as exc:
+                assert 1 <= exc.retry_after <= 3600
+                out.append(429)
+        return out
+
+    async def both(uri: str) -> tuple[list[int], list[int]]:
+        limiters = [RateLimiter("4/hour", uri), RateLimiter("4/hour", uri)]  # in the loop: clients bind to it
+        for limiter in limiters:
+            await limiter.require_store()
+        return await hits(limiters, "key_a", 7), await hits(limiters, "key_b", 2)
+
+    with rate_limit_store(kind) as uri:
+        a, b = asyncio.run(asyncio.wait_for(both(uri), timeout=30))
+        # `limits` has no close for its clients: their sockets go with the limiters, here rather than in a
+        # later test (a worker's stay open until it exits)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ResourceWarning)
+            gc.collect()
+    assert a == [200] * 4 + [429] * 3
+    assert b == [200] * 2  # another identity counts apart
+
+
+def test_a_store_that_does_not_answer_stops_the_start(seeded: Template, tmp_path: Path) -> None:
+    nowhere = f"redis://127.0.0.1:{free_port()}"  # nothing listens there
+    store = r"UTM_RATE_LIMIT_STORAGE: the rate-limit store redis://127\.0\.0\.1:\d+ does not answer"
+    with (
+        pytest.raises(DomainError, match=store),
+        _app(seeded, tmp_path, rate_limit="9/second", rate_limit_storage=nowhere),
+    ):
+        pass
 
 
 def test_a_bad_rate_limit_setting_is_refused() -> None:

@@ -1,5 +1,6 @@
 """``utm serve --workers N``: what the workers cannot share is refused up front; on PostgreSQL, two workers
-serve one port, and a key revoked through either stops working in both within the principal cache's TTL."""
+serve one port, a key revoked through either stops working in both within the principal cache's TTL, and
+an identity's rate limit is one count in a shared Redis, whichever worker answers."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import httpx
 import pytest
 
 from tests.api.served import UTM, serve_process
+from tests.api.stores import rate_limit_store
 from tests.postgres import throwaway_schema
 from utm.api.auth import PRINCIPAL_CACHE_TTL_S
 from utm.registry import keys
@@ -74,15 +76,25 @@ def _radius_status(base: str, secret: str) -> int:
 
 @pytest.mark.postgres
 @pytest.mark.integration
-def test_two_workers_serve_one_port_and_share_a_revocation(tmp_path: Path, pg_url: tuple[str, dict[str, str]]) -> None:
+def test_two_workers_share_a_revocation_and_a_rate_limit(tmp_path: Path, pg_url: tuple[str, dict[str, str]]) -> None:
     url, secrets = pg_url
-    env = _env(
-        tmp_path,
-        UTM_DATABASE_URL=url,
-        UTM_RATE_LIMIT="off",
-        UTM_MONITOR_ENABLED="false",
-        UTM_AUDIT_ENABLED="false",
-    )
+    with rate_limit_store("redis") as store:
+        env = _env(
+            tmp_path,
+            UTM_DATABASE_URL=url,
+            UTM_RATE_LIMIT=f"{LIMIT}/hour",
+            UTM_RATE_LIMIT_STORAGE=store,
+            UTM_MONITOR_ENABLED="false",
+            UTM_AUDIT_ENABLED="false",
+        )
+        _serve_two_workers(tmp_path, env, secrets)
+
+
+LIMIT = 30
+"""Requests per identity per hour in the workers' test: the auditor's 24 fit; the admin's 3 and 27 more do."""
+
+
+def _serve_two_workers(tmp_path: Path, env: dict[str, str], secrets: dict[str, str]) -> None:
     with serve_process(env, tmp_path / "serve.log", timeout=120, args=["--workers", "2"]) as (base, proc):
         assert len(_workers_of(proc.pid)) == 2
         # every worker sees the key (and caches it); 24 connections reach both but for 2^-23
@@ -96,5 +108,8 @@ def test_two_workers_serve_one_port_and_share_a_revocation(tmp_path: Path, pg_ur
         while time.monotonic() < revoked + PRINCIPAL_CACHE_TTL_S + 0.5:
             time.sleep(0.1)
         assert [_radius_status(base, secrets["auditor"]) for _ in range(24)] == [401] * 24
-        assert _radius_status(base, secrets["admin"]) == 200
+        assert _radius_status(base, secrets["admin"]) == 200  # the admin's third request (a 401 counts for no one)
+        # one count in the shared store: counted by each worker alone, the admin would get up to twice the limit
+        statuses = [_radius_status(base, secrets["admin"]) for _ in range(LIMIT)]
+        assert statuses == [200] * (LIMIT - 3) + [429] * 3, statuses
     assert proc.returncode == 0, (tmp_path / "serve.log").read_text()

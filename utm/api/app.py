@@ -113,6 +113,8 @@ def create_app(
                 if settings.rate_limit == "off"
                 else RateLimiter(settings.rate_limit, settings.rate_limit_storage, settings.rate_limit_strategy)
             )
+            if app.state.rate_limiter is not None:
+                await app.state.rate_limiter.require_store()
             # SQLite upgrades a reader to a writer only if no one else writes, else "busy" at
             # once (no waiting); queueing writers here, in the event loop, avoids that.
             write_lock = asyncio.Lock() if engine.dialect.name == "sqlite" else None
@@ -142,16 +144,19 @@ def create_app(
         finally:
             engine.dispose()
 
-    fast_path = {"max_body_bytes": settings.max_body_bytes} if settings.api_fast_path else {}
-    app = (_WithRadiusFastPath if fast_path else FastAPI)(
-        **fast_path,
-        title="utm safety-radius service",
-        version=utm.__version__,
-        summary="Certified safety radii for UAV pairs under delayed, lossy, noisy links (Quan, Fu, Cai 2022).",
-        lifespan=lifespan,
+    described: dict[str, Any] = {
+        "title": "utm safety-radius service",
+        "version": utm.__version__,
+        "summary": "Certified safety radii for UAV pairs under delayed, lossy, noisy links (Quan, Fu, Cai 2022).",
+        "lifespan": lifespan,
         # FastAPI's native OpenTelemetry hooks, off: the service's metrics are Prometheus (utm.metrics), and
         # looking for a configured OTel provider on every request was 8 % of a /v1/radius request (profiled).
-        telemetry={"tracing": False, "metrics": False, "logs": False},
+        "telemetry": {"tracing": False, "metrics": False, "logs": False},
+    }
+    app = (
+        _WithRadiusFastPath(max_body_bytes=settings.max_body_bytes, **described)
+        if settings.api_fast_path
+        else FastAPI(**described)
     )
     install_problem_handlers(app)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)

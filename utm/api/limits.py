@@ -16,14 +16,18 @@ is exact; ``sliding-window-counter`` is between).  Over the limit the answer
 is 429 with ``Retry-After`` (whole seconds).  The counters live in
 ``UTM_RATE_LIMIT_STORAGE`` (default ``memory://``, this process only): with
 several workers or processes, each counts alone, so give them one shared
-store (``redis://host:6379`` with ``limits[redis]`` installed, or
-``memcached://host:11211`` with ``limits[memcached]``).
+store, ``redis://host:6379`` or ``memcached://host:11211`` (the ``limits``
+extras ``async-redis`` and ``async-memcached`` are dependencies).  The store is
+asked once at start-up (:meth:`RateLimiter.require_store`): one that does not
+answer stops the start.  Later, a request whose count fails gets the 500 of an
+unexpected error: the limit is never skipped.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from urllib.parse import urlsplit
 
 from limits import RateLimitItem, parse_many
 from limits.aio.storage import Storage
@@ -38,6 +42,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from utm.api.problems import body_too_large_response
+from utm.errors import DomainError
 
 __all__ = [
     "STRATEGIES",
@@ -126,11 +131,27 @@ class RateLimiter:
     def __init__(self, limit: str, storage_uri: str = "memory://", strategy: str = "fixed-window") -> None:
         self.items: list[RateLimitItem] = parse_many(limit)
         self.limit = limit
+        self.storage_uri = storage_uri
         uri = storage_uri if storage_uri.startswith("async+") else f"async+{storage_uri}"
         storage = storage_from_string(uri)
         assert isinstance(storage, Storage)
         self.storage = storage
         self._strategy = STRATEGIES[strategy](storage)
+
+    async def require_store(self) -> None:
+        """Raise :class:`utm.errors.DomainError` naming ``UTM_RATE_LIMIT_STORAGE`` unless the store answers."""
+        try:
+            healthy = await self.storage.check()
+        except Exception as exc:  # the client libraries raise their own connection errors
+            healthy, why = False, f": {exc}"
+        else:
+            why = ""
+        if not healthy:
+            where = urlsplit(self.storage_uri)
+            raise DomainError(
+                "UTM_RATE_LIMIT_STORAGE",
+                f"the rate-limit store {where.scheme}://{where.hostname}:{where.port} does not answer{why}",
+            )
 
     async def check(self, identity: str) -> None:
         """Count one request of ``identity``; raise :class:`RateLimitedError` if that is over a limit."""
