@@ -17,6 +17,8 @@ import zenoh
 
 from tests.bridge.processes import interrupt, listening_peer, running, schema_validator
 from tests.transport.loopback import free_port
+from utm.wire import keys
+from utm.wire.tiles import tile_of
 
 UTM = str(Path(sys.executable).parent / "utm")
 LOG = Path(__file__).parent / "data" / "ulog" / "sample_px4_events.ulg"
@@ -24,14 +26,16 @@ LOG = Path(__file__).parent / "data" / "ulog" / "sample_px4_events.ulg"
 pytestmark = pytest.mark.integration
 
 
-def test_ulog_replay_reaches_a_zenoh_subscriber_as_valid_batches_and_stops_on_sigint():
+@pytest.mark.parametrize("tiled", [False, True], ids=["v2", "tiled-v3"])
+def test_ulog_replay_reaches_a_zenoh_subscriber_as_valid_batches_and_stops_on_sigint(tiled: bool) -> None:
     validator = schema_validator("state_batch.schema.json")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with zenoh.open(listening_peer(endpoint)) as session:
-        sub = session.declare_subscriber("utm/v2/ulog-e2e/**", zenoh.handlers.FifoChannel(10_000))
+        version = "v3" if tiled else "v2"
+        sub = session.declare_subscriber(f"utm/{version}/ulog-e2e/**", zenoh.handlers.FifoChannel(10_000))
         cmd = [UTM, "bridge", "ulog", str(LOG), "--operator", "op-u", "--airspace", "ulog-e2e", "--fleet", "px4"]
         cmd += ["--vehicle", "drone-u", "--speed", "1", "--retime", "--connect", endpoint, "--dev"]
-        cmd += ["--wait-subscribers", "15", "--no-progress"]
+        cmd += ["--wait-subscribers", "15", "--no-progress", *(["--tiled"] if tiled else [])]
         states: list[dict] = []
         with running(cmd) as proc:
             deadline = time.monotonic() + 30.0
@@ -40,9 +44,15 @@ def test_ulog_replay_reaches_a_zenoh_subscriber_as_valid_batches_and_stops_on_si
                 if sample is None:
                     time.sleep(0.01)
                     continue
-                assert str(sample.key_expr) == "utm/v2/ulog-e2e/batch/op-u/px4"
                 doc = json.loads(sample.payload.to_bytes())
                 validator.validate(doc)
+                if tiled:  # the batch of the states' own tile
+                    tiles = {tile_of(s["lat"], s["lon"]) for s in doc["states"]}
+                    assert len(tiles) == 1
+                    tile = tiles.pop()
+                    assert str(sample.key_expr) == keys.batch_key_v3("ulog-e2e", "op-u", tile, "px4")
+                else:
+                    assert str(sample.key_expr) == "utm/v2/ulog-e2e/batch/op-u/px4"
                 states.extend(doc["states"])
             text = interrupt(proc)
             while (sample := sub.try_recv()) is not None:  # what it put before it stopped
