@@ -334,7 +334,9 @@ def subscription_cost(counts: list[int], samples: int = 20_000) -> list[dict[str
     worker's side) has that tile's subscription plus ``k - 1`` others on nearby tiles (as a worker's halo:
     ``ZenohBus.subscribe`` into one shared queue, as ``Monitor`` does), and this thread drains the queue.
     Reported per ``k``: time to declare the subscriptions, and process CPU and wall time per sample delivered,
-    put with ``session.put`` and with a declared publisher.
+    put with ``session.put`` and with a declared publisher; then again with the ``k - 1`` others declared
+    with Zenoh's own channel handler instead of a Python callback (``zenoh_handlers``: whether the cost is
+    in Python or in Zenoh's dispatch).
     """
     import h3
     import zenoh
@@ -347,6 +349,22 @@ def subscription_cost(counts: list[int], samples: int = 20_000) -> list[dict[str
     traffic = Traffic(12, 100.0)
     payload = encode(StateBatch("fleet", traffic.states(0.0, 0, time.time_ns())), validate=False)
     home = h3.latlng_to_cell(47.0, 8.0, TILE_RES)
+    key = keys.batch_key_v3(air, "op-bench", home, "fleet")
+    block = zenoh.CongestionControl.BLOCK
+
+    def measure(put: Any, queue: SampleQueue) -> dict[str, float]:
+        got = 0
+        cpu0, wall0 = time.process_time(), time.perf_counter()
+        for _ in range(samples):
+            put()
+            got += len(queue.drain())
+        deadline = time.monotonic() + 30
+        while got < samples and time.monotonic() < deadline:
+            got += len(queue.drain())
+            time.sleep(0.001)
+        cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
+        return {"delivered": got, "cpu_us_per_sample": cpu / samples * 1e6, "wall_us_per_sample": wall / samples * 1e6}
+
     rows = []
     for k in counts:
         tiles = [home]
@@ -355,46 +373,41 @@ def subscription_cost(counts: list[int], samples: int = 20_000) -> list[dict[str
             tiles += [str(t) for t in h3.grid_ring(home, ring)]
             ring += 1
         tiles = tiles[:k]
-        endpoint = f"tcp/127.0.0.1:{free_port()}"
-        with (
-            open_session(build_config(listen=[endpoint], mode="peer")) as pub_session,
-            open_session(build_config(connect=[endpoint], mode="client")) as sub_session,
-        ):
-            bus = ZenohBus(sub_session)
-            queue = SampleQueue(1_000_000)
-            t0 = time.perf_counter()
-            subs = [bus.subscribe(keys.inputs_in_tile(air, t), samples=queue) for t in tiles]
-            declare_s = time.perf_counter() - t0
-            time.sleep(1.0)  # the declarations reach the publishing session
-            key = keys.batch_key_v3(air, "op-bench", home, "fleet")
-            block = zenoh.CongestionControl.BLOCK
-            row: dict[str, Any] = {"subscriptions": k, "declare_s": declare_s}
-            publisher = pub_session.declare_publisher(key, congestion_control=block)
-            # session.put (what bench_tiles and this benchmark's traffic do) vs a declared publisher (what
-            # utm.transport.ZenohPublisher does): the key travels as a declared resource
-            puts = {
-                "session_put": functools.partial(pub_session.put, key, payload, congestion_control=block),
-                "declared_publisher": functools.partial(publisher.put, payload),
-            }
-            for how, put in puts.items():
-                got = 0
-                cpu0, wall0 = time.process_time(), time.perf_counter()
-                for _ in range(samples):
-                    put()
-                    got += len(queue.drain())
-                deadline = time.monotonic() + 30
-                while got < samples and time.monotonic() < deadline:
-                    got += len(queue.drain())
-                    time.sleep(0.001)
-                cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
-                row[how] = {
-                    "delivered": got,
-                    "cpu_us_per_sample": cpu / samples * 1e6,
-                    "wall_us_per_sample": wall / samples * 1e6,
-                }
-            publisher.undeclare()
-            for sub in subs:
-                sub.close()
+        row: dict[str, Any] = {"subscriptions": k}
+        for handler in ("python_callbacks", "zenoh_handlers"):
+            endpoint = f"tcp/127.0.0.1:{free_port()}"
+            with (
+                open_session(build_config(listen=[endpoint], mode="peer")) as pub_session,
+                open_session(build_config(connect=[endpoint], mode="client")) as sub_session,
+            ):
+                bus = ZenohBus(sub_session)
+                queue = SampleQueue(1_000_000)
+                t0 = time.perf_counter()
+                subs = [bus.subscribe(keys.inputs_in_tile(air, home), samples=queue).close]
+                for t in tiles[1:]:
+                    ke = keys.inputs_in_tile(air, t)
+                    if handler == "python_callbacks":
+                        subs.append(bus.subscribe(ke, samples=queue).close)
+                    else:  # never matched: its channel never fills
+                        subs.append(sub_session.declare_subscriber(ke).undeclare)
+                declare_s = time.perf_counter() - t0
+                time.sleep(1.0)  # the declarations reach the publishing session
+                if handler == "python_callbacks":
+                    row["declare_s"] = declare_s
+                    publisher = pub_session.declare_publisher(key, congestion_control=block)
+                    # session.put (what bench_tiles and this benchmark's traffic do) vs a declared publisher
+                    # (what utm.transport.ZenohPublisher does): the key travels as a declared resource
+                    row["session_put"] = measure(
+                        functools.partial(pub_session.put, key, payload, congestion_control=block), queue
+                    )
+                    row["declared_publisher"] = measure(functools.partial(publisher.put, payload), queue)
+                    publisher.undeclare()
+                else:
+                    row["zenoh_handlers"] = measure(
+                        functools.partial(pub_session.put, key, payload, congestion_control=block), queue
+                    )
+                for close in subs:
+                    close()
         rows.append({**row, "load_average": list(os.getloadavg())})
         print(rows[-1], flush=True)
     return rows
