@@ -20,7 +20,9 @@ signs each one (format 1, an ES256 JWS per row), the job signs its batch once
 alone (``certify_fleet_bulk`` without a signer, directly, sync vs the job runner,
 format 1).  ``--formats`` runs the job runner twice on fleets seeded alike, both
 signed: format 1 (compact rows off, a JWS per row: the job as it was) as the
-baseline, then format 2 (compact rows, vectorised leaves, one signature).
+baseline, then format 2 (compact rows, vectorised leaves, one signature), then,
+as a diagnostic of where format 2's time goes, format 2 again after dropping
+the certificate rows' three foreign keys in the throw-away schema.
 
     .venv/bin/python bench/bench_fleet_job.py [--n 1000] [--postgres-url URL] [--unsigned | --formats]
 
@@ -178,6 +180,13 @@ def run_unsigned(engine: Engine, args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
+_ROW_FOREIGN_KEYS = (
+    "fk_certificates_ownship_id_vehicles",
+    "fk_certificates_obstacle_id_vehicles",
+    "fk_certificates_batch_id_certificate_batches",
+)
+
+
 def _timed_job(factory: Any, ids: list[str], *, signer: Any, batch: bool) -> tuple[float, int, float]:
     """Seconds from submitting the job to its outcome, rows issued, and the client CPU seconds spent."""
     runner = FleetJobRunner(factory, worker="bench", signer=lambda: signer, batch=batch)
@@ -207,7 +216,15 @@ def run_formats(engine: Engine, args: argparse.Namespace) -> dict[str, Any]:
         new_s, new_n, new_cpu = _timed_job(factory, new_ids, signer=signer, batch=True)
         loads.append(os.getloadavg()[0])
         jwks = keyring.load(Path(d) / "keys").jwks()
-    assert old_n == new_n == _count(engine, "a") == _count(engine, "j")
+        # diagnostic only, in this throw-away schema: the same job without the rows' foreign keys, to
+        # say what their per-row checks cost (the service never runs without them)
+        diag_ids = seed(engine, args.n, "x", seed=7)
+        with engine.begin() as conn:
+            for fk in _ROW_FOREIGN_KEYS:
+                conn.exec_driver_sql(f"ALTER TABLE certificates DROP CONSTRAINT {fk}")
+        diag_s, diag_n, _ = _timed_job(factory, diag_ids, signer=signer, batch=True)
+        loads.append(os.getloadavg()[0])
+    assert old_n == new_n == diag_n == _count(engine, "a") == _count(engine, "j")
     with unit_of_work(factory) as s:  # one certificate's format 2 document, as /jws builds it
         cert = s.scalars(select(Certificate).where(Certificate.ownship_id == new_ids[-1]).limit(1)).one()
         t0 = time.perf_counter()
@@ -229,6 +246,8 @@ def run_formats(engine: Engine, args: argparse.Namespace) -> dict[str, Any]:
         "job_target_s": 30.0,
         "target_met": new_s < 30.0,
         "load_average_1min_before_between_after": loads,
+        "diagnostic_format2_without_row_foreign_keys_s": diag_s,
+        "diagnostic_foreign_keys_dropped": list(_ROW_FOREIGN_KEYS),
         "format2_document_bytes": len(doc),
         "format2_document_build_ms": doc_ms,
     }
