@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -13,6 +14,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from tests.registry.data import DAY, HOUR, LINK_B, T0, seed_balloon, seed_operator, seed_uav
 from utm.core import FORMULA_1, FORMULA_2
+from utm.monitor.registry_source import SqlRegistry, ns_of
 from utm.registry import certificates, links
 from utm.registry.batches import certificate_document
 from utm.registry.certification import certify_fleet_bulk, verify_certificate
@@ -182,3 +184,21 @@ def test_an_empty_fleet_writes_no_batch(factory: sessionmaker[Session], signer: 
     assert done.issued == 0
     with factory() as s:
         assert s.scalar(select(func.count()).select_from(CertificateBatch)) == 0
+
+
+def test_the_monitor_reads_a_batch_as_it_reads_format_1(factory: sessionmaker[Session], signer: KeyringSigner) -> None:
+    """Every field the monitor takes from a certificate is the same for a batch row as for a format 1 row."""
+    _seed(factory)
+    with unit_of_work(factory) as s:
+        certify_fleet_bulk(s, vehicle_ids=FLEET, issued_by="k", validity=DAY, now=T0, signer=signer.signer())
+    reader = SqlRegistry(factory)
+    at = ns_of(T0 + HOUR)
+    old = {(c.ownship_id, c.obstacle_id): c for c in reader.load(at).certificates}
+    with unit_of_work(factory) as s:
+        certify_fleet_bulk(s, vehicle_ids=FLEET, issued_by="k", validity=DAY, now=T0 + HOUR, batch=True)
+    new = {(c.ownship_id, c.obstacle_id): c for c in reader.load(ns_of(T0 + 2 * HOUR)).certificates}
+    assert reader.incremental_loads == 1 and old.keys() == new.keys() and len(new) == 12
+    for pair, c in new.items():
+        assert dataclasses.replace(c, certificate_id="", valid_from_ns=0, valid_until_ns=0) == dataclasses.replace(
+            old[pair], certificate_id="", valid_from_ns=0, valid_until_ns=0
+        ), pair

@@ -82,7 +82,6 @@ _HEX = re.compile(r"^[0-9A-Fa-f]{14}$|^[0-9A-Fa-f]{28}$")
 _AVR = re.compile(r"^\*([0-9A-Fa-f]+);$")
 
 
-
 @dataclass(frozen=True, slots=True)
 class RawFrame:
     """One Mode S message as hex, with the receiver time stamp (s since the Unix epoch) if the source has one."""

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import datetime as dt
 import uuid
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,7 +27,6 @@ import numpy.typing as npt
 from sqlalchemy import text
 from sqlalchemy.orm import Session
 
-from utm.core import FORMULA_1, FORMULA_2, RadiusInputs, certify, certify_held_age
 from utm.core import certify_fleet as core_certify_fleet
 from utm.core.radius import pair_inputs
 from utm.errors import DomainError
@@ -39,6 +38,7 @@ from utm.registry.certificates import supersede_exact_pairs, supersede_pairs
 from utm.registry.models import PHASES, Certificate
 from utm.registry.pair_records import RADIUS_INPUT_FIELDS, PairRadius, canonical_json, inputs_hash, pair_records
 from utm.registry.radius_policy import DEFAULT_CHOICE, FormulaChoice, PolicyRadii, policy_radii
+from utm.registry.recheck import radius_inputs_from_snapshot, verify_certificate
 from utm.registry.signatures import sign_record
 from utm.registry.snapshot import FleetSnapshot, fleet_from_registry, load_fleet
 from utm.signing.jws import Signer
@@ -383,42 +383,3 @@ def certify_fleet_bulk(
     if n:
         changes.note(session, certificates=snap.ids)
     return FleetCertification(issued=n, superseded=superseded, issued_at=t, expires_at=expires)
-
-
-def radius_inputs_from_snapshot(inputs: Mapping[str, Any]) -> RadiusInputs:
-    """The :class:`utm.core.RadiusInputs` a certificate's ``inputs`` snapshot records."""
-    missing = [f for f in RADIUS_INPUT_FIELDS if f not in inputs]
-    if missing:
-        raise DomainError(missing[0], "missing from the certificate's inputs snapshot")
-    return RadiusInputs(**{f: float(inputs[f]) for f in RADIUS_INPUT_FIELDS})
-
-
-def verify_certificate(cert: Certificate) -> bool:
-    """Recompute a stored certificate from its own snapshot: same hash and bit-identical radii.
-
-    A formula 1 row is recomputed with :func:`utm.core.certify`, a formula 2
-    row with :func:`utm.core.certify_held_age` at the ``n_max`` its snapshot
-    records; a row of an unknown formula (or version) does not verify.
-    """
-    inputs = radius_inputs_from_snapshot(cert.inputs)
-    if cert.formula_name == FORMULA_1.name and cert.formula_version == FORMULA_1.version:
-        res: Any = certify(inputs)
-        extra = cert.n_max is None and cert.age_bound is None
-    elif cert.formula_name == FORMULA_2.name and cert.formula_version == FORMULA_2.version:
-        n_max = cert.inputs.get("n_max")
-        if not isinstance(n_max, int) or n_max != cert.n_max:
-            return False
-        res = certify_held_age(inputs, n_max)
-        extra = float(res.age_bound) == cert.age_bound
-    else:
-        return False
-    return (
-        extra
-        and inputs_hash(cert.inputs) == cert.inputs_hash
-        and float(res.r_v) == cert.r_v
-        and float(res.r_e) == cert.r_e
-        and float(res.r_s) == cert.r_s
-        and float(res.r_s_plus_r_o) == cert.r_s_plus_r_o
-        and bool(res.condition_iii) == cert.condition_iii
-        and float(res.speed_margin) == cert.speed_margin
-    )
