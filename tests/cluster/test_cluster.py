@@ -5,7 +5,8 @@ registered through the API (so the API writes the registry the routers and worke
 credential, and two pairs of its vehicles fly close together over the v3 tiled keys: each pair must raise its
 ``uncertified`` alerts (both directions) on the bus.  Between the two pairs the worker that owns their
 region and the router that every client prefers are killed (SIGKILL): the second pair's alerts must still be
-raised, by the surviving worker through the surviving router.
+raised, by the surviving worker through the surviving router.  Then both are started again
+(:meth:`Cluster.start_router`, :meth:`Cluster.start_worker`) and rejoin.
 """
 
 from __future__ import annotations
@@ -111,6 +112,9 @@ def test_cluster_raises_alerts_across_a_worker_and_a_router_crash(tmp_path: Path
         while c.live_workers() != {survivor} and time.monotonic() < until:
             time.sleep(0.2)
         assert c.live_workers() == {survivor}
+        c.start_router(0)  # both come back, as Restart=always would bring them
+        c.start_worker(victim)
+        assert c.live_workers() == {victim, survivor} and not c.exited()
         health = httpx.get(f"{c.api_url}/healthz", timeout=5)
         assert health.status_code == 200, health.text
     for log in (tmp_path / "cluster" / "logs").glob("*.log"):
