@@ -93,14 +93,25 @@ def test_a_batch_stores_compact_rows_with_the_numbers_and_inputs_of_format_1(
         assert last_expiry_signed_by(s, kid=s1.kid) == T0 + HOUR + DAY
 
 
+@pytest.mark.parametrize("chunk_size", [20_000, 5])  # 5: chunks cut across an ownship's 4 pairs
 def test_every_certificate_of_a_batch_verifies_offline_and_a_changed_one_does_not(
-    factory: sessionmaker[Session], signer: KeyringSigner
+    factory: sessionmaker[Session], signer: KeyringSigner, chunk_size: int
 ) -> None:
     _seed(factory)
+    seen: list[int] = []
     with unit_of_work(factory) as s:
         certify_fleet_bulk(
-            s, vehicle_ids=FLEET, issued_by="k", validity=DAY, now=T0, signer=signer.signer(), batch=True
+            s,
+            vehicle_ids=FLEET,
+            issued_by="k",
+            validity=DAY,
+            now=T0,
+            signer=signer.signer(),
+            batch=True,
+            chunk_size=chunk_size,
+            progress=seen.append,
         )
+    assert seen == ([12] if chunk_size > 12 else [5, 10, 12])
     jwks = signer.keyring().jwks()
     with factory() as s:
         docs = {c.id: certificate_document(s, c) for c in _by_pair(s, batch=True).values()}

@@ -221,34 +221,36 @@ def _copy_column(values: Sequence[Any]) -> Iterable[str]:
 def insert_columns(
     conn: Connection,
     columns: tuple[str, ...],
-    values: Sequence[Sequence[Any] | Same],
-    n: int,
+    chunks: Iterable[Sequence[Sequence[Any] | Same]],
     *,
-    chunk_size: int = 20_000,
     progress: Progress | None = None,
 ) -> None:
-    """Insert ``n`` certificate rows given by column: each of ``values`` is ``n`` values or :class:`Same`.
+    """Insert certificate rows given a chunk at a time, each chunk by column: values, or :class:`Same`.
 
     On PostgreSQL each chunk's COPY text is built a column at a time (``map`` and ``str.join``, no
-    Python code per row), which is several times faster than :func:`insert_certificates`' rows; a column's
-    values share one Python type.  Elsewhere the rows go to :func:`insert_certificates`.
+    Python code per row), several times faster than :func:`insert_certificates`' rows, and a writer thread
+    sends it while the next chunk is built; a column's values share one Python type.  Elsewhere the rows
+    go to :func:`insert_certificates`.  ``progress`` is told the rows written after every chunk.
     """
+    done = 0
     if conn.dialect.name != "postgresql":
-        cols = [repeat(v.value, n) if isinstance(v, Same) else v for v in values]
-        insert_certificates(conn, zip(*cols, strict=False), columns=columns, chunk_size=chunk_size, progress=progress)
+        for chunk in chunks:
+            m = next(len(v) for v in chunk if not isinstance(v, Same))
+            cols = [repeat(v.value, m) if isinstance(v, Same) else v for v in chunk]
+            insert_certificates(conn, zip(*cols, strict=False), columns=columns, chunk_size=max(m, 1))
+            done += m
+            if progress is not None:
+                progress(done)
         return
     from psycopg.copy import QueuedLibpqWriter  # the PostgreSQL driver, only needed here
 
     raw: Any = conn.connection.driver_connection
     sql = f"COPY {_table().name} ({', '.join(columns)}) FROM STDIN"
-    # a writer thread sends while this one builds the next chunk: the server's work overlaps ours
     with raw.cursor() as cur, cur.copy(sql, writer=QueuedLibpqWriter(cur)) as copy:
-        for start in range(0, n, chunk_size):
-            m = min(chunk_size, n - start)
-            parts = [
-                repeat(_copy_text(v.value), m) if isinstance(v, Same) else _copy_column(v[start : start + m])
-                for v in values
-            ]
+        for chunk in chunks:
+            m = next(len(v) for v in chunk if not isinstance(v, Same))
+            parts = [repeat(_copy_text(v.value), m) if isinstance(v, Same) else _copy_column(v) for v in chunk]
             copy.write("\n".join(map("\t".join, zip(*parts, strict=False))) + "\n")
+            done += m
             if progress is not None:
-                progress(start + m)
+                progress(done)

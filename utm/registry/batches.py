@@ -11,8 +11,10 @@ verifier checks offline (:mod:`utm.signing.verify_batch`).  Repositories never c
 from __future__ import annotations
 
 import datetime as dt
+import itertools
 import os
 import uuid
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -76,36 +78,27 @@ def vehicle_documents(snap: FleetSnapshot) -> list[dict[str, Any]]:
     return out
 
 
-def _uuids(n: int) -> tuple[npt.NDArray[np.void], list[str]]:
-    """``n`` random (version 4) UUIDs in ascending order: their bytes as an ``S16`` array and their text.
+def _uuids(n: int) -> npt.NDArray[np.bytes_]:
+    """``n`` random (version 4) UUIDs in ascending order, as an ``S16`` array of their bytes.
 
     Ascending, so that the rows (in pair order) reach the primary key's index in its order, not at random
-    places: at a million rows that is most of the cost of the COPY.  Each id is as random as any UUID 4.
+    places.  Each id is as random as any UUID 4.
     """
     raw = np.frombuffer(os.urandom(16 * n), dtype=np.uint8).reshape(n, 16).copy()
     raw[:, 6] = (raw[:, 6] & 0x0F) | 0x40
     raw[:, 8] = (raw[:, 8] & 0x3F) | 0x80
     words = raw.view(">u8")
     raw = raw[np.lexsort((words[:, 1], words[:, 0]))]
-    h = raw.tobytes().hex()
-    text = [
+    return raw.view("S16").reshape(n)
+
+
+def _uuid_text(ids: npt.NDArray[np.bytes_]) -> list[str]:
+    """The text form of UUIDs given as an ``S16`` array."""
+    h = ids.tobytes().hex()
+    return [
         f"{h[s : s + 8]}-{h[s + 8 : s + 12]}-{h[s + 12 : s + 16]}-{h[s + 16 : s + 20]}-{h[s + 20 : s + 32]}"
-        for s in range(0, 32 * n, 32)
+        for s in range(0, len(h), 32)
     ]
-    return raw.view("S16").reshape(n), text
-
-
-def _group_starts(ownship: npt.NDArray[np.intp]) -> npt.NDArray[np.intp]:
-    """Where each ownship's run of pairs starts (the pairs are ordered by ownship)."""
-    n = ownship.shape[0]
-    if n == 0:
-        return np.zeros(0, dtype=np.intp)
-    return np.flatnonzero(np.r_[True, ownship[1:] != ownship[:-1]])
-
-
-def _roots(leaves: list[bytes], starts: npt.NDArray[np.intp]) -> list[bytes]:
-    ends = [*starts[1:].tolist(), len(leaves)]
-    return [merkle.levels(leaves[s:e])[-1][0] for s, e in zip(starts.tolist(), ends, strict=True)]
 
 
 def write_batch(
@@ -127,7 +120,9 @@ def write_batch(
     """Store the pairs ``ownship[k] <- obstacle[k]`` (ordered by ownship) as one batch; its id.
 
     ``res`` are the core's radii of those pairs and ``v_o`` their obstacle rates.  The batch row is
-    flushed first (the certificates refer to it), then the rows stream in ``chunk_size`` chunks.
+    flushed first (the certificates refer to it); the rows then stream in ``chunk_size`` chunks, each
+    chunk's leaves hashed as it goes, so memory holds one chunk of rows and leaves, not the fleet's; the
+    root is signed and the batch row completed once the last one is in (one transaction: all or nothing).
     """
     n = int(ownship.shape[0])
     held = res.choice.held_age
@@ -135,7 +130,7 @@ def write_batch(
     risk = res.choice.risk_per_hour if held else None
     docs = vehicle_documents(snap)
     doc_hashes = np.array([document_hash(d) for d in docs], dtype="S32")
-    id_bytes, ids = _uuids(n)
+    id_bytes = _uuids(n)
 
     def col(name: str, dtype: Any = np.float64) -> npt.NDArray[Any]:
         return np.broadcast_to(np.asarray(getattr(res, name), dtype=dtype), (n,))
@@ -145,27 +140,70 @@ def write_batch(
     c3 = col("condition_iii", bool)
     extra = {k: col(k) for k in ("age_bound", "run_probability")} if held else {}
     n_max = col("n_max", np.int64) if held else None
-    records = leaf_records(
-        ids=id_bytes,
-        ownship=doc_hashes[ownship],
-        obstacle=doc_hashes[obstacle],
-        v_o=v_o,
-        condition_iii=c3,
-        cooperative=cooperative,
-        n_max=n_max,
-        **nums,
-        **extra,
+    batch = CertificateBatch(
+        id=str(uuid.uuid4()),
+        issued_at=issued_at,
+        expires_at=expires_at,
+        issued_by=issued_by,
+        certificates=n,
+        tau_dm_meaning=info.tau_dm_meaning,
+        vehicles=docs,
+        ownship_roots="",  # completed below, once every leaf is known
+        root="",
     )
-    leaves = merkle.leaf_hashes(records, LEAF_DTYPE.itemsize)
-    starts = _group_starts(ownship)
-    roots = _roots(leaves, starts)
+    session.add(batch)
+    session.flush()
+    groups = _Groups()
+    ids_of = snap.ids
+
+    def chunks() -> Iterator[list[Any]]:
+        for start in range(0, n, chunk_size):
+            sl = slice(start, min(n, start + chunk_size))
+            own = ownship[sl]
+            records = leaf_records(
+                ids=id_bytes[sl],
+                ownship=doc_hashes[own],
+                obstacle=doc_hashes[obstacle[sl]],
+                v_o=v_o[sl],
+                condition_iii=c3[sl],
+                cooperative=cooperative[sl],
+                n_max=None if n_max is None else n_max[sl],
+                **{k: v[sl] for k, v in nums.items()},
+                **{k: v[sl] for k, v in extra.items()},
+            )
+            positions = groups.add(own, merkle.leaf_hashes(records, LEAF_DTYPE.itemsize))
+            yield [
+                _uuid_text(id_bytes[sl]),
+                [ids_of[i] for i in own.tolist()],
+                [ids_of[j] for j in obstacle[sl].tolist()],
+                Same(phase),
+                *(nums[k][sl].tolist() for k in ("r_v", "r_e", "r_s", "r_s_plus_r_o")),
+                v_o[sl].tolist(),
+                c3[sl].tolist(),
+                nums["speed_margin"][sl].tolist(),
+                cooperative[sl].tolist(),
+                Same(info.name),
+                Same(info.version),
+                Same(None) if n_max is None else n_max[sl].tolist(),
+                extra["age_bound"][sl].tolist() if held else Same(None),
+                Same(risk),
+                extra["run_probability"][sl].tolist() if held else Same(None),
+                Same(issued_at),
+                Same(expires_at),
+                Same(issued_by),
+                Same("valid"),
+                Same(batch.id),
+                positions,
+            ]
+
+    insert_columns(session.connection(), BATCH_COLUMNS, chunks(), progress=progress)
+    roots = groups.roots()
     root = merkle.levels(roots)[-1][0]
-    batch_id = str(uuid.uuid4())
-    jws = kid = None
+    batch.ownship_roots, batch.root = "".join(r.hex() for r in roots), root.hex()
     if signer is not None:
         claims = batch_claims(
             issuer=signer.issuer,
-            batch_id=batch_id,
+            batch_id=batch.id,
             phase=phase,
             formula_name=info.name,
             formula_version=info.version,
@@ -178,50 +216,44 @@ def write_batch(
             ownships=len(roots),
             root=root,
         )
-        jws, kid = signer.sign_payload(encode_claims(claims), typ=TYP_BATCH), signer.kid
-    session.add(
-        CertificateBatch(
-            id=batch_id,
-            issued_at=issued_at,
-            expires_at=expires_at,
-            issued_by=issued_by,
-            certificates=n,
-            tau_dm_meaning=info.tau_dm_meaning,
-            vehicles=docs,
-            ownship_roots="".join(r.hex() for r in roots),
-            root=root.hex(),
-            jws=jws,
-            signing_kid=kid,
-        )
-    )
+        batch.jws, batch.signing_kid = signer.sign_payload(encode_claims(claims), typ=TYP_BATCH), signer.kid
     session.flush()
-    leaf_pos = (np.arange(n) - np.repeat(starts, np.diff(np.r_[starts, n]))).tolist()
-    ids_of = snap.ids
-    values: list[Any] = [
-        ids,
-        [ids_of[i] for i in ownship.tolist()],
-        [ids_of[j] for j in obstacle.tolist()],
-        Same(phase),
-        *(nums[k].tolist() for k in ("r_v", "r_e", "r_s", "r_s_plus_r_o")),
-        v_o.tolist(),
-        c3.tolist(),
-        nums["speed_margin"].tolist(),
-        cooperative.tolist(),
-        Same(info.name),
-        Same(info.version),
-        n_max.tolist() if n_max is not None else Same(None),
-        extra["age_bound"].tolist() if held else Same(None),
-        Same(risk),
-        extra["run_probability"].tolist() if held else Same(None),
-        Same(issued_at),
-        Same(expires_at),
-        Same(issued_by),
-        Same("valid"),
-        Same(batch_id),
-        leaf_pos,
-    ]
-    insert_columns(session.connection(), BATCH_COLUMNS, values, n, chunk_size=chunk_size, progress=progress)
-    return batch_id
+    return batch.id
+
+
+class _Groups:
+    """The leaves of the ownship being written (pairs come ownship by ownship) and the roots of those done."""
+
+    def __init__(self) -> None:
+        self._roots: list[bytes] = []
+        self._pending: list[bytes] = []
+        self._ownship: int | None = None
+
+    def add(self, ownship: npt.NDArray[np.intp], leaves: list[bytes]) -> list[int]:
+        """Take the next leaves (of pairs of these ownships); each one's position in its ownship's tree."""
+        m = len(leaves)
+        cuts = [0, *(np.flatnonzero(ownship[1:] != ownship[:-1]) + 1).tolist(), m]
+        positions: list[int] = []
+        for a, b in itertools.pairwise(cuts):
+            if a == b:
+                continue
+            g = int(ownship[a])
+            if g != self._ownship:
+                self._close()
+                self._ownship = g
+            positions.extend(range(len(self._pending), len(self._pending) + b - a))
+            self._pending.extend(leaves[a:b])
+        return positions
+
+    def _close(self) -> None:
+        if self._pending:
+            self._roots.append(merkle.levels(self._pending)[-1][0])
+        self._pending = []
+
+    def roots(self) -> list[bytes]:
+        """Every ownship's root, in order (closes the last one)."""
+        self._close()
+        return self._roots
 
 
 _LEAF_COLUMNS = (
