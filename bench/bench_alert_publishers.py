@@ -8,7 +8,9 @@ worker re-announces a taken-over region.  Two arms, same run, alternating per ro
 - **inline**: every publisher declared and every put made in the cycle's thread (the monitor before the
   outbox, and ``Monitor.start(thread=False)`` today);
 - **outbox**: the cycle queues the puts on new keys; the outbox's own thread declares and puts them, in
-  order (``utm/monitor/outbox.py``, what a started monitor does); a key with a publisher is put at once.
+  order (``utm/monitor/outbox.py``, what a started monitor does); a key with a publisher is put at once;
+- **outbox, 4 sessions**: the same, its publishers spread over 4 sessions (what ``utm monitor`` does,
+  ``UTM_MONITOR_ALERT_SESSIONS``).
 
 Measured per arm: how long the cycle was held (``cycle_blocked_s``), when a plain subscriber had every alert
 (``all_delivered_s``), when an escalation of an already open pair, handed over right after the burst, reached
@@ -23,6 +25,7 @@ Writes bench/results/alert_publishers.json.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import socket
@@ -42,6 +45,8 @@ from utm.wire import Alert, keys
 from utm.wire.geodesy import EnuFrame
 
 RESULTS = Path(__file__).parent / "results" / "alert_publishers.json"
+SESSIONS = {"inline": 1, "outbox": 1, "outbox-4-sessions": 4}
+"""Sessions the monitor's publishers are spread over, per arm."""
 
 
 def _free_port() -> int:
@@ -79,10 +84,16 @@ def _arm(endpoint: str, arm: str, airspace: str, n: int) -> dict[str, Any]:
     with (
         open_session(build_config(mode="client", connect=[endpoint])) as mon_session,
         open_session(build_config(mode="client", connect=[endpoint])) as sub_session,
+        contextlib.ExitStack() as stack,
     ):
-        mon = Monitor(MonitorEngine(MonitorConfig()), ZenohBus(mon_session), StaticRegistry(RegistrySnapshot()), cfg)
+        extra = [
+            ZenohBus(stack.enter_context(open_session(build_config(mode="client", connect=[endpoint]))))
+            for _ in range(SESSIONS[arm] - 1)
+        ]
+        registry = StaticRegistry(RegistrySnapshot())
+        mon = Monitor(MonitorEngine(MonitorConfig()), ZenohBus(mon_session), registry, cfg, alert_buses=extra)
         mon.engine.operator_of = lambda vid: "op"  # type: ignore[method-assign]
-        if arm == "outbox":
+        if arm != "inline":
             mon.outbox.start()
         sub_bus = ZenohBus(sub_session)
         plain = sub_bus.subscribe(keys.alerts_all(airspace), capacity=4 * n)
@@ -130,7 +141,8 @@ def main() -> None:
     rounds: list[dict[str, Any]] = []
     with open_session(build_config(mode="router", listen=[endpoint])):
         for r in range(args.rounds):
-            for arm in ("inline", "outbox") if r % 2 == 0 else ("outbox", "inline"):
+            arms = list(SESSIONS)
+            for arm in arms if r % 2 == 0 else arms[::-1]:
                 rounds.append(_arm(endpoint, arm, f"bench-{arm}-{r}", args.pairs))
                 print(json.dumps(rounds[-1]), flush=True)
 
@@ -148,7 +160,7 @@ def main() -> None:
         "benchmark": "alert publishers declared at once (bench/bench_alert_publishers.py)",
         "command": f".venv/bin/python bench/bench_alert_publishers.py --pairs {args.pairs} --rounds {args.rounds}",
         "machine": machine(load),
-        "median": {arm: {f: median(arm, f) for f in fields} for arm in ("inline", "outbox")},
+        "median": {arm: {f: median(arm, f) for f in fields} for arm in SESSIONS},
         "rounds": rounds,
     }
     print(json.dumps(doc["median"], indent=2))

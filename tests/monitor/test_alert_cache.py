@@ -119,3 +119,17 @@ def test_a_started_outbox_declares_off_the_cycle_and_an_existing_keys_alert_does
     assert [k for k, _ in order[1:]] == [key(f"n{i}") for i in range(20)] + [key("n3")]
     assert order[-1] == (key("n3"), "clear")  # after its own key's first alert
     assert mon.outbox.pending() == 0 and mon.outbox.errors == 0
+
+
+def test_the_outbox_spreads_its_publishers_over_its_sessions_one_key_always_on_the_same(tmp_path: Path) -> None:
+    buses = [RecordingBus() for _ in range(3)]
+    config = ServiceConfig(AIR, EnuFrame(47.0, 8.0, 500.0))
+    mon = Monitor(
+        MonitorEngine(MonitorConfig()), buses[0], StaticRegistry(RegistrySnapshot()), config, alert_buses=buses[1:]
+    )
+    mon.engine.operator_of = lambda vid: "op1"  # type: ignore[method-assign]
+    for _ in range(2):
+        mon._publish_alerts([alert("advisory", f"o{i}") for i in range(30)])
+    declared = [[k for k, _ in b.declared] for b in buses]
+    assert all(declared)  # every session got some
+    assert sorted(k for d in declared for k in d) == sorted(key(f"o{i}") for i in range(30))  # each key once

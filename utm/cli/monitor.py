@@ -14,13 +14,14 @@ publishes the alerts of the ownships there.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import signal
 import threading
 import time
 from dataclasses import replace
 from types import FrameType
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -113,8 +114,15 @@ def monitor(
     signal.signal(signal.SIGTERM, on_signal)
     engine = create_engine_for(settings.resolved_database_url())
     try:
-        conf = config_from_settings(settings)
-        with open_session(conf if worker is None else with_lease(conf, lease)) as session:
+
+        def session_conf() -> Any:
+            conf = config_from_settings(settings)
+            return conf if worker is None else with_lease(conf, lease)
+
+        with open_session(session_conf()) as session, contextlib.ExitStack() as alert_sessions:
+            # more sessions only as a client of routers: a peer's sessions would each listen on its endpoints
+            extra = msettings.alert_sessions - 1 if settings.zenoh_mode == "client" else 0
+            alert_buses = [ZenohBus(alert_sessions.enter_context(open_session(session_conf()))) for _ in range(extra)]
             registry = SqlRegistry(session_factory(engine))
             service_config = msettings.service_config(settings)
             engine_config = msettings.engine_config()
@@ -151,6 +159,7 @@ def monitor(
                 tiles=scope,
                 live=live,
                 interaction_distance_m=distance,
+                alert_buses=alert_buses,
             )
             mon.start()
             logger.info("monitor on airspace %r, registry %s", settings.airspace, settings.resolved_database_url())

@@ -15,6 +15,11 @@ an escalation of an open pair never waits behind a burst of new pairs.  Per
 key the order is the cycle's.  Without the thread (``Monitor.start(thread=False)``,
 the in-process tests) every put happens at once, in the caller.
 
+Part of that cost is per session: the outbox can spread its publishers over
+several sessions (``extra`` buses, one key always on the same one; ``utm monitor``
+opens ``UTM_MONITOR_ALERT_SESSIONS``, 4, as a client of routers), which divides the declarations each
+one holds.
+
 The guarantee is unchanged: every key is put through its own (cached)
 publisher, and an open pair's publisher is never closed, so the last alert
 of every open conflict is in a cache for a subscriber that (re)joins.  What
@@ -28,7 +33,9 @@ import logging
 import queue
 import threading
 import time
+import zlib
 from collections import Counter, OrderedDict
+from collections.abc import Sequence
 from typing import NamedTuple
 
 from utm.transport import Bus, Delivery, PayloadPublisher
@@ -48,10 +55,15 @@ class _Put(NamedTuple):
 
 class Outbox:
     """Declared publishers per key, the least recently used closed beyond ``max_publishers`` (never an open
-    alert key's), fed in order; puts on the caller's thread until :meth:`start`, then on the outbox's own."""
+    alert key's), fed in order; puts on the caller's thread until :meth:`start`, then on the outbox's own.
 
-    def __init__(self, bus: Bus, *, max_publishers: int, attachment: bytes | None = None) -> None:
-        self.bus = bus
+    ``extra`` buses (other sessions of the same identity) share the publishers with ``bus`` by a hash of
+    the key."""
+
+    def __init__(
+        self, bus: Bus, *, max_publishers: int, attachment: bytes | None = None, extra: Sequence[Bus] = ()
+    ) -> None:
+        self.buses = (bus, *extra)
         self.max_publishers = max_publishers
         self.attachment = attachment
         self._publishers: OrderedDict[str, PayloadPublisher] = OrderedDict()
@@ -149,7 +161,8 @@ class Outbox:
 
     def _declare(self, key: str, cache: int) -> PayloadPublisher:
         t = time.perf_counter()
-        pub = self.bus.publisher(key, Delivery.MONITORED, cache=cache)
+        bus = self.buses[zlib.crc32(key.encode()) % len(self.buses)] if len(self.buses) > 1 else self.buses[0]
+        pub = bus.publisher(key, Delivery.MONITORED, cache=cache)
         self.declare_s += time.perf_counter() - t
         self.declared += 1
         return pub

@@ -32,7 +32,7 @@ import logging
 import threading
 import time
 from collections import Counter, deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
@@ -123,6 +123,7 @@ class Monitor:
         tiles: TileScope | None = None,
         live: LiveSource | None = None,
         interaction_distance_m: float | None = None,
+        alert_buses: Sequence[Bus] = (),
     ) -> None:
         self.engine = engine
         self.tiles = tiles
@@ -155,9 +156,13 @@ class Monitor:
         self._history_lock = threading.Lock()
         self._subs: list[Subscription] = []
         self.outbox = Outbox(
-            bus, max_publishers=config.max_publishers, attachment=None if tiles is None else tiles.worker_id.encode()
+            bus,
+            max_publishers=config.max_publishers,
+            attachment=None if tiles is None else tiles.worker_id.encode(),
+            extra=alert_buses,
         )
-        """Every Zenoh put (alerts with the worker's id as attachment, link reports); its own thread with ours."""
+        """Every Zenoh put (alerts with the worker's id as attachment, link reports), on ``bus`` and the
+        ``alert_buses`` (more sessions to spread the publishers over); its own thread with ours."""
         self._link_cursor = 0
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()

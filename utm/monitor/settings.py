@@ -62,6 +62,13 @@ class MonitorSettings(BaseSettings):
         le=1000,
         description="Last alerts per alert key kept for subscribers that (re)join (Zenoh advanced publisher); 0: off.",
     )
+    alert_sessions: int = Field(
+        4,
+        ge=1,
+        le=64,
+        description="Zenoh sessions utm monitor spreads its alert publishers over as a client of routers "
+        "(declaring is cheaper in each); a peer uses one.",
+    )
 
     def engine_config(self) -> MonitorConfig:
         r = self.airspace_range_m
