@@ -5,7 +5,9 @@ from __future__ import annotations
 import json
 import os
 import platform
+import signal
 import statistics
+import subprocess
 from pathlib import Path
 from typing import Any
 
@@ -37,3 +39,15 @@ def latency_percentiles_ms(xs: list[float]) -> dict[str, float]:
         "p99_ms": round(xs[int(0.99 * (len(xs) - 1))], 3),
         "max_ms": round(xs[-1], 3),
     }
+
+
+def interrupt(proc: subprocess.Popen[Any], timeout: float = 20.0) -> None:
+    """Stop a child we started: SIGINT (a clean stop), then SIGKILL if it has not exited after ``timeout`` s."""
+    if proc.poll() is not None:
+        return
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=10)

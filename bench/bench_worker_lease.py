@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from _common import machine, write_results  # bench/ is on sys.path when a script runs
+from _common import interrupt, machine, write_results  # bench/ is on sys.path when a script runs
 
 from utm.registry.db import create_engine_for, upgrade_to_head
 from utm.transport import build_config, open_session
@@ -105,12 +105,7 @@ def _round(
         finally:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGCONT)
-                proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(timeout=20)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait(timeout=10)
+            interrupt(proc)
 
 
 def main() -> None:
@@ -162,12 +157,7 @@ def main() -> None:
                         rounds.append(_round(tokens, env, base, f"w{n}", lease, kill, tmp / f"w{n}.log"))
                         print(json.dumps(rounds[-1]), flush=True)
         finally:
-            router.send_signal(signal.SIGINT)
-            try:
-                router.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                router.kill()
-                router.wait(timeout=10)
+            interrupt(router)
 
     def median(lease: float, sig: str, field: str) -> float | None:
         xs = [x[field] for x in rounds if x["lease_s"] == lease and x["signal"] == sig and x[field] is not None]
