@@ -310,3 +310,52 @@ def test_the_ledger_clears_only_what_a_departed_worker_published_last_and_nobody
     assert mine and other and all(a.kind == "clear" and a.eval_time_ns == due for a in mine + other)
     assert all(led.key_of((a.ownship_id, a.obstacle_id)) == f"k/{a.ownship_id}/{a.obstacle_id}" for a in mine)
     assert led.orphans("me", live, due + S) == []  # once
+
+
+def test_a_worker_that_stalled_for_its_lease_re_announces_its_open_conflicts() -> None:
+    """Stopped for longer than its lease, a worker was taken for dead: the others' ledgers would clear what it
+    published.  At its first cycle after the stall it announces its open conflicts again."""
+    traffic = make_traffic(FRAME, t_meet=3.5, spread_m=10_000.0)
+    clock = Clock()
+    bus = InMemoryBus(clock)
+    snap = RegistrySnapshot(tuple(traffic.vehicles), tuple(traffic.certificates))
+    dist = derive(_config(), snap, T0, max_held_age_s=2.0, period_s=PERIOD).distance_m
+    scope = TileScope("w1", "tiled", FRAME, airspace_regions(FRAME, RANGE), dist)
+    mon = Monitor(
+        MonitorEngine(_config()),
+        bus,
+        StaticRegistry(snap),
+        _service("tiled"),
+        clock,
+        tiles=scope,
+        live=Live({"w1"}),
+        interaction_distance_m=dist,
+        stall_s=1.0,
+    )
+    mon.start(thread=False)
+    pubs: dict[str, object] = {}
+    out: list[tuple[int, Alert]] = []
+    stalled = range(round(2.6 / PERIOD), round(3.8 / PERIOD))  # 1.2 s without a cycle (stopped, say)
+    for k in range(round(5.5 / PERIOD)):
+        send = T0 + int(k * PERIOD * S)
+        clock.now = send + int(0.05 * S)
+        for key, payload in publications("one", "tiled", traffic.states(k * PERIOD, k, send)):
+            pub = pubs.get(key)
+            if pub is None:
+                pub = pubs[key] = bus.publisher(key)
+            pub.put(payload)  # type: ignore[attr-defined]
+        clock.now = send + int(0.08 * S)
+        if k not in stalled:
+            out += [(k, a) for a in mon.step()]
+    before: dict[tuple[str, str | None], str] = {}
+    for k, a in out:
+        if k < stalled.start and a.kind != "assumption_violated":
+            before[(a.ownship_id, a.obstacle_id)] = a.kind
+    open_before = {p for p, kind in before.items() if kind != "clear"}
+    assert len(open_before) >= 2
+    first = [a for k, a in out if k == stalled.stop]
+    again = {(a.ownship_id, a.obstacle_id) for a in first if "after a stall of 1.3 s" in a.detail}  # + 1 period
+    moved = {(a.ownship_id, a.obstacle_id) for a in first if "after a stall" not in a.detail}
+    assert open_before <= again | moved and again  # every open one out again at once (or its new transition)
+    assert mon.counters["stalls"] == 1
+    assert not [a for k, a in out if k > stalled.stop and "after a stall" in a.detail]  # once

@@ -160,6 +160,7 @@ def monitor(
                 live=live,
                 interaction_distance_m=distance,
                 alert_buses=alert_buses,
+                stall_s=lease if worker is not None else None,
             )
             mon.start()
             logger.info("monitor on airspace %r, registry %s", settings.airspace, settings.resolved_database_url())

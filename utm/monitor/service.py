@@ -124,6 +124,7 @@ class Monitor:
         live: LiveSource | None = None,
         interaction_distance_m: float | None = None,
         alert_buses: Sequence[Bus] = (),
+        stall_s: float | None = None,
     ) -> None:
         self.engine = engine
         self.tiles = tiles
@@ -137,6 +138,13 @@ class Monitor:
         self._reannounce: set[str] = set()
         self._departed = False
         """A worker left: re-announce the open conflicts it published that this worker holds and owns."""
+        self.stall_s = stall_s
+        """Worker: an idle gap this long between the end of a cycle and the start of the next (its session
+        lease: the process was stopped, or starved of every core) means the others took it for dead and
+        their ledgers will clear its conflicts: it re-announces the open conflicts it owns.  A slow cycle
+        is no such gap (Zenoh's own threads keep the session alive meanwhile)."""
+        self._cycle_end_ns: int | None = None
+        self._stalled_s = 0.0
         self._ledger: OpenLedger | None = None
         self._alert_sub: Subscription | None = None
         self._required_m = 0.0
@@ -243,6 +251,7 @@ class Monitor:
         if self.tiles is not None:
             self._apply_live()
             self._hear_alerts()
+            self._check_stall()
         received: list[Received] = []
         for sub in self._subs:
             received.extend(sub.drain())
@@ -304,6 +313,7 @@ class Monitor:
         }
         if self.tiles is not None:
             self.last_cycle["required_distance_m"] = self._required_m
+            self._cycle_end_ns = self.clock_ns()
         return alerts
 
     # -- tiles (monitor workers) ------------------------------------------------------------
@@ -375,9 +385,10 @@ class Monitor:
                 out.append(e)
             else:
                 self.counters["alerts_not_owned"] += 1
-        if self._reannounce or self._departed:
+        if self._reannounce or self._departed or self._stalled_s:
             gained, self._reannounce = self._reannounce, set()
             departed, self._departed = self._departed, False
+            stalled, self._stalled_s = self._stalled_s, 0.0
             ledger, live = self._ledger, self.tiles.live
             pending = {(e.ownship_id, e.obstacle_id) for e in out}
             for e in self.engine.open_conflicts():
@@ -386,11 +397,25 @@ class Monitor:
                 if pos is None or pair in pending or not self.tiles.owns(pos):
                     continue
                 left = ledger.departed_publisher(pair, live) if (departed and ledger is not None) else None
-                if left is not None or self.tiles.region_at(pos) in gained:
-                    why = f"of worker {left}, which left" if left is not None else "of a region taken over"
+                if stalled or left is not None or self.tiles.region_at(pos) in gained:
+                    if stalled:
+                        why = f"after a stall of {stalled:.1f} s"
+                    else:
+                        why = f"of worker {left}, which left" if left is not None else "of a region taken over"
                     out.append(replace(e, detail=f"re-announced by worker {self.tiles.worker_id} ({why}): {e.detail}"))
                     self.counters["reannounced"] += 1
         return out
+
+    def _check_stall(self) -> None:
+        """A cycle that starts ``stall_s`` or more after the previous one ended: re-announce at this cycle."""
+        last = self._cycle_end_ns
+        if self.stall_s is None or last is None:
+            return
+        gap = self.clock_ns() - last
+        if gap >= self.stall_s * 1e9:
+            self._stalled_s = gap / 1e9
+            self.counters["stalls"] += 1
+            logger.warning("worker: %.1f s since the previous cycle; re-announcing its open conflicts", self._stalled_s)
 
     def _hear_alerts(self) -> None:
         """Every alert of the airspace (every worker's, this one's too) into the ledger of open conflicts."""
