@@ -282,3 +282,11 @@ def test_open_drone_id_timestamp_across_the_hour_wrap_is_the_previous_hour():
     hour_ns = 1_790_000_000 // 3600 * 3600 * 10**9
     state = MavlinkDecoder().decode(msg, hour_ns + 200_000_000)  # received 0.2 s into the next hour
     assert state.send_time_ns == hour_ns - 500_000_000
+
+
+def test_a_missing_tlog_or_device_is_a_clear_error() -> None:
+    from utm.bridge.mavlink_source import open_source
+
+    for missing in ("/nonexistent/flight.tlog", "flight.tlog", "/dev/nonexistent-ttyUSB9"):
+        with pytest.raises(FileNotFoundError, match=r"no such \.tlog file or device"):
+            open_source(missing)

@@ -235,4 +235,9 @@ def open_source(source: str) -> Source:
         if source.startswith(scheme):
             host, _, port = source[len(scheme) :].rpartition(":")
             return kind(host or "127.0.0.1", int(port))
-    return MavutilSource(source)
+    if source.endswith(".tlog") or (os.sep in source and not os.path.exists(source)):
+        raise FileNotFoundError(f"{source}: no such .tlog file or device")
+    try:
+        return MavutilSource(source)
+    except ImportError as exc:  # pymavlink opens a serial device with pyserial, an optional dependency
+        raise ValueError(f"{source}: a serial device needs pyserial, which is not installed ({exc})") from None
