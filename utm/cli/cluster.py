@@ -141,12 +141,13 @@ def _print(about: dict[str, object], took_s: float, as_json: bool) -> None:
     workers = about["workers"]
     assert isinstance(workers, list)
     for w in workers:
-        lines.append(f"  worker {w['id']:<4} pid {w['pid']}  metrics {w['metrics']}")
+        lines.append(f"  {'worker ' + w['id']:<10} pid {w['pid']}  metrics {w['metrics']}")
     recorder = about["recorder"]
     if isinstance(recorder, dict):
         lines.append(f"  recorder   pid {recorder['pid']}  into {recorder['out']}")
+    lines.append(f"  service    credential {about['service_credential']}")
     lines.append(f"  logs       {about['logs']}")
-    connect = json.dumps([r["endpoint"] for r in routers])
+    connect = json.dumps([r["endpoint"] for r in routers], separators=(",", ":"))
     lines.append(
         f"A client: UTM_ZENOH_MODE=client UTM_ZENOH_CONNECT='{connect}' UTM_BUS_CREDENTIAL=<dir from "
         f"utm bus issue {about['bus']} --registry {about['database_url']}>"
