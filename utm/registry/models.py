@@ -42,7 +42,8 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 from sqlalchemy.types import TypeDecorator
 
 from utm.core.formula2 import FORMULA2_NAME
-from utm.signing.batch import canonical, pair_inputs
+from utm.signing.batch import pair_inputs
+from utm.signing.claims import canonical
 
 __all__ = [
     "BUS_ROLES",

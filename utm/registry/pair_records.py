@@ -7,7 +7,6 @@ share one conversion from core arrays to Python values, a slice at a time.
 from __future__ import annotations
 
 import hashlib
-import json
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -19,6 +18,7 @@ from utm.core import RadiusInputs
 from utm.core.radius import pair_inputs
 from utm.registry.radius_policy import FormulaChoice, PolicyRadii, policy_radii
 from utm.registry.snapshot import FleetSnapshot
+from utm.signing.claims import canonical
 
 __all__ = ["RADIUS_INPUT_FIELDS", "PairRadius", "canonical_json", "inputs_hash", "pair_records"]
 
@@ -26,9 +26,8 @@ RADIUS_INPUT_FIELDS = ("r_m", "l", "v_m", "b", "v_b", "r_o", "v_o", "b_o", "v_bo
 """Every field of :class:`utm.core.RadiusInputs`, in its order."""
 
 
-def canonical_json(doc: Mapping[str, Any]) -> str:
-    """Sorted keys, no spaces, no NaN: the text whose SHA-256 is a certificate's ``inputs_hash``."""
-    return json.dumps(doc, sort_keys=True, separators=(",", ":"), allow_nan=False)
+canonical_json = canonical
+"""Sorted keys, no spaces, no NaN: the text whose SHA-256 is a certificate's ``inputs_hash``."""
 
 
 def inputs_hash(inputs: Mapping[str, Any]) -> str:

@@ -24,14 +24,13 @@ from __future__ import annotations
 
 import datetime as dt
 import hashlib
-import json
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from utm.signing.claims import _iso, numeric_date
+from utm.signing.claims import _iso, canonical, numeric_date
 
 __all__ = [
     "BATCH_FORMAT",
@@ -73,11 +72,6 @@ LEAF_DTYPE = np.dtype(
 
 _OWNSHIP_FIELDS = ("r_m", "l", "v_m", "b", "v_b")
 _LINK_FIELDS = ("T_s", "tau_dm", "theta_m", "b_o", "v_bo")
-
-
-def canonical(doc: Mapping[str, Any]) -> str:
-    """Sorted keys, no spaces, no NaN (the same text as a format 1 ``inputs_hash`` is taken of)."""
-    return json.dumps(doc, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
 def document_hash(doc: Mapping[str, Any]) -> bytes:

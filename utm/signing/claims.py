@@ -18,10 +18,15 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-__all__ = ["CLAIMS_FORMAT", "certificate_claims", "encode_claims", "numeric_date", "revocation_claims"]
+__all__ = ["CLAIMS_FORMAT", "canonical", "certificate_claims", "encode_claims", "numeric_date", "revocation_claims"]
 
 CLAIMS_FORMAT = 1
 """Version of the claim layout (``format``); a verifier refuses layouts it does not know."""
+
+
+def canonical(doc: Mapping[str, Any]) -> str:
+    """Sorted keys, no spaces, no NaN: the text whose SHA-256 is an ``inputs_hash`` (or a vehicle document's)."""
+    return json.dumps(doc, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
 @functools.lru_cache(maxsize=64)

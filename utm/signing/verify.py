@@ -50,7 +50,7 @@ from utm.core import (
     run_probability_bound,
 )
 from utm.errors import DomainError
-from utm.signing.claims import CLAIMS_FORMAT
+from utm.signing.claims import CLAIMS_FORMAT, canonical
 from utm.signing.jws import TYP_CERTIFICATE, TYP_REVOCATIONS
 from utm.signing.keyring import ALGORITHM
 
@@ -180,9 +180,7 @@ def read_revocation_list(token: str, jwks: Mapping[str, Any]) -> RevocationList:
 
 
 def _canonical_hash(inputs: Mapping[str, Any]) -> str:
-    # The same text as utm.registry.pair_records.canonical_json (a test holds them equal).
-    text = json.dumps(inputs, sort_keys=True, separators=(",", ":"), allow_nan=False)
-    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+    return hashlib.sha256(canonical(inputs).encode("utf-8")).hexdigest()
 
 
 def _same(name: str, claimed: Any, recomputed: Any) -> None:

@@ -22,7 +22,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 import uuid
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
 from utm.signing import merkle
@@ -189,8 +189,3 @@ def verify_document(
     if is_batch_document(text):
         return verify_batch_certificate(json.loads(text), jwks, at=at, revocations=revocations)
     return verify_certificate(text, jwks, at=at, revocations=revocations)
-
-
-def proof_hex(hashes: Sequence[bytes]) -> list[str]:
-    """An inclusion path as a document carries it."""
-    return [h.hex() for h in hashes]

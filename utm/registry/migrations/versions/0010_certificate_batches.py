@@ -25,7 +25,8 @@ import sqlalchemy as sa
 from alembic import op
 
 import utm.registry.models
-from utm.signing.batch import canonical, pair_inputs
+from utm.signing.batch import pair_inputs
+from utm.signing.claims import canonical
 
 revision: str = "0010"
 down_revision: str | None = "0009"
