@@ -124,7 +124,7 @@ class RandomWalkNoise(NoiseGenerator):
     def start(self) -> FloatArray:
         # Uniform in the ball: direction uniform, radius b * U^(1/3).
         radius = self.b * self.rng.random(self.n) ** (1.0 / 3.0)
-        self._eps = _random_unit(self.rng, self.n) * radius[:, None]
+        self._eps = np.asarray(_random_unit(self.rng, self.n) * radius[:, None], dtype=np.float64)
         self._d = _random_unit(self.rng, self.n)
         return self._eps.copy()
 
@@ -266,7 +266,7 @@ class AdversarialNoise(NoiseGenerator):
         over = r > self.b
         scale = np.ones_like(r)
         np.divide(self.b, r, out=scale, where=over)
-        self._eps = y * scale[:, None]
+        self._eps = np.asarray(y * scale[:, None], dtype=np.float64)
         return self._eps.copy()
 
 
