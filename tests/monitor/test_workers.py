@@ -358,4 +358,7 @@ def test_a_worker_that_stalled_for_its_lease_re_announces_its_open_conflicts() -
     moved = {(a.ownship_id, a.obstacle_id) for a in first if "after a stall" not in a.detail}
     assert open_before <= again | moved and again  # every open one out again at once (or its new transition)
     assert mon.counters["stalls"] == 1
+    text = mon.metrics_text()
+    assert "utm_monitor_worker_stalls_total 1.0" in text and "utm_monitor_outbox_pending 0.0" in text
+    assert f"utm_monitor_worker_ledger_open {float(len(mon._ledger or []))}" in text
     assert not [a for k, a in out if k > stalled.stop and "after a stall" in a.detail]  # once

@@ -112,7 +112,29 @@ class MonitorCollector(Collector):
                 "Open conflicts re-announced on taking regions over.",
                 own.get("reannounced", 0),
             )
+            yield gauge(
+                "utm_monitor_worker_ledger_open",
+                "Conflicts open on the bus, as this worker's ledger holds them.",
+                len(mon._ledger) if mon._ledger is not None else 0,
+            )
+            yield counter(
+                "utm_monitor_worker_stalls_total", "Idle gaps of a lease or more between cycles.", own.get("stalls", 0)
+            )
         yield counter("utm_monitor_cycle_errors_total", "Cycles that raised.", own.get("cycle_errors", 0))
+        yield gauge(
+            "utm_monitor_outbox_pending", "Puts queued for the outbox's thread (new keys).", mon.outbox.pending()
+        )
+        yield counter(
+            "utm_monitor_outbox_declared_total",
+            "Publishers the outbox declared (alert and link keys).",
+            mon.outbox.declared,
+        )
+        yield counter(
+            "utm_monitor_outbox_declare_seconds_total",
+            "Wall time spent declaring those publishers.",
+            mon.outbox.declare_s,
+        )
+        yield counter("utm_monitor_outbox_errors_total", "Puts that raised.", mon.outbox.errors)
         yield counter(
             "utm_monitor_registry_errors_total", "Registry reads/writes that failed.", own.get("registry_errors", 0)
         )
