@@ -12,7 +12,8 @@ is an alert, so the figures are ingestion and evaluation, as in
 ``bench_tiles.py``).
 
 A step publishes ``--warmup`` s (every vehicle gets a track), then measures
-``--seconds`` s between two scrapes of every worker's ``/metrics``:
+``--seconds`` s of publishing between two scrapes of every worker's ``/metrics``,
+the second once the workers have ingested their backlog (``drain_s``):
 
 - states/s: the target ``N / every``, what this script managed to publish
   (it shares the cores), what the workers accepted (their sum counts the
@@ -29,7 +30,10 @@ CPU outside evaluation, per accepted state), ``evaluate_us_per_track_cycle``
 ``router_ns_per_byte``.  ``keeps_up`` is the cluster's verdict: no drop,
 every published state accepted, the slowest worker's mean cycle no longer
 than the broadcast interval, and every worker still seeing all of them live; ``publisher_on_time`` says whether the
-load generator (not the cluster) kept the target rate.  The steps stop after
+load generator (not the cluster) kept the target rate, and ``held_at_rate``
+(what ``largest_kept_up`` counts) both: a publisher held back by the
+workers (Zenoh's ``BLOCK`` congestion control) makes a step that keeps up
+with what was published but not with the target.  The steps stop after
 the first that does not keep up or when the workers' memory passes
 ``--max-rss-gb``.
 
@@ -55,7 +59,7 @@ from pathlib import Path
 from typing import Any
 
 from _common import machine, write_results  # bench/ is on sys.path when a script runs
-from bench_tiles import Cluster, Traffic, free_port, monitor_env, put_tiled, registry_url, rejected, scrape
+from bench_tiles import Cluster, Traffic, free_port, monitor_env, put_tiled, registry_url, rejected, scrape, settle
 
 from utm.transport import build_config, open_session
 
@@ -129,16 +133,23 @@ def run_step(n: int, args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
             before = [scrape(p) for p in ports]
             r0 = _cpu_s(router)
             pub = publish(session, airspace, traffic, args.every, t0, warm["next_tick"], args.seconds)
+            after, drain = settle(ports)
             r1 = _cpu_s(router)
-            after = [scrape(p) for p in ports]
         router_rss = _rss_bytes(router)
     finally:
         cluster.stop()
     d = [{k: a.get(k, 0.0) - b.get(k, 0.0) for k in a} for a, b in zip(after, before, strict=True)]
     secs = pub["seconds"]
+    busy = secs + drain  # CPU is spent until the backlog is ingested
     cycles = [x["utm_monitor_cycle_seconds_sum"] / max(1.0, x["utm_monitor_cycle_seconds_count"]) for x in d]
     n_cycles = [x["utm_monitor_cycle_seconds_count"] for x in d]
     accepted = sum(x["utm_monitor_accepted_total"] for x in d)
+    # what was published since the workers were idle against all they accepted by the end (the window's own
+    # counts mix in the warm-up's backlog)
+    accepted_all = sum(
+        a["utm_monitor_accepted_total"] - i["utm_monitor_accepted_total"] for a, i in zip(after, idle, strict=True)
+    )
+    published_all = warm["published"] + pub["published"]
     cpu = sum(x["process_cpu_seconds_total"] for x in d)
     stage = {s: sum(x.get(f"utm_monitor_stage_cpu_seconds_total:{s}", 0.0) for x in d) for s in STAGES}
     stage["outside_cycle"] = cpu - sum(stage.values())
@@ -151,7 +162,7 @@ def run_step(n: int, args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
     track_cycles = sum(a * c for a, c in zip(active, n_cycles, strict=True))
     keeps_up = {
         "no_drops": dropped == 0,
-        "all_accepted": accepted >= published,
+        "all_accepted": accepted_all >= published_all,
         "cycle_within_interval": max(cycles) <= args.every,
         # a worker whose session lapsed under load: its regions moved to the others and back
         "workers_stay_live": all(a.get("utm_monitor_workers_live") == args.workers for a in after),
@@ -162,10 +173,11 @@ def run_step(n: int, args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
         "load_average_at_start": load,
         "load_average_at_end": list(os.getloadavg()),
         "seconds": secs,
+        "drain_s": drain,  # after the last put, until the workers had ingested everything
         "target_states_per_s": n / args.every,
         "published_states_per_s": published / secs,
         "accepted_states_per_s": accepted / secs,
-        "duplication": accepted / published if published else None,
+        "duplication": accepted_all / published_all if published_all else None,
         "dropped": dropped,
         "cycle_mean_per_worker_s": cycles,
         "cycle_slowest_worker_s": max(cycles),
@@ -180,11 +192,11 @@ def run_step(n: int, args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
         "rss_idle_per_worker_bytes": rss_idle,
         "rss_per_worker_bytes": rss,
         "rss_per_track_bytes": (sum(rss) - sum(rss_idle)) / max(1.0, sum(tracks)),
-        "workers_cpu_cores": cpu / secs,
-        "workers_stage_cpu_cores": {k: v / secs for k, v in stage.items()},
+        "workers_cpu_cores": cpu / busy,
+        "workers_stage_cpu_cores": {k: v / busy for k, v in stage.items()},
         "cpu_us_per_state": (cpu - stage["evaluate"]) / accepted * 1e6 if accepted else None,
         "evaluate_us_per_track_cycle": stage["evaluate"] / track_cycles * 1e6 if track_cycles else None,
-        "router_cpu_cores": (r1 - r0) / secs,
+        "router_cpu_cores": (r1 - r0) / busy,
         "router_rss_bytes": router_rss,
         "router_us_per_sample": (r1 - r0) / pub["samples"] * 1e6 if pub["samples"] else None,
         "router_ns_per_byte": (r1 - r0) / pub["bytes"] * 1e9 if pub["bytes"] else None,
@@ -196,6 +208,8 @@ def run_step(n: int, args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
         "publisher_on_time": pub["late_ticks"] == 0 and published / secs >= 0.95 * n / args.every,
         "keeps_up_checks": keeps_up,
         "keeps_up": all(keeps_up.values()),
+        # the cluster kept up *and* the traffic reached the target rate: N vehicles held at 1/every Hz
+        "held_at_rate": all(keeps_up.values()) and published / secs >= 0.95 * n / args.every,
     }
     return step
 
@@ -553,7 +567,7 @@ def main() -> None:
         if sum(step["rss_per_worker_bytes"]) > args.max_rss_gb * 2**30:
             print(f"stopping: the workers hold more than {args.max_rss_gb} GB", flush=True)
             break
-    kept = [s["vehicles"] for s in steps if s["keeps_up"]]
+    kept = [s["vehicles"] for s in steps if s["held_at_rate"]]
     doc = {
         "benchmark": "vehicles held by monitor workers at 1/every Hz, per step, until one does not keep up",
         "workers": args.workers,

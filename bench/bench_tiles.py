@@ -9,8 +9,9 @@ for ``--seconds`` (unregistered, judged by an uncertified proximity of
 ``--proximity`` m, 5 by default, so that almost no pair is an alert and the
 figures are ingestion and evaluation): one ``StateBatch`` of everything on the v2 key for the
 baseline, one batch per H3 tile on the v3 keys for the workers.  The
-monitors' counters are scraped before and after: accepted states, cycles,
-cycle seconds, process CPU.
+monitors' counters are scraped before and after (once they have ingested
+their backlog: ``drain_s``): accepted states, cycles, cycle seconds,
+process CPU, states refused by kind.
 
 Reported per arm: states/s published and accepted (the workers' sum counts
 the halo twice: ``duplication``), mean and largest cycle time of a worker,
@@ -106,6 +107,31 @@ def scrape(port: int) -> dict[str, float]:
                 name = s.name + (f":{s.labels['kind']}" if s.name in LABELLED else "")
                 out[name] = out.get(name, 0.0) + float(s.value)
     return out
+
+
+def settle(ports: list[int], timeout: float = 60.0) -> tuple[list[dict[str, float]], float]:
+    """Scrape until the monitors' backlog is ingested: every monitor ran two cycles that accepted nothing.
+
+    Returns the last scrapes and the seconds waited (at most ``timeout``): a worker behind its traffic still
+    has samples queued when the publisher stops, and scraping at once would count them as lost.
+    """
+    t0 = time.monotonic()
+    last = [scrape(p) for p in ports]
+    while time.monotonic() - t0 < timeout:
+        time.sleep(0.5)
+        now = [scrape(p) for p in ports]
+        idle = all(
+            n["utm_monitor_accepted_total"] == o["utm_monitor_accepted_total"]
+            and n["utm_monitor_cycles_total"] >= o["utm_monitor_cycles_total"] + 2
+            for n, o in zip(now, last, strict=True)
+        )
+        if idle:
+            return now, time.monotonic() - t0
+        if any(
+            n["utm_monitor_accepted_total"] != o["utm_monitor_accepted_total"] for n, o in zip(now, last, strict=True)
+        ):
+            last = now  # still ingesting: count two idle cycles from here
+    return last, time.monotonic() - t0
 
 
 def rejected(deltas: list[dict[str, float]]) -> dict[str, float]:
@@ -249,7 +275,8 @@ def run_arm(
     airspace = f"bench{name}"
     cluster = Cluster(tmp)
     try:
-        ports = cluster.monitors(name, workers, endpoint, url, env, args.period, args.seconds + 120)
+        # a budget well past the run: on a loaded machine a slow publisher stretches an arm several times over
+        ports = cluster.monitors(name, workers, endpoint, url, env, args.period, 10 * args.seconds + 300)
         time.sleep(2.0)  # subscriptions and (workers) the live set settle
         before = [scrape(p) for p in ports]
         block = zenoh.CongestionControl.BLOCK
@@ -275,8 +302,7 @@ def run_arm(
                 late += wait < 0
                 time.sleep(max(0.0, wait))
             elapsed = time.monotonic() - t0
-        time.sleep(1.0)  # the last tick drained
-        after = [scrape(p) for p in ports]
+        after, drain = settle(ports)
     finally:
         cluster.stop()
     d = [{k: a.get(k, 0.0) - b.get(k, 0.0) for k in a} for a, b in zip(after, before, strict=True)]
@@ -292,7 +318,8 @@ def run_arm(
         "duplication": accepted / published if published else None,
         "cycle_mean_s": float(np.mean(cycles)),
         "cycle_slowest_worker_s": float(max(cycles)),
-        "cpu_cores": cpu / elapsed,
+        "drain_s": drain,  # after the last put, until the monitors had ingested everything
+        "cpu_cores": cpu / (elapsed + drain),
         "cpu_s_per_million_states": cpu / published * 1e6 if published else None,
         "dropped": sum(x.get("utm_monitor_subscriber_dropped_total", 0.0) for x in d),
         "regions_per_worker": [a.get("utm_monitor_worker_regions") for a in after] if workers else None,
