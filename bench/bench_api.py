@@ -16,7 +16,9 @@ round beside the service (medians).  Issue 15's target: ``/v1/radius`` at >= 30 
 of it per worker, per second of server CPU (``against_ceiling``); the route
 without its fast path (``UTM_API_FAST_PATH=false``) is measured in the same rounds.
 ``--workers 1,2`` (with ``--database-url``) adds the scaling in workers, each count
-beside the bare app with as many workers.
+beside the bare app with as many workers; ``--shared-stores redis,memcached`` adds, for each count and
+store, ``/v1/radius`` with the rate limiter on that one shared store (Debian's server, started on a free
+loopback port by ``tests/api/stores.py``), what several workers need to keep one limit.
 
 The service runs with the rate limiter on (``UTM_RATE_LIMIT=1000000/second``: every request is counted,
 none is refused, so the figure is the limiter's cost, not its refusals); a second ``utm serve`` on the
@@ -25,7 +27,7 @@ same registry runs with ``UTM_RATE_LIMIT=off``, and ``--rounds`` radius runs alt
 
     apt-get install -y wrk        # Debian's wrk 4.x, if `wrk` is missing
     .venv/bin/python bench/bench_api.py [--duration 5] [--connections 16] [--rounds 3] [--database-url URL]
-        [--workers 1,2]
+        [--workers 1,2 [--shared-stores redis,memcached]]
 
 Writes bench/results/api.json (api_postgresql.json with --database-url) and prints it.  wrk measures latency per
 request on open connections (closed loop), so p99 is a service time under
@@ -53,6 +55,9 @@ from typing import Any
 import httpx
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from tests.api.stores import SERVERS, rate_limit_store  # noqa: E402  (the test's own store, on loopback)
+
 RESULTS = ROOT / "bench" / "results" / "api.json"
 UTM = [str(Path(sys.executable).with_name("utm"))]  # the console script beside this interpreter
 
@@ -247,14 +252,24 @@ def _ratio_of_medians(on_runs: list[dict[str, Any]], off_runs: list[dict[str, An
 
 
 def scaling(
-    data: Path, env: dict[str, str], radius_script: str, workers: list[int], args: argparse.Namespace
+    data: Path,
+    env: dict[str, str],
+    radius_script: str,
+    workers: list[int],
+    args: argparse.Namespace,
+    stores: dict[str, str] | None = None,
 ) -> dict[str, Any]:
     """``/v1/radius`` and the bare-ASGI ceiling with each number of workers, on the same registry.
 
-    Every server here runs with the rate limiter off (the workers would need a shared store, docs/api.md),
-    the monitor and the recorder off, and wrk with 2 threads, for every worker count alike.
+    ``radius`` runs with the rate limiter off; for each of ``stores`` (kind -> ``limits`` storage URI),
+    ``radius_limit_<kind>`` runs with it on (every request counted, none refused) in that one store. The
+    monitor and the recorder are off, and wrk has 2 threads, for every worker count alike.
     """
     env = env | {"UTM_RATE_LIMIT": "off", "UTM_MONITOR_ENABLED": "false", "UTM_AUDIT_ENABLED": "false"}
+    servers = {"radius": env} | {
+        f"radius_limit_{kind}": env | {"UTM_RATE_LIMIT": LIMITER_ON, "UTM_RATE_LIMIT_STORAGE": uri}
+        for kind, uri in (stores or {}).items()
+    }
     rows: list[dict[str, Any]] = []
     for n in workers:
         load: dict[str, Any] = {"duration": args.duration, "connections": args.connections, "threads": 2}
@@ -267,22 +282,28 @@ def scaling(
             url = f"http://127.0.0.1:{port}"
             bare_script = lua_post("/", [json.dumps(RADIUS_BODY)], None)
             run_wrk(url, bare_script, **(load | {"duration": 1}), server_pid=proc.pid)
-            base_run = run_wrk(url, bare_script, **load, server_pid=proc.pid)
-        port = free_port()
-        url = f"http://127.0.0.1:{port}"
-        with running([*UTM, "serve", "--port", str(port), "--workers", str(n)], env, f"{url}/healthz") as proc:
-            run_wrk(url, radius_script, **(load | {"duration": 1}), server_pid=proc.pid)  # warm-up, caches the key
-            radius_run = run_wrk(url, radius_script, **load, server_pid=proc.pid)
-        rows.append({"workers": n, "bare_asgi": base_run, "radius": radius_run})
+            row: dict[str, Any] = {"workers": n, "bare_asgi": run_wrk(url, bare_script, **load, server_pid=proc.pid)}
+        for name, server_env in servers.items():
+            port = free_port()
+            url = f"http://127.0.0.1:{port}"
+            cmd = [*UTM, "serve", "--port", str(port), "--workers", str(n)]
+            with running(cmd, server_env, f"{url}/healthz") as proc:
+                run_wrk(url, radius_script, **(load | {"duration": 1}), server_pid=proc.pid)  # warm-up, caches the key
+                row[name] = run_wrk(url, radius_script, **load, server_pid=proc.pid)
+        rows.append(row)
     one = rows[0]
     for row in rows:
         k = row["workers"] / one["workers"]
-        row["radius_over_bare_asgi"] = round(row["radius"]["ok_per_s"] / row["bare_asgi"]["ok_per_s"], 3)
-        row["radius_speedup"] = round(row["radius"]["ok_per_s"] / one["radius"]["ok_per_s"], 3)
-        row["bare_asgi_speedup"] = round(row["bare_asgi"]["ok_per_s"] / one["bare_asgi"]["ok_per_s"], 3)
-        row["radius_efficiency"] = round(row["radius_speedup"] / k, 3)
-        row["bare_asgi_efficiency"] = round(row["bare_asgi_speedup"] / k, 3)
-    return {"rate_limit": "off", "wrk_threads": 2, "cpus": os.cpu_count(), "rows": rows}
+        for name in ("bare_asgi", *servers):
+            row[f"{name}_speedup"] = round(row[name]["ok_per_s"] / one[name]["ok_per_s"], 3)
+            row[f"{name}_efficiency"] = round(row[f"{name}_speedup"] / k, 3)
+        for name in servers:
+            row[f"{name}_over_bare_asgi"] = round(row[name]["ok_per_s"] / row["bare_asgi"]["ok_per_s"], 3)
+            # per second of the workers' own CPU; a store's CPU is not in it (its own process, same 2 cores here)
+            row[f"{name}_over_radius_per_server_cpu_s"] = round(
+                (row[name]["ok_per_server_cpu_s"] or 0.0) / (row["radius"]["ok_per_server_cpu_s"] or 1.0), 3
+            )
+    return {"rate_limit": "off", "stores": sorted(stores or {}), "wrk_threads": 2, "cpus": os.cpu_count(), "rows": rows}
 
 
 def against_ceiling(results: dict[str, Any]) -> dict[str, Any]:
@@ -340,12 +361,21 @@ def main() -> None:
         help="Also measure these worker counts, e.g. 1,2 (needs --database-url: several workers need PostgreSQL).",
     )
     parser.add_argument(
+        "--shared-stores",
+        default="",
+        help=f"With --workers: also measure the rate limiter on each of these stores ({','.join(sorted(SERVERS))}),"
+        " each started on loopback.",
+    )
+    parser.add_argument(
         "--database-url",
         default=None,
         help="Run against this registry (an EMPTY PostgreSQL database) instead of a fresh SQLite file.",
     )
     args = parser.parse_args()
     workers = [int(w) for w in args.workers.split(",") if w.strip()]
+    kinds = [k.strip() for k in args.shared_stores.split(",") if k.strip()]
+    if any(k not in SERVERS for k in kinds):
+        sys.exit(f"--shared-stores: each one of {', '.join(sorted(SERVERS))}")
     if any(w > 1 for w in workers) and not args.database_url:
         sys.exit("--workers above 1 needs --database-url (an empty PostgreSQL database)")
     if shutil.which("wrk") is None:
@@ -450,7 +480,8 @@ def main() -> None:
         stack.close()  # the one-worker ceiling: the scaling runs start their own
         if workers:
             script = lua_post("/v1/radius", [json.dumps(RADIUS_BODY)], authority)
-            results["scaling"] = scaling(data, env, script, workers, args)
+            stores = {kind: stack.enter_context(rate_limit_store(kind)) for kind in kinds}
+            results["scaling"] = scaling(data, env, script, workers, args, stores)
     finally:
         stack.close()
         shutil.rmtree(data, ignore_errors=True)

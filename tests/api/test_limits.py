@@ -16,7 +16,7 @@ import socket
 import threading
 import warnings
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -325,6 +325,25 @@ def test_a_store_that_does_not_answer_stops_the_start(seeded: Template, tmp_path
         _app(seeded, tmp_path, rate_limit="9/second", rate_limit_storage=nowhere),
     ):
         pass
+
+
+def test_a_store_that_stops_answering_is_a_500_never_a_skipped_limit(seeded: Template, tmp_path: Path) -> None:
+    shutil.copy(seeded.path, tmp_path / "utm.sqlite3")
+    auth = {"Authorization": f"Bearer {seeded.secrets['auditor']}"}
+    with ExitStack() as store_up:
+        store = store_up.enter_context(rate_limit_store("redis"))
+        settings = Settings(data_dir=tmp_path, database_url=None, rate_limit="100/hour", rate_limit_storage=store)
+        with serving(create_app(settings)) as base:
+            for path in ("the route (first sight of the key)", "the fast path"):
+                with httpx.Client(base_url=base, timeout=20) as client:
+                    assert client.post("/v1/radius", json=RADIUS, headers=auth).status_code == 200, path
+            store_up.close()  # the store stops
+            for _ in range(2):  # the fast path hands the failure to the route, which answers the one 500
+                with httpx.Client(base_url=base, timeout=20) as client:
+                    _problem(client.post("/v1/radius", json=RADIUS, headers=auth), 500)
+            with warnings.catch_warnings():  # the clients' sockets to the stopped store (see above)
+                warnings.simplefilter("ignore", ResourceWarning)
+                gc.collect()
 
 
 def test_a_bad_rate_limit_setting_is_refused() -> None:
