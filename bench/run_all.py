@@ -36,7 +36,11 @@ BENCHMARKS: dict[str, list[str]] = {
     "ulog": [],
     "rid": [],
     "linkstats": [],
-    "tiles": ["--vehicles", "20000", "--rate", "1", "--seconds", "12"],
+    "tiles": ["--seconds", "15"],
+    "size": ["--vehicles", "25000", "50000", "100000", "200000", "--all"],
+    "size-profile": ["--profile", "100000"],
+    "size-subscriptions": ["--subscriptions", "1", "10", "100", "1000", "3000"],
+    "size-link-rows": ["--link-rows", "3000"],  # PostgreSQL too with UTM_TEST_POSTGRES_URL
 }
 
 
