@@ -20,7 +20,8 @@ from __future__ import annotations
 import asyncio
 import logging
 import operator
-from dataclasses import dataclass, fields
+from dataclasses import fields
+from typing import NamedTuple
 
 import numpy as np
 
@@ -38,9 +39,12 @@ _ROW = operator.attrgetter(*_FIELDS)  # one C call for the 12 inputs, in column 
 _Pending = tuple[tuple[float, ...], FormulaChoice, "asyncio.Future[PairResult]"]
 
 
-@dataclass(frozen=True, slots=True)
-class PairResult:
-    """The radius of one directed pair, as Python values (m, m/s, s); the last three are formula 2's only."""
+class PairResult(NamedTuple):
+    """The radius of one directed pair, as Python values (m, m/s, s); the last three are formula 2's only.
+
+    A named tuple, not a frozen dataclass: one is built per request, and a frozen dataclass sets each of its
+    nine fields through ``object.__setattr__``.
+    """
 
     r_v: float
     r_e: float
@@ -58,26 +62,13 @@ def _certify_rows(rows: np.ndarray, choice: FormulaChoice) -> list[PairResult]:
     inputs = RadiusInputs(**{name: rows[:, k] for k, name in enumerate(_FIELDS)})
     with np.errstate(over="ignore", invalid="ignore"):  # the route refuses non-finite results itself
         res = policy_radii(inputs, choice)
-    cols = [res.r_v, res.r_e, res.r_s, res.r_s_plus_r_o, res.condition_iii, res.speed_margin]
+    cols = [res.r_v, res.r_e, res.r_s, res.r_s_plus_r_o, np.asarray(res.condition_iii, dtype=bool), res.speed_margin]
     lists = [np.asarray(c).tolist() for c in cols]
     n = len(lists[0])
     held = [
         [None] * n if c is None else np.asarray(c).tolist() for c in (res.n_max, res.age_bound, res.run_probability)
     ]
-    return [
-        PairResult(
-            r_v=a,
-            r_e=b,
-            r_s=c,
-            r_s_plus_r_o=d,
-            condition_iii=bool(e),
-            speed_margin=f,
-            n_max=g,
-            age_bound=h,
-            run_probability=i,
-        )
-        for a, b, c, d, e, f, g, h, i in zip(*lists, *held, strict=True)
-    ]
+    return list(map(PairResult._make, zip(*lists, *held, strict=True)))
 
 
 class BatchedCalculator:
