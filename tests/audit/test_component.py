@@ -51,3 +51,14 @@ def test_component_records_truth_and_monitor_metadata(tmp_path: Path) -> None:
     assert [json.loads(m.data)["seq"] for m in truth] == list(range(20))
     assert json.loads(meta["utm.monitor"]["service_config"])["airspace"] == "svc"
     assert "utm.recording_end" in meta  # finished cleanly with the app
+
+
+def test_feed_subscribes_to_the_tiled_inputs_too() -> None:
+    """``utm record`` hears a tiled deployment (``utm/v3``); a feed of truth alone (``utm serve``) does not."""
+    from utm.audit.feed import ZenohFeed
+
+    sink = None  # never called: nothing is declared before start()
+    assert ZenohFeed(None, "zrh", sink).key_exprs == ["utm/v2/zrh/**", "utm/v3/zrh/**"]  # type: ignore[arg-type]
+    assert ZenohFeed(None, "zrh", sink, kinds=("truth",)).key_exprs == ["utm/v2/zrh/truth/**"]  # type: ignore[arg-type]
+    both = ZenohFeed(None, "zrh", sink, kinds=("state", "alerts")).key_exprs  # type: ignore[arg-type]
+    assert both == ["utm/v2/zrh/state/**", "utm/v2/zrh/alerts/**", "utm/v3/zrh/state/**"]

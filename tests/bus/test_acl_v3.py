@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from tests.bus.test_acl import IDENTITIES, _allowed, put, reads
-from utm.bus.acl import access_control
+from utm.bus.acl import Identity, access_control
 from utm.wire import keys
 from utm.wire.tiles import tile_of
 
@@ -26,6 +26,11 @@ def test_tiled_inputs_are_granted_per_operator_and_workers_may_see_each_other() 
         assert reads(acl, "service.4", sub)
         assert not reads(acl, "op.opA.1", sub)
     assert reads(acl, "auditor.6", own)
+    # the recorder's subscription to everything tiled (utm record, docs/audit.md), for both reading roles
+    with_recorder = access_control([*IDENTITIES, Identity("rec.7", "recorder")], simulation=True)
+    for cn in ("auditor.6", "rec.7"):
+        assert reads(with_recorder, cn, keys.airspace_all_v3("zrh")), cn
+        assert reads(with_recorder, cn, keys.airspace_all("zrh")), cn
     token = keys.worker_token("zrh", "w1")
     for message in ("liveliness_token", "declare_liveliness_subscriber", "liveliness_query"):
         assert _allowed(acl, "service.4", message, "ingress", token), message

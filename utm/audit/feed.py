@@ -1,8 +1,10 @@
 """The standalone recorder's input: its own Zenoh subscription to everything in the airspace.
 
 One subscriber on ``utm/v2/<airspace>/**`` (states, batches, alerts, link
-reports, truth) stamps each sample with the receive time and hands the raw
-bytes to the recorder.  The callback runs on a Zenoh thread and does only
+reports, truth) and one on ``utm/v3/<airspace>/**`` (the tiled states and
+batches of a deployment with monitor workers, :mod:`utm.wire.tiles`) stamp
+each sample with the receive time and hand the raw bytes, on the key they
+arrived on, to the recorder.  The callback runs on a Zenoh thread and does only
 that: a bytes copy, a time stamp, a non-blocking enqueue.  The sender's
 time is read from the payload later, on the recorder's writer thread
 (:func:`utm.audit.stamps.publish_time_ns`).
@@ -29,7 +31,8 @@ class ZenohFeed:
     """Subscribes ``sink`` to the airspace on an open ``session`` (which the caller owns and closes).
 
     ``kinds`` limits the subscription to some key kinds (``("truth",)``
-    inside ``utm serve``, where the monitor hands over the rest).
+    inside ``utm serve``, where the monitor hands over the rest); ``state``
+    and ``batch`` include their tiled ``v3`` keys.
     """
 
     def __init__(
@@ -41,14 +44,14 @@ class ZenohFeed:
         kinds: tuple[str, ...] | None = None,
     ) -> None:
         if kinds is None:
-            self.key_exprs = [keys.airspace_all(airspace)]
+            self.key_exprs = [keys.airspace_all(airspace), keys.airspace_all_v3(airspace)]
         else:
             bad = [k for k in kinds if k not in keys.KINDS]
             if bad:
                 raise keys.InvalidKeyError("kinds", f"{bad} are not key kinds {keys.KINDS}")
-            self.key_exprs = [
-                f"{keys.PREFIX}/{keys.VERSION}/{keys.check_chunk('airspace', airspace)}/{k}/**" for k in kinds
-            ]
+            air = keys.check_chunk("airspace", airspace)
+            self.key_exprs = [f"{keys.PREFIX}/{keys.VERSION}/{air}/{k}/**" for k in kinds]
+            self.key_exprs += [f"{keys.PREFIX}/{keys.V3}/{air}/{k}/**" for k in kinds if k in keys.TILED_KINDS]
         self._session = session
         self._sink = sink
         self._clock_ns = clock_ns
@@ -56,7 +59,7 @@ class ZenohFeed:
         self.received = 0
 
     def start(self) -> None:
-        """Declare the subscriber."""
+        """Declare the subscribers."""
         put = zenoh.SampleKind.PUT
         record = self._sink.record
         clock = self._clock_ns
@@ -75,7 +78,7 @@ class ZenohFeed:
         log.info("recording %s", ", ".join(self.key_exprs))
 
     def close(self) -> None:
-        """Undeclare the subscriber (idempotent)."""
+        """Undeclare the subscribers (idempotent)."""
         while self._subscribers:
             self._subscribers.pop().undeclare()
 

@@ -10,6 +10,11 @@ space of :mod:`utm.wire.keys` (no publisher can collide with it).
 Recordings made before the operator chunk (key space ``utm/v1``) stay
 readable: :func:`kind_of` knows both layouts (the message types did not
 change), and :func:`utm.audit.replay` puts their samples on the ``v2`` keys.
+
+A tiled deployment's inputs (key space ``utm/v3``, monitor workers) are recorded on their ``v3`` keys,
+``utm/v3/<airspace>/state/<operator>/<region>/<tile>/<vehicle_id>``: :func:`kind_of` reads them
+(:func:`utm.wire.keys.parse_key`), and :func:`current_key` gives their ``v2`` key, which a replaying
+monitor (one, not a worker per region) subscribes to.
 """
 
 from __future__ import annotations
@@ -79,11 +84,16 @@ def current_key(topic: str) -> str:
     """The ``utm/v2`` key of a recorded topic: ``utm/v1`` ones (no operator) go under :data:`LEGACY_OPERATOR`.
 
     Their registry snapshots name no operator either, so a replaying monitor lets that one operator
-    claim every vehicle and judges exactly as the recorded one did.  Other topics are returned as they are.
+    claim every vehicle and judges exactly as the recorded one did.  A tiled ``utm/v3`` state or batch
+    key loses its region and tile (the operator and id stay).  Other topics are returned as they are.
     """
-    if topic.startswith(f"{keys.PREFIX}/{keys.V1}/"):
-        try:
+    try:
+        if topic.startswith(f"{keys.PREFIX}/{keys.V1}/"):
             return keys.upgrade_v1_key(topic, LEGACY_OPERATOR)
-        except keys.InvalidKeyError:
-            return topic
+        if topic.startswith(f"{keys.PREFIX}/{keys.V3}/"):
+            p = keys.parse_key(topic)
+            build = keys.state_key if p.kind == keys.STATE else keys.batch_key
+            return build(p.airspace, p.operator or "", p.ids[0] or "")
+    except keys.InvalidKeyError:
+        pass
     return topic

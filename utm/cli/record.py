@@ -3,7 +3,7 @@
 The recorder is a Zenoh client of the routers (``--mode client --connect
 tls/...`` with ``UTM_BUS_CREDENTIAL``; a peer or plain TCP only with
 ``--dev``, :func:`utm.transport.require_secure_bus`) that subscribes to
-``utm/v2/<airspace>/**``.  SIGINT/SIGTERM finish the
+``utm/v2/<airspace>/**`` and to the tiled inputs ``utm/v3/<airspace>/**``.  SIGINT/SIGTERM finish the
 current file cleanly (summary and footer); a ``kill -9`` loses at most the
 flush interval, and ``utm audit recover`` repairs the cut file.
 """

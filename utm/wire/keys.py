@@ -57,6 +57,7 @@ __all__ = [
     "NO_OBSTACLE",
     "PREFIX",
     "STATE",
+    "TILED_KINDS",
     "TRUTH",
     "V1",
     "V3",
@@ -66,6 +67,7 @@ __all__ = [
     "KeyKind",
     "ParsedKey",
     "airspace_all",
+    "airspace_all_v3",
     "alert_key",
     "alerts_all",
     "alerts_for_operator",
@@ -117,6 +119,8 @@ LINKS: Final = "links"
 TRUTH: Final = "truth"
 KeyKind = Literal["state", "batch", "alerts", "links", "truth"]
 KINDS: Final[tuple[str, ...]] = (STATE, BATCH, ALERTS, LINKS, TRUTH)
+TILED_KINDS: Final[tuple[str, ...]] = (STATE, BATCH)
+"""The kinds that also have ``v3`` (tiled) keys."""
 
 NO_OBSTACLE: Final = "_"
 """Obstacle chunk of an alert about the ownship alone; never a valid id (ids start alphanumeric)."""
@@ -321,6 +325,15 @@ def inputs_in_tile(airspace: str, tile: str) -> str:
     return f"{_base3(airspace)}/*/*/{region_of(check_tile(tile))}/{tile}/*"
 
 
+def airspace_all_v3(airspace: str) -> str:
+    """Everything tiled in the airspace (recorder): ``utm/v3/<airspace>/**``.
+
+    A plain subscriber on it receives the tiled states and batches; the workers' liveliness tokens are
+    seen only by liveliness subscribers.
+    """
+    return f"{_base3(airspace)}/**"
+
+
 def worker_token(airspace: str, worker_id: str) -> str:
     """Liveliness token of a monitor worker: ``utm/v3/<airspace>/workers/<worker_id>``."""
     return f"{_base3(airspace)}/{WORKERS}/{check_chunk('worker_id', worker_id)}"
@@ -375,7 +388,7 @@ def _parse(key: str, version: str, with_operator: bool) -> ParsedKey:
 
 def _parse_v3(key: str) -> ParsedKey:
     parts = str(key).split("/")
-    if len(parts) != 8 or parts[3] not in (STATE, BATCH):
+    if len(parts) != 8 or parts[3] not in TILED_KINDS:
         raise InvalidKeyError("key", f"{key!r}: a {V3} key is utm/v3/<airspace>/state|batch/<op>/<region>/<tile>/<id>")
     airspace = check_chunk("airspace", parts[2])
     operator = check_chunk("operator_id", parts[4])
