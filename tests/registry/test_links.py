@@ -171,3 +171,15 @@ def test_a_monitor_round_of_measured_links_is_one_insert_of_the_checked_rows(
         a = next(r for r in written if r.vehicle_id == "a")
         assert [getattr(a, c) for c in cols] == [getattr(by_id[ref_id], c) for c in cols]
         assert a.loss_basis == "wire_seq" and a.created_at is not None
+
+
+def test_a_misspelt_measured_field_is_refused_and_nothing_written(factory: sessionmaker[Session]) -> None:
+    with unit_of_work(factory) as s:
+        seed_operator(s)
+        seed_uav(s, "a")
+    with pytest.raises(TypeError, match="unexpected field"), unit_of_work(factory) as s:
+        links.record_measured_link(s, vehicle_id="a", source="m", observed_at=T0, lossrate=0.1)  # type: ignore[call-arg]
+    with factory() as s:
+        assert (
+            s.scalar(select(func.count()).select_from(LinkStatistics).where(LinkStatistics.origin == "measured")) == 0
+        )

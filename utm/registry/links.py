@@ -12,10 +12,11 @@ from __future__ import annotations
 
 import datetime as dt
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, TypedDict
 
 from sqlalchemy import insert, select
 from sqlalchemy.orm import Session
+from typing_extensions import Unpack
 
 from utm.errors import DomainError, NotFoundError
 from utm.registry._common import check_number, now_utc, paginate
@@ -26,6 +27,7 @@ from utm.wire.uncertainty import POLICY, UncertaintyPolicy
 
 __all__ = [
     "MEASURED_FIELDS",
+    "MeasuredLink",
     "current_declared_link",
     "declare_link",
     "declare_link_from_accuracy",
@@ -169,28 +171,36 @@ def declare_link_from_accuracy(
     )
 
 
-def record_measured_link(
-    session: Session,
-    *,
-    vehicle_id: str,
-    source: str,
-    observed_at: dt.datetime,
-    T_s: float | None = None,
-    tau_dm: float | None = None,
-    theta_m: float | None = None,
-    b_o: float | None = None,
-    v_bo: float | None = None,
-    samples: int | None = None,
-    loss_rate: float | None = None,
-    delay_p50: float | None = None,
-    delay_p99: float | None = None,
-    delay_max: float | None = None,
-    interval_mean: float | None = None,
-    measured_by: str | None = None,
-    delay_basis: str | None = None,
-    loss_basis: str | None = None,
-    now: dt.datetime | None = None,
-) -> LinkStatistics:
+class _MeasuredLinkValues(TypedDict, total=False):
+    T_s: float | None
+    tau_dm: float | None
+    theta_m: float | None
+    b_o: float | None
+    v_bo: float | None
+    samples: int | None
+    loss_rate: float | None
+    delay_p50: float | None
+    delay_p99: float | None
+    delay_max: float | None
+    interval_mean: float | None
+    measured_by: str | None
+    delay_basis: str | None
+    loss_basis: str | None
+    now: dt.datetime | None
+
+
+class MeasuredLink(_MeasuredLinkValues):
+    """What a measured row says (the keyword arguments of :func:`record_measured_link`); SI units, times UTC.
+
+    ``vehicle_id``, ``source`` and ``observed_at`` are required, the rest optional (``None``: not measured).
+    """
+
+    vehicle_id: str
+    source: str
+    observed_at: dt.datetime
+
+
+def record_measured_link(session: Session, **link: Unpack[MeasuredLink]) -> LinkStatistics:
     """Append what was measured of ``vehicle_id``'s link; supersedes nothing.
 
     Fields it cannot measure stay ``None``.  ``samples`` is the number of
@@ -206,87 +216,55 @@ def record_measured_link(
     once ``measured_by`` is given: a measurement that says who took it says
     what it is relative to.
     """
-    vehicle = get_vehicle(session, vehicle_id=vehicle_id, include_deleted=True)
-    values = measured_link_values(
-        vehicle_id=vehicle.id,
-        source=source,
-        observed_at=observed_at,
-        T_s=T_s,
-        tau_dm=tau_dm,
-        theta_m=theta_m,
-        b_o=b_o,
-        v_bo=v_bo,
-        samples=samples,
-        loss_rate=loss_rate,
-        delay_p50=delay_p50,
-        delay_p99=delay_p99,
-        delay_max=delay_max,
-        interval_mean=interval_mean,
-        measured_by=measured_by,
-        delay_basis=delay_basis,
-        loss_basis=loss_basis,
-        now=now,
-    )
-    row = LinkStatistics(**values)
+    link["vehicle_id"] = get_vehicle(session, vehicle_id=link["vehicle_id"], include_deleted=True).id
+    row = LinkStatistics(**measured_link_values(**link))
     session.add(row)
     session.flush()
     return row
 
 
-def measured_link_values(
-    *,
-    vehicle_id: str,
-    source: str,
-    observed_at: dt.datetime,
-    T_s: float | None = None,
-    tau_dm: float | None = None,
-    theta_m: float | None = None,
-    b_o: float | None = None,
-    v_bo: float | None = None,
-    samples: int | None = None,
-    loss_rate: float | None = None,
-    delay_p50: float | None = None,
-    delay_p99: float | None = None,
-    delay_max: float | None = None,
-    interval_mean: float | None = None,
-    measured_by: str | None = None,
-    delay_basis: str | None = None,
-    loss_basis: str | None = None,
-    now: dt.datetime | None = None,
-) -> dict[str, Any]:
+def measured_link_values(**link: Unpack[MeasuredLink]) -> dict[str, Any]:
     """The checked column values of a measured row, as :func:`record_measured_link` checks them (raises
     :class:`~utm.errors.DomainError`); ``vehicle_id`` is not looked up: :func:`insert_measured_links` takes
     rows of vehicles the caller knows are registered."""
+    fields = MeasuredLink.__required_keys__ | MeasuredLink.__optional_keys__
+    if unknown := sorted(link.keys() - fields):
+        raise TypeError(f"measured link: unexpected field(s) {', '.join(unknown)}")
+    if missing := sorted(MeasuredLink.__required_keys__ - link.keys()):
+        raise TypeError(f"measured link: missing field(s) {', '.join(missing)}")
+    measured_by, delay_basis, loss_basis = link.get("measured_by"), link.get("delay_basis"), link.get("loss_basis")
     provenance = {
         "measured_by": _check_choice("measured_by", measured_by, MEASURERS),
         "delay_basis": _check_choice("delay_basis", delay_basis, DELAY_BASES),
         "loss_basis": _check_choice("loss_basis", loss_basis, LOSS_BASES),
     }
+    numbers = {
+        "loss_rate": link.get("loss_rate"),
+        "delay_p50": link.get("delay_p50"),
+        "delay_p99": link.get("delay_p99"),
+        "delay_max": link.get("delay_max"),
+        "interval_mean": link.get("interval_mean"),
+    }
     if measured_by is not None:
-        if delay_basis is None and any(d is not None for d in (delay_p50, delay_p99, delay_max)):
+        if delay_basis is None and any(numbers[d] is not None for d in ("delay_p50", "delay_p99", "delay_max")):
             raise DomainError("delay_basis", "is required with delays: what are they arrival minus?")
-        if loss_basis is None and loss_rate is not None:
+        if loss_basis is None and numbers["loss_rate"] is not None:
             raise DomainError("loss_basis", "is required with a loss rate: whose sequence numbers?")
-    values = _link_values(T_s, tau_dm, theta_m, b_o, v_bo)
+    values = _link_values(link.get("T_s"), link.get("tau_dm"), link.get("theta_m"), link.get("b_o"), link.get("v_bo"))
+    samples = link.get("samples")
     if samples is not None and (isinstance(samples, bool) or not isinstance(samples, int) or samples < 0):
         raise DomainError("samples", f"must be an integer >= 0, got {samples!r}")
     measured: dict[str, Any] = {"samples": samples}
-    for name, value in (
-        ("loss_rate", loss_rate),
-        ("delay_p50", delay_p50),
-        ("delay_p99", delay_p99),
-        ("delay_max", delay_max),
-        ("interval_mean", interval_mean),
-    ):
+    for name, value in numbers.items():
         measured[name] = None if value is None else check_number(name, value)
     if measured["loss_rate"] is not None and measured["loss_rate"] > 1:
-        raise DomainError("loss_rate", f"must be in [0, 1], got {loss_rate!r}")
+        raise DomainError("loss_rate", f"must be in [0, 1], got {numbers['loss_rate']!r}")
     return {
-        "vehicle_id": vehicle_id,
+        "vehicle_id": link["vehicle_id"],
         "origin": "measured",
-        "observed_at": now_utc(observed_at, field="observed_at"),
-        "source": _check_source(source),
-        "created_at": now_utc(now),
+        "observed_at": now_utc(link["observed_at"], field="observed_at"),
+        "source": _check_source(link["source"]),
+        "created_at": now_utc(link.get("now")),
         **values,
         **measured,
         **provenance,
