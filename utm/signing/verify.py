@@ -297,6 +297,18 @@ class _Steps:
         self.name = "header"
 
 
+def check_claims(
+    verdict: Verdict, step: _Steps, claims: Mapping[str, Any], at: dt.datetime, revocations: RevocationList | None
+) -> None:
+    """The checks every format ends with: the numbers recomputed, the validity window at ``at``, revocation."""
+    step.name = "formula"
+    verdict.passed("formula", _recompute(claims))
+    step.name = "validity"
+    verdict.passed("validity", _window(claims, at))
+    step.name = "revocation"
+    verdict.passed("revocation", _revocation(claims, revocations, at))
+
+
 def checked(run: Callable[[Verdict, _Steps], None]) -> Verdict:
     """A verdict from ``run``, which records its checks; the first failure (or a malformed claim) is the reason."""
     verdict, step = Verdict(), _Steps()
@@ -328,11 +340,6 @@ def verify_certificate(
         kid, claims = _signed_payload(token.strip(), jwks, typ=TYP_CERTIFICATE, retired=retired, what="the certificate")
         verdict.kid, verdict.claims = kid, claims
         verdict.passed("signature", f"ES256, key {kid}")
-        step.name = "formula"
-        verdict.passed("formula", _recompute(claims))
-        step.name = "validity"
-        verdict.passed("validity", _window(claims, at))
-        step.name = "revocation"
-        verdict.passed("revocation", _revocation(claims, revocations, at))
+        check_claims(verdict, step, claims, at, revocations)
 
     return checked(run)

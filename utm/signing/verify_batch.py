@@ -32,12 +32,10 @@ from utm.signing.verify import (
     Verdict,
     _canonical_hash,
     _InvalidError,
-    _recompute,
-    _revocation,
     _same,
     _signed_payload,
     _Steps,
-    _window,
+    check_claims,
     checked,
     verify_certificate,
 )
@@ -173,11 +171,7 @@ def verify_batch_certificate(
         claims = _claims(doc, batch, own, obs)
         verdict.claims = claims
         _consistent(claims, batch, own, obs)
-        verdict.passed("formula", _recompute(claims))
-        step.name = "validity"
-        verdict.passed("validity", _window(claims, at))
-        step.name = "revocation"
-        verdict.passed("revocation", _revocation(claims, revocations, at))
+        check_claims(verdict, step, claims, at, revocations)
 
     return checked(run)
 
