@@ -17,6 +17,8 @@ from sqlalchemy.orm import Session, sessionmaker
 from tests.postgres import throwaway_engine
 from utm.registry.db import create_engine_for, session_factory, upgrade_to_head
 from utm.registry.models import Base
+from utm.signing import keyring
+from utm.signing.jws import KeyringSigner
 
 
 @pytest.fixture(scope="module", params=["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)])
@@ -47,6 +49,13 @@ def factory(engine: Engine) -> Iterator[sessionmaker[Session]]:
 def backend(engine: Engine) -> str:
     """``sqlite`` or ``postgresql``."""
     return engine.dialect.name
+
+
+@pytest.fixture
+def signer(tmp_path: Path) -> KeyringSigner:
+    """A signer on a fresh keyring (one ES256 key), re-reading it at every use."""
+    keyring.init(tmp_path / "keys")
+    return KeyringSigner(tmp_path / "keys", issuer="urn:utm:test", recheck_s=0.0)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

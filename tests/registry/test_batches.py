@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from pathlib import Path
 from typing import Any
 
 import pytest
@@ -22,7 +21,6 @@ from utm.registry.db import alembic_config, unit_of_work
 from utm.registry.models import Certificate, CertificateBatch
 from utm.registry.radius_policy import FormulaChoice
 from utm.registry.signatures import last_expiry_signed_by, revoked_unexpired, sign_unsigned
-from utm.signing import keyring
 from utm.signing.claims import revocation_claims
 from utm.signing.jws import KeyringSigner
 from utm.signing.verify import read_revocation_list
@@ -33,12 +31,6 @@ _NUMBERS = (
     "r_v", "r_e", "r_s", "r_s_plus_r_o", "v_o", "condition_iii", "speed_margin", "cooperative",
     "n_max", "age_bound", "risk_per_hour", "run_probability", "formula_name", "formula_version", "tau_dm_meaning",
 )  # fmt: skip
-
-
-@pytest.fixture
-def signer(tmp_path: Path) -> KeyringSigner:
-    keyring.init(tmp_path / "keys")
-    return KeyringSigner(tmp_path / "keys", issuer="urn:utm:test", recheck_s=0.0)
 
 
 def _seed(factory: sessionmaker[Session]) -> None:

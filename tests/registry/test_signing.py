@@ -17,14 +17,8 @@ from utm.registry.certification import certify_fleet, certify_fleet_bulk, certif
 from utm.registry.db import alembic_config, create_engine_for, session_factory, unit_of_work, upgrade_to_head
 from utm.registry.models import Certificate
 from utm.registry.signatures import last_expiry_signed_by, revoked_unexpired, sign_unsigned
-from utm.signing import keyring, verify_certificate
+from utm.signing import verify_certificate
 from utm.signing.jws import KeyringSigner
-
-
-@pytest.fixture
-def signer(tmp_path: Path) -> KeyringSigner:
-    keyring.init(tmp_path / "keys")
-    return KeyringSigner(tmp_path / "keys", issuer="urn:utm:test", recheck_s=0.0)
 
 
 def _seed(factory: sessionmaker[Session]) -> None:
