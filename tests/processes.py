@@ -6,8 +6,8 @@ import os
 import signal
 import subprocess
 from pathlib import Path
-from typing import IO
 
+from utm.cluster import Child
 from utm.registry.db import create_engine_for, upgrade_to_head
 from utm.wire.geodesy import EnuFrame
 
@@ -35,34 +35,24 @@ def dev_env(data_dir: Path, frame: EnuFrame, **extra: str) -> dict[str, str]:
 
 
 class Processes:
-    """Started processes by name, output in ``<folder>/<name>.log``; on exit SIGINT to each still running, then kill."""
+    """Started processes by name (:class:`utm.cluster.Child`), output in ``<folder>/<name>.log``; on exit each
+    still running gets SIGINT, a bounded wait, then SIGKILL."""
 
     def __init__(self, folder: Path, env: dict[str, str]) -> None:
         self.folder, self.env = folder, env
-        self.procs: dict[str, subprocess.Popen[bytes]] = {}
-        self._logs: list[IO[bytes]] = []
+        self.children: dict[str, Child] = {}
 
     def start(self, name: str, cmd: list[str]) -> subprocess.Popen[bytes]:
-        log = (self.folder / f"{name}.log").open("wb")
-        self._logs.append(log)
-        self.procs[name] = subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT)
-        return self.procs[name]
+        child = Child.start(name, cmd, self.folder / f"{name}.log", env=self.env)
+        self.children[name] = child
+        return child.proc
 
     def log(self, name: str) -> str:
-        return (self.folder / f"{name}.log").read_text(errors="replace")
+        return self.children[name].log.read_text(errors="replace")
 
     def __enter__(self) -> Processes:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        for p in self.procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for p in self.procs.values():
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=10)
-        while self._logs:
-            self._logs.pop().close()
+        for child in self.children.values():
+            child.stop(timeout=20, sig=signal.SIGINT)

@@ -112,8 +112,7 @@ def test_a_tiled_flight_is_recorded_and_audited_as_on_v2(tmp_path: Path, request
                 time.sleep(max(0.0, t0 + t + 0.1 - time.monotonic()))
             time.sleep(2.5)  # the last clears reach the recorders
         for name in ("rec-one", "rec-tiled"):
-            procs.procs[name].send_signal(signal.SIGINT)
-            assert procs.procs[name].wait(timeout=30) == 0, procs.log(name)
+            assert procs.children[name].stop(timeout=30, sig=signal.SIGINT) == 0, procs.log(name)
     [one] = list((tmp_path / "one").glob("*.mcap"))
     [tiled] = list((tmp_path / "tiled").glob("*.mcap"))
 
