@@ -25,6 +25,10 @@ CPU cores used, CPU per million published states, and
 
     .venv/bin/python bench/bench_tiles.py [--vehicles 20000] [--rate 1] [--seconds 20] [--workers 1 2 4]
 
+``--before SRC`` adds, after each workers arm, the same arm with the workers of another source tree
+(``PYTHONPATH=SRC``: e.g. ``git archive <commit> utm | tar -x -C SRC``), so a change to the workers is
+measured against its predecessor in the same run.
+
 Writes bench/results/tiles.json (``--out`` for another name).
 """
 
@@ -269,9 +273,18 @@ class Traffic:
 
 
 def run_arm(
-    name: str, workers: int, traffic: Traffic, args: argparse.Namespace, endpoint: str, url: str, tmp: Path
+    name: str,
+    workers: int,
+    traffic: Traffic,
+    args: argparse.Namespace,
+    endpoint: str,
+    url: str,
+    tmp: Path,
+    src: Path | None = None,
 ) -> dict[str, Any]:
     env = monitor_env(tmp, args.radius, args.proximity)
+    if src is not None:
+        env["PYTHONPATH"] = str(src)
     airspace = f"bench{name}"
     cluster = Cluster(tmp)
     try:
@@ -324,6 +337,16 @@ def run_arm(
         "dropped": sum(x.get("utm_monitor_subscriber_dropped_total", 0.0) for x in d),
         "regions_per_worker": [a.get("utm_monitor_worker_regions") for a in after] if workers else None,
         "halo_tiles_per_worker": [a.get("utm_monitor_worker_halo_tiles") for a in after] if workers else None,
+        # input subscriptions held (before region-level halo subscriptions: one per owned region and halo tile)
+        "subscriptions_per_worker": [
+            a.get("utm_monitor_worker_subscriptions")
+            or a.get("utm_monitor_worker_regions", 0.0) + a.get("utm_monitor_worker_halo_tiles", 0.0)
+            for a in after
+        ]
+        if workers
+        else None,
+        "outside_dropped": sum(x.get("utm_monitor_worker_outside_total", 0.0) for x in d) if workers else None,
+        "source": str(src) if src is not None else None,
         # fewer than `workers`: a worker's session lapsed (an overloaded machine) and the others took its regions
         "live_seen_per_worker": [a.get("utm_monitor_workers_live") for a in after] if workers else None,
         "publisher_late_ticks": late,
@@ -341,6 +364,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2, 4])
     parser.add_argument("--proximity", type=float, default=5.0, help="uncertified proximity (m) of the monitors")
     parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument("--before", type=Path, help="a source tree whose workers run as a second arm of each size")
     args = parser.parse_args()
     load = list(os.getloadavg())
     traffic = Traffic(args.vehicles, args.radius)
@@ -352,9 +376,12 @@ def main() -> None:
         router = Cluster(tmp)
         try:
             router.router(endpoint)
-            for name, k in [("single", 0), *[(f"workers{k}", k) for k in args.workers]]:
+            plan: list[tuple[str, int, Path | None]] = [("single", 0, None)]
+            for k in args.workers:
+                plan += [(f"workers{k}", k, None), *([(f"workers{k}before", k, args.before)] if args.before else [])]
+            for name, k, src in plan:
                 print(f"arm {name} ...", flush=True)
-                arm = run_arm(name, k, traffic, args, endpoint, url, tmp)
+                arm = run_arm(name, k, traffic, args, endpoint, url, tmp, src)
                 print({key: (round(v, 4) if isinstance(v, float) else v) for key, v in arm.items()}, flush=True)
                 arms.append(arm)
         finally:
@@ -373,6 +400,7 @@ def main() -> None:
         "radius_m": args.radius,
         "period_s": args.period,
         "uncertified_proximity_m": args.proximity,
+        "before": str(args.before) if args.before else None,
         "arms": arms,
         "machine": machine(load),
     }

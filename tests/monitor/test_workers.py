@@ -22,7 +22,7 @@ from utm.monitor.service import Monitor, ServiceConfig
 from utm.monitor.tiles import derive
 from utm.monitor.workers import TileScope, airspace_regions, rendezvous_owner
 from utm.transport import InMemoryBus
-from utm.wire import Alert
+from utm.wire import Alert, keys
 from utm.wire.geodesy import EnuFrame
 from utm.wire.tiles import TILE_RES, region_of
 
@@ -274,6 +274,48 @@ def test_scope_partitions_the_airspace_and_covers_the_interaction_distance() -> 
     before = {r: rendezvous_owner(r, ws) for r in regions}
     after = {r: rendezvous_owner(r, ["a", "b", "c"]) for r in regions}
     assert all(after[r] == before[r] for r in regions if before[r] != "d")
+
+
+def test_a_worker_subscribes_per_region_and_drops_the_tiles_outside_its_halo() -> None:
+    from utm.monitor.workers import ScopedQueue
+
+    regions = airspace_regions(FRAME, RANGE)
+    ws = ["a", "b", "c", "d"]
+    s = TileScope("a", "x", FRAME, regions, 500.0)
+    s.update(ws)
+    assert s.halo and s.halo_regions == {region_of(t) for t in s.halo} and not s.halo_regions & s.owned
+    # one key expression per region it needs, never per halo tile: at most the airspace's regions
+    assert s.key_exprs() == {keys.inputs_in_region("x", r) for r in s.owned | s.halo_regions}
+    assert len(s.key_exprs()) <= len(regions) < len(s.halo)
+    bus = InMemoryBus()
+    q = ScopedQueue(100, s.wants)
+    for k in s.key_exprs():
+        bus.subscribe(k, samples=q)
+    halo_region = sorted(s.halo_regions)[0]
+    in_halo = sorted(t for t in s.halo if region_of(t) == halo_region)[0]
+    outside = sorted(str(t) for t in h3.cell_to_children(halo_region, TILE_RES) if str(t) not in s.halo)[0]
+    owned_tile = str(next(iter(h3.cell_to_children(sorted(s.owned)[0], TILE_RES))))
+    far = next(r for r in regions if r not in s.owned | s.halo_regions)
+    far_tile = str(next(iter(h3.cell_to_children(far, TILE_RES))))
+    bogus = f"utm/v3/x/state/op/{sorted(s.owned)[0]}/nothex/v"  # owned region, bad tile: kept, decoding refuses it
+    for key in (
+        keys.state_key_v3("x", "op", owned_tile, "v1"),
+        keys.batch_key_v3("x", "op", in_halo, "f"),
+        keys.state_key_v3("x", "op", outside, "v2"),
+        keys.state_key_v3("x", "op", far_tile, "v3"),  # a region it does not subscribe to: never delivered
+        bogus,
+    ):
+        bus.publisher(key).put(b"{}")
+    got = [r.key for r in q.drain()]
+    assert got == [keys.state_key_v3("x", "op", owned_tile, "v1"), keys.batch_key_v3("x", "op", in_halo, "f"), bogus]
+    assert q.outside == 1 and q.dropped == 0
+    # the same through a worker's monitor, on moving traffic: the metric counts what it dropped
+    _, _, mons = _run(make_traffic(FRAME, spread_m=10_000.0), ["w1", "w2", "w3"], seconds=1.0)
+    for m in mons.values():
+        assert m.tiles is not None and len(m._tile_subs) == len(m.tiles.owned | m.tiles.halo_regions)
+        text = m.metrics_text()
+        assert f"utm_monitor_worker_subscriptions {float(len(m._tile_subs))}" in text
+    assert sum(m._tile_queue.outside for m in mons.values()) > 0  # type: ignore[attr-defined]
 
 
 def test_the_ledger_clears_only_what_a_departed_worker_published_last_and_nobody_since() -> None:

@@ -99,7 +99,17 @@ class MonitorCollector(Collector):
         if mon.tiles is not None:  # a monitor worker (utm monitor --worker)
             yield gauge("utm_monitor_worker_regions", "Regions this worker owns.", len(mon.tiles.owned))
             yield gauge(
-                "utm_monitor_worker_halo_tiles", "Tiles subscribed around the owned regions.", len(mon.tiles.halo)
+                "utm_monitor_worker_halo_tiles", "Tiles held around the owned regions (the halo).", len(mon.tiles.halo)
+            )
+            yield gauge(
+                "utm_monitor_worker_subscriptions",
+                "Input subscriptions: owned regions and regions holding halo tiles.",
+                len(mon._tile_subs),
+            )
+            yield counter(
+                "utm_monitor_worker_outside_total",
+                "Samples of subscribed regions outside the owned regions and the halo, dropped before decoding.",
+                getattr(mon._tile_queue, "outside", 0),
             )
             yield gauge("utm_monitor_workers_live", "Live monitor workers this worker sees.", len(mon.tiles.live))
             yield counter(

@@ -132,7 +132,11 @@ class Monitor:
         self.interaction_distance_m = interaction_distance_m
         self._tile_subs: dict[str, Subscription] = {}
         self._tile_queue = SampleQueue(config.subscription_capacity)
-        """One hand-off for every tile subscription: a cycle drains it once, however many tiles."""
+        """One hand-off for every region subscription; a worker's drops what is outside its regions and halo."""
+        if tiles is not None:
+            from utm.monitor.workers import ScopedQueue
+
+            self._tile_queue = ScopedQueue(config.subscription_capacity, tiles.wants)
         self._live_seen = -1
         self._live_prev: frozenset[str] = frozenset()
         self._reannounce: set[str] = set()

@@ -1,9 +1,9 @@
 """Monitor workers: regions of tiles owned by rendezvous hashing over the live workers (Zenoh liveliness).
 
 ``utm monitor --worker ID`` runs a :class:`utm.monitor.service.Monitor` with a
-:class:`TileScope`: it subscribes to the ``utm/v3`` states and batches of the
-regions it owns and of the tiles within the interaction distance around them
-(:mod:`utm.monitor.tiles`), and it publishes only what its ownships' regions
+:class:`TileScope`: it holds the ``utm/v3`` states and batches of the regions
+it owns and of the tiles within the interaction distance around them
+(:mod:`utm.monitor.tiles`, the halo), and it publishes only what its ownships' regions
 own: every alert of a directed pair ``i <- j`` (including ``assumption_violated``)
 and every link report of ``i`` goes out from the worker owning the region of
 ``i``'s held position, at the cycle it is raised.
@@ -22,6 +22,11 @@ and every link report of ``i`` goes out from the worker owning the region of
   halo makes every worker hold the pairs near its border, so a pair whose
   ownship crosses into another region is already in its new owner's state
   machine (same transitions, so no alert is lost or doubled at the border).
+- **Subscriptions**: one per owned region and one per region holding halo
+  tiles (a bounded number: Zenoh's per-sample cost grows with the
+  subscriptions a session holds, ``docs/scaling.md``); a sample of a
+  neighbouring region outside the halo is dropped by its key's tile chunk
+  before it is queued or decoded (:class:`ScopedQueue`).
 - **Failover**: when the live set changes each worker subscribes to what it
   gained and drops what it lost; the regions it gained have their open
   conflicts re-announced (kind = the open state, detail ``re-announced``) at the
@@ -52,6 +57,7 @@ import h3
 import numpy as np
 
 from utm.monitor.convert import explicit_clear
+from utm.transport import Received, SampleQueue
 from utm.wire import Alert, keys
 from utm.wire.geodesy import EnuFrame
 from utm.wire.tiles import REGION_RES, TILE_RES, region_of, rings_for, tiles_within
@@ -59,6 +65,7 @@ from utm.wire.tiles import REGION_RES, TILE_RES, region_of, rings_for, tiles_wit
 __all__ = [
     "LiveWorkers",
     "OpenLedger",
+    "ScopedQueue",
     "TileScope",
     "airspace_regions",
     "assign",
@@ -119,6 +126,30 @@ def rings_for_region(distance_m: float, region: str) -> int:
     return max(1, math.ceil(distance_m / (0.8 * math.sqrt(3.0) * shortest)) + 1)
 
 
+_INPUT_CHUNKS, _REGION_CHUNK, _TILE_CHUNK = 8, 5, 6
+"""``utm/v3/<airspace>/<kind>/<operator>/<region>/<tile>/<id>`` (:mod:`utm.wire.keys`)."""
+
+
+class ScopedQueue(SampleQueue):
+    """A :class:`SampleQueue` that drops (and counts in :attr:`outside`) the samples its predicate does not want.
+
+    Runs on the transport's thread, before the sample is queued: a worker subscribed to whole
+    neighbouring regions never queues or decodes their tiles outside its halo.
+    """
+
+    def __init__(self, capacity: int, wants: Callable[[str], bool]) -> None:
+        super().__init__(capacity)
+        self.wants = wants
+        self.outside = 0
+        """Samples dropped as outside the owned regions and the halo."""
+
+    def offer(self, item: Received) -> bool:
+        if not self.wants(item.key):
+            self.outside += 1
+            return False
+        return super().offer(item)
+
+
 class TileScope:
     """This worker's regions and halo tiles for a live set, and whether it publishes for a position.
 
@@ -140,6 +171,10 @@ class TileScope:
         self.owner: dict[str, str] = {}
         self.owned: frozenset[str] = frozenset()
         self.halo: frozenset[str] = frozenset()
+        self.halo_regions: frozenset[str] = frozenset()
+        """The regions (not owned) that hold halo tiles: subscribed whole, filtered by :meth:`wants`."""
+        self._keep: tuple[frozenset[str], frozenset[str]] = (frozenset(), frozenset())
+        """(owned, halo) swapped in one assignment: :meth:`wants` runs on Zenoh's threads."""
         self._outside: dict[str, dict[str, str]] = {}
         self._mine_by_tile: dict[str, bool] = {}
 
@@ -150,10 +185,12 @@ class TileScope:
         self.live = live_set
         self.owner = assign(self.regions, live_set)
         self.owned = frozenset(r for r, w in self.owner.items() if w == self.worker_id)
-        halo: set[str] = set()
+        halo: dict[str, str] = {}
         for r in self.owned:
-            halo.update(t for t, tr in self._outside_of(r).items() if tr not in self.owned)
+            halo.update((t, tr) for t, tr in self._outside_of(r).items() if tr not in self.owned)
         self.halo = frozenset(halo)
+        self.halo_regions = frozenset(halo.values())
+        self._keep = (self.owned, self.halo)
         self._mine_by_tile.clear()
         return set(self.owned - before), set(before - self.owned)
 
@@ -178,9 +215,26 @@ class TileScope:
             self._outside_of(r)
 
     def key_exprs(self) -> set[str]:
-        """Key expressions to subscribe to: whole owned regions, single halo tiles (states and batches)."""
-        air = self.airspace
-        return {keys.inputs_in_region(air, r) for r in self.owned} | {keys.inputs_in_tile(air, t) for t in self.halo}
+        """Key expressions to subscribe to: the owned regions and the regions holding halo tiles, whole.
+
+        One per region, never one per halo tile: Zenoh's cost per received sample grows with the
+        subscriptions the session holds (``docs/scaling.md``).  :meth:`wants` drops the halo regions'
+        other tiles.
+        """
+        return {keys.inputs_in_region(self.airspace, r) for r in self.owned | self.halo_regions}
+
+    def wants(self, key: str) -> bool:
+        """Whether a received ``utm/v3`` input key is in an owned region or a halo tile (its region and tile chunks).
+
+        Only the key's chunks are read, nothing is decoded.  A key of another shape is kept: decoding
+        refuses it as ``schema`` (as :func:`utm.wire.keys.parse_key` refuses a region that is not the
+        tile's parent).
+        """
+        parts = key.split("/")
+        if len(parts) != _INPUT_CHUNKS:
+            return True
+        owned, halo = self._keep
+        return parts[_REGION_CHUNK] in owned or parts[_TILE_CHUNK] in halo
 
     def region_at(self, enu: Any) -> str:
         """Region of an ENU position (the frame's inverse, then H3)."""
