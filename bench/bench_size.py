@@ -350,12 +350,15 @@ def subscription_cost(counts: list[int], samples: int = 20_000) -> list[dict[str
     Reported per ``k``: time to declare the subscriptions, and process CPU and wall time per sample delivered,
     put with ``session.put`` and with a declared publisher; then again with the ``k - 1`` others declared
     with Zenoh's own channel handler instead of a Python callback (``zenoh_handlers``: whether the cost is
-    in Python or in Zenoh's dispatch).
+    in Python or in Zenoh's dispatch); and ``dropped_by_scope``: the samples dropped by the worker's tile
+    filter (:class:`utm.monitor.workers.ScopedQueue`) instead of queued, what a sample of a halo region's
+    tile outside the halo costs a worker.
     """
     import h3
     import zenoh
 
-    from utm.transport import SampleQueue, ZenohBus
+    from utm.monitor.workers import ScopedQueue
+    from utm.transport import ZenohBus
     from utm.wire import StateBatch, encode, keys
     from utm.wire.tiles import TILE_RES
 
@@ -366,16 +369,17 @@ def subscription_cost(counts: list[int], samples: int = 20_000) -> list[dict[str
     key = keys.batch_key_v3(air, "op-bench", home, "fleet")
     block = zenoh.CongestionControl.BLOCK
 
-    def measure(put: Any, queue: SampleQueue) -> dict[str, float]:
-        got = 0
+    def measure(put: Any, queue: ScopedQueue) -> dict[str, float]:
+        got, outside0 = 0, queue.outside
         cpu0, wall0 = time.process_time(), time.perf_counter()
         for _ in range(samples):
             put()
             got += len(queue.drain())
         deadline = time.monotonic() + 30
-        while got < samples and time.monotonic() < deadline:
+        while got + queue.outside - outside0 < samples and time.monotonic() < deadline:
             got += len(queue.drain())
             time.sleep(0.001)
+        got += queue.outside - outside0  # dropped by the worker's tile filter (``dropped_by_scope``)
         cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
         return {"delivered": got, "cpu_us_per_sample": cpu / samples * 1e6, "wall_us_per_sample": wall / samples * 1e6}
 
@@ -395,7 +399,7 @@ def subscription_cost(counts: list[int], samples: int = 20_000) -> list[dict[str
                 open_session(build_config(connect=[endpoint], mode="client")) as sub_session,
             ):
                 bus = ZenohBus(sub_session)
-                queue = SampleQueue(1_000_000)
+                queue = ScopedQueue(1_000_000, bool)  # keeps every (non-empty) key
                 t0 = time.perf_counter()
                 subs = [bus.subscribe(keys.inputs_in_tile(air, home), samples=queue).close]
                 for t in tiles[1:]:
@@ -416,6 +420,12 @@ def subscription_cost(counts: list[int], samples: int = 20_000) -> list[dict[str
                     )
                     row["declared_publisher"] = measure(functools.partial(publisher.put, payload), queue)
                     publisher.undeclare()
+                    # the same samples dropped by a worker's tile filter (a halo region's tile outside the halo)
+                    queue.wants = lambda _key: False
+                    row["dropped_by_scope"] = measure(
+                        functools.partial(pub_session.put, key, payload, congestion_control=block), queue
+                    )
+                    queue.wants = bool
                 else:
                     row["zenoh_handlers"] = measure(
                         functools.partial(pub_session.put, key, payload, congestion_control=block), queue

@@ -90,6 +90,8 @@ SCRAPED = (
     "utm_monitor_subscriber_dropped_total",
     "utm_monitor_worker_regions",
     "utm_monitor_worker_halo_tiles",
+    "utm_monitor_worker_subscriptions",
+    "utm_monitor_worker_outside_total",
     "utm_monitor_workers_live",
     "utm_monitor_tracks",
     "utm_monitor_active_tracks",
