@@ -62,9 +62,20 @@ def _fly(op: Any, alerts: Any, pairs: list[tuple[str, str]], lat: float, lon: fl
 
 
 def _logs(c: Cluster) -> str:
-    """The end of every worker's and router's log, for a failure's message."""
+    """The end of every worker's and router's log, and the workers' counters, for a failure's message."""
     children = [*c.workers.values(), *(r.child for r in c.routers if r.child is not None)]
-    return "\n".join(f"--- {child.name}:\n{child.tail(1500)}" for child in children)
+    logs = [f"--- {child.name}:\n{child.tail(1500)}" for child in children]
+    for wid, port in c.worker_metrics.items():
+        try:
+            text = httpx.get(f"http://127.0.0.1:{port}/metrics", timeout=2).text
+        except httpx.HTTPError as exc:
+            logs.append(f"--- {wid} metrics: {exc!r}")
+            continue
+        wanted = ("utm_monitor_accepted", "utm_monitor_rejections", "utm_monitor_alerts", "utm_monitor_tracks",
+                  "utm_monitor_open_conflicts", "utm_monitor_outbox", "utm_monitor_workers_live")  # fmt: skip
+        lines = [line for line in text.splitlines() if line.startswith(wanted)]
+        logs.append(f"--- {wid} metrics:\n" + "\n".join(lines))
+    return "\n".join(logs)
 
 
 @dataclass
@@ -89,6 +100,9 @@ def test_cluster_raises_alerts_across_a_worker_and_a_router_crash(tmp_path: Path
         assert made.status_code == 201, made.text
         owner = c.issue("operator", OPERATOR)
         c.wait_acl(owner.common_name, timeout=30)
+        # each router's reload closed its clients' sessions: the workers lost sight of each other for a moment
+        # (each owning everything); wait until both see both again
+        c.wait_workers(set(c.workers), timeout=30)
         assert c.service is not None
         lat, lon = SPEC.lat0 + 0.01, SPEC.lon0 + 0.01
         with c.client(c.service) as watch, c.client(owner) as op:

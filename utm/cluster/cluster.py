@@ -359,18 +359,37 @@ class Cluster:
         replies = self._watch.liveliness().get(keys.workers_all(self.spec.airspace), timeout=2.0)
         return {str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None}
 
+    def workers_agree(self, live: set[str]) -> bool:
+        """Whether every worker in ``live`` has applied a live set as large (its ``utm_monitor_workers_live``): the
+        region assignment has converged, so each region has one owner in every worker's view."""
+        import httpx
+        from prometheus_client.parser import text_string_to_metric_families
+
+        for wid in live:
+            try:
+                text = httpx.get(f"http://127.0.0.1:{self.worker_metrics[wid]}/metrics", timeout=2.0).text
+            except (httpx.HTTPError, KeyError):
+                return False
+            seen = [s.value for f in text_string_to_metric_families(text) for s in f.samples
+                    if s.name == "utm_monitor_workers_live"]  # fmt: skip
+            if seen != [len(live)]:
+                return False
+        return True
+
     def wait_workers(self, ids: set[str], timeout: float | None = None) -> float:
-        """Wait until every worker in ``ids`` is seen alive; the seconds it took."""
+        """Wait until every worker in ``ids`` is seen alive and every live worker sees as many (:meth:`workers_agree`);
+        the seconds it took."""
         timeout = self.spec.ready_timeout_s if timeout is None else timeout
         t0 = time.monotonic()
-        while not ids <= self.live_workers():
+        while not (ids <= (live := self.live_workers()) and self.workers_agree(live)):
             for wid in ids:
                 if not self.workers[wid].running:
                     w = self.workers[wid]
                     raise NotReadyError(f"{w.name} exited ({w.proc.returncode}) before it was seen alive:\n{w.tail()}")
             if time.monotonic() - t0 > timeout:
                 raise NotReadyError(
-                    f"workers {sorted(ids - self.live_workers())} not seen alive within {timeout:.0f} s"
+                    f"workers {sorted(ids)} not all seen alive and agreeing within {timeout:.0f} s"
+                    f" (seen alive: {sorted(live)})"
                 )
             time.sleep(0.1)
         return time.monotonic() - t0
