@@ -52,6 +52,8 @@ import zenoh
 from _common import machine, write_results  # bench/ is on sys.path when a script runs
 from prometheus_client.parser import text_string_to_metric_families
 
+from utm.cluster import Child
+from utm.cluster.processes import free_port
 from utm.registry.db import create_engine_for, upgrade_to_head
 from utm.transport import build_config, open_session
 from utm.wire import StateBatch, VehicleState, encode, keys
@@ -62,12 +64,6 @@ RESULTS = Path(__file__).parent / "results" / "tiles.json"
 UTM = str(Path(sys.executable).with_name("utm"))
 FRAME = EnuFrame(47.0, 8.0, 0.0)
 OP = "op-bench"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def wait_port(port: int, timeout: float = 60.0) -> None:
@@ -170,19 +166,17 @@ def monitor_env(tmp: Path, radius: float, proximity: float, expiry: float = 5.0)
 
 
 class Cluster:
-    """A router or monitors, each its own process, logs under ``tmp``, stopped by pid (SIGINT, then kill)."""
+    """A router or monitors, each its own process (:class:`utm.cluster.Child`), logs under ``tmp``, stopped by
+    pid (SIGINT, a bounded wait, then kill)."""
 
     def __init__(self, tmp: Path) -> None:
         self.tmp = tmp
-        self.procs: list[subprocess.Popen[bytes]] = []
-        self._logs: list[Any] = []
+        self.children: list[Child] = []
 
     def spawn(self, name: str, cmd: list[str], env: dict[str, str]) -> subprocess.Popen[bytes]:
-        log = (self.tmp / f"{name}.log").open("wb")
-        self._logs.append(log)
-        proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
-        self.procs.append(proc)
-        return proc
+        child = Child.start(name, cmd, self.tmp / f"{name}.log", env=env)
+        self.children.append(child)
+        return child.proc
 
     def router(self, endpoint: str) -> subprocess.Popen[bytes]:
         proc = self.spawn("router", [UTM, "router", "--listen", endpoint], {**os.environ, "UTM_BUS_DEV": "1"})
@@ -206,17 +200,9 @@ class Cluster:
         return ports
 
     def stop(self) -> None:
-        for p in reversed(self.procs):
-            p.send_signal(signal.SIGINT)
-        for p in reversed(self.procs):
-            try:
-                p.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=10)
-        for log in self._logs:
-            log.close()
-        self.procs, self._logs = [], []
+        for child in reversed(self.children):
+            child.stop(timeout=30, sig=signal.SIGINT)
+        self.children = []
 
 
 def registry_url(tmp: Path) -> str:
