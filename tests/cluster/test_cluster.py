@@ -135,12 +135,14 @@ def test_cluster_raises_alerts_across_a_worker_and_a_router_crash(tmp_path: Path
         assert "Traceback" not in log.read_text(errors="replace"), log.name
 
 
-def test_a_part_that_cannot_start_stops_what_had_started(tmp_path: Path) -> None:
-    spec = ClusterSpec(workers=1, routers=1, api=False, worker_args=("--no-such-option",), ready_timeout_s=60.0)
+@pytest.mark.parametrize("part", ["worker", "router"])
+def test_a_part_that_cannot_start_stops_what_had_started(tmp_path: Path, part: str) -> None:
+    bad = {f"{part}_args": ("--no-such-option",)}  # ClusterSpec.worker_args / router_args reach the command
+    spec = ClusterSpec(workers=1, routers=1, api=False, ready_timeout_s=60.0, **bad)  # type: ignore[arg-type]
     c = Cluster(spec, tmp_path / "cluster")
-    with pytest.raises(NotReadyError, match="worker-w1 exited"):
+    with pytest.raises(NotReadyError, match=rf"{part}-\w+ exited"):
         c.up()
     assert c.postgres is not None and c.postgres.child is not None and c.postgres.directory is not None
-    children = [c.routers[0].child, c.workers["w1"], c.postgres.child]
+    children = [c.routers[0].child, *c.workers.values(), c.postgres.child]
     assert all(child is not None and not child.running for child in children)
     assert not c.postgres.directory.exists()  # the throw-away server's data went with it

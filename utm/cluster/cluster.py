@@ -56,7 +56,8 @@ _OURS = ("UTM_DATABASE_URL", "UTM_BUS_DEV", "UTM_BUS_CREDENTIAL", "UTM_ZENOH_MOD
 @dataclass(frozen=True)
 class ClusterSpec:
     """What to start.  ``database_url=None`` starts a throw-away PostgreSQL; ``env`` (``UTM_*``) goes to every
-    child after the cluster's own settings; ``worker_args`` are appended to each ``utm monitor --worker``."""
+    child after the cluster's own settings; ``worker_args`` are appended to each ``utm monitor --worker``, and
+    ``router_args`` to each ``utm router``."""
 
     workers: int = 2
     routers: int = 2
@@ -71,6 +72,7 @@ class ClusterSpec:
     api_port: int = 0
     env: Mapping[str, str] = field(default_factory=dict)
     worker_args: Sequence[str] = ()
+    router_args: Sequence[str] = ()
     ready_timeout_s: float = 120.0
 
     def check(self) -> None:
@@ -311,6 +313,7 @@ class Cluster:
         for other in self.routers:
             if other.index != index:
                 cmd += ["--connect", other.endpoint]
+        cmd += list(self.spec.router_args)
         env = {k: v for k, v in os.environ.items() if k not in _OURS} | dict(self.spec.env)
         r.child = Child.start(r.name, cmd, self.logs / f"{r.name}.log", env=env)
         self._killed.discard(r.name)
