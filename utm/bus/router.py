@@ -23,6 +23,18 @@ restarted peer is linked again.
 The gap (no routing between the close and the clients' reconnection) is
 measured by ``tests/bus/test_router_reload.py`` and written in
 ``docs/bus.md``; every reload logs how long the router itself took.
+
+**One router of a mesh at a time** (``stagger_s``): a router reloads a changed
+ACL ``k · stagger_s`` seconds after it first read it, ``k`` being its own
+common name's place in the ACL's sorted ``router`` subject; so while one
+router reloads the others route, and its clients fail over to them instead
+of every client of the mesh losing every router at once.  Routers sharing the
+bus's ``router/`` credential all have place 0 (they reload together).
+
+**A router that no longer routes exits** (:class:`RoutingBrokenError`): every poll
+it checks its own session with a :class:`utm.transport.probe.RoutingProbe`
+first (a panic inside Zenoh leaves the process up and routing nothing,
+``docs/deployment.md``).
 """
 
 from __future__ import annotations
@@ -45,9 +57,10 @@ from utm.bus.deployment import BusDir, Credential, identities_in_force, mesh_com
 from utm.errors import DomainError
 from utm.registry import bus_credentials
 from utm.registry.db import create_engine_for, session_factory
+from utm.transport.probe import RoutingProbe
 from utm.transport.zenoh_session import TlsFiles, build_config
 
-__all__ = ["ReloadingRouter", "router_config"]
+__all__ = ["ReloadingRouter", "RoutingBrokenError", "reload_place", "router_config"]
 
 logger = logging.getLogger(__name__)
 
@@ -74,6 +87,19 @@ def router_config(
     return build_config(mode="router", listen=listen, connect=connect, tls=tls, access_control=acl)
 
 
+class RoutingBrokenError(RuntimeError):
+    """The router's own session no longer routes (Zenoh panicked under it, most likely): the process must go."""
+
+
+def reload_place(acl: dict[str, Any], common_name: str) -> int:
+    """A router's place in its mesh's reload order: its common name's index in ``acl``'s ``router`` subject
+    (sorted), 0 if it is not there (a revoked router reloads at once, out of the mesh)."""
+    for subject in acl["subjects"]:
+        if subject["id"] == "router" and common_name in subject["cert_common_names"]:
+            return int(subject["cert_common_names"].index(common_name))
+    return 0
+
+
 class ReloadingRouter:
     """Run a secured router for ``bus`` on ``listen``, reloading it when the registry's ACL changes."""
 
@@ -84,12 +110,15 @@ class ReloadingRouter:
         registry_url: str,
         *,
         poll_s: float = 2.0,
+        stagger_s: float = 0.0,
         status_file: Path | None = None,
         connect: Sequence[str] = (),
         credential: Credential | None = None,
     ) -> None:
         if not poll_s > 0:
             raise DomainError("reload_s", f"must be > 0, got {poll_s}")
+        if not stagger_s >= 0:
+            raise DomainError("reload_stagger_s", f"must be >= 0, got {stagger_s}")
         self.bus = bus
         self.listen = list(listen)
         self.connect = list(connect)
@@ -97,6 +126,7 @@ class ReloadingRouter:
             if not endpoint.startswith("tls/"):
                 raise DomainError("connect", f"{endpoint!r}: routers of a mesh link over tls/<host>:<port> only")
         self.poll_s = poll_s
+        self.stagger_s = stagger_s
         self.status_file = status_file
         self.generation = 0
         self.credential = credential
@@ -106,9 +136,14 @@ class ReloadingRouter:
         self._sessions = session_factory(self._engine)
         router_config(bus, self.listen, self._acl([], []), self.connect, credential)  # validates early
 
+    @property
+    def common_name(self) -> str:
+        """The common name this router presents: its own credential's, or the bus's shared ``router/``."""
+        return self.credential.common_name if self.credential is not None else self.bus.router_common_name
+
     def check_credential(self) -> None:
         """:class:`DomainError` naming ``credential`` unless the router's own credential is in force now."""
-        cn = self.credential.common_name if self.credential is not None else self.bus.router_common_name
+        cn = self.common_name
         with self._sessions() as s:
             if self.credential is None and mesh_common_names(self.bus, s):
                 return  # the shared certificate of a bus that does not record it: in force while the CA is
@@ -163,30 +198,51 @@ class ReloadingRouter:
         os.replace(tmp, self.status_file)
 
     def run(self, stop: threading.Event, *, run_for: float | None = None) -> None:
-        """Serve until ``stop`` is set (or ``run_for`` seconds pass), reloading on every ACL change."""
+        """Serve until ``stop`` is set (or ``run_for`` seconds pass), reloading on every ACL change in this
+        router's turn; :class:`RoutingBrokenError` (the session left open: closing it may panic too) when its own
+        session stops routing."""
         deadline = None if run_for is None else time.monotonic() + run_for
         acl = self.current_acl()
         t0 = time.monotonic()
         session = self._open(acl)
         self.generation = 1
         self._write_status(acl, time.monotonic() - t0, str(session.zid()))
+        probe = RoutingProbe(session)
+        due: float | None = None  # when the changed ACL read is loaded here (this router's turn in the mesh)
+        broken = False
         try:
-            while not stop.wait(self.poll_s):
+            while not stop.wait(self.poll_s if due is None else min(self.poll_s, max(0.0, due - time.monotonic()))):
                 if deadline is not None and time.monotonic() >= deadline:
                     break
+                reason = probe.check()
+                if reason is not None:
+                    broken = True
+                    raise RoutingBrokenError(f"router {session.zid()} (ACL generation {self.generation}): {reason}")
                 try:
                     new = self.current_acl()
                 except SQLAlchemyError as exc:  # the registry is away: keep routing with the rules we have
                     logger.warning("registry unreadable, keeping ACL generation %d: %s", self.generation, exc)
                     continue
                 if fingerprint(new) == fingerprint(acl):
+                    due = None
                     continue
+                if due is None:
+                    place = reload_place(new, self.common_name)
+                    due = time.monotonic() + place * self.stagger_s
+                    if place:
+                        logger.info("ACL changed (%s); reloading in %.1f s, place %d in the mesh's order",
+                                    fingerprint(new), place * self.stagger_s, place)  # fmt: skip
+                if time.monotonic() < due:
+                    continue
+                due = None
                 t0 = time.monotonic()
                 session.close()  # type: ignore[no-untyped-call]  # untyped in zenoh stubs
                 session = self._open(new)
                 acl = new
                 self.generation += 1
                 self._write_status(acl, time.monotonic() - t0, str(session.zid()))
+                probe = RoutingProbe(session)
         finally:
-            session.close()  # type: ignore[no-untyped-call]
+            if not broken:
+                session.close()  # type: ignore[no-untyped-call]
             self._engine.dispose()

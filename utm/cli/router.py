@@ -15,6 +15,13 @@ Without ``--bus`` (development only): with ``--config`` the router reads a
 Zenoh JSON5 file (``ops/zenoh/router.json5``); without it, it listens on
 ``--listen`` (default ``tcp/127.0.0.1:7447``) with multicast scouting off.
 ``--listen`` also overrides the file's endpoints.
+
+Either way the router checks every 2 s (``--reload-s``) that its own session
+still routes (:class:`utm.transport.probe.RoutingProbe`); when it does not (a
+panic inside Zenoh, ``docs/deployment.md``) it logs why and exits with status
+3 at once, for its supervisor (``Restart=always``, ``utm cluster``) to start
+it again.  Zenoh's own log (warnings and up, ``RUST_LOG`` to change) goes to
+standard output.
 """
 
 from __future__ import annotations
@@ -22,7 +29,9 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import os
 import signal
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -54,7 +63,17 @@ def router(
     registry: Annotated[
         str | None, typer.Option(help="Registry URL (with --bus); default: UTM_DATABASE_URL or the SQLite file.")
     ] = None,
-    reload_s: Annotated[float, typer.Option(min=0.05, help="How often the registry is checked (with --bus).")] = 2.0,
+    reload_s: Annotated[
+        float, typer.Option(min=0.05, help="How often the registry (with --bus) and the routing are checked.")
+    ] = 2.0,
+    reload_stagger_s: Annotated[
+        float,
+        typer.Option(
+            min=0.0,
+            help="With --bus: a changed ACL is loaded k times this late, k the router's place in the mesh "
+            "(its own credential's), so one router of the mesh reloads at a time; 0: all at once.",
+        ),
+    ] = 5.0,
     status_file: Annotated[
         Path | None, typer.Option(help="Write the ACL generation here after every (re)load (with --bus).")
     ] = None,
@@ -70,12 +89,13 @@ def router(
     """Open a Zenoh session in router mode and keep it open until interrupted."""
     from utm.transport import build_config, load_config_file, open_session
 
+    _zenoh_log()
     if bus is not None:
         if config is not None:
             typer.echo("error: --config and --bus exclude each other (--bus builds the whole configuration)", err=True)
             raise typer.Exit(2)
         where = listen or ["tls/127.0.0.1:7447"]
-        _secured(bus, where, registry, reload_s, status_file, run_for, connect or [], credential)
+        _secured(bus, where, registry, reload_s, reload_stagger_s, status_file, run_for, connect or [], credential)
         return
     if connect or credential:
         typer.echo("error: --connect and --credential are for a secured router; they need --bus", err=True)
@@ -96,17 +116,42 @@ def router(
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
 
+    from utm.transport.probe import RoutingProbe
+
     with _until_sigterm() as stop, open_session(conf) as session:
         endpoints = json.loads(conf.get_json("listen/endpoints"))
         logger.info("zenoh router %s listening on %s", session.zid(), ", ".join(endpoints))
+        probe = RoutingProbe(session)
         deadline = None if run_for is None else time.monotonic() + run_for
         try:
-            while not stop.wait(0.2):
+            while not stop.wait(reload_s if deadline is None else max(0.0, min(reload_s, deadline - time.monotonic()))):
                 if deadline is not None and time.monotonic() >= deadline:
                     break
+                if (reason := probe.check()) is not None:
+                    _exit_broken(f"router {session.zid()}: {reason}")
         except KeyboardInterrupt:
             pass
     logger.info("zenoh router stopped")
+
+
+def _zenoh_log() -> None:
+    """Zenoh's own log on standard output, warnings and up unless ``RUST_LOG`` says otherwise; no colours in a
+    file."""
+    import zenoh
+
+    if not sys.stdout.isatty():
+        os.environ.setdefault("NO_COLOR", "1")
+    zenoh.init_log_from_env_or("warn")
+
+
+def _exit_broken(reason: str) -> None:
+    """Log why the router no longer routes and exit with status 3 now, without closing its Zenoh session (that
+    may panic or hang in the broken runtime too)."""
+    logger.error("the router no longer routes, exiting to be restarted: %s", reason)
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(3)
 
 
 @contextlib.contextmanager
@@ -129,6 +174,7 @@ def _secured(
     listen: list[str],
     registry: str | None,
     reload_s: float,
+    stagger_s: float,
     status: Path | None,
     run_for: float | None,
     connect: list[str],
@@ -137,7 +183,7 @@ def _secured(
     from sqlalchemy.exc import SQLAlchemyError
 
     from utm.bus.deployment import BusDir, load_credential
-    from utm.bus.router import ReloadingRouter
+    from utm.bus.router import ReloadingRouter, RoutingBrokenError
     from utm.settings import Settings
 
     try:
@@ -146,6 +192,7 @@ def _secured(
             listen,
             registry or Settings().resolved_database_url(),
             poll_s=reload_s,
+            stagger_s=stagger_s,
             status_file=status,
             connect=connect,
             credential=None if credential is None else load_credential(credential),
@@ -160,15 +207,18 @@ def _secured(
     with _until_sigterm() as stop:
         try:
             logger.info(
-                "secured zenoh router on %s (bus %s, reload every %.2f s%s)",
+                "secured zenoh router on %s (bus %s, checked every %.2f s, reloads staggered by %.1f s%s)",
                 ", ".join(listen),
                 bus_dir,
                 reload_s,
+                stagger_s,
                 f", mesh with {', '.join(connect)}" if connect else "",
             )
             runner.run(stop, run_for=run_for)
         except KeyboardInterrupt:
             pass
+        except RoutingBrokenError as exc:
+            _exit_broken(str(exc))
         except SQLAlchemyError as exc:
             typer.echo(f"error: registry unreadable ({exc.__class__.__name__}); run `utm db upgrade`? {exc}", err=True)
             raise typer.Exit(2) from None

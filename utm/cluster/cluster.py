@@ -19,6 +19,12 @@ Order of start (and, reversed, of stop):
 Every child runs with the same Python (``python -m utm``), logs into ``<directory>/logs/<name>.log`` and is
 stopped by its own pid: SIGTERM, a bounded wait, then SIGKILL.  :meth:`Cluster.kill_worker` and
 :meth:`Cluster.kill_router` are crashes (SIGKILL) for failover tests; ``start_*`` starts them again.
+
+**Routers are supervised** as ``Restart=always`` does it (``ops/systemd``): a router that exits by itself (a
+crash, or ``utm router`` leaving because its Zenoh no longer routes, ``docs/deployment.md``) is started again
+on its port within half a second, at most :data:`RESTART_BURST` times in :data:`RESTART_WINDOW_S` seconds;
+after that it stays down and :meth:`Cluster.exited` names it.  A router that exited with status 2 (a refusal:
+a bad option, its credential not in force) is not started again (``RestartPreventExitStatus=2``).
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ import logging
 import os
 import shutil
 import sys
+import threading
 import time
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -51,6 +58,11 @@ HOSTS = ("127.0.0.1", "localhost")
 
 _OURS = ("UTM_DATABASE_URL", "UTM_BUS_DEV", "UTM_BUS_CREDENTIAL", "UTM_ZENOH_MODE", "UTM_ZENOH_LISTEN")
 """Variables of the caller's environment the cluster sets itself for its children (or must not inherit)."""
+
+RESTART_BURST = 5
+RESTART_WINDOW_S = 60.0
+"""A router that exited by itself is started again at most :data:`RESTART_BURST` times in this many seconds
+(systemd's ``StartLimitBurst``/``StartLimitIntervalSec``)."""
 
 
 @dataclass(frozen=True)
@@ -128,6 +140,10 @@ class Cluster:
         self._watch: Any = None
         self._watch_cm: Any = None
         self._killed: set[str] = set()
+        self._lock = threading.RLock()  # the routers' children: the supervisor and the caller both start them
+        self._stopping = threading.Event()
+        self._supervisor: threading.Thread | None = None
+        self.router_restarts: dict[str, list[float]] = {}  # router name -> when it was started again
 
     # -- context manager -------------------------------------------------------------------------------------
     def __enter__(self) -> Cluster:
@@ -169,6 +185,8 @@ class Cluster:
         for r in self.routers:
             self._wait_router(r)
         logger.info("%d router(s) ready after %.1f s", len(self.routers), time.monotonic() - t0)
+        self._supervisor = threading.Thread(target=self._supervise, name="cluster-routers", daemon=True)
+        self._supervisor.start()
         self._open_watch()
         for k in range(self.spec.workers):
             self.start_worker(f"w{k + 1}", wait=False)
@@ -301,6 +319,12 @@ class Cluster:
     # -- routers ---------------------------------------------------------------------------------------------
     def start_router(self, index: int, *, wait: bool = True) -> None:
         """Start router ``index`` (again, after :meth:`kill_router`) on its port, linked to every other router."""
+        with self._lock:
+            self._start_router(index)
+        if wait:
+            self._wait_router(self.routers[index])
+
+    def _start_router(self, index: int) -> None:
         assert self.bus is not None
         r = self.routers[index]
         if r.child is not None and r.child.running:
@@ -317,8 +341,6 @@ class Cluster:
         env = {k: v for k, v in os.environ.items() if k not in _OURS} | dict(self.spec.env)
         r.child = Child.start(r.name, cmd, self.logs / f"{r.name}.log", env=env)
         self._killed.discard(r.name)
-        if wait:
-            self._wait_router(r)
 
     def _wait_router(self, r: RouterNode) -> None:
         assert r.child is not None
@@ -326,11 +348,39 @@ class Cluster:
         r.child.wait_ready(status.exists, self.spec.ready_timeout_s, what="open its session")
 
     def kill_router(self, index: int) -> None:
-        """SIGKILL router ``index`` (a crash); its clients fail over to the others."""
-        child = self.routers[index].child
-        if child is not None:
-            child.kill()
-            self._killed.add(child.name)
+        """SIGKILL router ``index`` (a crash); its clients fail over to the others.  It stays down (the
+        supervisor leaves it) until :meth:`start_router`."""
+        with self._lock:
+            child = self.routers[index].child
+            if child is not None:
+                self._killed.add(child.name)
+                child.kill()
+
+    def restart_routers(self) -> list[str]:
+        """Start again every router that exited by itself, within its restart budget; the names started."""
+        started = []
+        with self._lock:
+            now = time.monotonic()
+            for r in self.routers:
+                if self._stopping.is_set() or r.child is None or r.child.running or r.name in self._killed:
+                    continue
+                if r.child.proc.returncode == 2:
+                    continue  # a refusal (a bad option, its credential not in force): starting again changes nothing
+                recent = [t for t in self.router_restarts.get(r.name, []) if now - t < RESTART_WINDOW_S]
+                if len(recent) >= RESTART_BURST:
+                    continue  # given up: exited() names it
+                logger.warning("%s exited (status %s) by itself; starting it again", r.name, r.child.proc.returncode)
+                self.router_restarts[r.name] = [*self.router_restarts.get(r.name, []), now]
+                self._start_router(r.index)
+                started.append(r.name)
+        return started
+
+    def _supervise(self) -> None:
+        while not self._stopping.wait(0.5):
+            try:
+                self.restart_routers()
+            except Exception:  # a start that failed (no Python, no disk): try again at the next round
+                logger.exception("restarting a router failed")
 
     # -- workers ---------------------------------------------------------------------------------------------
     def start_worker(self, worker_id: str, *, wait: bool = True) -> Child:
@@ -446,7 +496,9 @@ class Cluster:
         self.recorder = Child.start("recorder", cmd, self.logs / "recorder.log", env=env)
 
     def exited(self) -> list[str]:
-        """The parts that are not running although nobody stopped them (an empty list while all is well)."""
+        """The parts that are not running although nobody stopped them (an empty list while all is well); a
+        router that exited by itself is started again first, unless it has used up its restarts."""
+        self.restart_routers()
         killed = self._killed
         children = [r.child for r in self.routers if r.child is not None] + list(self.workers.values())
         children += [c for c in (self.api, self.recorder) if c is not None]
@@ -494,6 +546,10 @@ class Cluster:
     # -- stop ------------------------------------------------------------------------------------------------
     def down(self, timeout: float = 20.0) -> None:
         """Stop every child in the reverse order of start (API, recorder, workers, routers, PostgreSQL)."""
+        self._stopping.set()
+        if self._supervisor is not None:
+            self._supervisor.join()
+            self._supervisor = None
         for child in (self.api, self.recorder):
             if child is not None:
                 child.stop(timeout)
