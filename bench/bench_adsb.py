@@ -43,6 +43,7 @@ from utm.bridge.adsb import AdsbBridge
 from utm.bridge.adsb_sources import BeastFramer
 from utm.bridge.publish import StatePublisher
 from utm.bridge.samples import FULL_FLIGHT, traffic_sample
+from utm.loopback import free_port
 from utm.transport import build_config, open_session
 from utm.transport.bus import InMemoryBus
 from utm.wire import decode_state
@@ -50,12 +51,6 @@ from utm.wire import decode_state
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results" / "adsb.json"
 UTM = str(Path(sys.executable).parent / "utm")
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _rows() -> list[dict[str, Any]]:
@@ -164,7 +159,7 @@ def latency(rows: list[dict[str, Any]], seconds: float) -> dict[str, Any]:
                     buf += rx.recv(4096)
                 floor.append((time.time() - float(buf.split(b" ", 1)[0])) * 1e3)
 
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     recv: list[tuple[int, bytes]] = []
     srv = socket.create_server(("127.0.0.1", 0))
     srv.settimeout(60)

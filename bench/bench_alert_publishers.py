@@ -28,7 +28,6 @@ import argparse
 import contextlib
 import json
 import os
-import socket
 import statistics
 import time
 from pathlib import Path
@@ -36,6 +35,7 @@ from typing import Any
 
 from _common import machine, write_results  # bench/ is on sys.path when a script runs
 
+from utm.loopback import free_port
 from utm.monitor import MonitorConfig, MonitorEngine
 from utm.monitor.registry_source import StaticRegistry
 from utm.monitor.service import Monitor, ServiceConfig
@@ -47,12 +47,6 @@ from utm.wire.geodesy import EnuFrame
 RESULTS = Path(__file__).parent / "results" / "alert_publishers.json"
 SESSIONS = {"inline": 1, "outbox": 1, "outbox-4-sessions": 4}
 """Sessions the monitor's publishers are spread over, per arm."""
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _alerts(n: int, t_ns: int) -> list[Alert]:
@@ -137,7 +131,7 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=2)
     args = parser.parse_args()
     load = list(os.getloadavg())
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     rounds: list[dict[str, Any]] = []
     with open_session(build_config(mode="router", listen=[endpoint])):
         for r in range(args.rounds):

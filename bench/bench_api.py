@@ -43,7 +43,6 @@ import os
 import platform
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -57,6 +56,7 @@ import httpx
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from tests.api.stores import SERVERS, rate_limit_store  # noqa: E402  (the test's own store, on loopback)
+from utm.loopback import free_port  # noqa: E402
 
 RESULTS = ROOT / "bench" / "results" / "api.json"
 UTM = [str(Path(sys.executable).with_name("utm"))]  # the console script beside this interpreter
@@ -96,12 +96,6 @@ def lua_post(path: str, bodies: list[str], secret: str | None) -> str:
         f'  return wrk.format(nil, "{path}", nil, bodies[(i % #bodies) + 1])\n'
         "end\n" + LUA_DONE
     )
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def wait_healthy(url: str, proc: subprocess.Popen[bytes], timeout: float = 120.0) -> None:

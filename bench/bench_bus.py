@@ -49,6 +49,7 @@ from typing import Any
 from _common import machine, write_results  # bench/ is on sys.path when a script runs
 
 from utm.bus.deployment import init_bus, issue_credential
+from utm.loopback import free_port
 from utm.registry import operators
 from utm.registry.db import create_engine_for, session_factory, unit_of_work, upgrade_to_head
 from utm.settings import Settings
@@ -58,12 +59,6 @@ from utm.wire import StateBatch, VehicleState, encode
 RESULTS = Path(__file__).parent / "results" / "bus.json"
 STATE_KEY = "utm/v2/bench/state/opA/uav-1"
 BATCH_KEY = "utm/v2/bench/batch/opA/fleet"
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def _wait_listening(port: int, proc: subprocess.Popen[bytes], timeout: float = 60.0) -> None:
@@ -195,7 +190,7 @@ def main() -> None:
         engine.dispose()
         ports: set[int] = set()
         while len(ports) < 4:
-            ports.add(_free_port())
+            ports.add(free_port())
         secured_port, plain_port, tls_port, reload_port = sorted(ports)
         secured_ep, plain_ep = f"tls/127.0.0.1:{secured_port}", f"tcp/127.0.0.1:{plain_port}"
         tls_ep, reload_ep = f"tls/127.0.0.1:{tls_port}", f"tls/127.0.0.1:{reload_port}"

@@ -30,7 +30,6 @@ import argparse
 import itertools
 import json
 import os
-import socket
 import statistics
 import subprocess
 import sys
@@ -43,6 +42,7 @@ from typing import Any
 from _common import machine, write_results  # bench/ is on sys.path when a script runs
 
 from utm.bus.deployment import BusDir, Credential, init_bus, issue_credential
+from utm.loopback import free_port
 from utm.registry import operators
 from utm.registry.db import create_engine_for, session_factory, unit_of_work, upgrade_to_head
 from utm.settings import Settings
@@ -53,12 +53,6 @@ RESULTS = Path(__file__).parent / "results" / "failover.json"
 STREAM = keys.alert_key("bench", "opA", "uav-1", "uav-2")
 CACHED = keys.alert_key("bench", "opA", "uav-1", "uav-3")
 ALERTS = keys.alerts_for_operator("bench", "opA")
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 EAGER = (
@@ -181,7 +175,7 @@ def _cli_start(bus: BusDir, url: str, tmp: Path) -> dict[str, float]:
         t0 = time.monotonic()
         subprocess.run([*UTM[cli], "router", "--help"], check=True, stdout=subprocess.DEVNULL)
         out[f"help_{cli}_s"] = time.monotonic() - t0
-        r = Router(bus, url, tmp, _free_port(), [], cli)
+        r = Router(bus, url, tmp, free_port(), [], cli)
         try:
             out[f"router_start_{cli}_s"] = r.start()
         finally:
@@ -217,7 +211,7 @@ def main() -> None:
         for i in range(args.rounds):
             start.append(_cli_start(bus, url, tmp))
             print(f"start round {i + 1}: {json.dumps(start[-1])}", flush=True)
-            port = _free_port()
+            port = free_port()
             r = Router(bus, url, tmp, port, [])
             r.start()
             try:
@@ -233,7 +227,7 @@ def main() -> None:
                 r.stop()
             print(f"restart round {i + 1}: {json.dumps(restart[-1])}", flush=True)
 
-            p1, p2 = _free_port(), _free_port()
+            p1, p2 = free_port(), free_port()
             r1, r2 = Router(bus, url, tmp, p1, [p2]), Router(bus, url, tmp, p2, [p1])
             r1.start()
             r2.start()

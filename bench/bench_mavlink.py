@@ -40,6 +40,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav2
 from utm.bridge.mavlink import open_source, run_bridge
 from utm.bridge.mavlink_source import _mavutil
 from utm.bridge.publish import StatePublisher
+from utm.loopback import free_port
 from utm.transport import ZenohBus, build_config, open_session, wait_for_subscribers
 from utm.transport.bus import InMemoryBus
 from utm.wire import keys
@@ -48,12 +49,6 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results" / "mavlink.json"
 UTM = str(Path(sys.executable).parent / "utm")
 T0_US = 1_790_000_000_000_000
-
-
-def _free_port(kind: int = socket.SOCK_STREAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def write_tlog(path: Path, n_messages: int, n_vehicles: int) -> int:
@@ -110,7 +105,7 @@ def decode_rates(path: Path, n: int, repeat: int) -> dict[str, Any]:
         published.append(pub.published)
 
     def bridge_zenoh() -> None:
-        endpoint = f"tcp/127.0.0.1:{_free_port()}"
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
         got = [0]
         with open_session(build_config(listen=[endpoint])) as a, open_session(build_config(connect=[endpoint])) as b:
             sub = b.declare_subscriber("utm/v2/bench/**", lambda _s: got.__setitem__(0, got[0] + 1))
@@ -174,8 +169,8 @@ def latency(seconds: float, rate: float) -> dict[str, Any]:
             time.sleep(period)
     rx.close()
 
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
-    udp_port = _free_port(socket.SOCK_DGRAM)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    udp_port = free_port(socket.SOCK_DGRAM)
     lat: list[float] = []
     with open_session(build_config(listen=[endpoint])) as session:
         bus = ZenohBus(session)

@@ -431,19 +431,16 @@ def run_ingest(
 ) -> dict[str, Any]:
     """One sustained-ingestion run; with ``record_dir``, the audit recorder records it there as in ``utm serve``."""
     import multiprocessing as mp
-    import socket
 
     from utm.audit.monitor_tap import MonitorTap
     from utm.audit.recorder import Recorder, RecorderConfig
+    from utm.loopback import free_port
     from utm.monitor.registry_source import RegistryPort, StaticRegistry
     from utm.monitor.service import Monitor, ServiceConfig
     from utm.transport import ZenohBus, build_config, open_session
     from utm.wire.geodesy import EnuFrame
 
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port = sock.getsockname()[1]
-    endpoint = f"tcp/127.0.0.1:{port}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     params = {"T_s": 1.0 / rate, "tau_dm": 0.5, "theta_m": 0.05, "b_o": 1.0, "v_bo": 0.5}
     uavs = [f"v{k}" for k in range(vehicles)] + [f"p{k}" for k in range(2 * probes)]
     snap = RegistrySnapshot(

@@ -25,7 +25,6 @@ import copy
 import datetime as dt
 import json
 import os
-import socket
 import threading
 import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -40,6 +39,7 @@ from uas_standards.interuss.automated_testing.rid.v1.injection import RIDAircraf
 from utm.bridge.publish import StatePublisher
 from utm.bridge.rid import decode_state
 from utm.bridge.rid_source import RidItem, UssPoller, run_bridge
+from utm.loopback import free_port
 from utm.transport import InMemoryBus, ZenohBus, build_config, open_session
 from utm.wire import decode_state as wire_decode
 from utm.wire import keys
@@ -106,12 +106,6 @@ def bench_rate(n_flights: int, repeat: int) -> dict[str, Any]:
     }
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 def _uss(n_flights: int) -> ThreadingHTTPServer:
     base = _states()[5]
 
@@ -141,7 +135,7 @@ def _uss(n_flights: int) -> ThreadingHTTPServer:
 def bench_latency(n_flights: int, polls: int, interval_s: float) -> dict[str, Any]:
     server = _uss(n_flights)
     url = f"http://127.0.0.1:{server.server_address[1]}/uss/flights"
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     arrivals: list[tuple[int, bytes]] = []
     lock = threading.Lock()
     with open_session(build_config(listen=[endpoint])) as a, open_session(build_config(connect=[endpoint])) as b:

@@ -27,7 +27,6 @@ import argparse
 import json
 import os
 import platform
-import socket
 import subprocess
 import sys
 import time
@@ -36,14 +35,9 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from utm.loopback import free_port  # noqa: E402
 
 AIRSPACE = "bench-sim"
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def subscriber_main(endpoint: str, expect: int, timeout: float) -> None:
@@ -131,7 +125,7 @@ def bench_zenoh(spec: Any, batch: bool, validate: bool, expect: int) -> dict[str
     from sim_agents.runner import Pacing, ScenarioPublisher
     from utm.transport import ZenohBus, build_config, open_session
 
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     with open_session(build_config(listen=[endpoint])) as session:
         sub = subprocess.Popen(
             [sys.executable, __file__, "subscriber", endpoint, str(expect), "300"],

@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import socket
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -31,6 +30,7 @@ from typing import Any
 import numpy as np
 import pymap3d
 
+from utm.loopback import free_port
 from utm.transport import ZenohBus, build_config, open_session, wait_for_subscribers
 from utm.wire import StateBatch, VehicleState, decode_batch, decode_state, encode, keys
 from utm.wire.geodesy import EnuFrame
@@ -47,15 +47,9 @@ def best(fn: Callable[[], Any], repeat: int) -> float:
     return min(times)
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 def transport(state_payload: bytes, batch_payload: bytes, n_single: int, n_batches: int) -> dict[str, float]:
     """States/s through two Zenoh peer sessions on loopback: per-vehicle samples vs 1,000-state batches."""
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     out: dict[str, float] = {}
     with open_session(build_config(listen=[endpoint])) as a, open_session(build_config(connect=[endpoint])) as b:
         sub = ZenohBus(b).subscribe(keys.airspace_all("bench"), capacity=2 * n_single)

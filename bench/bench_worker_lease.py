@@ -42,6 +42,7 @@ import numpy as np
 from _common import interrupt, machine, write_results  # bench/ is on sys.path when a script runs
 
 from utm.bridge.publish import StatePublisher
+from utm.loopback import free_port
 from utm.monitor.workers import airspace_regions, rendezvous_owner
 from utm.registry.db import create_engine_for, upgrade_to_head
 from utm.transport import ZenohBus, build_config, open_session
@@ -51,12 +52,6 @@ from utm.wire.geodesy import EnuFrame
 RESULTS = Path(__file__).parent / "results" / "worker_lease.json"
 UTM = str(Path(sys.executable).with_name("utm"))
 AIR = "lease"
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class Tokens:
@@ -223,7 +218,7 @@ def main() -> None:
             "UTM_BUS_DEV": "1",
             "UTM_MONITOR_AIRSPACE_RANGE_M": "5000",
         }
-        endpoint = f"tcp/127.0.0.1:{_free_port()}"
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
         router = subprocess.Popen(
             [UTM, "router", "--listen", endpoint, "--for", "900"],
             env=env,

@@ -32,7 +32,6 @@ import json
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -48,6 +47,7 @@ import httpx
 from sim_agents.registration import register_through_api, registry_records
 from sim_agents.scenario import load_scenario
 from utm.core import separation_core
+from utm.loopback import free_port
 from utm.transport import TlsFiles, ZenohBus, open_session
 from utm.transport.zenoh_session import build_config
 from utm.wire import Alert, WireDecodeError, decode_alert, keys
@@ -116,12 +116,6 @@ class EndToEndRun:
     recordings: list[Path]
     report_html: Path | None
     report: AuditReport | None = None
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _utm(*args: str) -> list[str]:
@@ -289,10 +283,10 @@ def run_end_to_end(
     if data_dir.exists():
         shutil.rmtree(data_dir)
     spec0 = load_scenario(scenario, case=cases[0])
-    api_port = _free_port()
-    zenoh_port = _free_port()
+    api_port = free_port()
+    zenoh_port = free_port()
     while zenoh_port == api_port:  # two asks can get the same freed port: the service would then fail to bind
-        zenoh_port = _free_port()
+        zenoh_port = free_port()
     endpoint = f"tls/127.0.0.1:{zenoh_port}"
     # The embedded SQLite default; no development bus, no other credential from the caller's environment.
     env = {k: v for k, v in os.environ.items() if k not in ("UTM_DATABASE_URL", "UTM_BUS_DEV", "UTM_BUS_CREDENTIAL")}

@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -17,13 +16,9 @@ import httpx
 import uvicorn
 from fastapi import FastAPI
 
+from utm.loopback import free_port
+
 UTM = str(Path(sys.executable).with_name("utm"))
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @contextmanager

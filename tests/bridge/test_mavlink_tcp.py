@@ -11,6 +11,7 @@ import pytest
 from tests.bridge import mavlink_frames as mf
 from utm.bridge.mavlink import TcpSource, open_source, run_bridge
 from utm.bridge.publish import StatePublisher
+from utm.loopback import free_port
 from utm.transport.bus import InMemoryBus
 from utm.wire import decode_batch, decode_state
 
@@ -65,11 +66,8 @@ def test_tcp_stream_with_garbage_and_a_reconnect():
 
 
 def test_tcp_connection_refused_is_a_clear_error():
-    port = socket.create_server(("127.0.0.1", 0))
-    free = port.getsockname()[1]
-    port.close()
     with pytest.raises(OSError):
-        open_source(f"tcp:127.0.0.1:{free}")
+        open_source(f"tcp:127.0.0.1:{free_port()}")
 
 
 def test_fleet_batches_two_vehicles_per_tick_and_retime_shifts_to_now(tmp_path):

@@ -26,16 +26,10 @@ KEY = "utm/v2/mav-udp/state/op-udp/mav-42"
 pytestmark = pytest.mark.integration
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def test_udp_loopback_states_reach_a_zenoh_subscriber_and_validate():
     validator = schema_validator("vehicle_state.schema.json")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    udp_port = _free_udp_port()
+    udp_port = free_port(socket.SOCK_DGRAM)
     enc = mf.encoder(sysid=42)
     garbage = bytes(range(256)) * 2
     with zenoh.open(listening_peer(endpoint)) as session, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp:

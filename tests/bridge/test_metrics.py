@@ -168,16 +168,10 @@ def test_adsb_live_source_drops_by_reason_are_scraped() -> None:
     assert len(received) == published  # every state counted as published reached the subscriber
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @pytest.mark.integration
 def test_mavlink_udp_bad_datagrams_are_scraped_and_match_the_summary() -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    udp_port = _free_udp_port()
+    udp_port = free_port(socket.SOCK_DGRAM)
     enc = mf.encoder(sysid=7)
     rounds = 20
     with (

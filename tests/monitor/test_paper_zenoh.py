@@ -18,7 +18,6 @@ see ``docs/monitor.md`` for what that does to the first violation time.
 from __future__ import annotations
 
 import dataclasses
-import socket
 import threading
 import time
 from collections.abc import Iterator
@@ -31,6 +30,7 @@ from fastapi.testclient import TestClient
 from sim_agents.engine import Engine
 from sim_agents.scenario import load_scenario
 from utm.api import create_app
+from utm.loopback import free_port
 from utm.monitor.api import monitor_component
 from utm.monitor.settings import MonitorSettings
 from utm.registry import keys as key_repo
@@ -50,12 +50,6 @@ TABLE_I = {
     "B": {"b": 3.0, "v_b": 3.0, "b_o": 1.0, "v_bo": 1.0, "tau_d": 1.0, "theta": 0.10},
     "C": {"b": 5.0, "v_b": 6.0, "b_o": 2.0, "v_bo": 5.0, "tau_d": 2.0, "theta": 0.20},
 }
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def seed_admin(settings: Settings) -> str:

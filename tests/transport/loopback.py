@@ -1,12 +1,7 @@
-"""Loopback helpers for transport tests: free TCP ports on 127.0.0.1."""
+"""Loopback helpers for transport tests: :func:`utm.loopback.free_port`, which many tests import from here."""
 
 from __future__ import annotations
 
-import socket
+from utm.loopback import free_port
 
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago (the OS picks it)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+__all__ = ["free_port"]

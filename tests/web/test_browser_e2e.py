@@ -24,7 +24,6 @@ import os
 import re
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -35,6 +34,7 @@ import httpx
 import pytest
 
 from utm.core import separation_core
+from utm.loopback import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 NODE_DIR = Path(__file__).resolve().parent / "node"
@@ -84,12 +84,6 @@ def driver() -> Path:
     return target
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _key(env: dict[str, str], role: str) -> str:
     out = subprocess.run(
         [UTM, "keys", "create", "--role", role], env=env, capture_output=True, text=True, check=True, timeout=60
@@ -110,7 +104,7 @@ def _stop(proc: subprocess.Popen[bytes]) -> None:
 @contextlib.contextmanager
 def _serving(data_dir: Path, env: dict[str, str], log_path: Path) -> Iterator[str]:
     """``utm serve`` on a free loopback port with ``env``, until the block ends; yields its base URL."""
-    port = _free_port()
+    port = free_port()
     with log_path.open("wb") as log:
         proc = subprocess.Popen(
             [UTM, "serve", "--port", str(port)],
@@ -147,7 +141,7 @@ def _clean_env(data_dir: Path) -> dict[str, str]:
 @pytest.fixture
 def service(tmp_path: Path) -> Iterator[tuple[str, dict[str, str], str, str]]:
     """``utm serve`` on loopback: (base URL, environment for clients, admin key, auditor key)."""
-    zenoh = f"tcp/127.0.0.1:{_free_port()}"
+    zenoh = f"tcp/127.0.0.1:{free_port()}"
     data = tmp_path / "data"
     base_env = _clean_env(data)
     admin, auditor = _key(base_env, "admin"), _key(base_env, "auditor")

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import socket
 import threading
 import time
 from collections.abc import AsyncIterator, Iterator
@@ -29,6 +28,7 @@ from websockets.sync.client import connect
 from tests.api.tokens import AUD, ISS, Issuer
 from tests.web.conftest import AIR, FRAME, Clock, _seed
 from utm.api import Component, create_app
+from utm.loopback import free_port
 from utm.monitor import MonitorConfig, MonitorEngine
 from utm.monitor.api import build_router
 from utm.monitor.registry_source import SqlRegistry
@@ -73,12 +73,6 @@ class Served:
         return str(row["id"])
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @contextlib.contextmanager
 def served(tmp_path: Path, issuer: Issuer) -> Iterator[Served]:
     clock = Clock()
@@ -102,7 +96,7 @@ def served(tmp_path: Path, issuer: Issuer) -> Iterator[Served]:
         data_dir=tmp_path, database_url=None, jwt_jwks=str(jwks), jwt_issuer=ISS, jwt_audience=AUD, jwt_leeway_s=0
     )
     app = create_app(settings, components=[Component("monitor", lifespan, (build_router(),)), web_component(settings)])
-    port = _free_port()
+    port = free_port()
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_config=None, lifespan="on"))
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import signal
-import socket
 import subprocess
 import time
 from collections.abc import Callable, Sequence
@@ -18,19 +17,13 @@ from pathlib import Path
 from typing import Any
 
 from utm.errors import UtmError
+from utm.loopback import free_port
 
 __all__ = ["Child", "NotReadyError", "free_port"]
 
 
 class NotReadyError(UtmError):
     """A child process exited or did not become ready in time; the message ends with the tail of its log."""
-
-
-def free_port() -> int:
-    """A TCP port free on 127.0.0.1 now (the kernel's choice); the caller binds it soon after."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @dataclass
