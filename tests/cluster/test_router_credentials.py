@@ -2,10 +2,10 @@
 
 Two routers, each with its own ``router`` credential from the registry.  A publisher at router-1 reaches a
 subscriber at router-2 (the mesh forwards: both common names are in the ACL's ``router`` subject).  Router-2's
-credential is revoked: at the routers' next registry check it leaves that subject, the mesh stops forwarding
-to it, while a subscriber at router-1 keeps receiving and router-2 still serves its own clients; and
-router-2 refuses to start again with it.  The cluster runs on a given PostgreSQL (a throw-away schema on the
-test server), the path of ``utm cluster up --database``.
+credential is revoked: router-2 stops at its next registry check (status 2: not restarted by the cluster, and
+it refuses to start again with it), and router-1 drops it from that subject and keeps serving its own
+clients.  The cluster runs on a given PostgreSQL (a throw-away schema on the test server), the path of
+``utm cluster up --database``.
 """
 
 from __future__ import annotations
@@ -66,7 +66,6 @@ def _revoke_one_router(tmp_path: Path, url: str) -> None:
             c.client(c.service, 0, only=True) as at1,
             c.client(c.service, 1, only=True) as at2,
             c.client(c.service, 0, only=True) as also_at1,
-            c.client(c.service, 1, only=True) as also_at2,
         ):
             pub = ZenohBus(at1).publisher(KEY)
             far, near = ZenohBus(at2).subscribe(KEY), ZenohBus(also_at1).subscribe(KEY)
@@ -74,16 +73,16 @@ def _revoke_one_router(tmp_path: Path, url: str) -> None:
             assert _until_received(pub, near, 5)
 
             c.revoke(names[1])
+            revoked = c.routers[1].child
+            assert revoked is not None
+            revoked.proc.wait(timeout=30)  # it stops at its next registry check, refusing to serve revoked
+            assert revoked.proc.returncode == 2, revoked.tail()
+            assert "not in force" in revoked.tail()
             c.wait_acl_without(names[1], timeout=30)
-            far.drain()  # what crossed before the revocation (the last round above put while it still could)
-            time.sleep(1.0)  # the clients reconnect after each router's reload
+            time.sleep(1.0)  # the clients reconnect after router-1's reload
             assert _until_received(pub, near, 10), "router-1 stopped serving its own clients"
-            got_far, got_near = _received(pub, [far, near], 3.0)  # far counts everything since the drain
-            assert got_near > 0
-            assert got_far == 0, f"{got_far} samples crossed to the router whose credential was revoked"
-            # ... while router-2 still serves its own clients: the subscriber there is connected, not deaf
-            assert _until_received(ZenohBus(also_at2).publisher(KEY), far, 10)
+            time.sleep(1.5)  # three rounds of the cluster's supervisor: a refusal is not restarted
+            assert c.routers[1].child is revoked and "router-2" not in c.router_restarts
 
-        c.kill_router(1)
         with pytest.raises(NotReadyError, match="not in force"):
             c.start_router(1)

@@ -6,7 +6,8 @@ router whose common name sorts first, and by the other about 3 s later (its plac
 one 2 s registry poll); a publisher and a subscriber that know both routers are told the largest gap in
 delivery across it.  Then router-1 is SIGKILLed behind the cluster's back (not through
 :meth:`Cluster.kill_router`, as a crash or ``utm router``'s own exit would be): the cluster starts it again,
-and it forwards through the mesh again.
+with the same Zenoh id, and it forwards through the mesh again.  Meanwhile no router restarts itself: each
+hears the other's probe (``utm.transport.probe``) through the secured mesh.
 """
 
 from __future__ import annotations
@@ -70,6 +71,10 @@ def test_routers_reload_one_at_a_time_and_a_router_that_exits_is_started_again(t
         assert apart >= 1.0, opened  # 3 s later, less at most one 2 s poll
         assert "place 1 in the mesh's order" in order[1].child.tail(100_000) if order[1].child else False
 
+        # they hear each other's probes through the secured mesh (the ACL forwards @utm/probe/**): none left
+        assert not c.router_restarts, [r.child.tail() for r in c.routers if r.child is not None]
+
+        zid = json.loads(status["router-1"].read_text())["zid"]  # the same at every reopen (its peers' probes)
         crashed = c.routers[0].child
         assert crashed is not None
         os.kill(crashed.pid, signal.SIGKILL)
@@ -79,6 +84,7 @@ def test_routers_reload_one_at_a_time_and_a_router_that_exits_is_started_again(t
         assert c.routers[0].child is not crashed, "the cluster did not start router-1 again"
         assert len(c.router_restarts["router-1"]) == 1 and not c.exited()
         c.wait_acl(new.common_name, timeout=30)
+        assert json.loads(status["router-1"].read_text())["zid"] == zid
         with c.client(c.service, 0, only=True) as at1, c.client(c.service, 1, only=True) as at2:
             pub, sub = ZenohBus(at1).publisher(KEY), ZenohBus(at2).subscribe(KEY)
             until = time.monotonic() + 20
@@ -86,3 +92,5 @@ def test_routers_reload_one_at_a_time_and_a_router_that_exits_is_started_again(t
                 pub.put(b"x")
                 time.sleep(0.05)
             assert time.monotonic() < until, "the restarted router-1 does not forward to router-2"
+        time.sleep(7.0)  # three more probe rounds (2 s): nobody restarts itself
+        assert len(c.router_restarts["router-1"]) == 1 and list(c.router_restarts) == ["router-1"]

@@ -50,11 +50,13 @@ service may answer (``reply``) on alert keys.
 **Router meshes**: the routers' certificates (every ``router`` identity in
 force, each router's own, plus ``routers``: the shared certificate of a bus
 that does not record it) get one subject that may exchange everything on
-``utm/v2/**`` (and its ``@adv`` keys) in both directions, so a router
-forwards to and from the other routers of the mesh; the client rules above
-still apply at each router's edge.  A revoked router credential leaves the
-subject at the next reload: the other routers then deny everything it
-forwards, and it theirs.
+``utm/v2/**`` and ``utm/v3/**`` (and their ``@adv`` keys) in both
+directions, so a router forwards to and from the other routers of the mesh,
+and the routers' probes of each other on ``@utm/probe/**``
+(:mod:`utm.transport.probe`), which no client may touch; the client rules
+above still apply at each router's edge.  A revoked router credential leaves
+the subject at the next reload: the other routers then deny everything it
+forwards, and it theirs (and it exits, ``utm.bus.router``).
 """
 
 from __future__ import annotations
@@ -65,6 +67,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any, Final
 
+from utm.transport.probe import PROBE_KEYS
 from utm.wire import keys
 
 __all__ = [
@@ -216,7 +219,7 @@ def access_control(identities: Iterable[Identity], *, simulation: bool, routers:
         subjects.append({"id": sid, "cert_common_names": sorted(names)})
         policies.append({"id": sid, "rules": mine, "subjects": [sid]})
     if mesh:
-        forward = [*_EVERYTHING, *_adv([_ALL])]
+        forward = [*_EVERYTHING, *_adv([_ALL]), PROBE_KEYS]  # and the routers' probes of each other
         rules.append(_rule("router.forward-in", _FORWARDED, "ingress", forward))
         rules.append(_rule("router.forward-out", _FORWARDED, "egress", forward))
         subjects.append({"id": "router", "cert_common_names": sorted(mesh)})

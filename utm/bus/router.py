@@ -32,9 +32,12 @@ of every client of the mesh losing every router at once.  Routers sharing the
 bus's ``router/`` credential all have place 0 (they reload together).
 
 **A router that no longer routes exits** (:class:`RoutingBrokenError`): every poll
-it checks its own session with a :class:`utm.transport.probe.RoutingProbe`
-first (a panic inside Zenoh leaves the process up and routing nothing,
-``docs/deployment.md``).
+it first checks, with a :class:`utm.transport.probe.RoutingProbe`, that it
+hears itself and every router it is linked to (a panic inside Zenoh leaves
+the process up and routing nothing; a mesh reopened at once can link without
+forwarding, ``docs/deployment.md``).  **A router whose own credential is no
+longer in force stops** (:class:`DomainError` naming ``credential``): revoked,
+it would otherwise keep serving its own clients, cut off from the mesh.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ import datetime as dt
 import json
 import logging
 import os
+import socket
 import threading
 import time
 from collections.abc import Sequence
@@ -57,7 +61,7 @@ from utm.bus.deployment import BusDir, Credential, identities_in_force, mesh_com
 from utm.errors import DomainError
 from utm.registry import bus_credentials
 from utm.registry.db import create_engine_for, session_factory
-from utm.transport.probe import RoutingProbe
+from utm.transport.probe import RoutingProbe, stable_zid
 from utm.transport.zenoh_session import TlsFiles, build_config
 
 __all__ = ["ReloadingRouter", "RoutingBrokenError", "reload_place", "router_config"]
@@ -162,6 +166,9 @@ class ReloadingRouter:
 
     def _open(self, acl: dict[str, Any]) -> zenoh.Session:
         conf = router_config(self.bus, self.listen, acl, self.connect, self.credential)
+        # One Zenoh id across reloads (its peers' probes remember that it answered), distinct per router: its
+        # common name (shared by every router of the bus's router/ credential), host and endpoints.
+        conf.insert_json5("id", json.dumps(stable_zid(self.common_name, socket.gethostname(), self.listen)))
         deadline = time.monotonic() + 10.0
         while True:  # the old session's listening socket may take a moment to be released
             try:
@@ -220,6 +227,7 @@ class ReloadingRouter:
                     raise RoutingBrokenError(f"router {session.zid()} (ACL generation {self.generation}): {reason}")
                 try:
                     new = self.current_acl()
+                    self.check_credential()  # revoked or expired: DomainError, the router stops (status 2)
                 except SQLAlchemyError as exc:  # the registry is away: keep routing with the rules we have
                     logger.warning("registry unreadable, keeping ACL generation %d: %s", self.generation, exc)
                     continue

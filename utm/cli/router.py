@@ -16,12 +16,14 @@ Zenoh JSON5 file (``ops/zenoh/router.json5``); without it, it listens on
 ``--listen`` (default ``tcp/127.0.0.1:7447``) with multicast scouting off.
 ``--listen`` also overrides the file's endpoints.
 
-Either way the router checks every 2 s (``--reload-s``) that its own session
-still routes (:class:`utm.transport.probe.RoutingProbe`); when it does not (a
-panic inside Zenoh, ``docs/deployment.md``) it logs why and exits with status
-3 at once, for its supervisor (``Restart=always``, ``utm cluster``) to start
-it again.  Zenoh's own log (warnings and up, ``RUST_LOG`` to change) goes to
-standard output.
+Either way the router checks every 2 s (``--reload-s``) that it hears itself
+and every router it is linked to (:class:`utm.transport.probe.RoutingProbe`);
+when it does not (a panic inside Zenoh, a mesh link that forwards nothing,
+``docs/deployment.md``) it logs why and exits with status 3 at once, for its
+supervisor (``Restart=always``, ``utm cluster``) to start it again.  A secured
+router whose own credential is revoked or expires stops with status 2, which
+is not restarted.  Zenoh's own log (warnings and up, ``RUST_LOG`` to change)
+goes to standard output.
 """
 
 from __future__ import annotations
@@ -219,6 +221,9 @@ def _secured(
             pass
         except RoutingBrokenError as exc:
             _exit_broken(str(exc))
+        except DomainError as exc:  # its credential revoked or expired while it ran
+            logger.error("%s; stopping", exc)
+            raise typer.Exit(2) from None
         except SQLAlchemyError as exc:
             typer.echo(f"error: registry unreadable ({exc.__class__.__name__}); run `utm db upgrade`? {exc}", err=True)
             raise typer.Exit(2) from None
