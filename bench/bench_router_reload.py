@@ -9,7 +9,7 @@ One ``utm.cluster`` per arm (2 routers, 2 monitor workers, a throw-away PostgreS
 sessions stay open for the whole run, each on one router only (``only=True``): an operator's and the service's
 on router-1, the same two on router-2.  Each round:
 
-1. a new operator credential is issued; both routers reload (their status files' generation goes up);
+1. a new operator credential is issued; both routers reload (each one's status file names it);
 2. from the moment both have reloaded, every 0.1 s the operator on router-1 puts the states of a new close pair
    of vehicles and the operator on router-2 the state of a third vehicle far away, until every probe has
    succeeded or ``--timeout`` s have passed:
@@ -23,14 +23,20 @@ on router-1, the same two on router-2.  Each round:
 
    A probe that fails is watched ``--late-s`` s longer (recovered late, or never);
 3. every log of the cluster is searched for new ``panicked at`` lines (a Rust panic prints one on stderr, which
-   is the log).  A round where a probe never recovered or a part exited ends that arm's cluster (its first
-   failing round's logs are kept under ``bench/results/router_reload_failure/``) and a new one is started.
+   is the log), and the routers the cluster started again (``Cluster.router_restarts``: ``utm router`` exits
+   when its Zenoh no longer routes) are counted.  A round where a probe never recovered or a part stayed down
+   ends that arm's cluster (the first failing round's logs are kept under
+   ``bench/results/router_reload_failure/``) and a new one is started; so does every ``--cluster-rounds``-th.
 
-Load: ``--burners K`` busy loops (killed by pid at the end); ``--churn K`` client sessions that declare and
-undeclare liveliness tokens, liveliness subscribers and subscribers in a loop (eclipse-zenoh/zenoh#2624 is a
-router panic under such churn), on an airspace the workers do not watch.  Arms (``--arms``) alternate rounds.
+Arms (``--arms``, one cluster each, alternating rounds): ``simultaneous`` (``--reload-stagger-s 0``: each
+router reloads at its own next 2 s poll, as before), ``staggered`` (``utm router``'s default, one router of the
+mesh at a time), ``together`` (stagger 0 and a 0.25 s poll: both reload within about 0.25 s of each other).
+Load: ``--burners K`` busy loops (killed by pid at the end); ``--churn K`` client sessions per router that
+declare and undeclare a liveliness token, a liveliness subscriber and a subscriber and query the tokens, in a
+loop (eclipse-zenoh/zenoh#2624 is a router panic under such churn), on an airspace the workers do not watch.
 
-    PYTHONPATH=. .venv/bin/python bench/bench_router_reload.py --rounds 40 --burners 3 [--churn 2]
+    PYTHONPATH=. .venv/bin/python bench/bench_router_reload.py --rounds 300 --max-minutes 14 --burners 3 \
+        --cluster-rounds 5 --arms simultaneous,staggered [--churn 1]
 
 Writes bench/results/router_reload.json.
 """
@@ -65,11 +71,17 @@ from utm.wire import VehicleState, decode_alert, encode, keys
 from utm.wire.tiles import tile_of
 
 RESULTS = Path(__file__).parent / "results" / "router_reload.json"
-FAILURE_LOGS = Path(__file__).parent / "results" / "router_reload_failure"
+KEPT_LOGS = {
+    "failure": Path(__file__).parent / "results" / "router_reload_failure",
+    "panic": Path(__file__).parent / "results" / "router_reload_panic",
+}
+"""Where the logs of the first round that failed, and of the first with a panic, are kept."""
 OPERATOR = "opA"
 PANIC = "panicked at"
 ARMS: dict[str, tuple[str, ...]] = {
     "simultaneous": ("--reload-stagger-s", "0"),  # the baseline: each router reloads at its own next poll
+    # both routers see the change within 0.25 s of each other (their 2 s polls drift apart after a start)
+    "together": ("--reload-stagger-s", "0", "--reload-s", "0.25"),
     "staggered": (),  # utm router's default: one router of the mesh at a time (--reload-stagger-s 5)
     "default": (),  # no extra arguments (the arm name of runs from before --reload-stagger-s existed)
 }
@@ -290,22 +302,24 @@ class Mesh:
         seen["errors"] = sorted(set(seen["errors"]))
         return {k: None if v is None else round(v, 3) for k, v in got.items()}, seen
 
-    def keep_failure(self, record: dict[str, Any], offsets: dict[str, int]) -> None:
-        """Copy the routers' and workers' logs from a little before the failing round, trimmed."""
+    def keep_logs(self, where: Path, record: dict[str, Any], offsets: dict[str, int]) -> None:
+        """Copy the routers' and workers' logs from a little before the round, trimmed (under 200 KB in all)."""
         assert self.c is not None
-        FAILURE_LOGS.mkdir(parents=True, exist_ok=True)
+        shutil.rmtree(where, ignore_errors=True)
+        where.mkdir(parents=True)
         for p in sorted(self.c.logs.glob("*.log")):
             if not p.name.startswith(("router-", "worker-")):
                 continue
             with p.open("rb") as f:
                 f.seek(max(0, offsets.get(p.name, 0) - 8_000))
-                text = f.read(40_000).decode(errors="replace")
-            (FAILURE_LOGS / p.name).write_text(text)
-        (FAILURE_LOGS / "round.json").write_text(json.dumps(record, indent=2) + "\n")
+                text = f.read(60_000 if p.name.startswith("router-") else 20_000).decode(errors="replace")
+            (where / p.name).write_text(text)
+        (where / "round.json").write_text(json.dumps(record, indent=2) + "\n")
 
 
 def _churn(c: Cluster, router: int, stop: threading.Event, counts: list[int]) -> None:
-    """Declare and undeclare a liveliness token, a liveliness subscriber and a subscriber, over and over."""
+    """Declare and undeclare a liveliness token, a liveliness subscriber and a subscriber, and query the tokens,
+    over and over."""
     assert c.service is not None
     n = 0
     while not stop.is_set():
@@ -315,6 +329,8 @@ def _churn(c: Cluster, router: int, stop: threading.Event, counts: list[int]) ->
                     token = s.liveliness().declare_token(keys.worker_token(CHURN_AIRSPACE, f"c{router}-{n}"))
                     lsub = s.liveliness().declare_subscriber(keys.workers_all(CHURN_AIRSPACE), lambda _s: None)
                     sub = s.declare_subscriber(keys.states_v3_all(CHURN_AIRSPACE), lambda _s: None)
+                    for _reply in s.liveliness().get(keys.workers_all(CHURN_AIRSPACE), timeout=1.0):
+                        pass  # a liveliness query: the routers answer it from their token tables
                     time.sleep(0.01)
                     for x in (sub, lsub, token):
                         x.undeclare()
@@ -340,6 +356,7 @@ def _summary(rounds: list[dict[str, Any]]) -> dict[str, Any]:
         "rounds_with_panic": sum(1 for r in rounds if r["panics"]),
         "panic_lines": sorted({line for r in rounds for lines in r["panics"].values() for line in lines}),
         "router_exited": sum(1 for r in rounds if r["exited"]),
+        "router_restarts": sum(r.get("router_restarts", 0) for r in rounds),
         "recovery_s": {
             "n": len(rec),
             "median": round(statistics.median(rec), 3) if rec else None,
@@ -352,6 +369,7 @@ def _summary(rounds: list[dict[str, Any]]) -> dict[str, Any]:
         },
         "failed_rounds": [
             {k: r.get(k) for k in ("round", "cluster", "round_on_cluster", "reload_skew_s", "load", "failed", "never")}
+            | {"panicked": sorted(r["panics"]), "router_restarts": r.get("router_restarts", 0)}
             for r in failed
         ],
         "reload_skew_s_median": round(statistics.median(r["reload_skew_s"] for r in rounds if "reload_skew_s" in r), 3)
@@ -383,7 +401,7 @@ def main() -> None:
     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(args.burners)]
     meshes = [Mesh(a, ARMS[a] + extra, base, args.churn) for a in arms]
     rounds: dict[str, list[dict[str, Any]]] = {a: [] for a in arms}
-    kept_failure = False
+    kept: dict[str, str] = {}
     try:
         for m in meshes:
             m.start()
@@ -415,9 +433,10 @@ def main() -> None:
                     f"skew {record.get('reload_skew_s')} s, load {record['load']:.1f}, panics {record['panics']}",
                     flush=True,
                 )
-                if record["failed"] and not kept_failure:
-                    m.keep_failure(record, offsets)
-                    kept_failure = True
+                for what, happened in (("failure", record["failed"]), ("panic", record["panics"])):
+                    if happened and what not in kept:
+                        m.keep_logs(KEPT_LOGS[what], record, offsets)
+                        kept[what] = str(KEPT_LOGS[what].relative_to(Path(__file__).parent.parent))
                 m.rounds_here += 1
                 if record["never"] or record["exited"] or m.rounds_here == args.cluster_rounds:
                     m.stop()
@@ -442,7 +461,7 @@ def main() -> None:
         "timeout_s": args.timeout,
         "late_s": args.late_s,
         "minutes": round((time.monotonic() - t_start) / 60, 1),
-        "failure_logs": str(FAILURE_LOGS.relative_to(Path(__file__).parent.parent)) if kept_failure else None,
+        "kept_logs": kept,
         "arms": {
             m.arm: {"router_args": list(m.router_args), "clusters_started": m.starts, **_summary(rounds[m.arm])}
             for m in meshes
