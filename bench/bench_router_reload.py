@@ -394,6 +394,7 @@ def main() -> None:
     args = parser.parse_args()
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # a kill by pid still stops what was started
     load_before = list(os.getloadavg())
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
     t_start = time.monotonic()
     arms = [a for a in args.arms.split(",") if a]
     extra = tuple(args.router_args.split())
@@ -453,7 +454,7 @@ def main() -> None:
         "benchmark": "router_reload",
         "command": " ".join([Path(sys.executable).name, *sys.argv]),
         "zenoh": importlib.metadata.version("eclipse-zenoh"),
-        "git_commit": subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip(),
+        "git_commit": commit,
         "burners": args.burners,
         "churn_sessions_per_router": args.churn,
         "churn_cycles": sum(m.churn_cycles[0] for m in meshes),
