@@ -92,7 +92,7 @@ def router_config(
 
 
 class RoutingBrokenError(RuntimeError):
-    """The router's own session no longer routes (Zenoh panicked under it, most likely): the process must go."""
+    """The router no longer routes, for itself (Zenoh panicked under it) or across its mesh: the process must go."""
 
 
 def reload_place(acl: dict[str, Any], common_name: str) -> int:

@@ -20,7 +20,10 @@ Either way the router checks every 2 s (``--reload-s``) that it hears itself
 and every router it is linked to (:class:`utm.transport.probe.RoutingProbe`);
 when it does not (a panic inside Zenoh, a mesh link that forwards nothing,
 ``docs/deployment.md``) it logs why and exits with status 3 at once, for its
-supervisor (``Restart=always``, ``utm cluster``) to start it again.  A secured
+supervisor (``Restart=always``, ``utm cluster``) to start it again.  So it
+does half a second after any Rust panic inside Zenoh, which Rust writes to
+standard error (``utm.transport.panics``): a panicked router may still route
+states and lose alerts and tokens.  A secured
 router whose own credential is revoked or expires stops with status 2, which
 is not restarted.  Zenoh's own log (warnings and up, ``RUST_LOG`` to change)
 goes to standard output.
@@ -39,11 +42,14 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 from types import FrameType
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from utm.errors import DomainError
+
+if TYPE_CHECKING:
+    from utm.transport.panics import PanicWatch
 
 __all__ = ["app", "router"]
 
@@ -120,6 +126,7 @@ def router(
 
     from utm.transport.probe import RoutingProbe
 
+    _exit_on_panic()
     with _until_sigterm() as stop, open_session(conf) as session:
         endpoints = json.loads(conf.get_json("listen/endpoints"))
         logger.info("zenoh router %s listening on %s", session.zid(), ", ".join(endpoints))
@@ -146,12 +153,29 @@ def _zenoh_log() -> None:
     zenoh.init_log_from_env_or("warn")
 
 
+def _exit_on_panic() -> None:
+    """Exit with status 3 half a second after a Rust panic inside Zenoh (its backtrace goes to the log first):
+    its state is suspect from then on, even where it still routes (``utm.transport.panics``)."""
+    from utm.transport.panics import watch_for_panics
+
+    def on_panic(line: str) -> None:
+        threading.Timer(0.5, _exit_broken, args=(f"Zenoh panicked: {line}",)).start()
+
+    global _panic_watch
+    _panic_watch = watch_for_panics(on_panic)
+
+
+_panic_watch: PanicWatch | None = None
+
+
 def _exit_broken(reason: str) -> None:
     """Log why the router no longer routes and exit with status 3 now, without closing its Zenoh session (that
     may panic or hang in the broken runtime too)."""
     logger.error("the router no longer routes, exiting to be restarted: %s", reason)
     logging.shutdown()
     sys.stdout.flush()
+    if _panic_watch is not None:
+        _panic_watch.close()  # what is still in its pipe reaches the log (os._exit skips the exit handlers)
     sys.stderr.flush()
     os._exit(3)
 
@@ -206,6 +230,7 @@ def _secured(
     except SQLAlchemyError as exc:
         typer.echo(f"error: registry unreadable ({exc.__class__.__name__}); run `utm db upgrade`? {exc}", err=True)
         raise typer.Exit(2) from None
+    _exit_on_panic()
     with _until_sigterm() as stop:
         try:
             logger.info(
