@@ -1,9 +1,11 @@
 """Benchmark: does delivery through a secured two-router mesh survive both routers reloading their ACL together?
 
-The defect that keeps issue 15 open: a bus credential issued makes every ``utm router --bus`` see a new ACL
-fingerprint within its 2 s poll and close and reopen its Zenoh session; under CPU load delivery sometimes
-breaks afterwards, and once a router was seen panicking inside Zenoh (``resource.rs:486``,
-``docs/results/router-panic-after-reload.log``) and staying up, routing nothing.
+A bus credential issued makes every ``utm router --bus`` see a new ACL fingerprint within its 2 s poll and
+close and reopen its Zenoh session.  When both routers of a mesh did so close together, under CPU load,
+delivery sometimes broke for good afterwards, and routers were seen panicking inside Zenoh
+(``resource.rs:486``, ``docs/results/router-panic-after-reload.log``) and staying up.  The figures and what
+the routers do about it now (staggered reloads, the routing probe, the panic watch): ``docs/deployment.md``,
+"A cluster on one machine".
 
 One ``utm.cluster`` per arm (2 routers, 2 monitor workers, a throw-away PostgreSQL, no API).  Four probe
 sessions stay open for the whole run, each on one router only (``only=True``): an operator's and the service's
