@@ -54,7 +54,7 @@ from prometheus_client.parser import text_string_to_metric_families
 
 from utm.cluster import Child
 from utm.cluster.processes import free_port
-from utm.registry.db import create_engine_for, upgrade_to_head
+from utm.registry.db import upgrade_to_head
 from utm.transport import build_config, open_session
 from utm.wire import StateBatch, VehicleState, encode, keys
 from utm.wire.geodesy import EnuFrame
@@ -208,9 +208,7 @@ class Cluster:
 def registry_url(tmp: Path) -> str:
     """A migrated SQLite registry under ``tmp`` (the traffic is unregistered: the monitors only read it)."""
     url = f"sqlite:///{tmp / 'registry.sqlite3'}"
-    eng = create_engine_for(url)
-    upgrade_to_head(eng)
-    eng.dispose()
+    upgrade_to_head(url)
     return url
 
 

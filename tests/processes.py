@@ -8,16 +8,14 @@ import subprocess
 from pathlib import Path
 
 from utm.cluster import Child
-from utm.registry.db import create_engine_for, upgrade_to_head
+from utm.registry.db import upgrade_to_head
 from utm.wire.geodesy import EnuFrame
 
 
 def sqlite_registry(folder: Path) -> str:
     """URL of a fresh, migrated SQLite registry in ``folder``."""
     url = f"sqlite:///{folder / 'registry.sqlite3'}"
-    engine = create_engine_for(url)
-    upgrade_to_head(engine)
-    engine.dispose()
+    upgrade_to_head(url)
     return url
 
 

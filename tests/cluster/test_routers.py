@@ -69,7 +69,7 @@ def test_routers_reload_one_at_a_time_and_a_router_that_exits_is_started_again(t
         apart = (second - first).total_seconds()
         print(f"reloads {apart:.2f} s apart; largest delivery gap across them {gap:.2f} s")
         assert apart >= 1.0, opened  # 3 s later, less at most one 2 s poll
-        assert "place 1 in the mesh's order" in order[1].child.tail(100_000) if order[1].child else False
+        assert order[1].child is not None and "place 1 in the mesh's order" in order[1].child.tail(100_000)
 
         # they hear each other's probes through the secured mesh (the ACL forwards @utm/probe/**): none left
         assert not c.router_restarts, [r.child.tail() for r in c.routers if r.child is not None]

@@ -1,4 +1,4 @@
-"""watch_for_panics, in a process of its own (it takes over descriptor 2): everything written to standard error
+"""PanicWatch, in a process of its own (it takes over descriptor 2): everything written to standard error
 still arrives, in order, up to the exit, and the first Rust panic line, even split across two writes, is
 reported once."""
 
@@ -11,9 +11,9 @@ import textwrap
 SCRIPT = textwrap.dedent(
     r"""
     import os, sys, time
-    from utm.transport.panics import watch_for_panics
+    from utm.transport.panics import PanicWatch
 
-    watch_for_panics(lambda line: print("SEEN", line, flush=True))
+    PanicWatch(lambda line: print("SEEN", line, flush=True))
     os.write(2, b"a log line that says the word panicked at the end, not Rust's\n")
     print("python's own stderr", file=sys.stderr, flush=True)
     os.write(2, b"thread 'net-0' (8730) panick")

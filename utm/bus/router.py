@@ -33,9 +33,9 @@ bus's ``router/`` credential all have place 0 (they reload together).
 
 **A router that no longer routes exits** (:class:`RoutingBrokenError`): every poll
 it first checks, with a :class:`utm.transport.probe.RoutingProbe`, that it
-hears itself and every router it is linked to (a panic inside Zenoh leaves
-the process up and routing nothing; a mesh reopened at once can link without
-forwarding, ``docs/deployment.md``).  **A router whose own credential is no
+hears itself and every router it is linked to that answered before (a panic
+inside Zenoh can leave the process up and routing nothing,
+``docs/deployment.md``).  **A router whose own credential is no
 longer in force stops** (:class:`DomainError` naming ``credential``): revoked,
 it would otherwise keep serving its own clients, cut off from the mesh.
 """
@@ -59,12 +59,11 @@ from sqlalchemy.exc import SQLAlchemyError
 from utm.bus.acl import Identity, access_control, fingerprint
 from utm.bus.deployment import BusDir, Credential, identities_in_force, mesh_common_names
 from utm.errors import DomainError
-from utm.registry import bus_credentials
 from utm.registry.db import create_engine_for, session_factory
 from utm.transport.probe import RoutingProbe, stable_zid
 from utm.transport.zenoh_session import TlsFiles, build_config
 
-__all__ = ["ReloadingRouter", "RoutingBrokenError", "reload_place", "router_config"]
+__all__ = ["ReloadingRouter", "RoutingBrokenError", "mesh_names", "reload_place", "router_config"]
 
 logger = logging.getLogger(__name__)
 
@@ -95,13 +94,16 @@ class RoutingBrokenError(RuntimeError):
     """The router no longer routes, for itself (Zenoh panicked under it) or across its mesh: the process must go."""
 
 
+def mesh_names(acl: dict[str, Any]) -> list[str]:
+    """The common names of ``acl``'s ``router`` subject (sorted): every router credential in force."""
+    return next((list(s["cert_common_names"]) for s in acl["subjects"] if s["id"] == "router"), [])
+
+
 def reload_place(acl: dict[str, Any], common_name: str) -> int:
     """A router's place in its mesh's reload order: its common name's index in ``acl``'s ``router`` subject
     (sorted), 0 if it is not there (a revoked router reloads at once, out of the mesh)."""
-    for subject in acl["subjects"]:
-        if subject["id"] == "router" and common_name in subject["cert_common_names"]:
-            return int(subject["cert_common_names"].index(common_name))
-    return 0
+    names = mesh_names(acl)
+    return names.index(common_name) if common_name in names else 0
 
 
 class ReloadingRouter:
@@ -145,16 +147,15 @@ class ReloadingRouter:
         """The common name this router presents: its own credential's, or the bus's shared ``router/``."""
         return self.credential.common_name if self.credential is not None else self.bus.router_common_name
 
-    def check_credential(self) -> None:
-        """:class:`DomainError` naming ``credential`` unless the router's own credential is in force now."""
-        cn = self.common_name
-        with self._sessions() as s:
-            if self.credential is None and mesh_common_names(self.bus, s):
-                return  # the shared certificate of a bus that does not record it: in force while the CA is
-            if cn not in {row.common_name for row in bus_credentials.in_force(s)}:
-                raise DomainError(
-                    "credential", f"the router's credential {cn} is not in force (revoked, expired or unknown)"
-                )
+    def check_credential(self, acl: dict[str, Any] | None = None) -> None:
+        """:class:`DomainError` naming ``credential`` unless the router's own credential is in force in ``acl``
+        (default: the registry's now), whose ``router`` subject lists every router credential in force (and
+        the shared certificate of a bus that does not record it, in force while the CA is)."""
+        if self.common_name not in mesh_names(self.current_acl() if acl is None else acl):
+            raise DomainError(
+                "credential",
+                f"the router's credential {self.common_name} is not in force (revoked, expired or unknown)",
+            )
 
     def current_acl(self) -> dict[str, Any]:
         """The ACL the registry asks for now."""
@@ -227,10 +228,10 @@ class ReloadingRouter:
                     raise RoutingBrokenError(f"router {session.zid()} (ACL generation {self.generation}): {reason}")
                 try:
                     new = self.current_acl()
-                    self.check_credential()  # revoked or expired: DomainError, the router stops (status 2)
                 except SQLAlchemyError as exc:  # the registry is away: keep routing with the rules we have
                     logger.warning("registry unreadable, keeping ACL generation %d: %s", self.generation, exc)
                     continue
+                self.check_credential(new)  # revoked or expired: DomainError, the router stops (status 2)
                 if fingerprint(new) == fingerprint(acl):
                     due = None
                     continue

@@ -23,10 +23,9 @@ when it does not (a panic inside Zenoh, a mesh link that forwards nothing,
 supervisor (``Restart=always``, ``utm cluster``) to start it again.  So it
 does half a second after any Rust panic inside Zenoh, which Rust writes to
 standard error (``utm.transport.panics``): a panicked router may still route
-states and lose alerts and tokens.  A secured
-router whose own credential is revoked or expires stops with status 2, which
-is not restarted.  Zenoh's own log (warnings and up, ``RUST_LOG`` to change)
-goes to standard output.
+states and lose alerts and tokens.  A secured router whose own credential is
+revoked or expires stops with status 2, which is not restarted.  Zenoh's own
+log (warnings and up, ``RUST_LOG`` to change) goes to standard output.
 """
 
 from __future__ import annotations
@@ -156,13 +155,13 @@ def _zenoh_log() -> None:
 def _exit_on_panic() -> None:
     """Exit with status 3 half a second after a Rust panic inside Zenoh (its backtrace goes to the log first):
     its state is suspect from then on, even where it still routes (``utm.transport.panics``)."""
-    from utm.transport.panics import watch_for_panics
+    from utm.transport.panics import PanicWatch
 
     def on_panic(line: str) -> None:
         threading.Timer(0.5, _exit_broken, args=(f"Zenoh panicked: {line}",)).start()
 
     global _panic_watch
-    _panic_watch = watch_for_panics(on_panic)
+    _panic_watch = PanicWatch(on_panic)
 
 
 _panic_watch: PanicWatch | None = None

@@ -4,8 +4,8 @@
 A panic inside a Zenoh router kills one of its tasks and poisons the lock it held: seen after ACL reloads
 under load (``bench/bench_router_reload.py``, ``docs/deployment.md``), states still crossed that router while
 alerts and liveliness tokens no longer did, so no probe through the router's own session could see it
-(:mod:`utm.transport.probe` sees the other case, a router that routes nothing).  :func:`watch_for_panics`
-puts a pipe in front of descriptor 2: a thread copies everything on to the real standard error and calls
+(:mod:`utm.transport.probe` sees the other case, a router that routes nothing).  :class:`PanicWatch` puts
+a pipe in front of descriptor 2: a thread copies everything on to the real standard error and calls
 ``on_panic(line)`` at the first panic line; nothing written before the process ends is lost.
 """
 
@@ -18,7 +18,7 @@ import sys
 import threading
 from collections.abc import Callable
 
-__all__ = ["PANIC_LINE", "PanicWatch", "watch_for_panics"]
+__all__ = ["PANIC_LINE", "PanicWatch"]
 
 PANIC_LINE = re.compile(rb"thread '[^']*'(?: \(\d+\))? panicked at [^\n]*")
 """The first line of Rust's default panic message (the thread's id in parentheses since Rust 1.87)."""
@@ -62,8 +62,3 @@ class PanicWatch:
         sys.stderr.flush()
         os.dup2(self._real, 2)  # closes the pipe's only write end: the thread reads to its end and stops
         self._thread.join(timeout)
-
-
-def watch_for_panics(on_panic: Callable[[str], None]) -> PanicWatch:
-    """From now on, everything written to descriptor 2 passes through a :class:`PanicWatch`."""
-    return PanicWatch(on_panic)

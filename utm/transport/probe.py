@@ -19,6 +19,11 @@ linked router that never answered is not counted: a ``zenohd`` or an older ``utm
 probe.  That is why a ``utm router --bus`` keeps one Zenoh id across its reloads (:func:`stable_zid`): its
 peers remember it answered.  ``utm router`` then exits, so that its supervisor (``Restart=always``,
 :mod:`utm.cluster`) starts it again and it links afresh.
+
+What it has not been shown to catch: the lost declarations of the second case.  In the benchmark's rounds
+that lost them with this probe running, no router restarted itself; the probe's own queryable declarations
+may survive where subscriptions and tokens do not, and a probe made at a router's reload starts with an empty
+history of who answered.  Staggered reloads are what avoided that case there (``docs/deployment.md``).
 """
 
 from __future__ import annotations
